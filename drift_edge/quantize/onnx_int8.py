@@ -1,0 +1,75 @@
+"""ONNX Runtime int8: dynamic (ConvInteger / MatMulInteger) and static QDQ, per-channel."""
+from __future__ import annotations
+
+import contextlib
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import onnx
+import onnxruntime as ort
+from onnxruntime.quantization import QuantFormat, QuantType, quantize_dynamic, quantize_static
+from onnxruntime.quantization.shape_inference import quant_pre_process
+
+from ..fileio import atomic_write_bytes
+from .calibration import CALIBRATION_METHODS, NumpyCalibrationReader, batches, check_method
+from .census import nodes_in_scopes
+
+
+def preprocess(src: Path, dst: Path) -> Path:
+    """Symbolic shape inference + ORT graph optimisation (BN folding etc.) before quantising."""
+    quant_pre_process(str(src), str(dst))
+    return dst
+
+
+def input_name(path: Path) -> str:
+    m = onnx.load(str(path), load_external_data=False)
+    inits = {i.name for i in m.graph.initializer}
+    return next(i.name for i in m.graph.input if i.name not in inits)
+
+
+def quantize_onnx_dynamic(pre: Path, dst: Path, *, reduce_range: bool) -> Path:
+    quantize_dynamic(str(pre), str(dst), weight_type=QuantType.QInt8, per_channel=False,
+                     reduce_range=reduce_range)
+    return dst
+
+
+def quantize_onnx_static(pre: Path, dst: Path, calib_x: np.ndarray, *, calibration: str = "minmax",
+                         reduce_range: bool = False, exclude_scopes=(), batch_size: int = 16,
+                         activation_type=QuantType.QInt8, weight_type=QuantType.QInt8) -> list[str]:
+    """QDQ, per-channel, S8S8 by default. Returns the node names kept in float
+    (``nodes_to_exclude``), found from module scopes in the pre-processed graph."""
+    method = CALIBRATION_METHODS[check_method(calibration)]
+    model = onnx.load(str(pre))
+    exclude = nodes_in_scopes(model, exclude_scopes) if exclude_scopes else []
+    reader = NumpyCalibrationReader(calib_x, input_name(pre), batch_size)
+    with contextlib.redirect_stdout(sys.stderr):   # the histogram calibrators print progress
+        quantize_static(str(pre), str(dst), reader, quant_format=QuantFormat.QDQ, per_channel=True,
+                        reduce_range=reduce_range, activation_type=activation_type, weight_type=weight_type,
+                        nodes_to_exclude=exclude or None, calibrate_method=method)
+    return exclude
+
+
+def embed_metadata(src: Path, final: Path, metadata: dict) -> Path:
+    """Set ``metadata_props['drift_edge'] = json`` and write ``final`` atomically."""
+    m = onnx.load(str(src))
+    props = {p.key: p.value for p in m.metadata_props}
+    props["drift_edge"] = json.dumps(metadata, sort_keys=True)
+    onnx.helper.set_model_props(m, props)
+    atomic_write_bytes(final, m.SerializeToString())
+    return final
+
+
+def run_onnx(path: Path, x: np.ndarray, *, threads: int = 1, batch_size: int = 64) -> np.ndarray:
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = max(1, int(threads))
+    so.inter_op_num_threads = 1
+    sess = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
+    name = sess.get_inputs()[0].name
+    outs = [sess.run(None, {name: np.ascontiguousarray(b, dtype=np.float32)})[0] for b in batches(x, batch_size)]
+    return np.concatenate(outs, 0)
+
+
+def nodes_in_scopes_path(path: Path, scopes) -> list[str]:
+    return nodes_in_scopes(onnx.load(str(path)), scopes) if scopes else []
