@@ -1,0 +1,56 @@
+"""``drift-edge paper``: the paper's protocol (Table I and the computational figures)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from ._common import add_arch, add_json, add_preset
+
+NAME = "paper"
+HELP = "the paper's protocol: four architectures x seeds 42, 7, 21 -> Table I and computational table"
+DESCRIPTION = (
+    "Trains every architecture with every seed (the paper's recipe per architecture) and writes "
+    "Table I (test accuracy and F1, mean +- std over seeds) and the computational table (params, "
+    "fvcore GFLOPs, measured eager fp32 latency at 1 thread) next to the published figures, as "
+    "markdown and JSON under --out.")
+
+
+def add_arguments(p):
+    add_preset(p)
+    p.add_argument("--data", default="synthetic", help="synthetic or a captures path (default: synthetic)")
+    p.add_argument("--seeds", default="42,7,21", help="comma-separated seeds (default: 42,7,21)")
+    p.add_argument("--epochs", type=int, default=None, help="epoch budget (default: the recipe's 20)")
+    p.add_argument("--n-samples", type=int, default=None,
+                   help="synthetic dataset size before the split (default per preset)")
+    add_arch(p)
+    p.add_argument("--latency-runs", type=int, default=7,
+                   help="timed forward passes per architecture, median reported (default: 7)")
+    add_json(p)
+    p.add_argument("--out", default=None, help="output folder (default: reports/paper-<preset>/)")
+
+
+def run(args) -> int:
+    from ..errors import BadInput
+    from ..experiments import paper_markdown, paper_protocol
+    from ..fileio import atomic_write_json, atomic_write_text
+    from ..models import resolve_archs
+
+    try:
+        seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
+    except ValueError:
+        raise BadInput(f"--seeds must be comma-separated integers, got {args.seeds!r}") from None
+    for name, v, lo in (("--epochs", args.epochs, 1), ("--n-samples", args.n_samples, 1),
+                        ("--latency-runs", args.latency_runs, 1)):
+        if v is not None and v < lo:
+            raise BadInput(f"{name} must be >= {lo}, got {v}")
+    report = paper_protocol(args.preset, data=args.data, seeds=seeds, epochs=args.epochs,
+                            archs=resolve_archs(args.arch), n_samples=args.n_samples,
+                            latency_runs=args.latency_runs)
+    md = paper_markdown(report)
+    out = Path(args.out or f"reports/paper-{args.preset}")
+    atomic_write_json(out / "paper.json", report)
+    atomic_write_text(out / "paper.md", md)
+    if args.json:
+        atomic_write_json(args.json, report)
+    print(md)
+    print(f"wrote {out / 'paper.md'}, {out / 'paper.json'}" + (f", {args.json}" if args.json else ""))
+    return 0

@@ -1,0 +1,353 @@
+"""Robustness of every deployed variant under controlled acquisition perturbations.
+
+For each artifact listed in the export manifests (fp32 and int8, TorchScript and ONNX Runtime),
+accuracy on the held-out split under each perturbation of :func:`drift_edge.perturb.standard_suite`,
+with *the same perturbed inputs for every variant* (one seeded generator per perturbation), plus
+"robustness retention" of each int8 variant against the fp32 artifact of the same runtime:
+accuracy under a perturbation relative to fp32's accuracy under that same perturbation, and
+top-1 agreement with fp32's predictions on the same perturbed inputs.
+
+Everything here works from predictions (logits), never from stored summary numbers.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterable
+
+import numpy as np
+
+from .errors import BadInput
+from .metrics import accuracy
+from .perturb import Perturbation, standard_suite
+
+SCHEMA_VERSION = 1
+DEFAULT_JSON = Path("reports/latest-robustness.json")
+# Artifacts with these statuses have a loadable file; "failed" ones usually have none.
+EVALUATED_STATUSES = ("ok", "failed-tolerance", "failed-validation")
+PRECISION_ORDER = {"fp32": 0, "int8-dynamic": 1, "int8-static": 2}
+RUNTIME_ORDER = {"torchscript": 0, "onnxruntime": 1}
+
+Predictor = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass
+class Variant:
+    """One deployed artifact: which model, which runtime and precision, where its file is."""
+    arch: str
+    runtime: str
+    precision: str
+    path: Path                      # artifact file
+    manifest_path: Path
+    status: str
+    weights: str                    # "trained" | "random-init"
+    manifest: dict = field(repr=False, default_factory=dict)
+    record: dict = field(repr=False, default_factory=dict)
+
+    @property
+    def key(self) -> tuple[str, str, str]:
+        return (self.arch, self.runtime, self.precision)
+
+    @property
+    def label(self) -> str:
+        return f"{self.arch} {self.runtime} {self.precision}"
+
+    @property
+    def is_int8(self) -> bool:
+        return self.precision.startswith("int8")
+
+
+def _sort_key(v: Variant):
+    from .models import list_models
+    order = list_models()
+    return (order.index(v.arch) if v.arch in order else len(order), v.arch,
+            RUNTIME_ORDER.get(v.runtime, 9), PRECISION_ORDER.get(v.precision, 9))
+
+
+def find_variants(exports: str | Path, preset: str, archs: Iterable[str] | None = None
+                  ) -> tuple[list[Variant], list[dict]]:
+    """Artifacts of ``<exports>/<preset>/<arch>/manifest.json``.
+
+    Returns ``(variants, skipped)``: variants with a status and a file to load, and one
+    ``{arch, runtime, precision, path, status, reason}`` per listed artifact that cannot be run.
+    """
+    root = Path(exports) / preset
+    if archs is None:
+        manifests = sorted(root.glob("*/manifest.json"))
+    else:
+        manifests = [root / a / "manifest.json" for a in archs]
+    missing = [str(m) for m in manifests if not m.is_file()]
+    if missing:
+        raise BadInput(f"no export manifest at {missing[0]}; run `drift-edge export --preset {preset}` first")
+    if not manifests:
+        raise BadInput(f"no export manifests under {root}/; run `drift-edge export --preset {preset}` first")
+    variants, skipped = [], []
+    for mpath in manifests:
+        try:
+            man = json.loads(mpath.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as e:
+            raise BadInput(f"unreadable manifest {mpath}: {e}") from None
+        if man.get("preset") not in (None, preset):
+            raise BadInput(f"{mpath} is for preset {man.get('preset')!r}, not {preset!r}")
+        arch = man.get("arch") or mpath.parent.name
+        for art in man.get("artifacts", []):
+            status = art.get("status")
+            path = mpath.parent / art.get("path", "")
+            row = {"arch": arch, "runtime": art.get("runtime"), "precision": art.get("precision"),
+                   "path": str(path), "status": status}
+            if status is None:
+                skipped.append({**row, "reason": "no status in manifest"})
+            elif status not in EVALUATED_STATUSES:
+                skipped.append({**row, "reason": art.get("error") or f"status {status}"})
+            elif not path.is_file():
+                skipped.append({**row, "reason": "artifact file missing"})
+            else:
+                variants.append(Variant(arch, art["runtime"], art["precision"], path, mpath, status,
+                                        man.get("weights", "trained"), man, art))
+    variants.sort(key=_sort_key)
+    return variants, skipped
+
+
+def load_predictor(variant: Variant, threads: int | None = None) -> Predictor:
+    """A numpy ``[N, B, H, W] -> logits [N, C]`` callable for the artifact, loaded by the
+    deploy-side loader (:func:`drift_edge.runtime.load`, sha256-verified against the manifest)."""
+    from . import runtime
+    clf = runtime.load(variant.path, threads=threads)
+    if clf.runtime != variant.runtime:
+        raise BadInput(f"{variant.path}: manifest says {variant.runtime}, file is {clf.runtime}")
+    return clf.logits
+
+
+def perturbation_seed(seed: int, index: int) -> np.random.Generator:
+    return np.random.default_rng([int(seed), int(index)])
+
+
+def perturb_all(x: np.ndarray, suite: list[Perturbation], seed: int) -> list[np.ndarray]:
+    """Perturbed copies of ``x``, one per perturbation, each from its own seeded generator, so
+    the same call gives bit-identical inputs for every variant."""
+    out = []
+    for i, p in enumerate(suite):
+        xp = np.ascontiguousarray(p.apply(x.copy(), perturbation_seed(seed, i)), dtype=np.float32)
+        if xp.shape != x.shape:
+            raise ValueError(f"perturbation {p.name!r} changed the input shape {x.shape} -> {xp.shape}")
+        out.append(xp)
+    return out
+
+
+def _batched(fn: Predictor, x: np.ndarray, batch: int) -> np.ndarray:
+    return np.concatenate([np.asarray(fn(x[i:i + batch])) for i in range(0, len(x), batch)], 0)
+
+
+def evaluate_predictions(preds: dict[tuple[str, str, str], list[np.ndarray]], y: np.ndarray,
+                         suite: list[Perturbation]) -> list[dict]:
+    """Result rows from predicted labels ``preds[(arch, runtime, precision)][perturbation index]``.
+
+    ``top1_agreement_fp32`` compares with the fp32 variant of the same arch and runtime on the
+    same perturbed inputs (1.0 for fp32 itself; None where that runtime has no fp32 artifact).
+    """
+    y = np.asarray(y)
+    rows = []
+    for key, per in preds.items():
+        arch, rt, prec = key
+        ref = preds.get((arch, rt, "fp32"))
+        for i, p in enumerate(suite):
+            agree = None if ref is None else float((per[i] == ref[i]).mean())
+            rows.append({"arch": arch, "runtime": rt, "precision": prec, "perturbation": p.name,
+                         "kind": p.kind, "value": p.value, "accuracy": accuracy(y, per[i]),
+                         "top1_agreement_fp32": agree, "n_samples": int(len(y))})
+    return rows
+
+
+def retention_summary(results: list[dict]) -> list[dict]:
+    """Per int8 variant: accuracy under each perturbation / fp32's (same arch, runtime) under the
+    same perturbation; mean, min and the perturbation where the ratio is lowest.
+
+    A perturbation where fp32 is at 0 % accuracy has no ratio and is left out of mean/min."""
+    by = {}
+    for r in results:
+        by.setdefault((r["arch"], r["runtime"], r["precision"]), {})[r["perturbation"]] = r
+    out = []
+    for (arch, rt, prec), rows in by.items():
+        if not prec.startswith("int8"):
+            continue
+        ref = by.get((arch, rt, "fp32"))
+        rec = {"arch": arch, "runtime": rt, "precision": prec, "mean_accuracy_ratio": None,
+               "min_accuracy_ratio": None, "worst_perturbation": None, "mean_top1_agreement_fp32": None,
+               "min_top1_agreement_fp32": None, "n_perturbations": 0}
+        if ref is None:
+            rec["note"] = f"no fp32 {rt} artifact to compare with"
+            out.append(rec)
+            continue
+        ratios = {name: r["accuracy"] / ref[name]["accuracy"]
+                  for name, r in rows.items() if name in ref and ref[name]["accuracy"] > 0}
+        agree = [r["top1_agreement_fp32"] for r in rows.values() if r["top1_agreement_fp32"] is not None]
+        if ratios:
+            worst = min(ratios, key=ratios.get)
+            rec.update(mean_accuracy_ratio=float(np.mean(list(ratios.values()))),
+                       min_accuracy_ratio=float(ratios[worst]), worst_perturbation=worst,
+                       n_perturbations=len(ratios))
+        if agree:
+            rec.update(mean_top1_agreement_fp32=float(np.mean(agree)),
+                       min_top1_agreement_fp32=float(np.min(agree)))
+        out.append(rec)
+    return out
+
+
+def _weights_label(variants: list[Variant]) -> str:
+    ws = sorted({v.weights for v in variants})
+    return ws[0] if len(ws) == 1 else "mixed"
+
+
+def run_robustness(preset: str = "tiny", exports: str | Path = "exports", archs=None, *,
+                   data: str = "synthetic", n_samples: int | None = None, seed: int = 42,
+                   batch: int = 32, progress: bool = True,
+                   loader: Callable[[Variant], Predictor] = load_predictor) -> dict:
+    """Evaluate every runnable artifact of the preset's exports under the standard suite and
+    return the report dict (schema in docs/readme-experiments.md)."""
+    from .data import load_split
+    from .models.config import ModelConfig
+
+    variants, skipped = find_variants(exports, preset, archs)
+    if not variants:
+        raise BadInput(f"no runnable artifacts in {Path(exports) / preset}/ "
+                       f"({len(skipped)} listed, none with a loadable file)")
+    cfgs = [ModelConfig.from_dict(v.manifest["config"]) for v in variants]
+    specs = {(c.sensor, tuple(c.input_size), tuple(c.class_names)) for c in cfgs}
+    if len(specs) > 1:
+        raise BadInput(f"exports of preset {preset} disagree on sensor/input size/classes ({sorted(specs)}); "
+                       "run robustness on one kind at a time with --arch")
+    x, y, _info = load_split(data, cfgs[0], "test", seed=42, n_samples=n_samples)
+    suite = standard_suite(list(cfgs[0].band_names))
+    xs = perturb_all(x, suite, seed)   # computed once: identical inputs for every variant
+    preds: dict[tuple, list[np.ndarray]] = {}
+    for n, v in enumerate(variants, 1):
+        if progress:
+            print(f"[{n}/{len(variants)}] {v.label} ({v.status}): {len(suite)} perturbations x {len(y)} samples",
+                  file=sys.stderr, flush=True)
+        fn = loader(v)
+        preds[v.key] = [_batched(fn, xp, batch).argmax(1) for xp in xs]
+    results = evaluate_predictions(preds, y, suite)
+    wl = _weights_label(variants)
+    return {
+        "schema_version": SCHEMA_VERSION,
+        "preset": preset,
+        "data": data,
+        "weights": wl,
+        "weights_by_arch": {v.arch: v.weights for v in variants},
+        "accuracy_meaningful": wl == "trained",
+        "seed": seed,
+        "exports": str(exports),
+        "perturbations": [p.name for p in suite],
+        "perturbation_inputs": [{"name": p.name, "kind": p.kind, "value": p.value,
+                                 "sha256": hashlib.sha256(xp.tobytes()).hexdigest()}
+                                for p, xp in zip(suite, xs)],
+        "variants": [{"arch": v.arch, "runtime": v.runtime, "precision": v.precision,
+                      "path": str(v.path), "status": v.status, "weights": v.weights} for v in variants],
+        "skipped": skipped,
+        "results": results,
+        "retention": retention_summary(results),
+    }
+
+
+def random_init_warning(report: dict) -> str | None:
+    if report.get("weights") == "trained":
+        return None
+    ri = sorted(a for a, w in report.get("weights_by_arch", {}).items() if w != "trained")
+    return ("WARNING: RANDOM-INIT WEIGHTS (" + ", ".join(ri) + "): these exports were never trained, "
+            "so the accuracies below are NOT meaningful; only int8-vs-fp32 agreement is. "
+            "Export from trained checkpoints for real robustness figures.")
+
+
+def _fmt(v, pct=True):
+    if v is None:
+        return "-"
+    return f"{100 * v:.1f}" if pct else f"{v:.3f}"
+
+
+def markdown(report: dict) -> str:
+    """Per architecture: rows perturbation, columns variant (runtime precision), accuracy %;
+    then the retention table of the int8 variants."""
+    lines = [f"## Robustness under acquisition perturbations ({report['preset']}, data {report['data']}, "
+             f"weights {report['weights']})", ""]
+    warn = random_init_warning(report)
+    if warn:
+        lines += [f"**{warn}**", ""]
+    n = report["results"][0]["n_samples"] if report["results"] else 0
+    lines += [f"Accuracy (%) on {n} held-out samples; the same perturbed inputs for every variant "
+              f"(seed {report['seed']}).", ""]
+    by_arch: dict[str, dict] = {}
+    for r in report["results"]:
+        by_arch.setdefault(r["arch"], {})[(r["runtime"], r["precision"], r["perturbation"])] = r
+    for arch, cells in by_arch.items():
+        cols = sorted({(rt, pr) for rt, pr, _ in cells},
+                      key=lambda c: (RUNTIME_ORDER.get(c[0], 9), PRECISION_ORDER.get(c[1], 9)))
+        lines.append(f"### {arch}")
+        lines.append("")
+        lines.append("| perturbation | " + " | ".join(f"{rt} {pr}" for rt, pr in cols) + " |")
+        lines.append("|---|" + "---:|" * len(cols))
+        for name in report["perturbations"]:
+            lines.append(f"| {name} | " + " | ".join(_fmt(cells[(rt, pr, name)]["accuracy"])
+                                                    if (rt, pr, name) in cells else "-"
+                                                    for rt, pr in cols) + " |")
+        lines.append("")
+    if report["retention"]:
+        lines += ["### Robustness retention of int8 against fp32 (same runtime)", "",
+                  "accuracy ratio = int8 accuracy / fp32 accuracy under the same perturbation; "
+                  "agreement = top-1 agreement with fp32 on the same perturbed inputs", "",
+                  "| arch | runtime | precision | mean acc. ratio | min acc. ratio | worst perturbation "
+                  "| mean agreement | min agreement |",
+                  "|---|---|---|---:|---:|---|---:|---:|"]
+        for r in report["retention"]:
+            lines.append(f"| {r['arch']} | {r['runtime']} | {r['precision']} | "
+                         f"{_fmt(r['mean_accuracy_ratio'], False)} | {_fmt(r['min_accuracy_ratio'], False)} | "
+                         f"{r['worst_perturbation'] or '-'} | {_fmt(r['mean_top1_agreement_fp32'], False)} | "
+                         f"{_fmt(r['min_top1_agreement_fp32'], False)} |")
+        lines.append("")
+    if report.get("skipped"):
+        lines += ["Not evaluated: " + "; ".join(f"{s['arch']} {s['runtime']} {s['precision']} ({s['reason']})"
+                                                for s in report["skipped"]), ""]
+    return "\n".join(lines)
+
+
+def plot_png(report: dict) -> bytes:
+    """Accuracy per perturbation, one panel per architecture, one line per variant (PNG bytes)."""
+    import io
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = report["perturbations"]
+    archs = list(dict.fromkeys(r["arch"] for r in report["results"]))
+    fig, axes = plt.subplots(len(archs), 1, figsize=(max(9, 0.45 * len(names) + 5), 3.0 * len(archs) + 1.8),
+                             squeeze=False, sharex=True)
+    styles = {"fp32": "-", "int8-dynamic": "--", "int8-static": ":"}
+    for ax, arch in zip(axes[:, 0], archs):
+        series: dict[tuple, dict] = {}
+        for r in report["results"]:
+            if r["arch"] == arch:
+                series.setdefault((r["runtime"], r["precision"]), {})[r["perturbation"]] = r["accuracy"]
+        for (rt, pr), acc in sorted(series.items(), key=lambda kv: (RUNTIME_ORDER.get(kv[0][0], 9),
+                                                                    PRECISION_ORDER.get(kv[0][1], 9))):
+            ax.plot(range(len(names)), [100 * acc.get(n, np.nan) for n in names],
+                    styles.get(pr, "-"), marker="os"[RUNTIME_ORDER.get(rt, 0) % 2], ms=4,
+                    label=f"{rt} {pr}")
+        ax.set_ylabel("accuracy (%)")
+        ax.set_ylim(-2, 102)
+        ax.set_title(arch, fontsize=10)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    axes[-1, 0].set_xticks(range(len(names)))
+    axes[-1, 0].set_xticklabels(names, rotation=60, ha="right", fontsize=8)
+    title = f"Robustness, preset {report['preset']}, data {report['data']}"
+    if report["weights"] != "trained":
+        title += f"\nRANDOM-INIT WEIGHTS ({report['weights']}): accuracy NOT meaningful"
+    fig.suptitle(title, fontsize=11, color="black" if report["weights"] == "trained" else "red")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90)
+    plt.close(fig)
+    return buf.getvalue()

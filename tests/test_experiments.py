@@ -1,0 +1,141 @@
+"""The paper's experiments: single band-ratio study (Table II) and the protocol (Table I)."""
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from drift_edge.bands import all_ordered_pairs, pair_names
+from drift_edge.cli import main
+from drift_edge.experiments import (TABLE2_PUBLISHED, _mean_std, measure_latency, paper_protocol,
+                                    ratio_experiment, ratio_markdown, table2_pair_order)
+from drift_edge.models import PUBLISHED, create_model, list_models
+
+
+def test_table2_order_covers_all_30_pairs_paper_order_first():
+    order = table2_pair_order(6)
+    assert len(order) == 30 and len(set(order)) == 30
+    assert set(order) == set(all_ordered_pairs(6))
+    names = pair_names(order)
+    assert names[:27] == [n for n, _ in TABLE2_PUBLISHED]
+    assert sorted(names[27:]) == ["B5/B2", "B5/B3", "B6/B1"]      # not printed in the paper
+    # transcription spot checks against the paper's Table II
+    pub = dict(TABLE2_PUBLISHED)
+    assert pub["B6/B2"] == 99.9 and pub["B2/B3"] == 85.0 and pub["B3/B2"] == 99.7 and pub["B1/B6"] == 97.5
+    # ten bands: all 90 ordered pairs, lexicographic
+    assert table2_pair_order(10) == all_ordered_pairs(10)
+
+
+def _fast_train(calls):
+    """Build the real ratio-only model the experiment asks for, skip the optimisation, report a
+    pair-specific test accuracy so the layout can be checked cell by cell."""
+    def train(arch, preset, *, data, seed, out, epochs, progress, **kw):
+        calls.append({"arch": arch, "preset": preset, "seed": seed, "epochs": epochs, **kw})
+        model = create_model(arch, preset, ratio_pairs=kw["ratio_pairs"])
+        (p, q), = model.config.ratio_pairs
+        return model, {"metrics": {"accuracy": (10 * p + q) / 100, "f1": 0.5, "n_test": 7,
+                                   "confusion_matrix": [[1, 2], [3, 1]]},
+                       "train_info": {"epochs_run": epochs}}
+    return train
+
+
+def test_ratio_experiment_trains_one_model_per_pair_and_lays_out_table2():
+    calls = []
+    rep = ratio_experiment("tiny", epochs=3, progress=False, train_fn=_fast_train(calls))
+    assert len(calls) == 30
+    assert all(c["arch"] == "ratio-only" and len(c["ratio_pairs"]) == 1 and c["epochs"] == 3 for c in calls)
+    assert [tuple(c["ratio_pairs"][0]) for c in calls] == table2_pair_order(6)
+    rows = rep["results"]
+    assert [r["name"] for r in rows] == pair_names(table2_pair_order(6))
+    for r in rows:
+        p, q = r["pair"]
+        assert r["accuracy"] == pytest.approx((10 * p + q) / 100)
+        assert r["published_accuracy_pct"] == dict(TABLE2_PUBLISHED).get(r["name"])
+        assert r["majority_class_accuracy"] == pytest.approx(4 / 7)
+    assert rows[0]["band_names"] == "blue/green"
+    md = ratio_markdown(rep)
+    measured = md.split("### Measured here")[1].split("###")[0]
+    grid = [ln for ln in measured.splitlines() if ln.startswith("| B")]
+    assert len(grid) == 10                              # 30 cells, 3 per row
+    # B1/B2 -> (0,1) -> 1.0 %, B2/B1 -> (1,0) -> 10.0 %, B1/B3 -> (0,2) -> 2.0 %
+    assert grid[0] == "| B1/B2 | 1.0 | B2/B1 | 10.0 | B1/B3 | 2.0 |"
+    assert all(n in measured for n in pair_names(all_ordered_pairs(6)))
+    published = md.split("published (paper Table II), real oil-on-soil data")[1]
+    assert "| B1/B2 | 98.4 | B2/B1 | 92.7 | B1/B3 | 98.5 |" in published
+    assert "| B6/B2 | 99.9 | B6/B3 | 94.2 | B6/B4 | 98.5 |" in published
+
+
+def test_ratios_command_trains_a_real_pair(tmp_path):
+    out = tmp_path / "ratios"
+    rc = main(["ratios", "--pairs", "B6/B2", "--epochs", "1", "--n-samples", "96", "--out", str(out),
+               "--json", str(tmp_path / "r.json")])
+    assert rc == 0
+    rep = json.loads((out / "ratios.json").read_text())
+    assert rep == json.loads((tmp_path / "r.json").read_text())
+    (row,) = rep["results"]
+    assert row["pair"] == [5, 1] and row["name"] == "B6/B2" and row["band_names"] == "panchromatic/green"
+    assert row["epochs_run"] == 1 and row["n_test"] > 0 and 0.0 <= row["accuracy"] <= 1.0
+    assert row["published_accuracy_pct"] == 99.9
+    md = (out / "ratios.md").read_text()
+    assert "| B6/B2 | " in md and "published" in md
+
+
+def test_ratios_command_rejects_bad_pairs(tmp_path, capsys):
+    assert main(["ratios", "--pairs", "B1/B1", "--out", str(tmp_path)]) == 2
+    assert main(["ratios", "--pairs", "B1/B9", "--out", str(tmp_path)]) == 2
+    assert main(["ratios", "--epochs", "0", "--out", str(tmp_path)]) == 2
+
+
+def test_mean_std_is_sample_std():
+    m, s = _mean_std([0.5, 0.7, 0.9])
+    assert m == pytest.approx(0.7) and s == pytest.approx(0.2)
+    assert _mean_std([0.4]) == (0.4, 0.0)
+
+
+def test_measure_latency_median_of_runs_and_threads_restored():
+    before = torch.get_num_threads()
+    model = create_model("raw-only", "tiny")
+    lat = measure_latency(model, model.config.input_shape, threads=1, runs=3, warmup=1)
+    assert len(lat["runs_ms"]) == 3 and lat["threads"] == 1
+    assert lat["median_ms"] == pytest.approx(float(np.median(lat["runs_ms"])), abs=1e-3)
+    assert lat["median_ms"] > 0
+    assert torch.get_num_threads() == before
+
+
+def test_paper_protocol_rejects_bad_seeds():
+    with pytest.raises(ValueError):
+        paper_protocol("tiny", seeds=[42, 42], progress=False)
+    with pytest.raises(ValueError):
+        paper_protocol("tiny", seeds=[], progress=False)
+
+
+def test_paper_command_writes_table1_with_seeds(tmp_path):
+    out = tmp_path / "paper"
+    rc = main(["paper", "--epochs", "1", "--n-samples", "96", "--latency-runs", "2", "--out", str(out)])
+    assert rc == 0
+    rep = json.loads((out / "paper.json").read_text())
+    archs = list_models()
+    assert rep["seeds"] == [42, 7, 21]
+    assert [r["arch"] for r in rep["table1"]] == archs
+    assert len(rep["runs"]) == 12
+    for t in rep["table1"]:
+        runs = [r for r in rep["runs"] if r["arch"] == t["arch"]]
+        assert [r["seed"] for r in runs] == [42, 7, 21]
+        assert all(r["epochs_run"] == 1 and r["n_test"] > 0 for r in runs)
+        accs = [r["accuracy"] for r in runs]
+        assert t["accuracy_mean"] == pytest.approx(np.mean(accs))
+        assert t["accuracy_std"] == pytest.approx(np.std(accs, ddof=1))
+        assert t["f1_mean"] == pytest.approx(np.mean([r["f1"] for r in runs]))
+        assert t["published_accuracy_pct"] == list(PUBLISHED["accuracy_pct"][t["arch"]])
+    comp = {c["arch"]: c for c in rep["computational"]}
+    assert list(comp) == archs
+    assert comp["drift"]["params"] > comp["raw-only"]["params"] > 0
+    assert comp["drift"]["published_params_m"] == 48.67
+    assert all(c["latency_ms_1thread"] > 0 and c["latency"]["n_runs"] == 2 for c in comp.values())
+    assert rep["host_cpu"]
+    md = (out / "paper.md").read_text()
+    table1 = [ln for ln in md.split("## Computational")[0].splitlines()
+              if ln.startswith("| ") and ln.split("|")[1].strip() in archs]
+    assert len(table1) == 8                               # Table I rows + per-run rows
+    assert md.count("+-") >= 16 and "published, i7-10700 / real data" in md
+    assert "94.50 +- 0.80" in md and "180.77" in md
