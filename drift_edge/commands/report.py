@@ -1,0 +1,39 @@
+"""``drift-edge report``: bench results (one or more hosts) + export manifests -> reports/<name>/."""
+from __future__ import annotations
+
+from pathlib import Path
+
+NAME = "report"
+HELP = "merge bench results with export manifests into a markdown + self-contained HTML report with plots"
+DESCRIPTION = (
+    "Merge one or more bench result files (from one or several machines; results are kept per host) "
+    "with the export manifests, and write <out>/<name>/ atomically: report.md, index.html (self-contained: "
+    "inline CSS, embedded PNGs, works offline), results.json (merged) and PNG plots. With --profiles, "
+    "recommend per profile the fastest variant that meets its latency budget and accuracy tolerance.")
+
+
+def add_arguments(p):
+    from ..report import DEFAULT_RESULTS
+    p.add_argument("--results", metavar="JSON", nargs="+", action="extend", default=None,
+                   help=f"bench results file(s) from `drift-edge bench --json` (default: {DEFAULT_RESULTS})")
+    p.add_argument("--exports", metavar="DIR", default=None,
+                   help="export folder with <preset>/<arch>/manifest.json (default: exports, if present)")
+    p.add_argument("--out", metavar="DIR", default="reports", help="parent folder of the report (default: reports)")
+    p.add_argument("--name", default=None,
+                   help="report folder name (default: <preset>-<date>, e.g. tiny-2025-01-31)")
+    p.add_argument("--profiles", metavar="NAME[,NAME...]", default=None,
+                   help="profiles (names under profiles/ or TOML paths) to recommend a variant for")
+
+
+def run(args) -> int:
+    from ..report import DEFAULT_RESULTS, build_report
+
+    results = args.results or [DEFAULT_RESULTS]
+    exports = args.exports
+    if exports is None and Path("exports").is_dir():
+        exports = "exports"
+    profiles = [s.strip() for s in args.profiles.split(",") if s.strip()] if args.profiles else None
+    out = build_report(results, exports, args.out, args.name, profiles=profiles)
+    print(f"wrote report {out}/ (report.md, index.html, results.json, plots)")
+    print(f"open it: file://{(out / 'index.html').resolve()}")
+    return 0

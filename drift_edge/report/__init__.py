@@ -1,0 +1,259 @@
+"""Deployment reports: bench results (one or more hosts) + export manifests -> reports/<name>/
+with report.md, a self-contained index.html, the merged results.json and PNG plots.
+
+``build_report(results_paths, exports_dir, out_dir, name, profiles=None) -> Path``.
+"""
+from __future__ import annotations
+
+import os
+from datetime import date
+from pathlib import Path
+
+from ..errors import BadInput
+from ..fileio import atomic_write_json, atomic_write_text, replace_dir, staging_dir
+from .document import Banner, Image, ReportDoc, Section
+from .html import render_html
+from .markdown import render_markdown
+from .merge import load_manifests, load_results_file, merge_results, variant_label, weights_of
+from .plots import make_plots
+from .recommend import (LATENCY_ONLY_LABEL, Candidate, Constraint, ProfileConstraint, Recommendation, profile_breaches,
+                        recommend, resolve_profiles)
+from .tables import (PUBLISHED_LABEL, Table, Variant, arch_tables, collect_variants, flagged_records, fmt_ms,
+                     fmt_pts, host_table, published_table)
+
+DEFAULT_RESULTS = "reports/latest-bench.json"
+
+
+def default_name(merged: dict, today: date | None = None) -> str:
+    presets = sorted({str(r.get("preset")) for r in merged["results"] if r.get("preset")}) or ["report"]
+    return f"{'+'.join(presets)}-{(today or date.today()).isoformat()}"
+
+
+def _check_name(name: str) -> str:
+    if not name or name in (".", "..") or "/" in name or os.sep in name or name.startswith("."):
+        raise BadInput(f"report name {name!r} must be a plain folder name (no '/', not starting with '.')")
+    return name
+
+
+def candidates_for(variants: list[Variant], host: str, c: Constraint,
+                   breaches: dict[tuple, list[str]] | None = None) -> list[Candidate]:
+    """Every (variant, thread count) measured on ``host`` that the constraint's scope admits,
+    with the budgets of its own that it breaks (``breaches``, keyed arch, runtime, precision, threads)."""
+    breaches = breaches or {}
+    out = []
+    for v in variants:
+        if v.host != host or (c.arch and v.arch != c.arch) or (c.preset and v.preset != c.preset):
+            continue
+        if not c.admits(v.runtime, v.precision):
+            continue
+        for t, r in sorted(v.by_threads.items()):
+            if c.threads and t not in c.threads:
+                continue
+            if c.batch and int(r.get("batch", 1) or 1) != c.batch:
+                continue
+            if r.get("status", "ok") != "ok" or not isinstance(r.get("p50_ms"), (int, float)):
+                continue
+            out.append(Candidate(name=f"{v.arch} {variant_label(v.runtime, v.precision)} @{t}t",
+                                 p50_ms=float(r["p50_ms"]), p90_ms=r.get("p90_ms"),
+                                 accuracy_delta=v.accuracy_delta, status=v.status, arch=v.arch,
+                                 runtime=v.runtime, precision=v.precision, threads=t, host=host,
+                                 breaches=tuple(breaches.get((v.arch, v.runtime, v.precision, t), ()))))
+    return out
+
+
+def make_recommendations(variants: list[Variant], merged: dict, constraints: list[Constraint],
+                         *, random_init: bool) -> list[Recommendation]:
+    recs = []
+    cache: dict[tuple, dict] = {}
+    for c in constraints:
+        for h in merged["hosts"]:
+            br = {}
+            if isinstance(c, ProfileConstraint) and c.source is not None:
+                key = (id(c.source), h)
+                if key not in cache:
+                    doc = {"host": merged["hosts"][h], "results": [r for r in merged["results"] if r["host"] == h]}
+                    cache[key] = profile_breaches(c.source, doc)
+                br = cache[key]
+            rec = recommend(candidates_for(variants, h, c, br), latency_budget_ms=c.latency_budget_ms,
+                            accuracy_tolerance_pts=c.accuracy_tolerance_pts, accuracy_known=not random_init,
+                            metric=c.metric)
+            rec.profile, rec.host, rec.scope = c.profile, h, c.scope_label()
+            recs.append(rec)
+    return recs
+
+
+def _rec_table(recs: list[Recommendation]) -> Table:
+    rows, classes = [], []
+    for r in recs:
+        ch = r.choice
+        verdict = "meets" if r.meets else ("closest (misses)" if ch else "none")
+        if r.latency_only:
+            verdict += " [latency only]"
+        tol = "ignored (random-init)" if r.latency_only else (
+            "none" if r.accuracy_tolerance_pts is None else f"{r.accuracy_tolerance_pts:.2f} pts")
+        lat = (f"{r.metric[:3]} ≤ {fmt_ms(r.latency_budget_ms)} ms" if r.latency_budget_ms is not None
+               else "relative budgets only")
+        rows.append([r.profile or "?", r.host or "?", r.scope or "any", lat,
+                     tol, ch.name if ch else "—", fmt_ms(ch.latency(r.metric)) if ch else "—",
+                     ("n/a" if r.latency_only else fmt_pts(ch.accuracy_delta)) if ch else "—", verdict, _gap(r)])
+        classes.append("meets" if r.meets else "misses")
+    return Table("Recommended variant per profile and host",
+                 ["profile", "host", "scope", "latency budget", "accuracy tolerance", "recommended", "latency (ms)",
+                  "Δ accuracy", "verdict", "missed by"], rows, classes,
+                 "The fastest (variant, thread count) meeting both the latency budget and the accuracy tolerance; "
+                 "where none does, the closest and by how much. The reasons are listed above.")
+
+
+def _gap(r: Recommendation) -> str:
+    parts = []
+    if r.over_budget_ms is not None and r.over_budget_ms > 0 and r.latency_budget_ms:
+        parts.append(f"+{fmt_ms(r.over_budget_ms)} ms ({100 * r.over_budget_ms / r.latency_budget_ms:.0f} %)")
+    if r.over_tolerance_pts is not None and r.over_tolerance_pts > 0:
+        parts.append(f"+{r.over_tolerance_pts:.2f} pts")
+    if r.choice and r.choice.breaches and not r.meets:
+        parts.append(f"breaks {len(r.choice.breaches)} relative budget(s)")
+    return ", ".join(parts) or ("—" if r.meets else "?")
+
+
+def assemble(merged: dict, manifests: dict, variants: list[Variant], recs: list[Recommendation],
+             plots: list[tuple[str, str]], *, name: str, random_init: set[str], profile_notes: list[str]) -> ReportDoc:
+    hosts = merged["hosts"]
+    presets = sorted({v.preset for v in variants})
+    archs = []
+    for v in variants:
+        if v.arch not in archs:
+            archs.append(v.arch)
+    doc = ReportDoc(title=f"drift-edge deployment report: {name}",
+                    subtitle=(f"preset {', '.join(presets)}; {len(merged['results'])} measurements on "
+                              f"{len(hosts)} host(s) ({', '.join(hosts)}); {len(manifests)} export manifest(s); "
+                              f"generated {merged['created']}"))
+    if random_init:
+        doc.banners.append(Banner("danger", (
+            f"RANDOM-INIT WEIGHTS: {', '.join(sorted(random_init))} exported or benchmarked with random, untrained "
+            "weights. Latencies, sizes and MAC shares are real; accuracy cannot be judged, and every recommendation "
+            "below is on latency only.")))
+    flagged = flagged_records(merged)
+    if flagged:
+        doc.banners.append(Banner("warning", (
+            f"{len(flagged)} of {len(merged['results'])} measurements are flagged noisy or oversubscribed (marked '~'); "
+            "treat them as rough.")))
+    if not manifests:
+        doc.banners.append(Banner("warning", "No export manifests were found: status, size, int8 MAC share and "
+                                             "accuracy come from the bench results alone."))
+    failed = [v for v in variants if v.status != "ok"]
+    if failed:
+        doc.banners.append(Banner("warning", f"{len(failed)} variant(s) failed: " + ", ".join(
+            f"{v.arch} {v.label} ({v.status})" for v in failed[:8]) + (" ..." if len(failed) > 8 else "")))
+
+    summary = Section("Recommendation", anchor="recommendation")
+    if recs:
+        for r in recs:
+            head = f"{r.profile} on {r.host}" + (f" ({r.scope})" if r.scope else "")
+            summary.bullets.append(f"{head}: {'USE' if r.meets else 'NONE MEETS'} — {r.reason}")
+        summary.tables.append(_rec_table(recs))
+    else:
+        summary.paragraphs.append("No profile was given (pass --profiles ci,...): no recommendation was made. "
+                                  "The fastest measured variant per host is listed below.")
+        for h in hosts:
+            best = _fastest(variants, h)
+            if best:
+                summary.bullets.append(f"{h}: fastest measured is {best[0]} at p50 {fmt_ms(best[1])} ms")
+    if random_init:
+        summary.paragraphs.insert(0, f"Labelled: {LATENCY_ONLY_LABEL}.")
+    summary.paragraphs += profile_notes
+    doc.sections.append(summary)
+
+    res = Section("Results per architecture", anchor="results", tables=arch_tables(variants))
+    res.paragraphs.append("Status: ok, failed validation (fp32 parity against eager PyTorch), failed tolerance "
+                          "(int8 accuracy loss beyond the export tolerance) or failed. int8 MACs: the share of the "
+                          "model's multiply-adds that really run in int8.")
+    doc.sections.append(res)
+    doc.sections.append(Section("Plots", anchor="plots", images=[Image(f, c) for f, c in plots]))
+    doc.sections.append(Section("Paper figures", anchor="published",
+                                paragraphs=[f"Figures from the DRIFT paper ({PUBLISHED_LABEL})."],
+                                tables=[published_table(manifests, archs)]))
+
+    trust = Section("Host and trust", anchor="trust", tables=[host_table(hosts)])
+    for s in merged["sources"]:
+        st = s.get("settings") or {}
+        st_s = ", ".join(f"{k}={st[k]}" for k in ("mode", "rounds", "batch", "threads") if k in st)
+        trust.bullets.append(f"{s['path']}: {s['n_results']} results from {s['host']}" + (f" ({st_s})" if st_s else ""))
+    if merged.get("superseded"):
+        trust.bullets.append(f"{merged['superseded']} measurement(s) repeated on the same host were replaced by the "
+                             "later file's copy.")
+    for r in flagged:
+        why = [w for w in ("noisy", "oversubscribed") if r.get(w)]
+        trust.bullets.append(f"flagged {'+'.join(why)}: {r['host']} {r['arch']} {variant_label(r['runtime'], r['precision'])} "
+                             f"@{r['threads']}t (cv {r.get('cv', float('nan')):.2f}, n={r.get('n_runs')})")
+    if not flagged:
+        trust.bullets.append("no measurement is flagged noisy or oversubscribed")
+    w = weights_of(merged, manifests)
+    trust.bullets.append("weights: " + "; ".join(f"{k}: {', '.join(sorted(v))}" for k, v in sorted(w.items())))
+    doc.sections.append(trust)
+    return doc
+
+
+def _fastest(variants, host):
+    best = None
+    for v in variants:
+        if v.host == host and v.status == "ok":
+            b = v.best()
+            if b and (best is None or b[1]["p50_ms"] < best[1]):
+                best = (f"{v.arch} {v.label} @{b[0]}t", b[1]["p50_ms"])
+    return best
+
+
+def random_init_set(merged: dict, manifests: dict, variants: list[Variant]) -> set[str]:
+    s = set(weights_of(merged, manifests).get("random-init", set()))
+    s |= {f"{v.preset}/{v.arch}" for v in variants if v.weights == "random-init"}
+    return s
+
+
+def build_report(results_paths, exports_dir, out_dir, name=None, profiles=None) -> Path:
+    """Merge bench result file(s) with the export manifests under ``exports_dir`` (``None``: no
+    manifests) and write ``<out_dir>/<name>/`` atomically: report.md, index.html, results.json and
+    the PNG plots. ``profiles``: names or paths read by ``drift_edge.profiles``, or
+    :class:`Constraint` objects / dicts with ``latency_budget_ms`` and ``accuracy_tolerance_pts``;
+    ``None`` makes no recommendation. Returns the report folder."""
+    if isinstance(results_paths, (str, os.PathLike)):
+        results_paths = [results_paths]
+    paths = [Path(p) for p in results_paths]
+    if not paths:
+        raise BadInput("no bench results given")
+    docs = [(str(p), load_results_file(p)) for p in paths]
+    merged = merge_results(docs)
+    manifests = load_manifests(exports_dir)
+    variants = collect_variants(merged, manifests)
+    if not variants:
+        raise BadInput("the bench results hold no measurement to report")
+    name = _check_name(name or default_name(merged))
+    ri = random_init_set(merged, manifests, variants)
+    presets = sorted({v.preset for v in variants})
+    constraints, notes = resolve_profiles(profiles, presets=presets)
+    recs = make_recommendations(variants, merged, constraints, random_init=bool(ri))
+
+    final = Path(out_dir) / name
+    stage = staging_dir(final)
+    try:
+        plots = make_plots(variants, stage, random_init=bool(ri))
+        doc = assemble(merged, manifests, variants, recs, plots, name=name, random_init=ri, profile_notes=notes)
+        out = dict(merged)
+        out["report"] = {"name": name, "random_init": sorted(ri), "plots": [f for f, _ in plots]}
+        out["manifests"] = {k: {kk: vv for kk, vv in m.items() if kk != "_dir"} for k, m in manifests.items()}
+        out["recommendations"] = [r.to_dict() for r in recs]
+        atomic_write_json(stage / "results.json", out)
+        atomic_write_text(stage / "report.md", render_markdown(doc))
+        atomic_write_text(stage / "index.html", render_html(doc, stage))
+        for f in stage.iterdir():
+            os.chmod(f, 0o644)
+        os.chmod(stage, 0o755)
+        replace_dir(stage, final)
+    except BaseException:
+        import shutil
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    return final
+
+
+__all__ = ["DEFAULT_RESULTS", "Candidate", "Constraint", "Recommendation", "build_report", "collect_variants",
+           "default_name", "load_manifests", "load_results_file", "merge_results", "recommend"]

@@ -1,0 +1,171 @@
+"""Merge bench result files (possibly from several machines) with the export manifests.
+
+The merged document keeps every host block, keyed by host, and tags every result with the key
+of the host it was measured on; results never mix across hosts.
+"""
+from __future__ import annotations
+
+import json
+import re
+from datetime import datetime, timezone
+from pathlib import Path
+
+from ..errors import BadInput
+
+SCHEMA_VERSION = 1
+RUNTIME_LABEL = {"torch": "PyTorch eager", "torchscript": "TorchScript", "onnxruntime": "ONNX Runtime"}
+PRECISION_ORDER = ("fp32", "int8-dynamic", "int8-static")
+RUNTIME_ORDER = ("torch", "torchscript", "onnxruntime")
+STATUS_LABEL = {"ok": "ok", "failed-validation": "failed validation", "failed-tolerance": "failed tolerance",
+                "failed": "failed"}
+
+
+def variant_key(runtime: str, precision: str) -> tuple:
+    r = RUNTIME_ORDER.index(runtime) if runtime in RUNTIME_ORDER else len(RUNTIME_ORDER)
+    p = PRECISION_ORDER.index(precision) if precision in PRECISION_ORDER else len(PRECISION_ORDER)
+    return (r, p, runtime, precision)
+
+
+def variant_label(runtime: str, precision: str) -> str:
+    return f"{RUNTIME_LABEL.get(runtime, runtime)} {precision}"
+
+
+def _read_json(path: Path, what: str) -> dict:
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise BadInput(f"{what} {path} not found") from None
+    except IsADirectoryError:
+        raise BadInput(f"{what} {path} is a directory, expected a JSON file") from None
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise BadInput(f"{what} {path} is not valid JSON: {e.msg} at line {e.lineno}") from None
+    if not isinstance(doc, dict):
+        raise BadInput(f"{what} {path} must hold a JSON object")
+    return doc
+
+
+def load_results_file(path: str | Path) -> dict:
+    """Read one bench results file (the ``drift-edge bench --json`` contract) and check its shape."""
+    path = Path(path)
+    doc = _read_json(path, "bench results")
+    if doc.get("schema_version") != 1:
+        raise BadInput(f"bench results {path}: schema_version {doc.get('schema_version')!r} is not supported "
+                       "(expected 1)")
+    if not isinstance(doc.get("host"), dict):
+        raise BadInput(f"bench results {path}: missing 'host' object")
+    results = doc.get("results")
+    if not isinstance(results, list):
+        raise BadInput(f"bench results {path}: missing 'results' list")
+    for i, r in enumerate(results):
+        if not isinstance(r, dict):
+            raise BadInput(f"bench results {path}: results[{i}] is not an object")
+        for k in ("arch", "runtime", "precision", "threads"):
+            if k not in r:
+                raise BadInput(f"bench results {path}: results[{i}] has no {k!r}")
+    return doc
+
+
+def host_key(host: dict) -> str:
+    """A short, stable name for a machine: its hostname, else its CPU model."""
+    name = host.get("hostname") or host.get("cpu_model") or "unknown-host"
+    return re.sub(r"[^A-Za-z0-9._-]+", "-", str(name)).strip("-") or "unknown-host"
+
+
+def _same_machine(a: dict, b: dict) -> bool:
+    keys = ("cpu_model", "cores_logical", "cores_physical", "isa")
+    return all(a.get(k) == b.get(k) for k in keys)
+
+
+def _result_id(r: dict) -> tuple:
+    return (r.get("arch"), r.get("preset"), r.get("runtime"), r.get("precision"), int(r.get("threads", 0)),
+            int(r.get("batch", 1) or 1))
+
+
+def merge_results(docs: list[tuple[str, dict]]) -> dict:
+    """Merge ``[(source_path, results_doc), ...]``. Hosts are keyed by :func:`host_key`; a second
+    machine with the same name but different hardware gets ``name-2``. A record measured twice on
+    one host (same arch, preset, runtime, precision, threads, batch) keeps the later file's copy,
+    and the earlier one is counted in ``superseded``."""
+    if not docs:
+        raise BadInput("no bench results given")
+    hosts: dict[str, dict] = {}
+    by_id: dict[tuple, dict] = {}
+    order: list[tuple] = []
+    superseded = 0
+    sources = []
+    for src, doc in docs:
+        host = dict(doc["host"])
+        key = host_key(host)
+        base, n = key, 1
+        while key in hosts and not _same_machine(hosts[key], host):
+            n += 1
+            key = f"{base}-{n}"
+        hosts.setdefault(key, host)
+        sources.append({"path": str(src), "host": key, "n_results": len(doc["results"]),
+                        "settings": doc.get("settings", {})})
+        for r in doc["results"]:
+            rec = dict(r)
+            rec["host"] = key
+            rec["source"] = str(src)
+            rid = (key,) + _result_id(rec)
+            if rid in by_id:
+                superseded += 1
+            else:
+                order.append(rid)
+            by_id[rid] = rec
+    return {"schema_version": SCHEMA_VERSION, "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "hosts": hosts, "sources": sources, "superseded": superseded,
+            "results": [by_id[i] for i in order]}
+
+
+def load_manifests(exports_dir: str | Path | None) -> dict[str, dict]:
+    """Every ``<preset>/<arch>/manifest.json`` under ``exports_dir`` (also accepted: a preset
+    folder, an arch folder), keyed ``"<preset>/<arch>"``."""
+    if exports_dir is None:
+        return {}
+    root = Path(exports_dir)
+    if not root.exists():
+        raise BadInput(f"exports folder {root} not found")
+    if not root.is_dir():
+        raise BadInput(f"exports {root} is not a folder")
+    out: dict[str, dict] = {}
+    paths = sorted(set(root.glob("*/*/manifest.json")) | set(root.glob("*/manifest.json"))
+                   | set(root.glob("manifest.json")))
+    for p in paths:
+        m = _read_json(p, "export manifest")
+        if "arch" not in m or "preset" not in m or not isinstance(m.get("artifacts", []), list):
+            raise BadInput(f"export manifest {p} lacks arch, preset or artifacts")
+        m = dict(m)
+        m["_dir"] = str(p.parent)
+        out[f"{m['preset']}/{m['arch']}"] = m
+    return out
+
+
+def find_artifact(manifest: dict | None, runtime: str, precision: str, artifact_path: str | None = None) -> dict | None:
+    """The manifest's artifact record for one bench result (matched on runtime and precision, or
+    on the artifact's file name)."""
+    if not manifest:
+        return None
+    arts = manifest.get("artifacts", [])
+    if artifact_path:
+        name = Path(str(artifact_path)).name
+        for a in arts:
+            if Path(str(a.get("path", ""))).name == name:
+                return a
+    for a in arts:
+        if a.get("runtime") == runtime and a.get("precision") == precision:
+            return a
+    return None
+
+
+def weights_of(merged: dict, manifests: dict[str, dict]) -> dict[str, set]:
+    """``{"random-init": {"tiny/drift", ...}, "trained": {...}}`` from manifests and results."""
+    out: dict[str, set] = {}
+    for key, m in manifests.items():
+        out.setdefault(str(m.get("weights", "unknown")), set()).add(key)
+    for r in merged["results"]:
+        if r.get("weights"):
+            out.setdefault(str(r["weights"]), set()).add(f"{r.get('preset', '?')}/{r['arch']}")
+    return out

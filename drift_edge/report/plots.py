@@ -1,0 +1,233 @@
+"""PNG plots of a report (matplotlib, Agg backend; nothing is shown, nothing leaves the process)."""
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg", force=True)
+import matplotlib.pyplot as plt  # noqa: E402
+
+from .merge import PRECISION_ORDER, RUNTIME_ORDER, variant_key  # noqa: E402
+from .tables import Variant, thread_counts  # noqa: E402
+
+_MARKERS = {"torch": "o", "torchscript": "s", "onnxruntime": "^"}
+_LINESTYLES = ["-", "--", ":", "-."]
+_COLORS = {("torch", "fp32"): "#555555", ("torchscript", "fp32"): "#1f77b4",
+           ("torchscript", "int8-dynamic"): "#9ecae1", ("torchscript", "int8-static"): "#08519c",
+           ("onnxruntime", "fp32"): "#ff7f0e", ("onnxruntime", "int8-dynamic"): "#fdd0a2",
+           ("onnxruntime", "int8-static"): "#a63603"}
+_ARCH_COLORS = {"raw-only": "#1b9e77", "ratio-only": "#d95f02", "concat-fusion": "#7570b3", "drift": "#e7298a"}
+
+
+def _color(v: Variant) -> str:
+    return _COLORS.get((v.runtime, v.precision), "#2ca02c")
+
+
+def _save(fig, path: Path) -> Path:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100, bbox_inches="tight", facecolor="white")
+    plt.close(fig)
+    path.write_bytes(buf.getvalue())
+    return path
+
+
+def _grid(n: int):
+    cols = min(2, max(n, 1))
+    rows = (max(n, 1) + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(6.2 * cols, 3.9 * rows), squeeze=False, layout="constrained")
+    flat = list(axes.flat)
+    for ax in flat[n:]:
+        ax.set_visible(False)
+    return fig, flat
+
+
+def _archs(variants):
+    seen = []
+    for v in variants:
+        if v.arch not in seen:
+            seen.append(v.arch)
+    return seen
+
+
+def plot_latency_threads(variants: list[Variant], path: Path) -> Path:
+    """p50 latency against threads, one panel per architecture, one line per variant (and host);
+    whiskers reach the p90."""
+    archs = _archs(variants)
+    hosts = sorted({v.host for v in variants})
+    fig, axes = _grid(len(archs))
+    for ax, arch in zip(axes, archs):
+        for v in (v for v in variants if v.arch == arch):
+            pts = sorted((t, r) for t, r in v.by_threads.items()
+                         if r.get("status", "ok") == "ok" and isinstance(r.get("p50_ms"), (int, float)))
+            if not pts:
+                continue
+            ts = [t for t, _ in pts]
+            p50 = [r["p50_ms"] for _, r in pts]
+            up = [max(0.0, (r.get("p90_ms") or r["p50_ms"]) - r["p50_ms"]) for _, r in pts]
+            ls = _LINESTYLES[hosts.index(v.host) % len(_LINESTYLES)]
+            label = v.label + (f" [{v.host}]" if len(hosts) > 1 else "")
+            ax.errorbar(ts, p50, yerr=[[0.0] * len(up), up], marker=_MARKERS.get(v.runtime, "o"), linestyle=ls,
+                        color=_color(v), capsize=4, label=label)
+        ax.set_title(arch)
+        ax.set_xlabel("threads")
+        ax.set_yscale("log")
+        ax.set_ylabel("p50 latency (ms, log), whisker to p90")
+        ts_all = thread_counts([v for v in variants if v.arch == arch])
+        if ts_all:
+            ax.set_xticks(ts_all)
+        ax.grid(alpha=0.3)
+        if ax.lines or ax.collections:
+            ax.legend(fontsize=7)
+    fig.suptitle("Latency against threads (batch 1)")
+    return _save(fig, path)
+
+
+def pareto_front(points: list[tuple[float, float]]) -> list[int]:
+    """Indices of the points not dominated when minimising x (latency) and maximising y
+    (accuracy retention), in increasing x."""
+    order = sorted(range(len(points)), key=lambda i: (points[i][0], -points[i][1]))
+    front, best_y = [], float("-inf")
+    for i in order:
+        if points[i][1] > best_y:
+            front.append(i)
+            best_y = points[i][1]
+    return front
+
+
+def plot_pareto(variants: list[Variant], path: Path, *, random_init: bool) -> Path:
+    """Accuracy retention (Δ accuracy vs fp32, points; top-1 agreement with fp32 where no accuracy
+    was measured, as with random-init weights) against p50 latency at each variant's fastest
+    thread count, per host; the Pareto front is drawn as a step line."""
+    hosts = sorted({v.host for v in variants})
+    use_delta = any(v.accuracy_delta is not None and not v.reference for v in variants)
+    attr = "accuracy_delta" if use_delta else "top1_agreement"
+    scale = 100.0
+    fig, axes = _grid(len(hosts))
+    for ax, host in zip(axes, hosts):
+        pts, labels, cols, marks = [], [], [], []
+        for v in variants:
+            if v.host != host or v.status not in ("ok", "failed-tolerance") or getattr(v, attr) is None:
+                continue
+            b = v.best()
+            if not b:
+                continue
+            t, r = b
+            pts.append((r["p50_ms"], scale * getattr(v, attr)))
+            labels.append(f"{v.arch} {v.runtime} {v.precision} @{t}t")
+            cols.append(_ARCH_COLORS.get(v.arch, "#333333"))
+            marks.append(_MARKERS.get(v.runtime, "o"))
+        for (x, y), c, m in zip(pts, cols, marks):
+            ax.scatter([x], [y], color=c, marker=m, s=45, zorder=3)
+        front = pareto_front(pts)
+        if front:
+            fx = [pts[i][0] for i in front]
+            fy = [pts[i][1] for i in front]
+            ax.step(fx, fy, where="post", color="black", linewidth=1.2, zorder=2, label="Pareto front")
+            ax.scatter(fx, fy, facecolors="none", edgecolors="black", s=140, zorder=4)
+            for i in front:
+                ax.annotate(labels[i], pts[i], textcoords="offset points", xytext=(6, 4), fontsize=7)
+        for arch, c in _ARCH_COLORS.items():
+            if c in cols:
+                ax.scatter([], [], color=c, label=arch)
+        for rt, m in _MARKERS.items():
+            if m in marks:
+                ax.scatter([], [], color="grey", marker=m, label=rt)
+        ax.set_xlabel("p50 latency (ms), fastest thread count")
+        ax.set_ylabel("Δ accuracy vs fp32 (pts)" if use_delta else "top-1 agreement with fp32 (%)")
+        ax.set_title(host + (" — RANDOM-INIT weights: top-1 agreement, not accuracy" if random_init else ""),
+                     fontsize=9 if random_init else 11, color="#b00020" if random_init else "black")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle("Accuracy retention against latency")
+    return _save(fig, path)
+
+
+def plot_speedup(variants: list[Variant], path: Path) -> Path:
+    """Speed-up of every variant over PyTorch eager fp32 (same host, arch, thread count)."""
+    hosts = sorted({v.host for v in variants})
+    panels = [(h, t) for h in hosts for t in thread_counts(variants, h)]
+    fig, axes = _grid(len(panels))
+    for ax, (host, t) in zip(axes, panels):
+        archs = _archs([v for v in variants if v.host == host])
+        kinds = sorted({(v.runtime, v.precision) for v in variants if v.host == host and v.runtime != "torch"},
+                       key=lambda k: variant_key(*k))
+        width = 0.8 / max(len(kinds), 1)
+        for k, (rt, pr) in enumerate(kinds):
+            xs, ys = [], []
+            for i, arch in enumerate(archs):
+                base = _p50(variants, host, arch, "torch", "fp32", t)
+                val = _p50(variants, host, arch, rt, pr, t)
+                if base and val:
+                    xs.append(i + (k - (len(kinds) - 1) / 2) * width)
+                    ys.append(base / val)
+            ax.bar(xs, ys, width=width, color=_COLORS.get((rt, pr), "#2ca02c"), label=f"{rt} {pr}")
+        ax.axhline(1.0, color="black", linewidth=0.8)
+        if ax.patches:
+            ax.set_yscale("log")
+        ax.set_xticks(range(len(archs)))
+        ax.set_xticklabels(archs, fontsize=8)
+        ax.set_ylabel("speed-up over eager fp32 (x, log; <1 is slower)")
+        ax.set_title(f"{host}, {t} thread{'s' if t != 1 else ''}" if len(hosts) > 1 else f"{t} thread{'s' if t != 1 else ''}")
+        ax.grid(axis="y", alpha=0.3)
+        if kinds:
+            ax.legend(fontsize=7)
+    fig.suptitle("Speed-up over PyTorch eager fp32 (p50, batch 1)")
+    return _save(fig, path)
+
+
+def _p50(variants, host, arch, runtime, precision, threads):
+    for v in variants:
+        if (v.host, v.arch, v.runtime, v.precision) == (host, arch, runtime, precision):
+            r = v.by_threads.get(threads)
+            if r and r.get("status", "ok") == "ok" and isinstance(r.get("p50_ms"), (int, float)) and r["p50_ms"] > 0:
+                return r["p50_ms"]
+    return None
+
+
+def plot_size(variants: list[Variant], path: Path) -> Path:
+    """Artifact size per architecture and variant (one host's view; sizes do not depend on it)."""
+    host = sorted({v.host for v in variants})[0] if variants else None
+    vs = [v for v in variants if v.host == host and isinstance(v.bytes, (int, float))]
+    archs = _archs(vs)
+    kinds = sorted({(v.runtime, v.precision) for v in vs}, key=lambda k: variant_key(*k))
+    fig, ax = plt.subplots(figsize=(10, 4.2), layout="constrained")
+    width = 0.8 / max(len(kinds), 1)
+    for k, kind in enumerate(kinds):
+        xs, ys = [], []
+        for i, arch in enumerate(archs):
+            for v in vs:
+                if v.arch == arch and (v.runtime, v.precision) == kind:
+                    xs.append(i + (k - (len(kinds) - 1) / 2) * width)
+                    ys.append(v.bytes / 1e6)
+        ax.bar(xs, ys, width=width, color=_COLORS.get(kind, "#2ca02c"), label=f"{kind[0]} {kind[1]}")
+    ax.set_xticks(range(len(archs)))
+    ax.set_xticklabels(archs)
+    ax.set_ylabel("file size (MB)")
+    ax.grid(axis="y", alpha=0.3)
+    if kinds:
+        ax.legend(fontsize=7, ncol=2)
+    ax.set_title("Model size on disk")
+    return _save(fig, path)
+
+
+PLOTS = (
+    ("latency_threads.png", "p50 latency against threads per architecture and variant; whiskers reach the p90."),
+    ("pareto.png", "Accuracy retention (Δ accuracy vs fp32) against p50 latency; the Pareto front is the step line."),
+    ("speedup.png", "Speed-up over PyTorch eager fp32 at the same thread count (above 1 is faster)."),
+    ("size.png", "Model size on disk per architecture and variant."),
+)
+
+
+def make_plots(variants: list[Variant], out_dir: Path, *, random_init: bool) -> list[tuple[str, str]]:
+    out_dir = Path(out_dir)
+    plot_latency_threads(variants, out_dir / "latency_threads.png")
+    plot_pareto(variants, out_dir / "pareto.png", random_init=random_init)
+    plot_speedup(variants, out_dir / "speedup.png")
+    plot_size(variants, out_dir / "size.png")
+    return list(PLOTS)
+
+
+__all__ = ["make_plots", "pareto_front", "plot_latency_threads", "plot_pareto", "plot_speedup", "plot_size",
+           "PRECISION_ORDER", "RUNTIME_ORDER"]

@@ -1,0 +1,308 @@
+"""Which variant to deploy: the fastest one that meets a latency budget and an accuracy tolerance.
+
+Pure logic on plain values (no files, no profiles), so it is testable on constructed cases; the
+report feeds it candidates built from bench results and budgets read by ``drift_edge.profiles``.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+EXCLUDED_ALWAYS = ("failed-validation", "failed")
+LATENCY_ONLY_LABEL = "latency only: random-init weights, accuracy cannot be judged"
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One deployable choice: a variant at a thread count, with its measured latency and its
+    accuracy change against the fp32 reference (a fraction: -0.02 is two points lost)."""
+    name: str
+    p50_ms: float
+    accuracy_delta: float | None = None
+    p90_ms: float | None = None
+    status: str = "ok"
+    arch: str | None = None
+    runtime: str | None = None
+    precision: str | None = None
+    threads: int | None = None
+    host: str | None = None
+    breaches: tuple[str, ...] = ()  # the candidate's own profile budgets it breaks (e.g. a relative budget)
+
+    def latency(self, metric: str) -> float | None:
+        return self.p90_ms if metric == "p90_ms" else self.p50_ms
+
+    def drop_pts(self) -> float | None:
+        return None if self.accuracy_delta is None else max(0.0, -100.0 * self.accuracy_delta)
+
+
+@dataclass
+class Recommendation:
+    meets: bool
+    choice: Candidate | None
+    reason: str
+    latency_budget_ms: float | None
+    accuracy_tolerance_pts: float | None
+    metric: str = "p50_ms"
+    latency_only: bool = False
+    over_budget_ms: float | None = None      # how far the closest choice misses the budget
+    over_tolerance_pts: float | None = None  # how far the closest choice misses the tolerance
+    considered: int = 0
+    excluded: list[str] = field(default_factory=list)
+    profile: str | None = None
+    host: str | None = None
+    scope: str | None = None
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["choice"] = asdict(self.choice) if self.choice else None
+        return d
+
+
+def _pts(x: float) -> str:
+    return f"{x:.2f} pts"
+
+
+def _ms(x: float) -> str:
+    return f"{x:.3f} ms" if x < 1 else f"{x:.2f} ms"
+
+
+def recommend(candidates: list[Candidate], *, latency_budget_ms: float | None,
+              accuracy_tolerance_pts: float | None = None,
+              accuracy_known: bool = True, metric: str = "p50_ms") -> Recommendation:
+    """The fastest candidate whose ``metric`` latency is within ``latency_budget_ms`` (``None``: no
+    latency target), that breaks none of its own budgets (``Candidate.breaches``) and whose
+    accuracy drop is at most ``accuracy_tolerance_pts`` points (``None``: no accuracy limit).
+
+    Candidates with status ``failed-validation`` or ``failed`` are never chosen; ``failed-tolerance``
+    ones are excluded unless ``accuracy_known`` is false (random-init weights), in which case
+    accuracy is ignored altogether and the result is labelled latency-only. When nothing meets
+    both, ``choice`` is the closest candidate, ``meets`` is false, and ``over_budget_ms`` /
+    ``over_tolerance_pts`` say by how much it misses."""
+    if metric not in ("p50_ms", "p90_ms"):
+        raise ValueError(f"metric must be p50_ms or p90_ms, got {metric!r}")
+    if latency_budget_ms is not None and not (isinstance(latency_budget_ms, (int, float)) and latency_budget_ms > 0):
+        raise ValueError(f"latency budget must be a positive number of ms, got {latency_budget_ms!r}")
+    if accuracy_tolerance_pts is not None and accuracy_tolerance_pts < 0:
+        raise ValueError(f"accuracy tolerance must be >= 0 points, got {accuracy_tolerance_pts!r}")
+    budget = float("inf") if latency_budget_ms is None else float(latency_budget_ms)
+    tol = None if (accuracy_tolerance_pts is None or not accuracy_known) else float(accuracy_tolerance_pts)
+    bad = EXCLUDED_ALWAYS + (("failed-tolerance",) if accuracy_known else ())
+    excluded = [f"{c.name} ({c.status})" for c in candidates if c.status in bad]
+    pool = [c for c in candidates if c.status not in bad and isinstance(c.latency(metric), (int, float))]
+    rec = Recommendation(False, None, "", latency_budget_ms, accuracy_tolerance_pts, metric, latency_only=not accuracy_known,
+                         considered=len(pool), excluded=excluded)
+    label = metric.replace("_ms", "")
+    if not pool:
+        rec.reason = "no usable variant: every candidate failed or was not measured"
+        return rec
+
+    def acc_ok(c: Candidate) -> bool:
+        if tol is None:
+            return True
+        d = c.drop_pts()
+        return d is not None and d <= tol + 1e-9
+
+    def lat_ok(c: Candidate) -> bool:
+        return c.latency(metric) <= budget and not c.breaches
+
+    def speed(c: Candidate) -> tuple:
+        return (c.latency(metric), c.p90_ms if c.p90_ms is not None else c.latency(metric), c.name)
+
+    meets = sorted((c for c in pool if acc_ok(c) and lat_ok(c)), key=speed)
+    suffix = f" [{LATENCY_ONLY_LABEL}]" if not accuracy_known else ""
+    if meets:
+        c = meets[0]
+        rec.meets, rec.choice = True, c
+        parts = [f"{c.name}: {label} {_ms(c.latency(metric))} within the {_ms(budget)} budget "
+                 f"({_ms(budget - c.latency(metric))} to spare)" if latency_budget_ms is not None else
+                 f"{c.name}: {label} {_ms(c.latency(metric))}, fastest that holds every budget of its own "
+                 "(no absolute latency target)"]
+        if tol is not None:
+            parts.append(f"accuracy drop {_pts(c.drop_pts())} within the {_pts(tol)} tolerance")
+        faster = [x for x in pool if speed(x) < speed(c)]
+        if faster:
+            parts.append(f"{len(faster)} faster variant(s) miss the accuracy tolerance (fastest: {faster[0].name} "
+                         f"at {_ms(faster[0].latency(metric))}, drop "
+                         f"{_pts(faster[0].drop_pts()) if faster[0].drop_pts() is not None else 'unknown'})"
+                         if tol is not None else f"{len(faster)} faster variant(s)")
+        what = ("both" if latency_budget_ms is not None else "the tolerance and their own budgets") \
+            if tol is not None else ("the budget" if latency_budget_ms is not None else "their own budgets")
+        parts.append(f"fastest of {len(meets)} that meet {what}")
+        rec.reason = "; ".join(parts) + suffix
+        return rec
+
+    accurate = sorted((c for c in pool if acc_ok(c)), key=speed)
+    if accurate:
+        c = accurate[0]
+        rec.choice = c
+        target = f"the {_ms(budget)} {label} budget" if latency_budget_ms is not None else "its latency budgets"
+        rec.reason = f"none meets {target}" + (" within the accuracy tolerance" if tol is not None else "")
+        rec.reason += f"; closest: {c.name} at {_ms(c.latency(metric))}"
+        if c.latency(metric) > budget:
+            rec.over_budget_ms = c.latency(metric) - budget
+            rec.reason += f", {_ms(rec.over_budget_ms)} ({100 * rec.over_budget_ms / budget:.0f} %) over budget"
+        if c.breaches:
+            rec.reason += "; breaks " + "; ".join(c.breaches)
+        rec.reason += suffix
+        return rec
+
+    fast = [c for c in pool if lat_ok(c)]  # only reached with an accuracy tolerance (tol is not None)
+    if fast:
+        c = min(fast, key=lambda x: (x.drop_pts() if x.drop_pts() is not None else float("inf"), speed(x)))
+        rec.choice = c
+        d = c.drop_pts()
+        rec.over_tolerance_pts = None if d is None else d - tol
+        inside = f"the {_ms(budget)} budget" if latency_budget_ms is not None else "its latency budgets"
+        rec.reason = (f"none stays within the {_pts(tol)} accuracy tolerance inside {inside}; "
+                      f"closest: {c.name} ({label} {_ms(c.latency(metric))}) loses "
+                      + (f"{_pts(d)}, {_pts(rec.over_tolerance_pts)} beyond tolerance" if d is not None
+                         else "an unknown amount (no accuracy measured)"))
+        return rec
+
+    def miss(x: Candidate) -> float:
+        d = x.drop_pts()
+        acc_miss = (d - tol) / max(tol, 0.1) if d is not None else float("inf")
+        lat_miss = (x.latency(metric) - budget) / budget if latency_budget_ms is not None else 0.0
+        return max(lat_miss, 0.0) + max(acc_miss, 0.0) + len(x.breaches)
+
+    c = min(pool, key=lambda x: (miss(x), speed(x)))
+    rec.choice = c
+    rec.over_budget_ms = max(0.0, c.latency(metric) - budget) if latency_budget_ms is not None else None
+    d = c.drop_pts()
+    rec.over_tolerance_pts = None if d is None else d - tol
+    target = f"the {_ms(budget)} {label} budget" if latency_budget_ms is not None else "its latency budgets"
+    rec.reason = (f"none meets either {target} or the {_pts(tol)} tolerance; closest: {c.name} at "
+                  f"{_ms(c.latency(metric))}"
+                  + (f" ({_ms(rec.over_budget_ms)} over budget)" if rec.over_budget_ms else "")
+                  + (f", breaking {'; '.join(c.breaches)}" if c.breaches else "") + ", losing "
+                  + (f"{_pts(d)} ({_pts(rec.over_tolerance_pts)} beyond tolerance)" if d is not None else
+                     "an unknown amount of accuracy"))
+    return rec
+
+
+@dataclass(frozen=True)
+class Constraint:
+    """One latency budget (+ accuracy tolerance) of a profile, with the scope it applies to
+    (``None`` fields: any)."""
+    profile: str
+    latency_budget_ms: float
+    accuracy_tolerance_pts: float | None = None
+    metric: str = "p50_ms"
+    arch: str | None = None
+    preset: str | None = None
+    runtime: str | None = None
+    precision: str | None = None
+    threads: tuple[int, ...] | None = None
+    batch: int | None = None
+
+    def admits(self, runtime: str, precision: str) -> bool:
+        return (not self.runtime or runtime == self.runtime) and (not self.precision or precision == self.precision)
+
+    def scope_label(self) -> str:
+        parts = [p for p in (self.arch, self.runtime, self.precision) if p]
+        if self.threads:
+            parts.append("threads " + ",".join(map(str, self.threads)))
+        if self.batch and self.batch != 1:
+            parts.append(f"batch {self.batch}")
+        return " ".join(parts) or "any variant"
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Constraint":
+        known = {f for f in cls.__dataclass_fields__}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"unknown constraint field(s): {', '.join(sorted(unknown))}")
+        d = dict(d)
+        d.setdefault("profile", "custom")
+        if d.get("threads") is not None:
+            d["threads"] = tuple(int(t) for t in d["threads"])
+        return cls(**d)
+
+
+def resolve_profiles(profiles, *, presets: list[str] | None = None) -> tuple[list[Constraint], list[str]]:
+    """``profiles``: ``None``, a comma-separated string, or a list of profile names/paths (read by
+    ``drift_edge.profiles``), :class:`Constraint` objects or constraint dicts. Returns the
+    constraints and notes for the report (e.g. a profile whose preset differs from the results)."""
+    if profiles is None:
+        return [], []
+    if isinstance(profiles, str):
+        profiles = [p.strip() for p in profiles.split(",") if p.strip()]
+    out, notes = [], []
+    for p in profiles:
+        if isinstance(p, Constraint):
+            out.append(p)
+        elif isinstance(p, dict):
+            out.append(Constraint.from_dict(p))
+        else:
+            cs, ns = constraints_from_profile(str(p), presets=presets)
+            out += cs
+            notes += ns
+    return out, notes
+
+
+def constraints_from_profile(name: str, *, presets: list[str] | None = None) -> tuple[list[Constraint], list[str]]:
+    """The deployment targets of one profile (a name under profiles/ or a TOML path), read with
+    ``drift_edge.profiles.load_profile`` (its parser and validation; nothing is re-parsed here).
+
+    One constraint per architecture of the profile. Latency target: the tightest absolute budget
+    that applies to the arch (p50 where the profile gives one, else p90), whichever variant it was
+    written for, since any variant that meets it meets the target; none: no target. Accuracy
+    tolerance: the smallest ``max_drop_pts`` of its accuracy budgets (none: no limit). Candidates
+    are the profile's variants and thread counts; each must also hold the profile's relative
+    budgets that apply to it, judged by ``drift_edge.check.evaluate`` (see :func:`profile_breaches`)."""
+    from ..profiles import load_profile
+
+    prof = load_profile(name)
+    if presets and prof.preset not in presets:
+        return [], [f"profile {prof.name}: written for preset {prof.preset}, the results are "
+                    f"{', '.join(presets)}; no recommendation made for it."]
+    out = []
+    for arch in prof.archs:
+        absolute = [b for b in prof.budgets if b.kind == "absolute" and arch in b.archs]
+        acc = [b.max_drop_pts for b in prof.budgets if b.kind == "accuracy" and arch in b.archs
+               and b.max_drop_pts is not None]
+        metric, budget, label = "p50_ms", None, ""
+        p50 = [b for b in absolute if b.p50_ms is not None]
+        if p50:
+            pick = min(p50, key=lambda b: b.p50_ms)
+            budget, label = pick.p50_ms, pick.label
+        elif absolute:
+            pick = min(absolute, key=lambda b: b.p90_ms)
+            metric, budget, label = "p90_ms", pick.p90_ms, pick.label
+        out.append(ProfileConstraint(profile=prof.name, latency_budget_ms=budget,
+                                     accuracy_tolerance_pts=min(acc) if acc else None, metric=metric, arch=arch,
+                                     preset=prof.preset, threads=tuple(prof.threads), batch=prof.batch,
+                                     variants=tuple(prof.variants), budget_name=label, source=prof))
+    notes = []
+    if not any(b.kind == "absolute" for b in prof.budgets):
+        notes.append(f"profile {prof.name} has no absolute latency budget (only relative ones): its "
+                     "recommendation is the fastest variant that holds every relative budget applying to it.")
+    return out, notes
+
+
+@dataclass(frozen=True, eq=False)
+class ProfileConstraint(Constraint):
+    """A constraint derived from a ``drift_edge.profiles.Profile`` (kept in ``source``)."""
+    variants: tuple = ()
+    budget_name: str = ""
+    source: object = None
+
+    def admits(self, runtime: str, precision: str) -> bool:
+        return not self.variants or (runtime, precision) in self.variants
+
+    def scope_label(self) -> str:
+        return super().scope_label() + (f" (target: budget {self.budget_name})" if self.budget_name else "")
+
+
+def profile_breaches(profile, host_doc: dict) -> dict[tuple, list[str]]:
+    """``{(arch, runtime, precision, threads): ["budget: measured > limit", ...]}`` for the
+    relative budgets of ``profile`` that fail on one host's results (``drift_edge.check.evaluate``)."""
+    from ..check import FAIL, evaluate
+
+    out: dict[tuple, list[str]] = {}
+    for v in evaluate(profile, host_doc):
+        if v.get("kind") != "relative" or v.get("verdict") != FAIL or v.get("measured") is None:
+            continue
+        rt, pr = v["variant"].split(":")
+        out.setdefault((v["arch"], rt, pr, v["threads"]), []).append(
+            f"{v['budget']} {v['measured']:.2f}x > {v['budget_value']:.2f}x (vs {v.get('reference')})")
+    return out
