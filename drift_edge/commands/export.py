@@ -1,0 +1,115 @@
+"""``drift-edge export``: TorchScript and ONNX artifacts (fp32, int8) with a manifest per architecture."""
+from __future__ import annotations
+
+import sys
+
+from ..errors import BadInput, CheckFailed
+from ..models import get_preset, resolve_archs
+from ._common import add_arch, add_preset
+
+NAME = "export"
+HELP = "export TorchScript and ONNX artifacts (fp32 validated against PyTorch, int8) with a manifest"
+DESCRIPTION = (
+    "Export each architecture to <out>/<preset>/<arch>/: model.ts (torch.jit.trace + freeze; deprecated "
+    "in torch 2.13 but supported), model.onnx (dynamo exporter, BatchNorm folded), int8 variants via "
+    "drift_edge.quantize, model.safetensors and manifest.json. Every fp32 artifact is checked against "
+    "eager PyTorch on held-out samples and edge cases at batch 1, 2 and 7; a disagreement exits 1 and "
+    "leaves any previous export untouched. Without --checkpoint the checkpoints of `drift-edge train` "
+    "are used (tiny/edge are trained on synthetic data first when missing).")
+
+
+def add_arguments(p):
+    add_preset(p)
+    add_arch(p)
+    p.add_argument("--checkpoint", nargs="+", metavar="PATH", default=None,
+                   help="checkpoint(s), one per architecture in --arch order")
+    p.add_argument("--out", default="exports", help="output root (default: exports)")
+    p.add_argument("--formats", default="torchscript,onnx", help="torchscript,onnx (default: both)")
+    p.add_argument("--opset", type=int, default=None,
+                   help="ONNX opset (default: 20, torch 2.13's dynamo default)")
+    p.add_argument("--quantize", default="dynamic,static",
+                   help="int8 variants: dynamic,static or none (default: dynamic,static)")
+    p.add_argument("--random-init", action="store_true",
+                   help="export untrained weights (latency work only; marked in the manifest)")
+    p.add_argument("--data", default="synthetic",
+                   help="held-out/calibration data: synthetic or a PATH (default: synthetic)")
+    p.add_argument("--checkpoints-root", default="checkpoints",
+                   help="where `drift-edge train` wrote checkpoints (default: checkpoints)")
+    p.add_argument("--quiet", action="store_true", help="only the summary table")
+
+
+def run(args) -> int:
+    from ..export import export_arch, parse_formats, parse_quantize
+
+    get_preset(args.preset)
+    archs = resolve_archs(args.arch)
+    parse_formats(args.formats)
+    parse_quantize(args.quantize)
+    if args.opset is not None and not 7 <= args.opset <= 23:
+        raise BadInput(f"--opset {args.opset} is out of range (7-23)")
+    if args.checkpoint and len(args.checkpoint) != len(archs):
+        raise BadInput(f"--checkpoint got {len(args.checkpoint)} path(s) for {len(archs)} architecture(s) "
+                       f"({', '.join(archs)}); give one per architecture")
+    if args.checkpoint and args.random_init:
+        raise BadInput("--checkpoint and --random-init are mutually exclusive")
+    if args.random_init:
+        print("!" * 78 + "\n!! RANDOM-INIT: exporting UNTRAINED weights (latency-only work). Predictions are\n"
+              "!! meaningless; every manifest says weights='random-init'.\n" + "!" * 78, file=sys.stderr)
+    manifests, failed = [], []
+    for i, arch in enumerate(archs):
+        print(f"{arch} ({args.preset}):")
+        try:
+            m = export_arch(arch, args.preset, args.out, checkpoint=args.checkpoint[i] if args.checkpoint else None,
+                            formats=args.formats, quantize=args.quantize, random_init=args.random_init,
+                            opset=args.opset, data=args.data, progress=not args.quiet,
+                            checkpoints_root=args.checkpoints_root)
+            manifests.append(m)
+        except CheckFailed as e:
+            failed.append((arch, str(e)))
+            print(f"{arch}: FAILED validation; previous export (if any) left untouched", file=sys.stderr)
+    _summary(manifests)
+    if any(r.get("runtime") == "torchscript" for m in manifests for r in m["artifacts"]):
+        print("note: torch.jit.trace/freeze/save are deprecated in torch 2.13 but supported; the warnings are "
+              "recorded in each manifest (artifacts[].deprecations)")
+    weak = [f"{m['arch']}/{r['path']} ({r.get('status')})" for m in manifests for r in m["artifacts"]
+            if r.get("status") != "ok"]
+    if weak:
+        print(f"note: {len(weak)} int8 variant(s) did not pass (kept, marked in the manifest, not loaded by "
+              f"drift_edge.runtime by default): {', '.join(weak)}")
+    if any(m["weights"] == "random-init" for m in manifests):
+        print("WARNING: these exports hold RANDOM-INIT weights (manifest weights='random-init')", file=sys.stderr)
+    if failed:
+        raise CheckFailed("\n".join(msg for _, msg in failed))
+    return 0
+
+
+def _summary(manifests) -> None:
+    if not manifests:
+        return
+    hdr = (f"{'arch':<14} {'artifact':<24} {'runtime':<12} {'precision':<13} {'status':<18} {'bytes':>10} "
+           f"{'max_abs':>9} {'max_rel':>9} {'top1':>6} {'acc':>6}  exporter")
+    print(hdr)
+    print("-" * len(hdr))
+    for m in manifests:
+        for r in m["artifacts"]:
+            par = r.get("parity") or {}
+            acc = r.get("accuracy")
+            top1 = r.get("top1_agreement")
+            exp = r.get("exporter") or ""
+            if r.get("fallback_reason"):
+                exp += f" (fallback: {r['fallback_reason'][:60]})"
+            if r.get("opset"):
+                exp += f" opset {r['opset']}"
+            print(f"{m['arch']:<14} {r['path']:<24} {r['runtime']:<12} {r['precision']:<13} {r.get('status')!s:<18} "
+                  f"{r.get('bytes') or 0:>10,} {_g(par.get('max_abs')):>9} {_g(par.get('max_rel')):>9} "
+                  f"{'-' if top1 is None else f'{top1:.3f}':>6} {'-' if acc is None else f'{acc:.3f}':>6}  {exp}")
+    for m in manifests:
+        e = m["eval"]
+        acc = "accuracy null (random-init)" if e.get("accuracy") is None else \
+            f"fp32 accuracy {e['accuracy']:.3f}, F1 {e['f1']:.3f}"
+        print(f"{m['arch']}: weights {m['weights']}, {acc} on {e.get('n_samples')} {e.get('data')} "
+              f"{e.get('split') or ''} samples")
+
+
+def _g(v) -> str:
+    return "-" if v is None else f"{v:.1e}"

@@ -1,0 +1,301 @@
+"""``export_arch``: weights -> fp32 TorchScript and ONNX (validated) -> int8 variants -> manifest,
+built in a staging directory and swapped in atomically."""
+from __future__ import annotations
+
+import os
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..errors import BadInput, CheckFailed
+from ..fileio import atomic_write_json, replace_dir, sha256_file, staging_dir
+from .manifest import ARTIFACT_NAMES, CHECKPOINT_NAME, ONNX_METADATA_KEY, build_manifest, metadata_json, model_metadata
+from .validate import edge_cases, failure_table, tolerance_for, validate_artifact
+
+FORMATS = ("torchscript", "onnx")
+QUANT_MODES = ("dynamic", "static")
+TRAINABLE_PRESETS = ("tiny", "edge")
+#: held-out samples used for parity and accuracy, and train samples for int8 calibration
+N_EVAL = {"tiny": 128, "edge": 64, "paper": 32}
+N_CALIB = {"tiny": 64, "edge": 64, "paper": 32}
+RANDOM_INIT_BANNER = ("WARNING: exporting RANDOM-INIT (untrained) weights for {arch} ({preset}): "
+                      "for latency work only, its predictions are meaningless; manifest weights='random-init'")
+
+
+def _say(progress: bool, msg: str, *, loud: bool = False) -> None:
+    if progress or loud:
+        print(msg, file=sys.stderr if loud else sys.stdout, flush=True)
+
+
+def parse_formats(formats) -> tuple[str, ...]:
+    items = [f.strip() for f in (formats.split(",") if isinstance(formats, str) else formats) if f.strip()]
+    bad = [f for f in items if f not in FORMATS]
+    if bad or not items:
+        raise BadInput(f"unknown format(s) {', '.join(bad) or '(none)'}; valid: {', '.join(FORMATS)}")
+    return tuple(dict.fromkeys(items))
+
+
+def parse_quantize(quantize) -> tuple[str, ...]:
+    if quantize is None:
+        return ()
+    items = [q.strip() for q in (quantize.split(",") if isinstance(quantize, str) else quantize) if q.strip()]
+    if items == ["none"] or not items:
+        return ()
+    bad = [q for q in items if q not in QUANT_MODES]
+    if bad:
+        raise BadInput(f"unknown quantisation mode(s) {', '.join(bad)}; valid: dynamic, static, none")
+    return tuple(dict.fromkeys(items))
+
+
+# ---------------------------------------------------------------- weights
+def resolve_weights(arch: str, preset: str, *, checkpoint=None, random_init: bool = False,
+                    checkpoints_root="checkpoints", progress: bool = True):
+    """Return ``(model.eval(), weights, source_path | None, checkpoint_meta)``.
+
+    Random weights are never used silently: only with ``random_init=True``, announced loudly."""
+    from ..checkpoint import load_checkpoint
+    from ..models import create_model
+
+    if checkpoint is not None and random_init:
+        raise BadInput("--checkpoint and --random-init are mutually exclusive")
+    if random_init:
+        _say(progress, RANDOM_INIT_BANNER.format(arch=arch, preset=preset), loud=True)
+        with torch.random.fork_rng(devices=[]):  # deterministic, without touching the caller's RNG
+            torch.manual_seed(0)
+            model = create_model(arch, preset).eval()
+        return model, "random-init", None, {}
+    if checkpoint is None:
+        try:
+            from ..train import default_checkpoint_path, ensure_checkpoint
+        except ImportError as e:
+            raise BadInput(f"no checkpoint given and drift_edge.train is unavailable ({e}); "
+                           "pass --checkpoint PATH or --random-init") from None
+        path = Path(default_checkpoint_path(preset, arch, root=checkpoints_root))
+        if not path.is_file():
+            if preset not in TRAINABLE_PRESETS:
+                raise BadInput(f"no checkpoint for {preset}/{arch} at {path}; run `drift-edge train "
+                               f"--preset {preset} --arch {arch}`, pass --checkpoint PATH, or --random-init "
+                               "for latency-only work")
+            _say(True, f"no checkpoint for {preset}/{arch} at {path}: training one on synthetic data "
+                       "first (drift_edge.train.ensure_checkpoint, seed 42)")
+            path = Path(ensure_checkpoint(preset, arch, root=checkpoints_root, data="synthetic",
+                                          progress=progress))
+        checkpoint = path
+    model, meta = load_checkpoint(checkpoint)
+    cfg = model.config
+    if cfg.arch != arch:
+        raise BadInput(f"checkpoint {checkpoint} holds {cfg.arch}, not {arch}")
+    if cfg.preset != preset:
+        raise BadInput(f"checkpoint {checkpoint} is for preset {cfg.preset}, not {preset}")
+    weights = meta.get("weights", "trained")
+    if weights == "random-init":
+        _say(progress, RANDOM_INIT_BANNER.format(arch=arch, preset=preset) + f" (from {checkpoint})", loud=True)
+    return model.eval(), weights, Path(checkpoint), meta
+
+
+# ---------------------------------------------------------------- data
+def _spread(n_total: int, n: int) -> np.ndarray:
+    if n_total <= n:
+        return np.arange(n_total)
+    return np.unique(np.linspace(0, n_total - 1, n).round().astype(int))
+
+
+def load_eval_data(cfg, data: str, *, need_calib: bool, weights: str):
+    """Held-out (test split) samples for parity/accuracy and train samples for calibration.
+
+    Returns ``(eval_x, eval_y, calib_x, info)``. With random-init weights and no
+    ``drift_edge.data`` module, uniform noise stands in (recorded as such in the manifest)."""
+    preset = cfg.preset
+    try:
+        from ..data import load_split
+    except ImportError as e:
+        if weights != "random-init" or need_calib:
+            raise BadInput(f"held-out data needs drift_edge.data, which is unavailable ({e})") from None
+        rng = np.random.default_rng(42)
+        x = rng.uniform(0.0, 1.0, size=(16, cfg.n_bands, *cfg.input_size)).astype(np.float32)
+        return x, None, None, {"data": "uniform-noise (drift_edge.data unavailable)", "split": None,
+                               "n_samples": int(len(x))}
+    x, y, info = load_split(data, cfg, "test")
+    idx = _spread(len(x), N_EVAL.get(preset, 32))
+    ex, ey = np.ascontiguousarray(x[idx], np.float32), np.asarray(y)[idx].astype(np.int64)
+    cx = None
+    if need_calib:
+        tx, _, _ = load_split(data, cfg, "train")
+        cx = np.ascontiguousarray(tx[_spread(len(tx), N_CALIB.get(preset, 32))], np.float32)
+    return ex, ey, cx, {"data": str(data), "split": "test", "n_samples": int(len(ex)),
+                        "source": info.get("source") if isinstance(info, dict) else None}
+
+
+# ---------------------------------------------------------------- one architecture
+def export_arch(arch: str, preset: str = "tiny", out="exports", *, checkpoint=None,
+                formats=FORMATS, quantize=QUANT_MODES, random_init: bool = False,
+                opset: int | None = None, data: str = "synthetic", progress: bool = True,
+                checkpoints_root="checkpoints") -> dict:
+    """Export one architecture to ``<out>/<preset>/<arch>/`` and return its manifest.
+
+    Every fp32 artifact is validated against eager PyTorch (held-out samples + edge cases, batch
+    1, 2, 7); a failure raises ``CheckFailed`` with a table and leaves any previous export intact."""
+    from ..complexity import count_gflops, count_params
+    from ..hostinfo import isa_flags
+    from ..models import get_preset, resolve_archs
+    from ..checkpoint import library_versions, save_checkpoint
+    from .onnx_export import export_onnx, onnx_runner, onnx_session
+    from .torchscript import export_torchscript, load_torchscript, torchscript_runner
+
+    get_preset(preset)
+    if resolve_archs(arch) != [arch]:
+        raise BadInput(f"export_arch exports one architecture, got {arch!r}")
+    formats, modes = parse_formats(formats), parse_quantize(quantize)
+    if modes and "onnx" not in formats:
+        raise BadInput("int8 variants are built from the fp32 ONNX export: add onnx to --formats or pass --quantize none")
+    model, weights, source, ck_meta = resolve_weights(arch, preset, checkpoint=checkpoint, random_init=random_init,
+                                                      checkpoints_root=checkpoints_root, progress=progress)
+    cfg = model.config
+    ex, ey, cx, eval_info = load_eval_data(cfg, data, need_calib=bool(modes), weights=weights)
+    cases, case_names = edge_cases(cfg.n_bands, cfg.input_size)
+    vx = np.concatenate([cases, ex], axis=0)
+    names = case_names + [f"test[{i}]" for i in range(len(ex))]
+    with torch.no_grad():
+        ref = model(torch.from_numpy(vx)).numpy()
+    ref_eval = ref[len(cases):]
+    trained = weights == "trained" and ey is not None
+    if trained:
+        from ..metrics import accuracy, macro_f1
+        pred = ref_eval.argmax(1)
+        eval_info.update(accuracy=accuracy(ey, pred), f1=macro_f1(ey, pred, cfg.num_classes))
+    else:
+        eval_info.update(accuracy=None, f1=None)
+    eval_info["edge_cases"] = case_names
+    params, gflops = count_params(model), round(count_gflops(model, cfg.input_shape), 6)
+    meta = model_metadata(model, weights=weights, params=params, gflops=gflops)
+    embedded_meta = {**meta, "precision": "fp32"}
+    meta_s = metadata_json(embedded_meta)
+    tol = tolerance_for(preset)
+
+    final = Path(out) / preset / arch
+    stage = staging_dir(final)
+    try:
+        ck_path = stage / CHECKPOINT_NAME
+        if source is not None and source.suffix == ".safetensors":
+            shutil.copyfile(source, ck_path)
+        else:
+            save_checkpoint(ck_path, model, metrics=ck_meta.get("metrics"), train_info=ck_meta.get("train_info"),
+                            weights=weights)
+        checkpoint_rec = {"path": CHECKPOINT_NAME, "sha256": sha256_file(ck_path),
+                          "bytes": ck_path.stat().st_size, "source": str(source) if source else None}
+        example = torch.from_numpy(vx[:2].copy())
+        artifacts, failures = [], []
+        for fmt in formats:
+            runtime = "torchscript" if fmt == "torchscript" else "onnxruntime"
+            path = stage / ARTIFACT_NAMES[(runtime, "fp32")]
+            _say(progress, f"  {arch}: exporting {fmt} fp32 -> {path.name}")
+            if fmt == "torchscript":
+                rec = export_torchscript(model, path, example, meta_s)
+                module, embedded = load_torchscript(path)
+                fn = torchscript_runner(module)
+            else:
+                rec = export_onnx(model, path, example, meta_s, opset=opset)
+                fn = onnx_runner(onnx_session(path))
+                embedded = _onnx_embedded(path)
+            if embedded != meta_s:
+                raise CheckFailed(f"{arch}: {path.name} lost its embedded metadata on reload")
+            par = validate_artifact(fn, vx, ref, tol, names)
+            rec.update(_artifact_accuracy(ref_eval, par["logits"], len(cases), ey, cfg.num_classes, trained))
+            rec["status"] = "ok" if par["ok"] else "failed-validation"
+            rec["parity"] = {k: par[k] for k in ("max_abs", "max_rel", "top1_agreement", "ties", "batches",
+                                                 "n_samples", "tolerance", "per_batch")}
+            rec["sha256"], rec["bytes"] = sha256_file(path), path.stat().st_size
+            rec.setdefault("int8_mac_share", None)
+            failures += [{"arch": arch, "artifact": path.name, **f} for f in par["failures"]]
+            artifacts.append(_order(rec))
+            _say(progress, f"  {arch}: {path.name} {rec['status']}: max_abs {_fmt(par['max_abs'])}, "
+                           f"max_rel {_fmt(par['max_rel'])}, top-1 {par['top1_agreement']:.3f}, {rec['bytes']:,} bytes")
+        if failures:
+            raise CheckFailed(f"{arch} ({preset}): fp32 artifacts disagree with eager PyTorch "
+                              f"(tolerance {tol}):\n" + failure_table(failures))
+        if modes:
+            artifacts += _quantize(model, stage, modes, cx, ex, ey, embedded_meta, weights, progress, arch)
+        manifest = build_manifest(meta, checkpoint=checkpoint_rec, eval_info=eval_info, artifacts=artifacts,
+                                  host_isa=_host_isa(isa_flags()), exported_with=library_versions())
+        atomic_write_json(stage / "manifest.json", manifest)
+        _publishable(stage)
+        replace_dir(stage, final)
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    _say(progress, f"  {arch}: wrote {final / 'manifest.json'}")
+    return manifest
+
+
+def _quantize(model, stage: Path, modes, cx, ex, ey, embedded_meta, weights, progress, arch) -> list[dict]:
+    try:
+        from ..quantize import quantize_variants
+    except ImportError as e:
+        raise BadInput(f"--quantize {','.join(modes)} needs drift_edge.quantize, which is unavailable ({e}); "
+                       "pass --quantize none") from None
+    _say(progress, f"  {arch}: quantising ({', '.join(modes)}) with {len(cx)} calibration samples")
+    records = quantize_variants(model, stage / "model.onnx", stage, modes=modes, calib_x=cx, eval_x=ex,
+                                eval_y=ey, metadata=embedded_meta, weights=weights)
+    out = []
+    for r in records:
+        r = dict(r)
+        p = Path(r.get("path", ""))
+        if p.is_absolute():
+            p = p.relative_to(stage.resolve()) if p.is_relative_to(stage.resolve()) else p.relative_to(stage)
+        r["path"] = p.as_posix()
+        f = stage / p
+        if f.is_file():
+            r["sha256"], r["bytes"] = r.get("sha256") or sha256_file(f), r.get("bytes") or f.stat().st_size
+        elif r.get("status", "ok") == "ok":
+            r["status"], r["error"] = "failed", f"quantiser reported {p} but wrote no file"
+        out.append(r)
+        _say(progress, f"  {arch}: {r['path']} {r.get('status')}")
+    return out
+
+
+def _publishable(stage: Path) -> None:
+    """mkdtemp/mkstemp create 0700/0600 entries; an export is meant to be copied and deployed,
+    so give the directory and its files the permissions the umask allows."""
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(stage, 0o777 & ~umask)
+    for f in stage.rglob("*"):
+        os.chmod(f, (0o777 if f.is_dir() else 0o666) & ~umask)
+
+
+def _onnx_embedded(path: Path) -> str | None:
+    import onnx
+    props = {p.key: p.value for p in onnx.load(str(path), load_external_data=False).metadata_props}
+    return props.get(ONNX_METADATA_KEY)
+
+
+def _artifact_accuracy(ref_eval, logits, n_cases, ey, num_classes, trained) -> dict:
+    if logits is None or ey is None:
+        return {"accuracy": None, "f1": None, "accuracy_delta": None, "top1_agreement": None, "logit_cosine": None}
+    from ..metrics import retention
+    r = retention(ref_eval, logits[n_cases:], ey, num_classes)
+    if not trained:
+        r.update(accuracy=None, f1=None, accuracy_delta=None)
+    r.pop("n_samples", None)
+    return r
+
+
+def _host_isa(flags: dict) -> dict:
+    out = dict(flags)
+    out["amx"] = bool(flags.get("amx_int8") or flags.get("amx_tile"))
+    return out
+
+
+_ORDER = ("path", "runtime", "precision", "sha256", "bytes", "status", "parity", "accuracy", "f1",
+          "accuracy_delta", "top1_agreement", "logit_cosine", "int8_mac_share", "exporter", "fallback_reason", "opset")
+
+
+def _order(rec: dict) -> dict:
+    return {**{k: rec[k] for k in _ORDER if k in rec}, **{k: v for k, v in rec.items() if k not in _ORDER}}
+
+
+def _fmt(v) -> str:
+    return "-" if v is None else f"{v:.2e}"

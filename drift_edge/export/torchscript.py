@@ -1,0 +1,61 @@
+"""TorchScript export: ``torch.jit.trace`` + ``torch.jit.freeze``, metadata in ``_extra_files``.
+
+``torch.jit.trace``/``freeze``/``load`` are deprecated in torch 2.13 but still supported; we use
+them because deployment targets still load TorchScript. Their DeprecationWarnings are not
+silenced: they are recorded in the artifact record (``deprecations``) and stay visible to any
+warnings filter the caller has.
+"""
+from __future__ import annotations
+
+import copy
+import warnings
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .manifest import TS_EXTRA_FILE
+
+
+def _record_warnings(caught) -> list[str]:
+    out = []
+    for w in caught:
+        msg = f"{w.category.__name__}: {w.message}"
+        if msg not in out:
+            out.append(msg)
+        # re-emit so a caller's filters (pytest, -W error) still see it: nothing is swallowed
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, source=w.source)
+    return out
+
+
+def export_torchscript(model: torch.nn.Module, path: Path, example: torch.Tensor, metadata: str,
+                       *, freeze: bool = True) -> dict:
+    """Trace ``model`` (an eval copy) at ``example``, freeze it, save with the metadata."""
+    m = copy.deepcopy(model).eval()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", DeprecationWarning)
+        with torch.no_grad():
+            # check_trace is replaced by our own parity check at batch 1, 2 and 7
+            traced = torch.jit.trace(m, (example,), check_trace=False, strict=True)
+            if freeze:
+                # folds BatchNorm into the convolutions and inlines the weights as constants
+                traced = torch.jit.freeze(traced)
+        torch.jit.save(traced, str(path), _extra_files={TS_EXTRA_FILE: metadata})
+    return {"path": Path(path).name, "runtime": "torchscript", "precision": "fp32",
+            "frozen": freeze, "deprecations": _record_warnings(caught)}
+
+
+def load_torchscript(path: Path):
+    """Load an artifact and its embedded metadata: ``(module, metadata_json)``."""
+    extra = {TS_EXTRA_FILE: ""}
+    module = torch.jit.load(str(path), map_location="cpu", _extra_files=extra)
+    module.eval()
+    raw = extra[TS_EXTRA_FILE]
+    return module, raw.decode("utf-8") if isinstance(raw, bytes) else raw
+
+
+def torchscript_runner(module):
+    def run(x: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            return module(torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))).numpy()
+    return run
