@@ -1,0 +1,51 @@
+"""``drift-edge evaluate``: accuracy, macro F1 and confusion matrix of a checkpoint."""
+from __future__ import annotations
+
+from ._common import add_json
+
+NAME = "evaluate"
+HELP = "evaluate a checkpoint on the held-out test split: accuracy, F1, confusion matrix"
+
+
+def add_arguments(p):
+    p.add_argument("--checkpoint", required=True, help="checkpoint written by drift-edge train (.safetensors)")
+    p.add_argument("--data", default="synthetic",
+                   help="'synthetic' (the checkpoint's own synthetic dataset) or a captures path (default: synthetic)")
+    p.add_argument("--split", default="test", choices=("test", "train"), help="split to evaluate (default: test)")
+    add_json(p)
+
+
+def run(args) -> int:
+    from ..checkpoint import load_checkpoint
+    from ..data import load_split
+    from ..errors import BadInput
+    from ..fileio import atomic_write_json
+    from ..train import evaluate_arrays
+
+    model, meta = load_checkpoint(args.checkpoint)
+    cfg = model.config
+    info_t = meta.get("train_info", {})
+    synthetic = args.data == "synthetic"
+    kw = {"seed": int(info_t.get("data_seed", 42))}
+    if synthetic and info_t.get("data") == "synthetic" and info_t.get("n_samples"):
+        kw["n_samples"] = int(info_t["n_samples"])     # the very dataset the checkpoint was trained on
+    x, y, info = load_split(args.data, cfg, args.split, **kw)
+    if list(info["class_names"]) != list(cfg.class_names):
+        raise BadInput(f"data classes {info['class_names']} do not match the checkpoint's {cfg.class_names}")
+    res = evaluate_arrays(model, x, y)
+    print(f"{cfg.arch} ({cfg.preset}, {meta.get('weights', 'trained')} weights) on {info['source']} "
+          f"{args.split} split: {res['n_samples']} samples")
+    print(f"accuracy {res['accuracy'] * 100:.2f} %   macro F1 {res['f1']:.3f}")
+    width = max(len(c) for c in cfg.class_names) + 2
+    print("confusion matrix (rows true, columns predicted):")
+    print(" " * width + "".join(f"{c:>{width}}" for c in cfg.class_names))
+    for name, row in zip(cfg.class_names, res["confusion_matrix"]):
+        print(f"{name:<{width}}" + "".join(f"{v:>{width}}" for v in row))
+    if args.json:
+        atomic_write_json(args.json, {
+            "schema_version": 1, "checkpoint": str(args.checkpoint), "arch": cfg.arch, "preset": cfg.preset,
+            "weights": meta.get("weights"), "data": args.data, "source": info["source"], "split": args.split,
+            "class_names": cfg.class_names, "accuracy": res["accuracy"], "f1": res["f1"],
+            "confusion_matrix": res["confusion_matrix"], "n_samples": res["n_samples"]})
+        print(f"wrote {args.json}")
+    return 0
