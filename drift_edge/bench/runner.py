@@ -1,0 +1,428 @@
+"""Parent side of the bench: find variants, plan interleaved rounds, run one subprocess per
+(artifact, thread count) per round, aggregate, and build the results document."""
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import os
+import subprocess
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..errors import BadInput
+from . import SCHEMA_VERSION
+from .schema import PRECISIONS, RUNTIMES, BenchRecord
+from .stats import NOISY_CV, StopRule, get_mode, median, summarize
+from .worker import MARK, THREAD_ENV
+
+GEMM_N = 1024
+
+
+def _log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+# ---------------------------------------------------------------- argument parsing helpers
+def parse_threads(text) -> list[int]:
+    """``"1,2,4"`` -> [1, 2, 4]; 0, negatives, non-integers or an empty list raise BadInput."""
+    if isinstance(text, (list, tuple)):
+        items = [str(t) for t in text]
+    else:
+        items = [t.strip() for t in str(text if text is not None else "").split(",")]
+    if not items or any(t == "" for t in items):
+        raise BadInput(f"--threads {text!r}: give positive integers separated by commas, e.g. 1,2,4")
+    out = []
+    for t in items:
+        try:
+            v = int(t)
+        except ValueError:
+            raise BadInput(f"--threads: {t!r} is not an integer; give e.g. 1,2,4") from None
+        if v < 1:
+            raise BadInput(f"--threads: {v} is not a positive thread count; give e.g. 1,2,4")
+        if v not in out:
+            out.append(v)
+    return out
+
+
+def default_threads() -> list[int]:
+    return [2] if os.environ.get("CI") else [1, 2]
+
+
+def parse_choice(text, valid, flag: str) -> list[str]:
+    if text is None:
+        return list(valid)
+    items = text if isinstance(text, (list, tuple)) else [t.strip() for t in str(text).split(",") if t.strip()]
+    if not items:
+        raise BadInput(f"{flag}: empty; valid: {', '.join(valid)}")
+    if "all" in items:
+        return list(valid)
+    for t in items:
+        if t not in valid:
+            raise BadInput(f"{flag}: unknown {t!r}; valid: {', '.join(valid)}")
+    return list(dict.fromkeys(items))
+
+
+# ---------------------------------------------------------------- variants
+@dataclass
+class Variant:
+    arch: str
+    preset: str
+    runtime: str
+    precision: str
+    artifact: str | None          # file to load (None: random-init eager model)
+    input_shape: list             # [B, H, W] (no batch)
+    weights: str = "trained"
+    status: str = "ok"
+    sha256: str | None = None
+    file_bytes: int | None = None
+    params: int | None = None
+    gflops: float | None = None
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def key(self) -> tuple:
+        return (self.arch, self.runtime, self.precision)
+
+    @property
+    def name(self) -> str:
+        return f"{self.arch} {self.runtime}:{self.precision}"
+
+
+def _read_manifest(path: Path) -> dict:
+    try:
+        m = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise BadInput(f"manifest {path} cannot be read ({type(e).__name__}); re-run `drift-edge export`") from None
+    if not isinstance(m, dict) or not isinstance(m.get("artifacts"), list):
+        raise BadInput(f"manifest {path} has no artifacts list; re-run `drift-edge export`")
+    return m
+
+
+def _verify(path: Path, sha: str | None, manifest: Path) -> int:
+    from ..fileio import sha256_file
+    if not path.is_file():
+        raise BadInput(f"artifact {path} listed in {manifest} does not exist; re-run `drift-edge export`")
+    if sha and sha256_file(path) != sha:
+        raise BadInput(f"artifact {path} does not match the sha256 in {manifest}; it changed after export, "
+                       "re-run `drift-edge export`")
+    return path.stat().st_size
+
+
+def discover_variants(exports, preset: str, archs: list[str], runtimes: list[str], precisions: list[str],
+                      *, random_init: bool = False) -> tuple[list[Variant], list[dict]]:
+    """Variants to time, from ``<exports>/<preset>/<arch>/manifest.json`` (sha256 verified), plus a
+    list of skipped artifacts. Without exports and with ``random_init``: eager torch only."""
+    if random_init:  # explicit: eager torch with untrained weights, exports are not read
+        return _random_init_variants(preset, archs, runtimes, precisions), []
+    root = Path(exports) / preset
+    manifests = {a: root / a / "manifest.json" for a in archs}
+    present = {a: p for a, p in manifests.items() if p.is_file()}
+    if not present:
+        raise BadInput(f"no exports for preset {preset} under {Path(exports)}/ (looked for "
+                       f"{root}/<arch>/manifest.json); run `drift-edge export --preset {preset}` first, "
+                       "or pass --random-init to bench eager torch with random weights")
+    missing = [a for a in archs if a not in present]
+    if missing:
+        raise BadInput(f"no export for {', '.join(missing)} (preset {preset}) under {root}; "
+                       f"run `drift-edge export --preset {preset}`")
+    variants, skipped = [], []
+    for arch, mpath in present.items():
+        m = _read_manifest(mpath)
+        if m.get("arch", arch) != arch or m.get("preset", preset) != preset:
+            raise BadInput(f"manifest {mpath} describes {m.get('preset')}/{m.get('arch')}, not {preset}/{arch}")
+        shape = list((m.get("input") or {}).get("shape") or [])[1:] or list((m.get("config") or {}).get("input_shape", []))
+        if len(shape) != 3:
+            raise BadInput(f"manifest {mpath}: input.shape must be [N, bands, H, W]")
+        common = dict(arch=arch, preset=preset, input_shape=[int(s) for s in shape],
+                      weights=m.get("weights", "trained"), params=m.get("params"), gflops=m.get("gflops"))
+        if "torch" in runtimes and "fp32" in precisions:
+            ck = m.get("checkpoint") or {}
+            if not ck.get("path"):
+                raise BadInput(f"manifest {mpath} has no checkpoint.path for eager torch")
+            p = mpath.parent / ck["path"]
+            n = _verify(p, ck.get("sha256"), mpath)
+            variants.append(Variant(runtime="torch", precision="fp32", artifact=str(p), status="ok",
+                                    sha256=ck.get("sha256"), file_bytes=n, **common))
+        for a in m["artifacts"]:
+            rt, prec = a.get("runtime"), a.get("precision")
+            if rt not in runtimes or prec not in precisions:
+                continue
+            p = mpath.parent / str(a.get("path", ""))
+            status = a.get("status", "ok")
+            if status != "ok" and not p.is_file():
+                skipped.append({"arch": arch, "runtime": rt, "precision": prec, "status": status,
+                                "reason": "artifact file not written", "error": a.get("error")})
+                continue
+            n = _verify(p, a.get("sha256"), mpath)
+            extra = {k: a.get(k) for k in ("accuracy", "accuracy_delta", "top1_agreement", "int8_mac_share")}
+            variants.append(Variant(runtime=rt, precision=prec, artifact=str(p), status=status,
+                                    sha256=a.get("sha256"), file_bytes=n, extra=extra, **common))
+    if not variants:
+        raise BadInput(f"no artifact under {root} matches --runtime {','.join(runtimes)} "
+                       f"--precision {','.join(precisions)}")
+    return variants, skipped
+
+
+def _random_init_variants(preset, archs, runtimes, precisions) -> list[Variant]:
+    if "torch" not in runtimes or "fp32" not in precisions:
+        raise BadInput("--random-init benches eager torch fp32 only; include --runtime torch --precision fp32")
+    from ..complexity import count_gflops, count_params
+    from ..models import create_model
+    out = []
+    for arch in archs:
+        model = create_model(arch, preset)
+        shape = list(model.config.input_shape)[1:]
+        out.append(Variant(arch=arch, preset=preset, runtime="torch", precision="fp32", artifact=None,
+                           input_shape=shape, weights="random-init", params=count_params(model),
+                           gflops=round(count_gflops(model, model.config.input_shape), 6)))
+    return out
+
+
+# ---------------------------------------------------------------- planning and running
+def plan_rounds(jobs: list, rounds: int) -> list[list]:
+    """Round r runs every job once; the order is rotated by r * len / rounds so that no
+    variant always runs first (or last) while the machine drifts."""
+    n = len(jobs)
+    out = []
+    for r in range(rounds):
+        off = (r * n) // rounds if n else 0
+        out.append(jobs[off:] + jobs[:off])
+    return out
+
+
+def _child_env(threads: int) -> dict:
+    env = dict(os.environ)
+    for k in THREAD_ENV:
+        env[k] = str(threads)
+    pkg_root = str(Path(__file__).resolve().parents[2])
+    env["PYTHONPATH"] = pkg_root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    return env
+
+
+def run_child(module: str, spec: dict, threads: int, timeout: float) -> dict:
+    cmd = [sys.executable, "-m", module, "--spec", json.dumps(spec)]
+    try:
+        cp = subprocess.run(cmd, env=_child_env(threads), capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return {"ok": False, "error": f"timed out after {timeout:.0f} s"}
+    for line in reversed(cp.stdout.splitlines()):
+        if line.startswith(MARK):
+            return json.loads(line[len(MARK):])
+    tail = (cp.stderr or cp.stdout or "").strip().splitlines()
+    return {"ok": False, "error": f"worker exited {cp.returncode}: {tail[-1] if tail else 'no output'}"[:500]}
+
+
+def _loadavg():
+    try:
+        return [round(x, 2) for x in os.getloadavg()]
+    except OSError:
+        return None
+
+
+def run_bench(*, exports="exports", preset: str = "tiny", archs="all", runtimes=None, precisions=None,
+              threads=None, batch: int = 1, mode: str = "default", rule: StopRule | None = None,
+              rounds: int | None = None, pin: bool = False, spin: bool = True, random_init: bool = False,
+              progress: bool = True, select=None, gemm: bool = True, gemm_n: int = GEMM_N,
+              noisy_cv: float = NOISY_CV, variants: list[Variant] | None = None, log=_log) -> dict:
+    """Benchmark and return the results document (schema in docs/interfaces.md).
+
+    ``select``: optional set of ``(arch, runtime, precision, threads)`` to measure only those
+    (re-measurement). ``variants``: pre-discovered variants (skips discovery)."""
+    from ..hostinfo import core_counts, host_info
+    from ..models import get_preset, resolve_archs
+
+    get_preset(preset)
+    arch_list = resolve_archs(archs)
+    rt_list = parse_choice(runtimes, RUNTIMES, "--runtime")
+    pr_list = parse_choice(precisions, PRECISIONS, "--precision")
+    thr = parse_threads(threads) if threads is not None else default_threads()
+    if not isinstance(batch, int) or batch < 1:
+        raise BadInput(f"--batch must be a positive integer, got {batch!r}")
+    base_rule, base_rounds = get_mode(mode)
+    rule = rule or base_rule
+    rounds = int(rounds or base_rounds)
+    if rounds < 1:
+        raise BadInput(f"rounds must be >= 1, got {rounds}")
+    skipped = []
+    if variants is None:
+        variants, skipped = discover_variants(exports, preset, arch_list, rt_list, pr_list, random_init=random_init)
+    usable = core_counts()["cores_usable"]
+    over = [t for t in thr if t > usable]
+    if over:
+        log(f"warning: {', '.join(map(str, over))} thread(s) > {usable} usable cores; those records are "
+            "marked oversubscribed")
+    jobs = [(v, t) for t in thr for v in variants
+            if select is None or (v.arch, v.runtime, v.precision, t) in select]
+    if not jobs:
+        raise BadInput("nothing to benchmark for the given selection")
+    gemm_threads = sorted({t for _, t in jobs}) if gemm else []
+    all_jobs = [("gemm", t) for t in gemm_threads] + jobs
+    plan = plan_rounds(all_jobs, rounds)
+    if any(v.weights == "random-init" for v, _ in jobs):
+        log("!" * 72 + "\n!! RANDOM-INIT WEIGHTS: some variants are untrained; their latencies are real,\n"
+            "!! but no accuracy claim can be made. Records carry weights='random-init'.\n" + "!" * 72)
+
+    host = host_info()
+    host.pop("loadavg", None)
+    host["loadavg_before"] = _loadavg()
+    timeout = rule.max_warmup_s + rule.max_s + 180
+    results: dict[tuple, list[dict]] = {}
+    gemm_res: dict[int, list[dict]] = {}
+    started = _dt.datetime.now(_dt.timezone.utc)
+    from tqdm import tqdm
+    bar = tqdm(total=sum(len(r) for r in plan), desc=f"bench {preset}", unit="run", file=sys.stderr,
+               disable=not progress, leave=False)
+    try:
+        for r, order in enumerate(plan):
+            for v, t in order:
+                if v == "gemm":
+                    bar.set_postfix_str(f"round {r + 1}/{rounds} gemm @{t}")
+                    spec = {"threads": t, "pin": pin, "n": gemm_n, "repeats": max(5, rule.min_runs // 2),
+                            "max_s": max(1.0, rule.max_s)}
+                    gemm_res.setdefault(t, []).append(run_child("drift_edge.bench.gemm", spec, t, timeout))
+                else:
+                    bar.set_postfix_str(f"round {r + 1}/{rounds} {v.name} @{t}")
+                    spec = {"runtime": v.runtime, "precision": v.precision, "arch": v.arch, "preset": v.preset,
+                            "artifact": v.artifact, "random_init": v.artifact is None, "threads": t,
+                            "batch": batch, "input_shape": [batch, *v.input_shape], "rule": rule.to_dict(),
+                            "pin": pin, "spin": spin, "seed": 0}
+                    results.setdefault((v.key, t), []).append(run_child("drift_edge.bench.worker", spec, t, timeout))
+                bar.update(1)
+    finally:
+        bar.close()
+    host["loadavg_after"] = _loadavg()
+    gemm_best = {}
+    for t, rs in gemm_res.items():
+        ok = [g for g in rs if g.get("ok")]
+        if ok:
+            gemm_best[t] = max(ok, key=lambda g: g["gflops_per_s"])
+        else:
+            log(f"warning: GEMM calibration at {t} thread(s) failed: {rs[-1].get('error')}")
+    host["gemm_n"] = gemm_n
+    host["gemm_flop_convention"] = "2*n^3 FLOPs per n x n x n GEMM; model FLOPs = 2 * fvcore GFLOPs (MACs)"
+    host["gemm_gflops"] = {str(t): round(g["gflops_per_s"], 3) for t, g in gemm_best.items()}
+    host["gemm_unit_ms"] = {str(t): round(g["unit_ms"], 4) for t, g in gemm_best.items()}
+    host["gemm_threads_in_force"] = {str(t): g.get("threads_in_force") for t, g in gemm_best.items()}
+
+    records = []
+    for v, t in jobs:
+        records.append(_aggregate(v, t, batch, results[(v.key, t)], gemm_best.get(t), usable, pin, spin, noisy_cv))
+    _speedups(records)
+    settings = {
+        "mode": mode, "rule": rule.to_dict(), "rounds": rounds, "threads": thr, "batch": batch,
+        "archs": arch_list, "runtimes": rt_list, "precisions": pr_list, "pin": pin, "spin": spin,
+        "exports": str(exports), "preset": preset, "noisy_cv": noisy_cv, "random_init": random_init,
+        "ci": bool(os.environ.get("CI")), "inject": os.environ.get("DRIFT_EDGE_INJECT_DELAY_MS") or None,
+        "started": started.isoformat(timespec="seconds"),
+        "finished": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "order": "interleaved rounds, order rotated by r*len/rounds; one subprocess per (artifact, threads, round)",
+    }
+    doc = {"schema_version": SCHEMA_VERSION, "tool": "drift-edge", "host": host, "settings": settings,
+           "results": [r.to_dict() for r in records]}
+    if skipped:
+        doc["skipped"] = skipped
+    return doc
+
+
+def _aggregate(v: Variant, t: int, batch: int, runs: list[dict], gemm: dict | None, usable: int,
+               pin: bool, spin: bool, noisy_cv: float) -> BenchRecord:
+    rec = BenchRecord(arch=v.arch, preset=v.preset, runtime=v.runtime, precision=v.precision, threads=t,
+                      batch=batch, file_bytes=v.file_bytes, params=v.params, gflops=v.gflops,
+                      weights=v.weights, artifact=v.artifact, sha256=v.sha256, status=v.status,
+                      oversubscribed=t > usable, pinned=pin, spin=spin if v.runtime == "onnxruntime" else None,
+                      **{k: v.extra.get(k) for k in ("accuracy", "accuracy_delta", "top1_agreement",
+                                                     "int8_mac_share")})
+    ok = [r for r in runs if r.get("ok")]
+    rss = [r["peak_rss_mb"] for r in runs if r.get("peak_rss_mb") is not None]
+    rec.peak_rss_mb = round(max(rss), 2) if rss else None
+    if not ok:
+        rec.status = "failed-bench"
+        rec.error = runs[-1].get("error") if runs else "not run"
+        return rec
+    if len(ok) < len(runs):
+        rec.error = f"{len(runs) - len(ok)} of {len(runs)} rounds failed: " + \
+            next(r.get("error") for r in runs if not r.get("ok"))
+    pooled = [s / 1e3 for r in ok for s in r["samples_ms"]]
+    st = summarize(pooled, batch=batch, noisy_cv=noisy_cv)
+    for k, val in st.items():
+        setattr(rec, k, val if isinstance(val, (bool, int)) else round(val, 6))
+    rec.round_p50_ms = [round(median(r["samples_ms"]), 6) for r in ok]
+    from .stats import percentile
+    rec.round_p90_ms = [round(percentile(r["samples_ms"], 90), 6) for r in ok]
+    rec.rounds = len(ok)
+    rec.stopped_by = [r.get("stopped_by") for r in ok]
+    rec.cold_start_ms = round(median([r["cold_start_ms"] for r in ok]), 3)
+    rec.load_ms = round(median([r["load_ms"] for r in ok]), 3)
+    tif = {r.get("threads_in_force") for r in ok}
+    rec.threads_in_force = ok[-1].get("threads_in_force") if len(tif) == 1 else sorted(tif)[0]
+    rec.interop_threads = ok[-1].get("interop_threads")
+    rec.injected_delay_ms = ok[-1].get("injected_delay_ms")
+    if rec.gflops and rec.p50_ms:
+        rec.gflops_per_s = round(2 * rec.gflops * batch / (rec.p50_ms / 1e3), 4)
+        if gemm:
+            rec.peak_fraction = round(rec.gflops_per_s / gemm["gflops_per_s"], 5)
+    return rec
+
+
+def _speedups(records: list[BenchRecord]) -> None:
+    base = {(r.arch, r.threads): r.p50_ms for r in records
+            if r.runtime == "torch" and r.precision == "fp32" and r.p50_ms}
+    for r in records:
+        b = base.get((r.arch, r.threads))
+        r.speedup_vs_torch = round(b / r.p50_ms, 4) if b and r.p50_ms else None
+
+
+# ---------------------------------------------------------------- output
+def save_results(doc: dict, json_path=None, reports_dir="reports") -> list[Path]:
+    """Write ``--json PATH`` and ``<reports>/bench-<preset>-<timestamp>.json`` + ``latest-bench.json``."""
+    from ..fileio import atomic_write_json
+    written = []
+    if json_path:
+        written.append(atomic_write_json(json_path, doc))
+    if reports_dir:
+        stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+        preset = doc.get("settings", {}).get("preset", "x")
+        rd = Path(reports_dir)
+        written.append(atomic_write_json(rd / f"bench-{preset}-{stamp}.json", doc))
+        written.append(atomic_write_json(rd / "latest-bench.json", doc))
+    return written
+
+
+def _f(x, fmt="{:.2f}", none="-"):
+    return none if x is None else fmt.format(x)
+
+
+def format_table(doc: dict) -> str:
+    rows = doc["results"]
+    hdr = (f"{'arch':<14} {'runtime':<12} {'precision':<13} {'thr':>3} {'p50 ms':>9} {'p90 ms':>9} "
+           f"{'vs eager':>8} {'peak%':>6} {'cold ms':>8} {'rss MB':>7}  flags")
+    lines = [hdr, "-" * len(hdr)]
+    for r in rows:
+        flags = []
+        if r.get("noisy"):
+            flags.append(f"noisy(cv {r['cv']:.2f})")
+        if r.get("oversubscribed"):
+            flags.append("oversubscribed")
+        if r.get("status") != "ok":
+            flags.append(r.get("status"))
+        if r.get("weights") == "random-init":
+            flags.append("RANDOM-INIT")
+        if r.get("injected_delay_ms"):
+            flags.append(f"INJECTED +{r['injected_delay_ms']:g} ms")
+        if r.get("threads_in_force") not in (None, r["threads"]):
+            flags.append(f"threads in force {r['threads_in_force']}")
+        sp = r.get("speedup_vs_torch")
+        pf = r.get("peak_fraction")
+        lines.append(f"{r['arch']:<14} {r['runtime']:<12} {r['precision']:<13} {r['threads']:>3} "
+                     f"{_f(r.get('p50_ms'), '{:.3f}'):>9} {_f(r.get('p90_ms'), '{:.3f}'):>9} "
+                     f"{_f(sp, '{:.2f}x'):>8} {_f(None if pf is None else pf * 100, '{:.1f}'):>6} "
+                     f"{_f(r.get('cold_start_ms'), '{:.0f}'):>8} {_f(r.get('peak_rss_mb'), '{:.0f}'):>7}  "
+                     f"{' '.join(flags)}")
+    h = doc["host"]
+    g = ", ".join(f"{t} thr {v:.1f}" for t, v in h.get("gemm_gflops", {}).items())
+    lines.append(f"host: {h.get('cpu_model')} ({h.get('cores_usable', h.get('cores_logical'))} usable cores); "
+                 f"fp32 GEMM peak GFLOP/s: {g or 'n/a'}; loadavg {h.get('loadavg_before')} -> {h.get('loadavg_after')}")
+    lines.append("vs eager: p50 speed-up over PyTorch eager fp32 at the same threads; peak%: 2*fvcore GFLOPs*batch/p50 "
+                 "as a share of the fp32 GEMM peak")
+    return "\n".join(lines)

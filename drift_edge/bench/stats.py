@@ -1,0 +1,143 @@
+"""Latency statistics and the stopping rule (no numpy needed; exact on known arrays).
+
+Percentiles use linear interpolation between closest ranks (numpy's default ``"linear"``
+method): ``q`` in [0, 100], position ``(n - 1) * q / 100`` in the sorted samples.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, replace
+from typing import Callable, Sequence
+
+NOISY_CV = 0.10  # a record whose coefficient of variation is above this is flagged noisy
+
+
+def percentile(samples: Sequence[float], q: float) -> float:
+    if not samples:
+        raise ValueError("percentile of no samples")
+    if not 0 <= q <= 100:
+        raise ValueError(f"percentile q must be in [0, 100], got {q}")
+    xs = sorted(samples)
+    pos = (len(xs) - 1) * q / 100.0
+    lo = math.floor(pos)
+    hi = min(lo + 1, len(xs) - 1)
+    frac = pos - lo
+    return xs[lo] + (xs[hi] - xs[lo]) * frac
+
+
+def median(samples: Sequence[float]) -> float:
+    return percentile(samples, 50)
+
+
+def mean(samples: Sequence[float]) -> float:
+    if not samples:
+        raise ValueError("mean of no samples")
+    return math.fsum(samples) / len(samples)
+
+
+def std(samples: Sequence[float]) -> float:
+    """Sample standard deviation (n - 1); 0 for a single sample."""
+    n = len(samples)
+    if n < 2:
+        return 0.0
+    m = mean(samples)
+    return math.sqrt(math.fsum((x - m) ** 2 for x in samples) / (n - 1))
+
+
+def cv(samples: Sequence[float]) -> float:
+    """Coefficient of variation std / mean (0 when the mean is 0)."""
+    m = mean(samples)
+    return std(samples) / m if m > 0 else 0.0
+
+
+def summarize(samples_s: Sequence[float], *, batch: int = 1, noisy_cv: float = NOISY_CV) -> dict:
+    """Latency summary of per-call times in seconds -> milliseconds fields of a bench record."""
+    ms = [s * 1e3 for s in samples_s]
+    m = mean(ms)
+    c = cv(ms)
+    return {
+        "min_ms": min(ms), "p50_ms": percentile(ms, 50), "p90_ms": percentile(ms, 90),
+        "p99_ms": percentile(ms, 99), "mean_ms": m, "std_ms": std(ms), "cv": c,
+        "n_runs": len(ms), "throughput_ips": (batch / (m / 1e3)) if m > 0 else 0.0,
+        "noisy": bool(c > noisy_cv),
+    }
+
+
+@dataclass(frozen=True)
+class StopRule:
+    """Warm up until both ``warmup_runs`` and ``warmup_s`` are reached (or ``max_warmup_s``),
+    then measure until both ``min_runs`` and ``min_s`` are reached, capped by ``max_s``
+    (the cap never cuts below ``floor_runs`` samples) and by ``max_runs``."""
+    warmup_runs: int = 3
+    warmup_s: float = 0.2
+    max_warmup_s: float = 2.0
+    min_runs: int = 20
+    min_s: float = 0.3
+    max_s: float = 3.0
+    max_runs: int = 100000
+    floor_runs: int = 3
+
+    def __post_init__(self):
+        for k, v in asdict(self).items():
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or v < 0:
+                raise ValueError(f"stop rule {k} must be a non-negative number, got {v!r}")
+        if self.min_runs < 1 or self.max_runs < 1:
+            raise ValueError("stop rule min_runs and max_runs must be >= 1")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def with_overrides(self, **kw) -> "StopRule":
+        return replace(self, **{k: v for k, v in kw.items() if v is not None})
+
+
+PRESETS = {
+    # one round, short: tests and smoke runs
+    "quick": {"rule": StopRule(warmup_runs=2, warmup_s=0.05, max_warmup_s=1.0, min_runs=10, min_s=0.1,
+                               max_s=1.5), "rounds": 1},
+    # CI-sized default: two interleaved rounds
+    "default": {"rule": StopRule(), "rounds": 2},
+    # publication numbers
+    "thorough": {"rule": StopRule(warmup_runs=10, warmup_s=1.0, max_warmup_s=5.0, min_runs=100, min_s=2.0,
+                                  max_s=20.0), "rounds": 5},
+}
+
+
+def get_mode(name: str) -> tuple[StopRule, int]:
+    try:
+        p = PRESETS[name]
+    except KeyError:
+        raise ValueError(f"unknown measurement mode {name!r}; valid: {', '.join(PRESETS)}") from None
+    return p["rule"], p["rounds"]
+
+
+def measure(fn: Callable[[], object], rule: StopRule, clock: Callable[[], float] = time.perf_counter) -> dict:
+    """Run ``fn`` under the stopping rule; returns ``{"samples_s": [...], "warmup_runs": k,
+    "stopped_by": "min_reached" | "max_s" | "max_runs"}``. ``clock`` is injectable for tests."""
+    start = clock()
+    w = 0
+    while True:
+        elapsed = clock() - start
+        if (w >= rule.warmup_runs and elapsed >= rule.warmup_s) or (elapsed >= rule.max_warmup_s and w >= 1):
+            break
+        fn()
+        w += 1
+    samples: list[float] = []
+    m_start = clock()
+    stopped = "min_reached"
+    while True:
+        total = clock() - m_start
+        n = len(samples)
+        if n >= rule.min_runs and total >= rule.min_s:
+            break
+        if n >= rule.max_runs:
+            stopped = "max_runs"
+            break
+        if total >= rule.max_s and n >= rule.floor_runs:
+            stopped = "max_s"
+            break
+        t0 = clock()
+        fn()
+        samples.append(clock() - t0)
+    return {"samples_s": samples, "warmup_runs": w, "stopped_by": stopped}

@@ -1,0 +1,214 @@
+"""Child side of a measurement: ``python -m drift_edge.bench.worker --spec JSON``.
+
+Sets the thread environment and (optionally) CPU affinity *before* the runtime is imported,
+loads one artifact, times cold start (load + first inference) apart from steady state, runs the
+stopping rule and prints one line ``@@DRIFT_EDGE_RESULT@@ {json}`` on stdout. The ONNX Runtime
+path never imports torch.
+
+Test/diagnostic hook: ``DRIFT_EDGE_INJECT_DELAY_MS="arch:runtime:precision=ms[,...]"`` (``*``
+matches any field) adds a sleep of ``ms`` to every timed call of the matching variant, so that a
+real slowdown can be injected end to end (``drift-edge check`` must then fail). Never set it for
+real measurements; records carry ``injected_delay_ms`` when it applied.
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+
+MARK = "@@DRIFT_EDGE_RESULT@@"
+THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+INJECT_ENV = "DRIFT_EDGE_INJECT_DELAY_MS"
+
+
+def parse_inject(value: str | None) -> list[tuple[str, str, str, float]]:
+    """``"drift:onnxruntime:int8-static=5,*:torch:fp32=1"`` -> [(arch, runtime, precision, ms)]."""
+    out = []
+    for part in (value or "").replace(";", ",").split(","):
+        part = part.strip()
+        if not part:
+            continue
+        key, sep, ms = part.partition("=")
+        fields = key.split(":")
+        if not sep or len(fields) != 3:
+            raise ValueError(f"{INJECT_ENV}: expected arch:runtime:precision=ms, got {part!r}")
+        try:
+            delay = float(ms)
+        except ValueError:
+            raise ValueError(f"{INJECT_ENV}: delay {ms!r} is not a number in ms") from None
+        if delay < 0:
+            raise ValueError(f"{INJECT_ENV}: delay must be >= 0, got {delay}")
+        out.append((fields[0].strip(), fields[1].strip(), fields[2].strip(), delay))
+    return out
+
+
+def injected_delay_ms(arch: str, runtime: str, precision: str, value: str | None = None) -> float:
+    value = os.environ.get(INJECT_ENV) if value is None else value
+    total = 0.0
+    for a, r, p, ms in parse_inject(value):
+        if a in ("*", arch) and r in ("*", runtime) and p in ("*", precision):
+            total += ms
+    return total
+
+
+def pin_to(threads: int) -> list[int] | None:
+    """Restrict this process to the first ``threads`` usable cores (all of them if fewer)."""
+    try:
+        cpus = sorted(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return None
+    chosen = cpus[:max(1, threads)]
+    os.sched_setaffinity(0, chosen)
+    return chosen
+
+
+def peak_rss_mb() -> float | None:
+    """Peak resident set of this process image. On Linux VmHWM of /proc/self/status: unlike
+    ``ru_maxrss`` it is not inherited across fork+exec from the (torch-loaded) parent."""
+    try:
+        with open("/proc/self/status", encoding="ascii", errors="replace") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        import resource
+    except ImportError:  # Windows
+        return None
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return rss / (1024 * 1024) if sys.platform == "darwin" else rss / 1024
+
+
+def _input(shape, seed: int):
+    import numpy as np
+    rng = np.random.default_rng(seed)
+    # reflectance-scaled (DN / 65535); typical scene reflectances sit well below 1
+    return rng.uniform(0.0, 0.6, size=shape).astype(np.float32)
+
+
+def _load_torch(spec):
+    import torch
+    torch.set_num_threads(spec["threads"])
+    try:
+        torch.set_num_interop_threads(1)
+    except RuntimeError:  # already set (cannot happen in a fresh process)
+        pass
+    t0 = time.perf_counter()
+    if spec["runtime"] == "torch":
+        if spec.get("random_init"):
+            from drift_edge.models import create_model
+            torch.manual_seed(spec.get("seed", 0))
+            model = create_model(spec["arch"], spec["preset"]).eval()
+        else:
+            from drift_edge.checkpoint import load_checkpoint
+            model, _ = load_checkpoint(spec["artifact"])
+    else:
+        model = torch.jit.load(spec["artifact"], map_location="cpu")
+        model.eval()
+    load_s = time.perf_counter() - t0
+    x = torch.from_numpy(_input(spec["input_shape"], spec.get("seed", 0)))
+    ctx = torch.inference_mode if spec["runtime"] == "torch" else torch.no_grad
+
+    def call():
+        with ctx():
+            return model(x)
+
+    info = {"threads_in_force": torch.get_num_threads(), "interop_threads": torch.get_num_interop_threads()}
+    return call, load_s, info
+
+
+def _load_ort(spec):
+    import onnxruntime as ort
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = spec["threads"]
+    so.inter_op_num_threads = 1
+    so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    so.add_session_config_entry("session.intra_op.allow_spinning", "1" if spec.get("spin", True) else "0")
+    so.add_session_config_entry("session.inter_op.allow_spinning", "1" if spec.get("spin", True) else "0")
+    t0 = time.perf_counter()
+    sess = ort.InferenceSession(spec["artifact"], so, providers=["CPUExecutionProvider"])
+    load_s = time.perf_counter() - t0
+    name = sess.get_inputs()[0].name
+    feed = {name: _input(spec["input_shape"], spec.get("seed", 0))}
+
+    def call():
+        return sess.run(None, feed)
+
+    opts = sess.get_session_options()
+    info = {"threads_in_force": opts.intra_op_num_threads, "interop_threads": opts.inter_op_num_threads,
+            "spinning": opts.get_session_config_entry("session.intra_op.allow_spinning") == "1",
+            "providers": sess.get_providers()}
+    return call, load_s, info
+
+
+def run(spec: dict) -> dict:
+    threads = int(spec["threads"])
+    for k in THREAD_ENV:  # the parent sets these too; make sure before any runtime import
+        os.environ[k] = str(threads)
+    affinity = pin_to(threads) if spec.get("pin") else None
+    from drift_edge.bench.stats import StopRule, measure
+
+    rule = StopRule(**spec["rule"])
+    delay_ms = injected_delay_ms(spec["arch"], spec["runtime"], spec["precision"])
+    t_imp = time.perf_counter()
+    if spec["runtime"] == "onnxruntime":
+        import onnxruntime  # noqa: F401
+        import_s = time.perf_counter() - t_imp
+        call, load_s, info = _load_ort(spec)
+    elif spec["runtime"] in ("torch", "torchscript"):
+        import torch  # noqa: F401
+        import_s = time.perf_counter() - t_imp
+        call, load_s, info = _load_torch(spec)
+    else:
+        raise ValueError(f"unknown runtime {spec['runtime']!r}")
+    if delay_ms:
+        inner = call
+
+        def call():
+            out = inner()
+            time.sleep(delay_ms / 1e3)
+            return out
+
+    t0 = time.perf_counter()
+    call()
+    first_s = time.perf_counter() - t0
+    m = measure(call, rule)
+    try:
+        aff_now = sorted(os.sched_getaffinity(0))
+    except AttributeError:
+        aff_now = None
+    return {
+        "ok": True, "runtime": spec["runtime"], "precision": spec["precision"], "arch": spec["arch"],
+        "threads_requested": threads, **info, "affinity": aff_now, "pinned": affinity is not None,
+        "env": {k: os.environ.get(k) for k in THREAD_ENV},
+        "import_ms": import_s * 1e3, "load_ms": load_s * 1e3, "first_ms": first_s * 1e3,
+        "cold_start_ms": (load_s + first_s) * 1e3,
+        "samples_ms": [s * 1e3 for s in m["samples_s"]], "warmup_runs": m["warmup_runs"],
+        "stopped_by": m["stopped_by"], "peak_rss_mb": peak_rss_mb(), "injected_delay_ms": delay_ms or None,
+        "pid": os.getpid(),
+    }
+
+
+def main(argv=None) -> int:
+    import argparse
+    p = argparse.ArgumentParser(prog="python -m drift_edge.bench.worker")
+    p.add_argument("--spec", required=True, help="JSON measurement spec (written by the bench runner)")
+    args = p.parse_args(argv)
+    spec = json.loads(args.spec)
+    try:
+        res = run(spec)
+        code = 0
+    except Exception as e:  # noqa: BLE001 - reported to the parent as a failed record
+        msg = str(e).strip().splitlines()[0] if str(e).strip() else ""
+        res = {"ok": False, "error": f"{type(e).__name__}: {msg}"[:500], "peak_rss_mb": peak_rss_mb()}
+        code = 3
+    sys.stdout.write(MARK + " " + json.dumps(res) + "\n")
+    sys.stdout.flush()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,306 @@
+"""Budgets against bench results: verdicts, re-measurement of breaches, calibration.
+
+Every latency verdict uses the median over rounds (``round_p50_ms`` / ``round_p90_ms`` of a
+record), so one disturbed round cannot fail a budget; a breach is re-measured (only the
+variants involved, ``measure.remeasure_rounds`` more rounds) and judged on the median over all
+rounds before it fails.
+"""
+from __future__ import annotations
+
+import datetime as _dt
+from pathlib import Path
+from typing import Callable
+
+from .bench.stats import StopRule, get_mode, median
+from .errors import BadInput
+from .profiles import Budget, Profile
+
+PASS, FAIL, MISSING, NA = "pass", "FAIL", "missing", "n/a"
+
+
+def _index(doc: dict) -> dict:
+    return {(r["arch"], r["runtime"], r["precision"], r["threads"]): r for r in doc.get("results", [])}
+
+
+def round_metric(rec: dict, metric: str) -> float | None:
+    """Median over rounds of p50 or p90 (falls back to the pooled value)."""
+    rounds = rec.get(f"round_{metric}_ms") or []
+    if rounds:
+        return median(rounds)
+    return rec.get(f"{metric}_ms")
+
+
+def _v(variant) -> str:
+    return ":".join(variant)
+
+
+def _verdict(b: Budget, arch, variant, threads, metric, limit, measured, unit, **extra) -> dict:
+    if measured is None:
+        status = MISSING
+        margin = None
+    else:
+        status = PASS if measured <= limit else FAIL
+        margin = (limit - measured) / limit if limit else None
+    return {"budget": b.label, "kind": b.kind, "arch": arch, "variant": _v(variant), "threads": threads,
+            "metric": metric, "budget_value": limit, "measured": measured, "unit": unit,
+            "margin": margin, "verdict": status, "source": b.source, **extra}
+
+
+def evaluate(profile: Profile, doc: dict) -> list[dict]:
+    """One verdict per (budget, arch, variant, threads) the profile asks for."""
+    idx = _index(doc)
+    host = doc.get("host", {})
+    out = []
+    for b in profile.budgets:
+        for arch in b.archs:
+            for var in b.variants:
+                if b.kind == "accuracy":
+                    recs = [r for (a, rt, pr, _), r in idx.items() if (a, rt, pr) == (arch, *var)]
+                    r = recs[0] if recs else None
+                    delta = None if r is None else r.get("accuracy_delta")
+                    drop = None if delta is None else -100.0 * delta if abs(delta) <= 1 else -delta
+                    v = _verdict(b, arch, var, None, "accuracy_drop", b.max_drop_pts, drop, "pts",
+                                 status=None if r is None else r.get("status"))
+                    if r is not None and r.get("weights") == "random-init":
+                        v.update(verdict=NA, measured=None, margin=None,
+                                 note="random-init weights: accuracy retention is not meaningful")
+                    elif r is not None and delta is None:
+                        v["note"] = "the manifest records no accuracy_delta for this artifact"
+                    out.append(v)
+                    continue
+                for t in b.threads:
+                    r = idx.get((arch, *var, t))
+                    if b.kind == "absolute":
+                        for metric in ("p50", "p90"):
+                            limit = getattr(b, f"{metric}_ms")
+                            if limit is None:
+                                continue
+                            out.append(_with_status(_verdict(b, arch, var, t, metric, limit,
+                                                             None if r is None else round_metric(r, metric),
+                                                             "ms"), r))
+                    else:
+                        ratio, ref_val, meas = None, None, None
+                        if r is not None:
+                            meas = round_metric(r, b.metric)
+                            if b.reference == "gemm":
+                                ref_val = (host.get("gemm_unit_ms") or {}).get(str(t))
+                            else:
+                                rr = idx.get((arch, *b.reference.split(":"), t))
+                                ref_val = None if rr is None else round_metric(rr, b.metric)
+                            if meas is not None and ref_val:
+                                ratio = meas / ref_val
+                        v = _with_status(_verdict(b, arch, var, t, b.metric, b.max_ratio, ratio, "x",
+                                                  reference=b.reference, measured_ms=meas,
+                                                  reference_ms=ref_val), r)
+                        out.append(v)
+    return out
+
+
+def _with_status(v: dict, r: dict | None) -> dict:
+    if r is not None:
+        v["status"] = r.get("status")
+        v["noisy"] = r.get("noisy")
+        v["rounds"] = len(r.get("round_p50_ms") or [])
+        if r.get("status") == "failed-bench":
+            v["verdict"] = FAIL
+            v["note"] = f"could not be measured: {r.get('error')}"
+    return v
+
+
+def breached_keys(verdicts: list[dict]) -> set[tuple]:
+    """(arch, runtime, precision, threads) to re-measure: the breached latency variants and their
+    references (the GEMM reference is re-run with them anyway)."""
+    keys = set()
+    for v in verdicts:
+        if v["verdict"] != FAIL or v["kind"] == "accuracy":
+            continue
+        keys.add((v["arch"], *v["variant"].split(":"), v["threads"]))
+        if v.get("reference") and v["reference"] != "gemm":
+            keys.add((v["arch"], *v["reference"].split(":"), v["threads"]))
+    return keys
+
+
+def merge(doc: dict, new: dict) -> dict:
+    """Fold re-measured records into ``doc``: rounds are appended, so the median runs over all."""
+    idx = _index(doc)
+    for r in new.get("results", []):
+        k = (r["arch"], r["runtime"], r["precision"], r["threads"])
+        old = idx.get(k)
+        if old is None:
+            doc["results"].append(r)
+            continue
+        rounds50 = (old.get("round_p50_ms") or []) + (r.get("round_p50_ms") or [])
+        rounds90 = (old.get("round_p90_ms") or []) + (r.get("round_p90_ms") or [])
+        old.update({kk: vv for kk, vv in r.items() if kk not in ("round_p50_ms", "round_p90_ms")})
+        old["round_p50_ms"], old["round_p90_ms"] = rounds50, rounds90
+        old["rounds"] = len(rounds50)
+        old["remeasured"] = True
+    host, nh = doc.setdefault("host", {}), new.get("host", {})
+    for key in ("gemm_unit_ms", "gemm_gflops"):
+        cur = dict(host.get(key) or {})
+        for t, val in (nh.get(key) or {}).items():
+            better = min if key == "gemm_unit_ms" else max
+            cur[t] = better(cur[t], val) if t in cur else val
+        host[key] = cur
+    if nh.get("loadavg_after"):
+        host["loadavg_after"] = nh["loadavg_after"]
+    return doc
+
+
+def check(profile: Profile, doc: dict, remeasure: Callable[[set], dict] | None = None, log=None) -> tuple[list, dict]:
+    """Evaluate; re-measure breaches once through ``remeasure(keys) -> results doc`` if given."""
+    verdicts = evaluate(profile, doc)
+    keys = breached_keys(verdicts)
+    if keys and remeasure is not None:
+        if log:
+            log(f"{len(keys)} variant(s) breached or involved in a breach; re-measuring them before failing: "
+                + ", ".join(f"{a} {rt}:{pr} @{t}" for a, rt, pr, t in sorted(keys)))
+        doc = merge(doc, remeasure(keys))
+        before = {(v["budget"], v["arch"], v["variant"], v["threads"], v["metric"]): v["verdict"] for v in verdicts}
+        verdicts = evaluate(profile, doc)
+        for v in verdicts:
+            k = (v["budget"], v["arch"], v["variant"], v["threads"], v["metric"])
+            if before.get(k) == FAIL:
+                v["remeasured"] = True
+                if v["verdict"] == PASS:
+                    v["note"] = "breached in the first rounds, held on re-measure (median over all rounds)"
+    return verdicts, doc
+
+
+def exit_code(verdicts: list[dict]) -> int:
+    if any(v["verdict"] == MISSING for v in verdicts):
+        return 2
+    return 1 if any(v["verdict"] == FAIL for v in verdicts) else 0
+
+
+def _fmt(v, unit):
+    if v is None:
+        return "-"
+    return f"{v:.3f} ms" if unit == "ms" else f"{v:.3f}x" if unit == "x" else f"{v:.2f} pts"
+
+
+def format_verdicts(verdicts: list[dict]) -> str:
+    hdr = (f"{'budget':<28} {'arch':<14} {'variant':<24} {'thr':>3} {'metric':<13} {'budget':>11} "
+           f"{'measured':>11} {'margin':>7}  verdict")
+    lines = [hdr, "-" * len(hdr)]
+    for v in verdicts:
+        what = v["metric"] + (f"/{v['reference'].split(':')[-1] if v['reference'] != 'gemm' else 'gemm'}"
+                              if v.get("reference") else "")
+        ref = v.get("reference")
+        name = v["budget"][:28]
+        lines.append(f"{name:<28} {v['arch']:<14} {v['variant']:<24} {v['threads'] if v['threads'] else '-':>3} "
+                     f"{what:<13} {_fmt(v['budget_value'], v['unit']):>11} {_fmt(v['measured'], v['unit']):>11} "
+                     f"{'-' if v['margin'] is None else format(v['margin'] * 100, '+.0f') + '%':>7}  "
+                     f"{v['verdict']}{' (re-measured)' if v.get('remeasured') else ''}"
+                     f"{' vs ' + ref if ref and v['verdict'] == FAIL else ''}")
+    return "\n".join(lines)
+
+
+def failure_summary(verdicts: list[dict]) -> str:
+    bad = [v for v in verdicts if v["verdict"] == FAIL]
+    parts = []
+    for v in bad[:4]:
+        ref = f" of {v['reference']}" if v.get("reference") else ""
+        parts.append(f"{v['budget']} {v['arch']} {v['variant']}"
+                     f"{' @' + str(v['threads']) if v['threads'] else ''} {v['metric']}{ref}: "
+                     f"measured {_fmt(v['measured'], v['unit'])} > budget {_fmt(v['budget_value'], v['unit'])}"
+                     f"{' (' + v['note'] + ')' if v.get('note') else ''}")
+    more = f" (+{len(bad) - 4} more)" if len(bad) > 4 else ""
+    return f"{len(bad)} budget(s) broken: " + "; ".join(parts) + more
+
+
+def missing_summary(verdicts: list[dict]) -> str:
+    miss = [v for v in verdicts if v["verdict"] == MISSING]
+    v = miss[0]
+    return (f"{len(miss)} budget(s) could not be evaluated, first: {v['budget']} {v['arch']} {v['variant']}"
+            f"{' @' + str(v['threads']) if v['threads'] else ''} {v['metric']} has no measurement"
+            f"{' (' + v['note'] + ')' if v.get('note') else ''}")
+
+
+# ---------------------------------------------------------------- measuring what a profile asks
+def profile_rule(profile: Profile, quick: bool = False) -> tuple[str, StopRule, int]:
+    m = profile.measure
+    mode = "quick" if quick else m.get("mode", "default")
+    rule, rounds = get_mode(mode)
+    rule = rule.with_overrides(**{k: m.get(k) for k in ("warmup_runs", "warmup_s", "max_warmup_s", "min_runs",
+                                                         "min_s", "max_s")})
+    if not quick:
+        rounds = m.get("rounds", rounds)
+    return mode, rule, rounds
+
+
+def measure_profile(profile: Profile, *, exports="exports", quick: bool = False, progress: bool = True,
+                    pin: bool | None = None, spin: bool | None = None, rounds: int | None = None):
+    """Run what the profile asks through run_bench; returns ``(doc, remeasure)``."""
+    from .bench.runner import discover_variants, run_bench
+    mode, rule, n_rounds = profile_rule(profile, quick)
+    if rounds:
+        n_rounds = rounds
+    variants, skipped = discover_variants(exports, profile.preset, profile.archs, profile.runtimes,
+                                          profile.precisions)
+    variants = [v for v in variants if (v.runtime, v.precision) in profile.variants]
+    m = profile.measure
+    kw = dict(exports=exports, preset=profile.preset, archs=profile.archs, runtimes=profile.runtimes,
+              precisions=profile.precisions, threads=profile.threads, batch=profile.batch, mode=mode, rule=rule,
+              pin=m.get("pin", False) if pin is None else pin,
+              spin=(m.get("spin", "on") == "on") if spin is None else spin, progress=progress,
+              gemm_n=m.get("gemm_n", 1024), variants=variants)
+    if "noisy_cv" in m:
+        kw["noisy_cv"] = m["noisy_cv"]
+    doc = run_bench(rounds=n_rounds, **kw)
+    doc["settings"]["profile"] = profile.name
+    if skipped:
+        doc["skipped"] = skipped
+
+    def remeasure(keys: set) -> dict:
+        return run_bench(rounds=max(1, m.get("remeasure_rounds", 3)), select=keys, **kw)
+
+    return doc, remeasure
+
+
+# ---------------------------------------------------------------- calibration
+def calibrate(profile: Profile, doc: dict, margin: float) -> dict:
+    """A new profile dict: the source profile with its absolute budgets replaced by measured
+    values (median over rounds) times (1 + margin); relative and accuracy budgets kept."""
+    if not (0 <= margin < 10):
+        raise BadInput(f"--margin must be in [0, 10), got {margin}")
+    raw = {k: v for k, v in profile.raw.items() if k not in ("budgets", "calibration")}
+    kept = [b for b in profile.raw.get("budgets", []) if b.get("kind") != "absolute"]
+    host = doc.get("host", {})
+    cpu = host.get("cpu_model", "?")
+    today = _dt.date.today().isoformat()
+    new = []
+    for r in doc["results"]:
+        if (r["runtime"], r["precision"]) not in profile.variants or r.get("p50_ms") is None:
+            continue
+        p50, p90 = round_metric(r, "p50"), round_metric(r, "p90")
+        new.append({"kind": "absolute", "name": f"calibrated {r['arch']} {r['runtime']}:{r['precision']} @{r['threads']}",
+                    "arch": r["arch"], "variant": f"{r['runtime']}:{r['precision']}", "threads": r["threads"],
+                    "p50_ms": round(p50 * (1 + margin), 4), "p90_ms": round(p90 * (1 + margin), 4),
+                    "source": "calibrated",
+                    "note": f"measured p50 {p50:.4f} ms, p90 {p90:.4f} ms on {cpu}, {today}, margin {margin:g}"})
+    raw["calibrate_on_device"] = False
+    raw["calibration"] = {"date": today, "cpu_model": cpu, "margin": margin,
+                          "cores_usable": host.get("cores_usable", host.get("cores_logical")),
+                          "mode": doc.get("settings", {}).get("mode"), "rounds": doc.get("settings", {}).get("rounds"),
+                          "note": "absolute budgets = measured median over rounds x (1 + margin)"}
+    raw["budgets"] = kept + new
+    return raw
+
+
+def write_profile(raw: dict, out: Path, header: str = "") -> Path:
+    import tomli_w
+    from .fileio import atomic_write_text
+    from .profiles import parse_profile
+    parse_profile(raw, out)  # never write a profile that would not load
+    text = tomli_w.dumps(_drop_none(raw))
+    return atomic_write_text(out, header + text)
+
+
+def _drop_none(obj):
+    """TOML has no null: leave unset fields out."""
+    if isinstance(obj, dict):
+        return {k: _drop_none(v) for k, v in obj.items() if v is not None}
+    if isinstance(obj, list):
+        return [_drop_none(v) for v in obj if v is not None]
+    return obj

@@ -1,0 +1,107 @@
+"""``drift-edge check``: measure what a device profile asks (or read results) and hold it to
+the profile's budgets. Exit 0 all hold, 1 a budget broken, 2 bad profile or input."""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from ..errors import BadInput
+from ._common import add_json
+
+NAME = "check"
+HELP = "hold measured latency and accuracy to a profile's budgets (exit 1 naming a broken one)"
+DESCRIPTION = HELP + (". Breaches are re-measured (only those variants) and judged on the median over rounds. "
+                      "--calibrate writes measured values plus a margin into a profile.")
+
+
+def add_arguments(p):
+    p.add_argument("--profile", required=True, metavar="NAME|PATH",
+                   help="profiles/<NAME>.toml or a path to a profile TOML")
+    p.add_argument("--results", metavar="JSON", default=None,
+                   help="judge these bench results instead of measuring (no re-measurement)")
+    p.add_argument("--exports", metavar="DIR", default="exports", help="export root (default: exports)")
+    p.add_argument("--quick", action="store_true", help="quick measurement settings (1 round) instead of the profile's")
+    p.add_argument("--calibrate", action="store_true",
+                   help="write measured values x (1 + --margin) into a profile as absolute budgets")
+    p.add_argument("--margin", type=float, default=0.25, help="calibration margin (default: 0.25)")
+    p.add_argument("--out", metavar="PATH", default=None,
+                   help="where --calibrate writes (default: the profile itself when it says calibrate_on_device)")
+    p.add_argument("--reports", metavar="DIR", default="reports",
+                   help="also write latest-check.json here (default: reports; '' to skip)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    add_json(p)
+
+
+def _log(msg):
+    print(msg, file=sys.stderr, flush=True)
+
+
+def run(args) -> int:
+    from ..bench.schema import validate_results
+    from ..check import (calibrate, check, exit_code, failure_summary, format_verdicts, measure_profile,
+                         missing_summary, write_profile)
+    from ..errors import CheckFailed
+    from ..fileio import atomic_write_json
+    from ..profiles import load_profile
+
+    profile = load_profile(args.profile)
+    out = None
+    if args.calibrate:
+        if args.results:
+            raise BadInput("--calibrate measures on this device; it does not take --results")
+        out = Path(args.out) if args.out else (profile.path if profile.calibrate_on_device else None)
+        if out is None:
+            raise BadInput(f"profile {profile.path} is not marked calibrate_on_device; give --out PATH")
+    remeasure = None
+    if args.results:
+        try:
+            doc = json.loads(Path(args.results).read_text())
+        except FileNotFoundError:
+            raise BadInput(f"results {args.results} do not exist") from None
+        except (OSError, json.JSONDecodeError) as e:
+            raise BadInput(f"results {args.results} cannot be read as JSON ({type(e).__name__})") from None
+        errs = validate_results(doc, args.results)
+        if errs:
+            raise BadInput(f"{errs[0]}" + (f" (+{len(errs) - 1} more problems)" if len(errs) > 1 else ""))
+        got = {r.get("preset") for r in doc["results"]}
+        if got - {profile.preset}:
+            raise BadInput(f"results {args.results} are for preset {', '.join(sorted(map(str, got)))}, "
+                           f"profile {profile.name} asks for {profile.preset}")
+    else:
+        doc, remeasure = measure_profile(profile, exports=args.exports, quick=args.quick,
+                                         progress=not args.no_progress)
+
+    if args.calibrate:
+        raw = calibrate(profile, doc, args.margin)
+        header = (f"# drift-edge profile {profile.name}: calibrated on {doc['host'].get('cpu_model')} by\n"
+                  f"# `drift-edge check --profile {args.profile} --calibrate --margin {args.margin:g}`.\n"
+                  "# Absolute budgets = measured median over rounds x (1 + margin); relative and accuracy\n"
+                  "# budgets are kept from the source profile.\n")
+        write_profile(raw, out, header)
+        print(f"wrote calibrated profile {out} ({sum(1 for b in raw['budgets'] if b.get('source') == 'calibrated')} "
+              f"absolute budgets, margin {args.margin:g})")
+
+    verdicts, doc = check(profile, doc, remeasure=remeasure, log=_log)
+    print(f"profile {profile.name} ({profile.path}): preset {profile.preset}, threads "
+          f"{','.join(map(str, profile.threads))}, {doc['host'].get('cpu_model')}")
+    if any(r.get("injected_delay_ms") for r in doc["results"]):
+        _log("NOTE: DRIFT_EDGE_INJECT_DELAY_MS injected a delay into some variants (test/diagnostic hook)")
+    if any(r.get("weights") == "random-init" for r in doc["results"]):
+        _log("NOTE: RANDOM-INIT weights in the measured exports: latency budgets hold, accuracy ones say nothing")
+    print(format_verdicts(verdicts))
+    doc["verdicts"] = verdicts
+    doc["profile"] = {"name": profile.name, "path": str(profile.path)}
+    code = exit_code(verdicts)
+    doc["check_exit_code"] = code
+    if args.json:
+        atomic_write_json(args.json, doc)
+        print(f"wrote {args.json}")
+    if args.reports:
+        atomic_write_json(Path(args.reports) / "latest-check.json", doc)
+    if code == 2:
+        raise BadInput(missing_summary(verdicts))
+    if code == 1:
+        raise CheckFailed(failure_summary(verdicts))
+    print(f"all {len(verdicts)} budget(s) of profile {profile.name} hold")
+    return 0

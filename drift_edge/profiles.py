@@ -1,0 +1,255 @@
+"""Device profiles (``profiles/*.toml``): what to measure and the budgets it must hold.
+
+A profile is validated on load; every problem raises :class:`BadInput` (exit 2) naming the file
+and the field (``budgets[2].max_ratio``). Format: docs/readme-bench.md, "Profiles".
+"""
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+from .bench.schema import PRECISIONS, RUNTIMES
+from .bench.stats import PRESETS as MODES
+from .errors import BadInput
+
+PROFILE_DIR = Path(__file__).resolve().parent.parent / "profiles"
+KINDS = ("absolute", "relative", "accuracy")
+TOP_KEYS = {"name", "description", "preset", "threads", "batch", "archs", "variants", "measure", "budgets",
+            "calibrate_on_device", "hardware", "calibration"}
+MEASURE_KEYS = {"mode", "rounds", "remeasure_rounds", "spin", "pin", "gemm_n", "noisy_cv",
+                "warmup_runs", "warmup_s", "max_warmup_s", "min_runs", "min_s", "max_s"}
+BUDGET_KEYS = {
+    "absolute": {"kind", "name", "arch", "variant", "threads", "p50_ms", "p90_ms", "source", "note", "published_ms"},
+    "relative": {"kind", "name", "arch", "variant", "threads", "metric", "reference", "max_ratio", "note"},
+    "accuracy": {"kind", "name", "arch", "variant", "max_drop_pts", "note"},
+}
+
+
+@dataclass
+class Budget:
+    index: int
+    kind: str
+    variants: list[tuple[str, str]]
+    archs: list[str]
+    threads: list[int]
+    name: str = ""
+    p50_ms: float | None = None
+    p90_ms: float | None = None
+    metric: str = "p50"
+    reference: str | None = None            # "runtime:precision" or "gemm"
+    max_ratio: float | None = None
+    max_drop_pts: float | None = None
+    source: str | None = None
+    note: str | None = None
+
+    @property
+    def label(self) -> str:
+        return self.name or f"budgets[{self.index}]"
+
+
+@dataclass
+class Profile:
+    name: str
+    path: Path
+    preset: str
+    threads: list[int]
+    batch: int
+    archs: list[str]
+    variants: list[tuple[str, str]]
+    budgets: list[Budget]
+    measure: dict = field(default_factory=dict)
+    description: str = ""
+    calibrate_on_device: bool = False
+    raw: dict = field(default_factory=dict)
+
+    @property
+    def runtimes(self) -> list[str]:
+        return list(dict.fromkeys(r for r, _ in self.variants))
+
+    @property
+    def precisions(self) -> list[str]:
+        return list(dict.fromkeys(p for _, p in self.variants))
+
+
+def resolve_profile_path(name_or_path: str) -> Path:
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.is_file() or "/" in str(name_or_path):
+        if not p.is_file():
+            raise BadInput(f"profile {p} does not exist")
+        return p
+    for d in (Path("profiles"), PROFILE_DIR):
+        cand = d / f"{name_or_path}.toml"
+        if cand.is_file():
+            return cand
+    known = sorted({q.stem for d in (Path("profiles"), PROFILE_DIR) if d.is_dir() for q in d.glob("*.toml")})
+    raise BadInput(f"no profile named {name_or_path!r}; known: {', '.join(known) or 'none'} (or give a path)")
+
+
+def load_profile(name_or_path: str) -> Profile:
+    path = resolve_profile_path(name_or_path)
+    try:
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as e:
+        raise BadInput(f"profile {path}: not valid TOML ({e})") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise BadInput(f"profile {path}: cannot be read ({type(e).__name__})") from None
+    return parse_profile(raw, path)
+
+
+def _err(path, field_, msg):
+    return BadInput(f"profile {path}: {field_} {msg}")
+
+
+def _posnum(v, path, f, allow_zero=False):
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
+        raise _err(path, f, f"must be a {'non-negative' if allow_zero else 'positive'} number, got {v!r}")
+    return float(v)
+
+
+def _threads(v, path, f) -> list[int]:
+    items = v if isinstance(v, list) else [v]
+    if not items:
+        raise _err(path, f, "must not be empty")
+    for t in items:
+        if isinstance(t, bool) or not isinstance(t, int) or t < 1:
+            raise _err(path, f, f"must be positive integers, got {t!r}")
+    return list(dict.fromkeys(items))
+
+
+def _variant(v, path, f) -> tuple[str, str]:
+    if not isinstance(v, str) or v.count(":") != 1:
+        raise _err(path, f, f"must be 'runtime:precision' (e.g. onnxruntime:int8-static), got {v!r}")
+    rt, pr = v.split(":")
+    if rt not in RUNTIMES:
+        raise _err(path, f, f"runtime {rt!r} is not one of {', '.join(RUNTIMES)}")
+    if pr not in PRECISIONS:
+        raise _err(path, f, f"precision {pr!r} is not one of {', '.join(PRECISIONS)}")
+    if rt == "torch" and pr != "fp32":
+        raise _err(path, f, f"eager torch is benchmarked in fp32 only, got {v!r}")
+    return rt, pr
+
+
+def parse_profile(raw: dict, path="<profile>") -> Profile:
+    from .models import list_models, list_presets
+    unknown = sorted(set(raw) - TOP_KEYS)
+    if unknown:
+        raise _err(path, unknown[0], f"is not a profile field (known: {', '.join(sorted(TOP_KEYS))})")
+    for req in ("preset", "threads", "variants", "budgets"):
+        if req not in raw:
+            raise _err(path, req, "is missing")
+    name = raw.get("name", Path(str(path)).stem)
+    if not isinstance(name, str) or not name:
+        raise _err(path, "name", "must be a non-empty string")
+    preset = raw["preset"]
+    if preset not in list_presets():
+        raise _err(path, "preset", f"{preset!r} is not one of {', '.join(list_presets())}")
+    threads = _threads(raw["threads"], path, "threads")
+    batch = raw.get("batch", 1)
+    if isinstance(batch, bool) or not isinstance(batch, int) or batch < 1:
+        raise _err(path, "batch", f"must be a positive integer, got {batch!r}")
+    archs = raw.get("archs", "all")
+    if archs == "all":
+        archs = list_models()
+    if not isinstance(archs, list) or not archs:
+        raise _err(path, "archs", "must be a list of architecture names or \"all\"")
+    for a in archs:
+        if a not in list_models():
+            raise _err(path, "archs", f"{a!r} is not one of {', '.join(list_models())}")
+    if not isinstance(raw["variants"], list) or not raw["variants"]:
+        raise _err(path, "variants", "must be a non-empty list of 'runtime:precision'")
+    variants = [_variant(v, path, f"variants[{i}]") for i, v in enumerate(raw["variants"])]
+    measure = raw.get("measure", {})
+    if not isinstance(measure, dict):
+        raise _err(path, "measure", "must be a table")
+    for k, v in measure.items():
+        f = f"measure.{k}"
+        if k not in MEASURE_KEYS:
+            raise _err(path, f, f"is not a measurement setting (known: {', '.join(sorted(MEASURE_KEYS))})")
+        if k == "mode" and v not in MODES:
+            raise _err(path, f, f"must be one of {', '.join(MODES)}, got {v!r}")
+        elif k == "spin" and v not in ("on", "off"):
+            raise _err(path, f, f"must be \"on\" or \"off\", got {v!r}")
+        elif k == "pin" and not isinstance(v, bool):
+            raise _err(path, f, f"must be true or false, got {v!r}")
+        elif k in ("rounds", "remeasure_rounds", "gemm_n", "warmup_runs", "min_runs"):
+            if isinstance(v, bool) or not isinstance(v, int) or v < (0 if k in ("warmup_runs", "remeasure_rounds") else 1):
+                raise _err(path, f, f"must be a positive integer, got {v!r}")
+        elif k in ("warmup_s", "max_warmup_s", "min_s", "max_s", "noisy_cv"):
+            _posnum(v, path, f, allow_zero=k != "noisy_cv")
+    budgets_raw = raw["budgets"]
+    if not isinstance(budgets_raw, list):
+        raise _err(path, "budgets", "must be an array of tables ([[budgets]])")
+    budgets = [_budget(i, b, path, archs, threads, variants) for i, b in enumerate(budgets_raw)]
+    cal = raw.get("calibrate_on_device", False)
+    if not isinstance(cal, bool):
+        raise _err(path, "calibrate_on_device", f"must be true or false, got {cal!r}")
+    return Profile(name=name, path=Path(str(path)), preset=preset, threads=threads, batch=batch, archs=archs,
+                   variants=variants, budgets=budgets, measure=measure, description=str(raw.get("description", "")),
+                   calibrate_on_device=cal, raw=raw)
+
+
+def _budget(i, b, path, archs, threads, variants) -> Budget:
+    f = f"budgets[{i}]"
+    if not isinstance(b, dict):
+        raise _err(path, f, "must be a table")
+    kind = b.get("kind")
+    if kind not in KINDS:
+        raise _err(path, f"{f}.kind", f"must be one of {', '.join(KINDS)}, got {kind!r}")
+    unknown = sorted(set(b) - BUDGET_KEYS[kind])
+    if unknown:
+        raise _err(path, f"{f}.{unknown[0]}", f"is not a field of a {kind} budget "
+                                              f"(known: {', '.join(sorted(BUDGET_KEYS[kind]))})")
+    if "variant" not in b:
+        raise _err(path, f"{f}.variant", "is missing")
+    vs = b["variant"] if isinstance(b["variant"], list) else [b["variant"]]
+    bv = [_variant(v, path, f"{f}.variant") for v in vs]
+    for v in bv:
+        if v not in variants:
+            raise _err(path, f"{f}.variant", f"{':'.join(v)} is not in the profile's variants list")
+    a = b.get("arch", "*")
+    ba = archs if a in ("*", "all") else (a if isinstance(a, list) else [a])
+    for x in ba:
+        if x not in archs:
+            raise _err(path, f"{f}.arch", f"{x!r} is not in the profile's archs")
+    t = b.get("threads", "*")
+    bt = threads if t == "*" else _threads(t, path, f"{f}.threads")
+    for x in bt:
+        if x not in threads:
+            raise _err(path, f"{f}.threads", f"{x} is not in the profile's threads {threads}")
+    out = Budget(index=i, kind=kind, variants=bv, archs=list(ba), threads=list(bt), name=str(b.get("name", "")),
+                 source=b.get("source"), note=b.get("note"))
+    if kind == "absolute":
+        if "p50_ms" not in b and "p90_ms" not in b:
+            raise _err(path, f"{f}.p50_ms", "is missing (an absolute budget needs p50_ms and/or p90_ms)")
+        for k in ("p50_ms", "p90_ms"):
+            if k in b:
+                setattr(out, k, _posnum(b[k], path, f"{f}.{k}"))
+    elif kind == "relative":
+        for k in ("reference", "max_ratio"):
+            if k not in b:
+                raise _err(path, f"{f}.{k}", "is missing")
+        out.max_ratio = _posnum(b["max_ratio"], path, f"{f}.max_ratio")
+        out.metric = b.get("metric", "p50")
+        if out.metric not in ("p50", "p90"):
+            raise _err(path, f"{f}.metric", f"must be p50 or p90, got {out.metric!r}")
+        ref = b["reference"]
+        if ref != "gemm":
+            rv = _variant(ref, path, f"{f}.reference")
+            if rv not in variants:
+                raise _err(path, f"{f}.reference", f"{ref} is not in the profile's variants list")
+            if rv in bv:
+                raise _err(path, f"{f}.reference", "must differ from the budget's variant")
+        out.reference = ref
+    else:
+        if "max_drop_pts" not in b:
+            raise _err(path, f"{f}.max_drop_pts", "is missing")
+        out.max_drop_pts = _posnum(b["max_drop_pts"], path, f"{f}.max_drop_pts", allow_zero=True)
+        out.threads = []
+    return out

@@ -1,0 +1,119 @@
+import json
+import shutil
+
+import pytest
+
+from drift_edge.bench.runner import parse_threads, plan_rounds
+from drift_edge.bench.schema import validate_results
+from drift_edge.cli import main
+from drift_edge.errors import BadInput
+
+ARCHS = ["raw-only", "ratio-only", "concat-fusion", "drift"]
+
+
+def run(*argv):
+    try:
+        return main([str(a) for a in argv])
+    except SystemExit as e:
+        return e.code
+
+
+def tiny_exports(tmp_path_factory):
+    """Random-init tiny exports (fp32 + int8-static) of the four architectures, built once per
+    test session through the real exporter and shared by test_bench and test_check."""
+    root = tmp_path_factory.getbasetemp() / "drift-edge-tiny-exports"
+    done = root / ".complete"
+    if not done.exists():
+        from drift_edge.export import export_arch
+        shutil.rmtree(root, ignore_errors=True)
+        for arch in ARCHS:
+            export_arch(arch, "tiny", root, random_init=True, quantize="static", progress=False)
+        done.write_text("ok")
+    return root
+
+
+@pytest.fixture(scope="module")
+def exports(tmp_path_factory):
+    return tiny_exports(tmp_path_factory)
+
+
+def test_parse_threads():
+    assert parse_threads("1,2,4") == [1, 2, 4]
+    assert parse_threads("2, 2") == [2]
+    for bad in ("0", "-1", "a", "", "1,,2", "1.5"):
+        with pytest.raises(BadInput):
+            parse_threads(bad)
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "a", ""])
+def test_bad_threads_exit_2_with_one_line(value, capsys, tmp_path):
+    assert run("bench", "--exports", tmp_path, f"--threads={value}") == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--threads" in err[0]
+
+
+def test_no_exports_tells_to_export(tmp_path, capsys):
+    assert run("bench", "--exports", tmp_path, "--preset", "tiny", "--threads", "1") == 2
+    err = capsys.readouterr().err
+    assert "drift-edge export --preset tiny" in err and "--random-init" in err
+
+
+def test_plan_rounds_rotates_and_covers_every_job():
+    jobs = list("abcdef")
+    plan = plan_rounds(jobs, 3)
+    assert [p[0] for p in plan] == ["a", "c", "e"]
+    assert all(sorted(p) == jobs for p in plan)
+
+
+def test_random_init_eager_only_is_labelled(tmp_path, capsys):
+    out = tmp_path / "r.json"
+    assert run("bench", "--exports", tmp_path, "--random-init", "--arch", "raw-only", "--threads", "1",
+               "--quick", "--json", out, "--reports", "", "--no-progress") == 0
+    doc = json.loads(out.read_text())
+    assert [(r["runtime"], r["weights"]) for r in doc["results"]] == [("torch", "random-init")]
+    assert "RANDOM-INIT" in capsys.readouterr().err
+
+
+def test_real_bench_tiny_1_and_2_threads(exports, tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    rc = run("bench", "--exports", exports, "--preset", "tiny", "--arch", "drift", "--threads", "1,2",
+             "--precision", "fp32,int8-static", "--quick", "--json", out, "--reports", tmp_path / "reports",
+             "--no-progress")
+    assert rc == 0
+    doc = json.loads(out.read_text())
+    assert validate_results(doc) == []
+    assert (tmp_path / "reports" / "latest-bench.json").is_file()
+    got = {(r["runtime"], r["precision"], r["threads"]) for r in doc["results"]}
+    for t in (1, 2):
+        for v in [("torch", "fp32"), ("torchscript", "fp32"), ("onnxruntime", "fp32"),
+                  ("torchscript", "int8-static"), ("onnxruntime", "int8-static")]:
+            assert (*v, t) in got
+    for r in doc["results"]:
+        assert r["status"] == "ok", r.get("error")
+        assert r["min_ms"] <= r["p50_ms"] <= r["p90_ms"] <= r["p99_ms"]
+        assert r["n_runs"] >= 10 and r["cv"] >= 0 and r["throughput_ips"] > 0
+        # the thread count actually in force in the child, read back from the runtime
+        assert r["threads_in_force"] == r["threads"]
+        assert r["interop_threads"] == 1
+        assert r["weights"] == "random-init"
+        assert r["params"] > 0 and r["gflops"] > 0 and r["gflops_per_s"] > 0 and r["peak_fraction"] > 0
+        assert r["cold_start_ms"] > 0 and r["peak_rss_mb"] > 0 and r["file_bytes"] > 0
+        assert r["sha256"] and r["artifact"]
+        if r["runtime"] == "torch":
+            assert r["speedup_vs_torch"] == 1.0
+    h = doc["host"]
+    assert set(h["gemm_gflops"]) == {"1", "2"} and h["gemm_threads_in_force"] == {"1": 1, "2": 2}
+    assert h["loadavg_before"] is not None and h["loadavg_after"] is not None
+    assert doc["settings"]["threads"] == [1, 2]
+    text = capsys.readouterr().out
+    assert "vs eager" in text and "onnxruntime" in text
+
+
+def test_tampered_artifact_refused(exports, tmp_path, capsys):
+    copy = tmp_path / "exp"
+    shutil.copytree(exports / "tiny" / "raw-only", copy / "tiny" / "raw-only")
+    with open(copy / "tiny" / "raw-only" / "model.ts", "ab") as f:
+        f.write(b"x")
+    rc = run("bench", "--exports", copy, "--arch", "raw-only", "--runtime", "torchscript", "--precision", "fp32",
+             "--threads", "1", "--quick", "--reports", "", "--no-progress")
+    assert rc == 2 and "sha256" in capsys.readouterr().err

@@ -1,0 +1,216 @@
+import copy
+import json
+import tomllib
+
+import pytest
+
+from drift_edge.check import calibrate, check, evaluate, exit_code, merge
+from drift_edge.cli import main
+from drift_edge.profiles import load_profile, parse_profile
+
+from test_bench import tiny_exports
+
+PROFILE = """
+preset = "tiny"
+threads = [2]
+archs = ["drift"]
+variants = ["onnxruntime:fp32", "onnxruntime:int8-static"]
+[[budgets]]
+kind = "relative"
+name = "int8/fp32"
+variant = "onnxruntime:int8-static"
+reference = "onnxruntime:fp32"
+max_ratio = 0.5
+[[budgets]]
+kind = "relative"
+name = "gemm"
+variant = "onnxruntime:fp32"
+reference = "gemm"
+max_ratio = 0.2
+[[budgets]]
+kind = "absolute"
+name = "abs"
+variant = "onnxruntime:fp32"
+p50_ms = 10.0
+p90_ms = 12.0
+[[budgets]]
+kind = "accuracy"
+name = "acc"
+variant = "onnxruntime:int8-static"
+max_drop_pts = 1.0
+"""
+
+
+def run(*argv):
+    try:
+        return main([str(a) for a in argv])
+    except SystemExit as e:
+        return e.code
+
+
+def rec(runtime, precision, rounds50, rounds90=None, arch="drift", threads=2, **kw):
+    rounds90 = rounds90 or [x * 1.1 for x in rounds50]
+    p50 = sorted(rounds50)[len(rounds50) // 2]
+    r = {"arch": arch, "preset": "tiny", "runtime": runtime, "precision": precision, "threads": threads,
+         "batch": 1, "p50_ms": p50, "p90_ms": max(rounds90), "p99_ms": max(rounds90), "mean_ms": p50,
+         "std_ms": 0.0, "min_ms": min(rounds50), "cv": 0.01, "n_runs": 20 * len(rounds50),
+         "throughput_ips": 1e3 / p50, "peak_rss_mb": 60.0, "cold_start_ms": 10.0, "file_bytes": 1000,
+         "params": 1, "gflops": 0.01, "gflops_per_s": 1.0, "peak_fraction": 0.1, "noisy": False,
+         "oversubscribed": False, "weights": "trained", "artifact": "x", "status": "ok",
+         "round_p50_ms": list(rounds50), "round_p90_ms": list(rounds90), "accuracy_delta": None}
+    r.update(kw)
+    return r
+
+
+def doc(fp32=(4.0, 4.0, 4.0), int8=(1.6, 1.6, 1.6), gemm_ms=25.0, delta=-0.005):
+    return {"schema_version": 1, "host": {"cpu_model": "test", "cores_logical": 2, "cores_physical": 2, "isa": {},
+                                          "versions": {}, "loadavg_before": [0, 0, 0], "loadavg_after": [0, 0, 0],
+                                          "gemm_gflops": {"2": 80.0}, "gemm_unit_ms": {"2": gemm_ms}},
+            "settings": {"preset": "tiny"},
+            "results": [rec("onnxruntime", "fp32", fp32),
+                        rec("onnxruntime", "int8-static", int8, accuracy_delta=delta)]}
+
+
+@pytest.fixture
+def profile(tmp_path):
+    p = tmp_path / "p.toml"
+    p.write_text(PROFILE)
+    return load_profile(str(p))
+
+
+def by(verdicts, budget, metric=None):
+    return [v for v in verdicts if v["budget"] == budget and (metric is None or v["metric"] == metric)]
+
+
+def test_all_within(profile):
+    v = evaluate(profile, doc())
+    assert exit_code(v) == 0 and all(x["verdict"] == "pass" for x in v)
+    r = by(v, "int8/fp32")[0]
+    assert r["measured"] == pytest.approx(0.4) and r["margin"] == pytest.approx(0.2)
+    assert by(v, "gemm")[0]["measured"] == pytest.approx(4.0 / 25.0)
+    assert by(v, "acc")[0]["measured"] == pytest.approx(0.5)  # 0.5 pts drop
+    assert len(by(v, "abs")) == 2
+
+
+def test_breached_named(profile):
+    d = doc(int8=(3.0, 3.0, 3.0), delta=-0.03)
+    v = evaluate(profile, d)
+    assert exit_code(v) == 1
+    assert by(v, "int8/fp32")[0]["verdict"] == "FAIL" and by(v, "acc")[0]["verdict"] == "FAIL"
+    assert by(v, "gemm")[0]["verdict"] == "pass"
+
+
+def test_median_over_rounds_ignores_one_bad_round(profile):
+    v = evaluate(profile, doc(int8=(1.6, 40.0, 1.6)))
+    assert by(v, "int8/fp32")[0]["verdict"] == "pass"
+
+
+def test_breached_then_recovered_on_remeasure(profile):
+    d = doc(int8=(3.0, 3.0))
+    asked = []
+
+    def remeasure(keys):
+        asked.append(keys)
+        new = doc(fp32=(4.0, 4.0, 4.0), int8=(1.5, 1.5, 1.5))
+        return new
+
+    v, merged = check(profile, d, remeasure=remeasure)
+    # only the breached variant and its reference are re-measured
+    assert asked == [{("drift", "onnxruntime", "int8-static", 2), ("drift", "onnxruntime", "fp32", 2)}]
+    r = by(v, "int8/fp32")[0]
+    assert r["verdict"] == "pass" and r["remeasured"] and r["rounds"] == 5
+    assert exit_code(v) == 0
+    rec8 = [x for x in merged["results"] if x["precision"] == "int8-static"][0]
+    assert rec8["round_p50_ms"] == [3.0, 3.0, 1.5, 1.5, 1.5] and rec8["remeasured"]
+
+
+def test_breached_and_confirmed_on_remeasure(profile):
+    v, _ = check(profile, doc(int8=(3.0, 3.0)), remeasure=lambda keys: doc(int8=(3.1, 3.1, 3.1)))
+    assert exit_code(v) == 1 and by(v, "int8/fp32")[0]["remeasured"]
+
+
+def test_relative_budgets_unchanged_when_all_latencies_scale(profile):
+    base = doc()
+    v0 = {(x["budget"], x["metric"]): (x["verdict"], x["measured"]) for x in evaluate(profile, base)
+          if x["kind"] == "relative"}
+    for k in (0.25, 3.0, 17.0):
+        d = copy.deepcopy(base)
+        for r in d["results"]:
+            for f in ("p50_ms", "p90_ms", "round_p50_ms", "round_p90_ms"):
+                r[f] = [x * k for x in r[f]] if isinstance(r[f], list) else r[f] * k
+        d["host"]["gemm_unit_ms"] = {t: x * k for t, x in d["host"]["gemm_unit_ms"].items()}
+        vk = {(x["budget"], x["metric"]): (x["verdict"], x["measured"]) for x in evaluate(profile, d)
+              if x["kind"] == "relative"}
+        assert vk.keys() == v0.keys()
+        for key, (verdict, measured) in v0.items():
+            assert vk[key][0] == verdict and vk[key][1] == pytest.approx(measured)
+
+
+def test_missing_measurement_is_bad_input(profile, tmp_path, capsys):
+    d = doc()
+    d["results"] = d["results"][:1]
+    assert exit_code(evaluate(profile, d)) == 2
+    res = tmp_path / "r.json"
+    res.write_text(json.dumps(d))
+    assert run("check", "--profile", profile.path, "--results", res, "--reports", "") == 2
+    assert "no measurement" in capsys.readouterr().err
+
+
+def test_check_results_cli_exit_codes_and_json(profile, tmp_path, capsys):
+    res, out = tmp_path / "r.json", tmp_path / "v.json"
+    res.write_text(json.dumps(doc()))
+    assert run("check", "--profile", profile.path, "--results", res, "--json", out, "--reports", "") == 0
+    data = json.loads(out.read_text())
+    assert data["schema_version"] == 1 and len(data["verdicts"]) == 5 and data["results"]
+    res.write_text(json.dumps(doc(int8=(3.0, 3.0, 3.0))))
+    assert run("check", "--profile", profile.path, "--results", res, "--reports", "") == 1
+    err = capsys.readouterr().err
+    assert "int8/fp32 drift onnxruntime:int8-static @2" in err and "measured 0.750x > budget 0.500x" in err
+    res.write_text("{not json")
+    assert run("check", "--profile", profile.path, "--results", res) == 2
+    res.write_text(json.dumps({"schema_version": 1, "results": []}))
+    assert run("check", "--profile", profile.path, "--results", res) == 2
+
+
+def test_calibrate_writes_a_loadable_profile(profile, tmp_path):
+    raw = calibrate(profile, doc(fp32=(4.0, 4.0, 4.0)), 0.25)
+    from drift_edge.check import write_profile
+    out = write_profile(raw, tmp_path / "cal.toml", "# header\n")
+    p = load_profile(str(out))
+    cal = [b for b in p.budgets if b.source == "calibrated"]
+    assert {(b.variants[0], b.threads[0]) for b in cal} == {(("onnxruntime", "fp32"), 2),
+                                                            (("onnxruntime", "int8-static"), 2)}
+    fp = [b for b in cal if b.variants[0] == ("onnxruntime", "fp32")][0]
+    assert fp.p50_ms == pytest.approx(5.0)
+    assert not any(b.kind == "absolute" and b.source != "calibrated" for b in p.budgets)
+    assert {b.name for b in p.budgets if b.kind != "absolute"} == {"int8/fp32", "gemm", "acc"}
+    assert tomllib.loads(out.read_text())["calibration"]["margin"] == 0.25
+
+
+def test_calibrate_refuses_without_out_unless_marked(profile, capsys):
+    assert run("check", "--profile", profile.path, "--calibrate") == 2
+    assert "--out" in capsys.readouterr().err
+
+
+def test_merge_keeps_best_gemm():
+    d = merge(doc(gemm_ms=25.0), doc(gemm_ms=20.0))
+    assert d["host"]["gemm_unit_ms"]["2"] == 20.0
+
+
+def test_end_to_end_ci_profile_catches_injected_slowdown(tmp_path_factory, tmp_path, monkeypatch, capsys):
+    exports = tiny_exports(tmp_path_factory)
+    monkeypatch.setenv("DRIFT_EDGE_INJECT_DELAY_MS", "drift:onnxruntime:int8-static=30")
+    out = tmp_path / "check.json"
+    rc = run("check", "--profile", "ci", "--exports", exports, "--quick", "--json", out, "--reports", "",
+             "--no-progress")
+    captured = capsys.readouterr()
+    assert rc == 1, captured.out + captured.err
+    assert "ort int8-static/fp32 drift onnxruntime:int8-static @2" in captured.err
+    data = json.loads(out.read_text())
+    bad = [v for v in data["verdicts"] if v["budget"] == "ort int8-static/fp32" and v["arch"] == "drift"][0]
+    assert bad["verdict"] == "FAIL" and bad["remeasured"] and bad["rounds"] >= 2
+    assert bad["measured_ms"] > 30
+    slowed = [r for r in data["results"] if r["arch"] == "drift" and r["variant"] == "onnxruntime:int8-static"][0]
+    assert slowed["injected_delay_ms"] == 30 and slowed["threads_in_force"] == 2
+    # records of the other variants carry no injection
+    assert all(not r.get("injected_delay_ms") for r in data["results"] if r is not slowed)
