@@ -129,6 +129,13 @@ def evaluate_arrays(model, x: np.ndarray, y: np.ndarray) -> dict:
 # --- training -------------------------------------------------------------------------------
 _RECIPE_KEYS = {"lr", "batch_size", "contrastive_lambda", "margin", "patience"}
 
+# Learning rate per preset where the paper's 1e-4 is measured not to train. The paper's
+# models are ~24.6M parameters per stream; the tiny preset (80k parameters, 304 training
+# samples, ~19 steps an epoch) stays at chance at 1e-4 in 20 epochs (raw-only 37.5 % test
+# accuracy at 10 epochs), and reaches 96 % at 3e-3. Everything else in the recipe is the
+# paper's. ``--lr`` overrides.
+PRESET_LR = {"tiny": 3e-3}
+
 
 def _log(msg: str, progress: bool) -> None:
     if progress and is_main_process():
@@ -165,7 +172,10 @@ def train_model(arch, preset, *, data="synthetic", seed=42, out=None, epochs=Non
     n_samples = kw.pop("n_samples", None)
     data_seed = kw.pop("data_seed", 42)
     prepared = kw.pop("prepared", None)
-    recipe = recipe_for(arch, epochs=epochs, **{k: kw.pop(k) for k in list(kw) if k in _RECIPE_KEYS})
+    rkw = {k: kw.pop(k) for k in list(kw) if k in _RECIPE_KEYS}
+    if rkw.get("lr") is None and preset in PRESET_LR:
+        rkw["lr"] = PRESET_LR[preset]
+    recipe = recipe_for(arch, epochs=epochs, **rkw)
     cfg = make_config(arch, preset, **kw)
     world, rank = dist_info()
     d = prepared or _prepare_data(data, cfg, n_samples, data_seed)

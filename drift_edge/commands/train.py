@@ -24,7 +24,7 @@ def add_arguments(p):
                         "<arch>.seed<S>.safetensors (default: checkpoints)")
     add_json(p)
     p.add_argument("--epochs", type=int, default=None, help="epoch budget (default: 20, the paper's)")
-    p.add_argument("--lr", type=float, default=None, help="learning rate (default: 1e-4, the paper's)")
+    p.add_argument("--lr", type=float, default=None, help="learning rate (default: the paper's 1e-4; 3e-3 for the tiny preset, where 1e-4 is measured not to train)")
     p.add_argument("--batch-size", type=int, default=None, help="batch size (default: 16)")
     p.add_argument("--contrastive-lambda", type=float, default=None,
                    help="weight of the contrastive term on GAP(F_delta), DRIFT only (default: 0)")
