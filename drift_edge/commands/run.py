@@ -1,0 +1,67 @@
+"""``drift-edge run``: the main job end to end: train (where no checkpoint exists), export
+every architecture to TorchScript and ONNX with int8 variants, benchmark, and report."""
+from __future__ import annotations
+
+import sys
+import time
+
+from ._common import add_arch, add_preset
+
+NAME = "run"
+HELP = "the whole pipeline: train if needed, export + int8, bench, deployment report"
+
+
+def add_arguments(p):
+    add_preset(p)
+    add_arch(p)
+    p.add_argument("--threads", default=None,
+                   help="bench thread counts (default: 2 where $CI is set, else 1,2)")
+    p.add_argument("--exports", default="exports", help="export root (default: exports)")
+    p.add_argument("--reports", default="reports", help="reports root (default: reports)")
+    p.add_argument("--checkpoints-root", default="checkpoints",
+                   help="where train writes / export looks for checkpoints (default: checkpoints)")
+    p.add_argument("--data", default="synthetic", help="synthetic or a captures path (default: synthetic)")
+    p.add_argument("--quantize", default="dynamic,static", help="int8 modes, or none (default: dynamic,static)")
+    p.add_argument("--profiles", default="ci", help="profiles the report recommends for (default: ci)")
+    p.add_argument("--random-init", action="store_true",
+                   help="latency-only run on untrained weights (said loudly in every output)")
+    p.add_argument("--thorough", action="store_true", help="longer benchmark (default: quick)")
+
+
+def run(args) -> int:
+    from ..bench.runner import format_table, parse_threads, run_bench, save_results
+    from ..export import export_arch
+    from ..models import get_preset, resolve_archs
+    from ..report import build_report
+
+    get_preset(args.preset)
+    archs = resolve_archs(args.arch)
+    threads = parse_threads(args.threads) if args.threads is not None else None
+    t0 = time.perf_counter()
+    failed = []
+    for i, arch in enumerate(archs, 1):
+        print(f"[run {i}/{len(archs)}] export {arch} ({args.preset})", flush=True)
+        manifest = export_arch(arch, args.preset, args.exports, quantize=args.quantize,
+                               random_init=args.random_init, data=args.data,
+                               checkpoints_root=args.checkpoints_root)
+        failed += [f"{arch} {a['runtime']}:{a['precision']} ({a['status']})"
+                   for a in manifest["artifacts"] if a.get("status") != "ok"]
+    print("[run] bench", flush=True)
+    doc = run_bench(exports=args.exports, preset=args.preset, archs=archs, threads=threads,
+                    mode="thorough" if args.thorough else "quick")
+    print(format_table(doc))
+    paths = save_results(doc, None, args.reports)
+    results = [p for p in paths if "latest" not in str(p)] or paths
+    print("[run] report", flush=True)
+    profiles = [s.strip() for s in args.profiles.split(",") if s.strip()] or None
+    out = build_report([str(results[0])], args.exports, args.reports, name=f"{args.preset}-latest",
+                       profiles=profiles)
+    if failed:
+        print("variants that did not pass their check (kept, marked in the manifest and report): "
+              + "; ".join(failed), file=sys.stderr)
+    if args.random_init:
+        print("RANDOM-INIT WEIGHTS: latencies only; no accuracy figure in this run means anything",
+              file=sys.stderr)
+    print(f"done in {time.perf_counter() - t0:.0f} s. Open the report: {out / 'index.html'} "
+          f"(markdown: {out / 'report.md'})")
+    return 0
