@@ -130,10 +130,10 @@ def evaluate_arrays(model, x: np.ndarray, y: np.ndarray) -> dict:
 _RECIPE_KEYS = {"lr", "batch_size", "contrastive_lambda", "margin", "patience"}
 
 # Learning rate per preset where the paper's 1e-4 is measured not to train. The paper's
-# models are ~24.6M parameters per stream; the tiny preset (80k parameters, 304 training
-# samples, ~19 steps an epoch) stays at chance at 1e-4 in 20 epochs (raw-only 37.5 % test
-# accuracy at 10 epochs), and reaches 96 % at 3e-3. Everything else in the recipe is the
-# paper's. ``--lr`` overrides.
+# models are ~24.6M parameters per stream; the tiny preset (80k parameters from scratch, 608
+# training samples, ~38 steps an epoch) barely learns at 1e-4 in 20 epochs (test accuracy:
+# raw-only 65.6 %, DRIFT 68.2 %) and reaches 81.2 % / 95.8 % at 3e-3 (seed 42, measured).
+# Everything else in the recipe is the paper's. ``--lr`` overrides.
 PRESET_LR = {"tiny": 3e-3}
 
 

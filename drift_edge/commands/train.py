@@ -30,7 +30,7 @@ def add_arguments(p):
                    help="weight of the contrastive term on GAP(F_delta), DRIFT only (default: 0)")
     p.add_argument("--margin", type=float, default=None, help="contrastive margin m (default: 1.0)")
     p.add_argument("--n-samples", type=int, default=None,
-                   help="synthetic dataset size before the split (default per preset: tiny 480, edge 240, "
+                   help="synthetic dataset size before the split (default per preset: tiny 960, edge 480, "
                         "paper 160); for captures, ignored")
     p.add_argument("--sensor", default=None,
                    help="override the preset's sensor (rededge-p: oil-on-soil, nir-10: water-on-grass)")

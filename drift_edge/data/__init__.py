@@ -14,7 +14,7 @@ TEST_SIZE = 0.2
 SPLIT_RANDOM_STATE = 42
 # default synthetic dataset size (train + test, before the split) per preset: small enough that
 # `drift-edge train --preset tiny --arch all` takes minutes on two cores
-DEFAULT_N_SAMPLES = {"tiny": 480, "edge": 240, "paper": 160}
+DEFAULT_N_SAMPLES = {"tiny": 960, "edge": 480, "paper": 160}
 
 
 def default_n_samples(cfg) -> int:
