@@ -60,6 +60,12 @@ def _measured(r: dict) -> bool:
     return r.get("status", "ok") == "ok" and isinstance(r.get("p50_ms"), (int, float))
 
 
+def _timed(r: dict) -> bool:
+    """A latency was measured (the variant may still have failed its accuracy tolerance: its
+    latency is shown, so a user can weigh the speed against the loss)."""
+    return r.get("status") != "failed-bench" and isinstance(r.get("p50_ms"), (int, float))
+
+
 def _reference_accuracy(manifest: dict | None) -> float | None:
     if not manifest:
         return None
@@ -215,7 +221,7 @@ def arch_tables(variants: list[Variant]) -> list[Table]:
             noisy = False
             for t in threads:
                 r = v.by_threads.get(t)
-                if r is None or not _measured(r):
+                if r is None or not _timed(r):
                     row.append("—" if r is None else str(r.get("status", "failed")))
                     continue
                 flag = " ~" if (r.get("noisy") or r.get("oversubscribed")) else ""
