@@ -22,7 +22,12 @@ def add_arguments(p):
                    help="where train writes / export looks for checkpoints (default: checkpoints)")
     p.add_argument("--data", default="synthetic", help="synthetic or a captures path (default: synthetic)")
     p.add_argument("--quantize", default="dynamic,static", help="int8 modes, or none (default: dynamic,static)")
-    p.add_argument("--profiles", default="ci", help="profiles the report recommends for (default: ci)")
+    p.add_argument("--profiles", default=None,
+                   help="profiles the report also recommends for (default: ci for the tiny preset)")
+    p.add_argument("--latency-budget-ms", type=float, default=100.0,
+                   help="p50 target of the report's recommendation (default: 100 ms, 10 images/s)")
+    p.add_argument("--accuracy-tolerance", type=float, default=1.0,
+                   help="largest accuracy drop against fp32, in points (default: 1.0)")
     p.add_argument("--random-init", action="store_true",
                    help="latency-only run on untrained weights (said loudly in every output)")
     p.add_argument("--thorough", action="store_true", help="longer benchmark (default: quick)")
@@ -37,6 +42,14 @@ def run(args) -> int:
     get_preset(args.preset)
     archs = resolve_archs(args.arch)
     threads = parse_threads(args.threads) if args.threads is not None else None
+    if args.latency_budget_ms <= 0 or args.accuracy_tolerance < 0:
+        raise ValueError("--latency-budget-ms must be > 0 and --accuracy-tolerance >= 0")
+    names = args.profiles if args.profiles is not None else ("ci" if args.preset == "tiny" else "")
+    profiles = [s.strip() for s in names.split(",") if s.strip()]
+    target = f"run: p50 <= {args.latency_budget_ms:g} ms, drop <= {args.accuracy_tolerance:g} pts"
+    profiles += [{"profile": target, "latency_budget_ms": args.latency_budget_ms,
+                  "accuracy_tolerance_pts": args.accuracy_tolerance, "arch": a, "preset": args.preset}
+                 for a in archs]
     t0 = time.perf_counter()
     failed = []
     for i, arch in enumerate(archs, 1):
@@ -53,7 +66,6 @@ def run(args) -> int:
     paths = save_results(doc, None, args.reports)
     results = [p for p in paths if "latest" not in str(p)] or paths
     print("[run] report", flush=True)
-    profiles = [s.strip() for s in args.profiles.split(",") if s.strip()] or None
     out = build_report([str(results[0])], args.exports, args.reports, name=f"{args.preset}-latest",
                        profiles=profiles)
     if failed:

@@ -223,6 +223,11 @@ def build_report(results_paths, exports_dir, out_dir, name=None, profiles=None) 
     docs = [(str(p), load_results_file(p)) for p in paths]
     merged = merge_results(docs)
     manifests = load_manifests(exports_dir)
+    # only the manifests of the presets that were benchmarked: an export root usually holds
+    # several presets, and an unbenchmarked one would only add empty rows
+    benched = {r.get("preset") for r in merged.get("results", []) if r.get("preset")}
+    if benched:
+        manifests = {k: m for k, m in manifests.items() if m.get("preset") in benched}
     variants = collect_variants(merged, manifests)
     if not variants:
         raise BadInput("the bench results hold no measurement to report")
