@@ -219,7 +219,12 @@ def run_robustness(preset: str = "tiny", exports: str | Path = "exports", archs=
     if len(specs) > 1:
         raise BadInput(f"exports of preset {preset} disagree on sensor/input size/classes ({sorted(specs)}); "
                        "run robustness on one kind at a time with --arch")
-    x, y, _info = load_split(data, cfgs[0], "test", seed=42, n_samples=n_samples)
+    # the held-out split of the very dataset the models were trained and exported on; n_samples
+    # takes an evenly spread subset of it (never a different, smaller synthetic dataset)
+    x, y, _info = load_split(data, cfgs[0], "test", seed=42)
+    if n_samples is not None and n_samples < len(y):
+        pick = np.unique(np.linspace(0, len(y) - 1, n_samples).round().astype(int))
+        x, y = x[pick], y[pick]
     suite = standard_suite(list(cfgs[0].band_names))
     xs = perturb_all(x, suite, seed)   # computed once: identical inputs for every variant
     preds: dict[tuple, list[np.ndarray]] = {}

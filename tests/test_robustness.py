@@ -15,7 +15,8 @@ from drift_edge.perturb import standard_suite
 from drift_edge.robustness import (evaluate_predictions, find_variants, markdown, perturb_all,
                                    random_init_warning, retention_summary)
 
-N_SAMPLES = 160   # synthetic dataset size before the split (32 test samples)
+N_SAMPLES = 160   # synthetic dataset size before the split, for the quick training run
+N_EVAL = 32       # robustness --n-samples: an evenly spread subset of the preset's test split
 
 
 @pytest.fixture(scope="module")
@@ -32,7 +33,7 @@ def exported(tmp_path_factory):
     export_arch("raw-only", "tiny", exports, checkpoint=ck, progress=False)
     out = root / "rob.json"
     rc = main(["robustness", "--preset", "tiny", "--exports", str(exports), "--arch", "raw-only",
-               "--n-samples", str(N_SAMPLES), "--json", str(out), "--plot", str(root / "rob.png")])
+               "--n-samples", str(N_EVAL), "--json", str(out), "--plot", str(root / "rob.png")])
     assert rc == 0
     return {"root": root, "exports": exports, "report": json.loads(out.read_text()), "json": out}
 
@@ -71,7 +72,10 @@ def test_accuracy_and_agreement_come_from_the_artifacts_predictions(exported):
     rep = exported["report"]
     d = exported["exports"] / "tiny/raw-only"
     man = json.loads((d / "manifest.json").read_text())
-    x, y, _ = load_split("synthetic", ModelConfig.from_dict(man["config"]), "test", n_samples=N_SAMPLES)
+    x, y, _ = load_split("synthetic", ModelConfig.from_dict(man["config"]), "test")
+    pick = np.unique(np.linspace(0, len(y) - 1, N_EVAL).round().astype(int))
+    x, y = x[pick], y[pick]
+    assert len(y) == N_EVAL
     suite = standard_suite(man["input"]["band_names"])
     xs = perturb_all(x, suite, 42)
     fp32 = runtime.load(d / "model.onnx")

@@ -23,8 +23,8 @@ def add_arguments(p):
     add_arch(p)
     p.add_argument("--data", default="synthetic", help="synthetic or a captures path (default: synthetic)")
     p.add_argument("--n-samples", type=int, default=None,
-                   help="synthetic: dataset size before the split (default per preset); captures: at most "
-                        "this many test samples")
+                   help="evaluate an evenly spread subset of this many held-out samples (default: the whole "
+                        "test split of the dataset the models were trained on)")
     p.add_argument("--seed", type=int, default=42, help="seed of the perturbation generators (default: 42)")
     p.add_argument("--json", metavar="PATH", default=None,
                    help="machine-readable results (default: reports/latest-robustness.json; a .md "
