@@ -161,3 +161,19 @@ def test_unloadable_artifacts_are_skipped_and_missing_exports_exit_2(exported, t
     with pytest.raises(BadInput):
         find_variants(tmp_path / "nowhere", "tiny")
     assert main(["robustness", "--exports", str(tmp_path / "nowhere"), "--json", str(tmp_path / "r.json")]) == 2
+
+
+def test_report_section_carries_the_measured_robustness(exported):
+    from drift_edge.report.studies import load_robustness, robustness_section
+
+    rep = exported["report"]
+    assert load_robustness(exported["json"], ["edge"]) is None          # other preset: left out
+    doc = load_robustness(exported["json"], ["tiny"])
+    sec = robustness_section(doc, str(exported["json"]))
+    acc_table, ret_table = sec.tables[0], sec.tables[-1]
+    assert "onnxruntime int8-static" in acc_table.columns
+    col = acc_table.columns.index("onnxruntime int8-static")
+    cell = {(r["runtime"], r["precision"], r["perturbation"]): r for r in rep["results"]}
+    for row in acc_table.rows:
+        assert row[col] == f"{cell[('onnxruntime', 'int8-static', row[0])]['accuracy'] * 100:.1f}"
+    assert {(r[1], r[2]) for r in ret_table.rows} >= {("onnxruntime", "int8-static"), ("torchscript", "int8-dynamic")}

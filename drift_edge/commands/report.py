@@ -21,6 +21,9 @@ def add_arguments(p):
     p.add_argument("--out", metavar="DIR", default="reports", help="parent folder of the report (default: reports)")
     p.add_argument("--name", default=None,
                    help="report folder name (default: <preset>-<date>, e.g. tiny-2025-01-31)")
+    p.add_argument("--robustness", metavar="JSON", default="reports/latest-robustness.json",
+                   help="drift-edge robustness results to include when they are for a benchmarked preset "
+                        "(default: reports/latest-robustness.json, if present)")
     p.add_argument("--profiles", metavar="NAME[,NAME...]", default=None,
                    help="profiles (names under profiles/ or TOML paths) to recommend a variant for")
 
@@ -33,7 +36,7 @@ def run(args) -> int:
     if exports is None and Path("exports").is_dir():
         exports = "exports"
     profiles = [s.strip() for s in args.profiles.split(",") if s.strip()] if args.profiles else None
-    out = build_report(results, exports, args.out, args.name, profiles=profiles)
+    out = build_report(results, exports, args.out, args.name, profiles=profiles, robustness=args.robustness)
     print(f"wrote report {out}/ (report.md, index.html, results.json, plots)")
     print(f"open it: file://{(out / 'index.html').resolve()}")
     return 0

@@ -8,7 +8,7 @@ import time
 from ._common import add_arch, add_preset
 
 NAME = "run"
-HELP = "the whole pipeline: train if needed, export + int8, bench, deployment report"
+HELP = "the whole pipeline: train if needed, export + int8, bench, robustness, deployment report"
 
 
 def add_arguments(p):
@@ -30,6 +30,8 @@ def add_arguments(p):
                    help="largest accuracy drop against fp32, in points (default: 1.0)")
     p.add_argument("--random-init", action="store_true",
                    help="latency-only run on untrained weights (said loudly in every output)")
+    p.add_argument("--robustness-samples", type=int, default=64,
+                   help="held-out samples for the robustness study (default: 64)")
     p.add_argument("--thorough", action="store_true", help="longer benchmark (default: quick)")
 
 
@@ -65,9 +67,15 @@ def run(args) -> int:
     print(format_table(doc))
     paths = save_results(doc, None, args.reports)
     results = [p for p in paths if "latest" not in str(p)] or paths
+    print("[run] robustness", flush=True)
+    from ..fileio import atomic_write_json
+    from ..robustness import run_robustness
+    rob = run_robustness(args.preset, args.exports, archs, data=args.data, n_samples=args.robustness_samples,
+                         progress=False)
+    rob_path = atomic_write_json(f"{args.reports}/latest-robustness.json", rob)
     print("[run] report", flush=True)
     out = build_report([str(results[0])], args.exports, args.reports, name=f"{args.preset}-latest",
-                       profiles=profiles)
+                       profiles=profiles, robustness=rob_path)
     if failed:
         print("variants that did not pass their check (kept, marked in the manifest and report): "
               + "; ".join(failed), file=sys.stderr)

@@ -14,6 +14,7 @@ from ..fileio import atomic_write_json, atomic_write_text, replace_dir, staging_
 from .document import Banner, Image, ReportDoc, Section
 from .html import render_html
 from .markdown import render_markdown
+from .studies import load_robustness, robustness_section
 from .merge import load_manifests, load_results_file, merge_results, variant_label, weights_of
 from .plots import make_plots
 from .recommend import (LATENCY_ONLY_LABEL, Candidate, Constraint, ProfileConstraint, Recommendation, profile_breaches,
@@ -209,12 +210,13 @@ def random_init_set(merged: dict, manifests: dict, variants: list[Variant]) -> s
     return s
 
 
-def build_report(results_paths, exports_dir, out_dir, name=None, profiles=None) -> Path:
+def build_report(results_paths, exports_dir, out_dir, name=None, profiles=None, robustness=None) -> Path:
     """Merge bench result file(s) with the export manifests under ``exports_dir`` (``None``: no
     manifests) and write ``<out_dir>/<name>/`` atomically: report.md, index.html, results.json and
     the PNG plots. ``profiles``: names or paths read by ``drift_edge.profiles``, or
     :class:`Constraint` objects / dicts with ``latency_budget_ms`` and ``accuracy_tolerance_pts``;
-    ``None`` makes no recommendation. Returns the report folder."""
+    ``None`` makes no recommendation. ``robustness``: a ``drift-edge robustness`` JSON, included
+    when it is for a benchmarked preset. Returns the report folder."""
     if isinstance(results_paths, (str, os.PathLike)):
         results_paths = [results_paths]
     paths = [Path(p) for p in results_paths]
@@ -242,6 +244,9 @@ def build_report(results_paths, exports_dir, out_dir, name=None, profiles=None) 
     try:
         plots = make_plots(variants, stage, random_init=bool(ri))
         doc = assemble(merged, manifests, variants, recs, plots, name=name, random_init=ri, profile_notes=notes)
+        rob = load_robustness(robustness, presets) if robustness else None
+        if rob is not None:
+            doc.sections.insert(len(doc.sections) - 1, robustness_section(rob, str(robustness)))
         out = dict(merged)
         out["report"] = {"name": name, "random_init": sorted(ri), "plots": [f for f, _ in plots]}
         out["manifests"] = {k: {kk: vv for kk, vv in m.items() if kk != "_dir"} for k, m in manifests.items()}
