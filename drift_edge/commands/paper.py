@@ -1,9 +1,7 @@
 """``drift-edge paper``: the paper's protocol (Table I and the computational figures)."""
 from __future__ import annotations
 
-from pathlib import Path
-
-from ._common import add_arch, add_json, add_preset
+from ._common import add_arch, add_json, add_preset, write_study
 
 NAME = "paper"
 HELP = "the paper's protocol: four architectures x seeds 42, 7, 21 -> Table I and computational table"
@@ -31,7 +29,6 @@ def add_arguments(p):
 def run(args) -> int:
     from ..errors import BadInput
     from ..experiments import paper_markdown, paper_protocol
-    from ..fileio import atomic_write_json, atomic_write_text
     from ..models import resolve_archs
 
     try:
@@ -46,11 +43,5 @@ def run(args) -> int:
                             archs=resolve_archs(args.arch), n_samples=args.n_samples,
                             latency_runs=args.latency_runs)
     md = paper_markdown(report)
-    out = Path(args.out or f"reports/paper-{args.preset}")
-    atomic_write_json(out / "paper.json", report)
-    atomic_write_text(out / "paper.md", md)
-    if args.json:
-        atomic_write_json(args.json, report)
-    print(md)
-    print(f"wrote {out / 'paper.md'}, {out / 'paper.json'}" + (f", {args.json}" if args.json else ""))
+    write_study(args.out or f"reports/paper-{args.preset}", "paper", report, md, args.json)
     return 0

@@ -1,9 +1,7 @@
 """``drift-edge ratios``: the single band-ratio experiment (paper Table II)."""
 from __future__ import annotations
 
-from pathlib import Path
-
-from ._common import add_json, add_preset
+from ._common import add_json, add_preset, write_study
 
 NAME = "ratios"
 HELP = "single band-ratio study (paper Table II): one ratio-only classifier per ordered band pair"
@@ -47,7 +45,6 @@ def run(args) -> int:
     from ..bands import get_sensor
     from ..errors import BadInput
     from ..experiments import ratio_experiment, ratio_markdown
-    from ..fileio import atomic_write_json, atomic_write_text
     from ..models import get_preset
 
     if args.epochs is not None and args.epochs < 1:
@@ -59,11 +56,5 @@ def run(args) -> int:
     report = ratio_experiment(args.preset, data=args.data, seed=args.seed, epochs=args.epochs,
                               n_samples=args.n_samples, pairs=pairs)
     md = ratio_markdown(report)
-    out = Path(args.out or f"reports/ratios-{args.preset}")
-    atomic_write_json(out / "ratios.json", report)
-    atomic_write_text(out / "ratios.md", md)
-    if args.json:
-        atomic_write_json(args.json, report)
-    print(md)
-    print(f"wrote {out / 'ratios.md'}, {out / 'ratios.json'}" + (f", {args.json}" if args.json else ""))
+    write_study(args.out or f"reports/ratios-{args.preset}", "ratios", report, md, args.json)
     return 0
