@@ -30,6 +30,12 @@ def isa_flags() -> dict[str, bool]:
     return {f: f in flags for f in ISA_FLAGS}
 
 
+def isa_record() -> dict[str, bool]:
+    """The ISA flags recorded with an artifact, plus ``amx``: any AMX int8/tile support."""
+    f = isa_flags()
+    return {**f, "amx": f["amx_int8"] or f["amx_tile"]}
+
+
 def has_vnni() -> bool:
     """VNNI (AVX512-VNNI or AVX-VNNI) makes 8-bit dot products exact without reduce_range."""
     f = isa_flags()

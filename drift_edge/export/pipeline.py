@@ -139,7 +139,7 @@ def export_arch(arch: str, preset: str = "tiny", out="exports", *, checkpoint=No
     Every fp32 artifact is validated against eager PyTorch (held-out samples + edge cases, batch
     1, 2, 7); a failure raises ``CheckFailed`` with a table and leaves any previous export intact."""
     from ..complexity import count_gflops, count_params
-    from ..hostinfo import isa_flags
+    from ..hostinfo import isa_record
     from ..models import get_preset, resolve_archs
     from ..checkpoint import library_versions, save_checkpoint
     from .onnx_export import export_onnx, onnx_runner, onnx_session
@@ -219,7 +219,7 @@ def export_arch(arch: str, preset: str = "tiny", out="exports", *, checkpoint=No
         if modes:
             artifacts += _quantize(model, stage, modes, cx, ex, ey, embedded_meta, weights, progress, arch)
         manifest = build_manifest(meta, checkpoint=checkpoint_rec, eval_info=eval_info, artifacts=artifacts,
-                                  host_isa=_host_isa(isa_flags()), exported_with=library_versions())
+                                  host_isa=isa_record(), exported_with=library_versions())
         atomic_write_json(stage / "manifest.json", manifest)
         _publishable(stage)
         replace_dir(stage, final)
@@ -281,12 +281,6 @@ def _artifact_accuracy(ref_eval, logits, n_cases, ey, num_classes, trained) -> d
         r.update(accuracy=None, f1=None, accuracy_delta=None)
     r.pop("n_samples", None)
     return r
-
-
-def _host_isa(flags: dict) -> dict:
-    out = dict(flags)
-    out["amx"] = bool(flags.get("amx_int8") or flags.get("amx_tile"))
-    return out
 
 
 _ORDER = ("path", "runtime", "precision", "sha256", "bytes", "status", "parity", "accuracy", "f1",

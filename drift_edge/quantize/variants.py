@@ -13,7 +13,7 @@ import torch
 from onnxruntime.quantization import QuantType
 
 from ..fileio import sha256_file
-from ..hostinfo import has_vnni, isa_flags
+from ..hostinfo import has_vnni, isa_record
 from ..metrics import retention
 from . import onnx_int8, torch_int8
 from .calibration import check_method, select_calibration
@@ -30,12 +30,6 @@ SENSITIVE_SCOPES = ("enc_r.stem.0", "diff", "head")
 FLOAT_FRONTEND = torch_int8.FLOAT_FRONTEND
 ORT_ACTIVATIONS = {"int8": "QInt8", "uint8": "QUInt8"}
 RANDOM_NOTE = "random weights: retention not meaningful"
-
-
-def host_isa() -> dict:
-    f = isa_flags()
-    return {"avx2": f["avx2"], "avx512f": f["avx512f"], "avx512_vnni": f["avx512_vnni"],
-            "avx_vnni": f["avx_vnni"], "amx": f["amx_int8"], "amx_int8": f["amx_int8"], "amx_bf16": f["amx_bf16"]}
 
 
 def artifact_name(mode: str, runtime: str) -> str:
@@ -96,7 +90,7 @@ def quantize_variants(model, onnx_fp32: Path, out_dir: Path, *, modes=MODES, cal
     sensitive = [s for s in SENSITIVE_SCOPES if s in present]
     ctx = dict(model=fp32, ref=ref, num_classes=num_classes, float_macs=float_macs, calib=calib,
                eval_x=eval_x, eval_y=eval_y, metadata=dict(metadata), tolerance_pts=float(tolerance_pts),
-               calibration=calibration, weights=weights, reduce_range=not has_vnni(), host_isa=host_isa(),
+               calibration=calibration, weights=weights, reduce_range=not has_vnni(), host_isa=isa_record(),
                sensitive=sensitive, out_dir=out_dir, onnx_fp32=onnx_fp32, pre=None,
                ort_activation=ort_activation)
     records = []
