@@ -11,6 +11,8 @@ from typing import Sequence
 
 import torch
 
+from .errors import BadInput
+
 
 @dataclass(frozen=True)
 class Sensor:
@@ -57,7 +59,7 @@ def get_sensor(name: str) -> Sensor:
     try:
         return SENSORS[name]
     except KeyError:
-        raise ValueError(
+        raise BadInput(
             f"unknown sensor {name!r}; valid sensors: {', '.join(sorted(SENSORS))}"
         ) from None
 
@@ -65,25 +67,25 @@ def get_sensor(name: str) -> Sensor:
 def all_ordered_pairs(n_bands: int) -> list[tuple[int, int]]:
     """All ordered pairs (p, q), p != q, in lexicographic order: B(B-1) of them."""
     if n_bands < 2:
-        raise ValueError(f"band ratios need at least 2 bands, got {n_bands}")
+        raise BadInput(f"band ratios need at least 2 bands, got {n_bands}")
     return list(permutations(range(n_bands), 2))
 
 
 def validate_pairs(pairs: Sequence[Sequence[int]], n_bands: int) -> list[tuple[int, int]]:
     out: list[tuple[int, int]] = []
     if len(pairs) == 0:
-        raise ValueError("ratio pairs must not be empty")
+        raise BadInput("ratio pairs must not be empty")
     for pair in pairs:
         if len(pair) != 2:
-            raise ValueError(f"ratio pair {pair!r} must have exactly two band indices")
+            raise BadInput(f"ratio pair {pair!r} must have exactly two band indices")
         p, q = int(pair[0]), int(pair[1])
         if not (0 <= p < n_bands and 0 <= q < n_bands):
-            raise ValueError(f"ratio pair ({p}, {q}) out of range for {n_bands} bands")
+            raise BadInput(f"ratio pair ({p}, {q}) out of range for {n_bands} bands")
         if p == q:
-            raise ValueError(f"ratio pair ({p}, {q}) divides a band by itself")
+            raise BadInput(f"ratio pair ({p}, {q}) divides a band by itself")
         out.append((p, q))
     if len(set(out)) != len(out):
-        raise ValueError("ratio pairs contain duplicates")
+        raise BadInput("ratio pairs contain duplicates")
     return out
 
 
@@ -95,7 +97,7 @@ def parse_pairs(text: str, n_bands: int) -> list[tuple[int, int]]:
     for item in text.split(","):
         bits = item.strip().split("/")
         if len(bits) != 2 or not all(b.strip().isdigit() for b in bits):
-            raise ValueError(f"bad ratio pair {item!r}; write pairs as p/q, e.g. 4/2,4/0")
+            raise BadInput(f"bad ratio pair {item!r}; write pairs as p/q, e.g. 4/2,4/0")
         pairs.append((int(bits[0]), int(bits[1])))
     return validate_pairs(pairs, n_bands)
 
@@ -120,9 +122,9 @@ class BandRatios(torch.nn.Module):
                  clamp: float | None = 50.0):
         super().__init__()
         if eps <= 0:
-            raise ValueError(f"eps must be > 0, got {eps}")
+            raise BadInput(f"eps must be > 0, got {eps}")
         if clamp is not None and clamp <= 0:
-            raise ValueError(f"clamp must be > 0 or None, got {clamp}")
+            raise BadInput(f"clamp must be > 0 or None, got {clamp}")
         self.pairs = [tuple(p) for p in pairs]
         self.eps = float(eps)
         self.clamp = None if clamp is None else float(clamp)

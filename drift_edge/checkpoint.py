@@ -37,7 +37,7 @@ def save_checkpoint(path: str | os.PathLike, model: torch.nn.Module, *, metrics:
     from safetensors.torch import save
 
     if weights not in ("trained", "random-init"):
-        raise ValueError(f"weights must be 'trained' or 'random-init', got {weights!r}")
+        raise BadInput(f"weights must be 'trained' or 'random-init', got {weights!r}")
     meta = {
         "format_version": FORMAT_VERSION,
         "config": model.config.to_dict(),

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .errors import BadInput
+
 
 def confusion_matrix(y_true, y_pred, num_classes: int) -> np.ndarray:
     y_true = np.asarray(y_true, dtype=np.int64)
@@ -15,7 +17,7 @@ def confusion_matrix(y_true, y_pred, num_classes: int) -> np.ndarray:
 def accuracy(y_true, y_pred) -> float:
     y_true, y_pred = np.asarray(y_true), np.asarray(y_pred)
     if y_true.size == 0:
-        raise ValueError("accuracy of an empty set is undefined")
+        raise BadInput("accuracy of an empty set is undefined")
     return float((y_true == y_pred).mean())
 
 

@@ -132,7 +132,7 @@ def perturb_all(x: np.ndarray, suite: list[Perturbation], seed: int) -> list[np.
     for i, p in enumerate(suite):
         xp = np.ascontiguousarray(p.apply(x.copy(), perturbation_seed(seed, i)), dtype=np.float32)
         if xp.shape != x.shape:
-            raise ValueError(f"perturbation {p.name!r} changed the input shape {x.shape} -> {xp.shape}")
+            raise BadInput(f"perturbation {p.name!r} changed the input shape {x.shape} -> {xp.shape}")
         out.append(xp)
     return out
 

@@ -263,22 +263,22 @@ class Classifier:
             x = x[None]
         want = f"[N, {self.n_bands}, {self.size[0]}, {self.size[1]}]"
         if x.ndim != 4:
-            raise ValueError(f"expected a raw-band array {want} or [B, H, W], got shape {list(x.shape)}")
+            raise BadInput(f"expected a raw-band array {want} or [B, H, W], got shape {list(x.shape)}")
         if x.shape[1] != self.n_bands:
             names = f" ({', '.join(self.band_names)})" if self.band_names else ""
-            raise ValueError(f"expected {self.n_bands} bands{names}, got {x.shape[1]} (shape {list(x.shape)})")
+            raise BadInput(f"expected {self.n_bands} bands{names}, got {x.shape[1]} (shape {list(x.shape)})")
         if tuple(x.shape[2:]) != self.size:
-            raise ValueError(f"expected {self.size[0]}x{self.size[1]} pixels, got {x.shape[2]}x{x.shape[3]}; "
+            raise BadInput(f"expected {self.size[0]}x{self.size[1]} pixels, got {x.shape[2]}x{x.shape[3]}; "
                              "resize or tile the capture first")
         if x.shape[0] == 0:
-            raise ValueError("empty batch")
+            raise BadInput("empty batch")
         if not np.issubdtype(x.dtype, np.floating):
-            raise ValueError(f"expected float reflectance (DN / 65535), got dtype {x.dtype}; "
+            raise BadInput(f"expected float reflectance (DN / 65535), got dtype {x.dtype}; "
                              "for 16-bit DN pass x.astype(np.float32) / 65535")
         x = np.ascontiguousarray(x, dtype=np.float32)
         if not np.isfinite(x).all():
             bad = int((~np.isfinite(x)).sum())
-            raise ValueError(f"input holds {bad} NaN/Inf values; mask or fill them before classifying")
+            raise BadInput(f"input holds {bad} NaN/Inf values; mask or fill them before classifying")
         return x, single
 
     def logits(self, x) -> np.ndarray:

@@ -54,7 +54,7 @@ def recipe_for(arch: str, **kw) -> Recipe:
         if v is not None:
             setattr(r, k, v)
     if r.epochs < 1 or r.batch_size < 2 or r.lr <= 0 or r.contrastive_lambda < 0 or r.margin <= 0:
-        raise ValueError(f"bad training settings: epochs {r.epochs} (>= 1), batch size {r.batch_size} (>= 2), "
+        raise BadInput(f"bad training settings: epochs {r.epochs} (>= 1), batch size {r.batch_size} (>= 2), "
                          f"lr {r.lr} (> 0), contrastive lambda {r.contrastive_lambda} (>= 0), "
                          f"margin {r.margin} (> 0)")
     return r
@@ -143,8 +143,7 @@ def _log(msg: str, progress: bool) -> None:
 
 
 def _prepare_data(data, cfg, n_samples, data_seed):
-    from .data import load_dataset, normalization_stats, split_indices
-    from .data import _align_classes
+    from .data import _align_classes, load_dataset, normalization_stats, split_indices
     x, y, seqs, names, source = load_dataset(data, cfg, seed=data_seed, n_total=n_samples)
     y, names = _align_classes(y, names, cfg)
     tr, te = split_indices(y, seqs, "train"), split_indices(y, seqs, "test")

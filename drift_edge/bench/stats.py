@@ -10,14 +10,16 @@ import time
 from dataclasses import asdict, dataclass, replace
 from typing import Callable, Sequence
 
+from ..errors import BadInput
+
 NOISY_CV = 0.10  # a record whose coefficient of variation is above this is flagged noisy
 
 
 def percentile(samples: Sequence[float], q: float) -> float:
     if not samples:
-        raise ValueError("percentile of no samples")
+        raise BadInput("percentile of no samples")
     if not 0 <= q <= 100:
-        raise ValueError(f"percentile q must be in [0, 100], got {q}")
+        raise BadInput(f"percentile q must be in [0, 100], got {q}")
     xs = sorted(samples)
     pos = (len(xs) - 1) * q / 100.0
     lo = math.floor(pos)
@@ -32,7 +34,7 @@ def median(samples: Sequence[float]) -> float:
 
 def mean(samples: Sequence[float]) -> float:
     if not samples:
-        raise ValueError("mean of no samples")
+        raise BadInput("mean of no samples")
     return math.fsum(samples) / len(samples)
 
 
@@ -81,9 +83,9 @@ class StopRule:
     def __post_init__(self):
         for k, v in asdict(self).items():
             if not isinstance(v, (int, float)) or isinstance(v, bool) or v < 0:
-                raise ValueError(f"stop rule {k} must be a non-negative number, got {v!r}")
+                raise BadInput(f"stop rule {k} must be a non-negative number, got {v!r}")
         if self.min_runs < 1 or self.max_runs < 1:
-            raise ValueError("stop rule min_runs and max_runs must be >= 1")
+            raise BadInput("stop rule min_runs and max_runs must be >= 1")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -108,7 +110,7 @@ def get_mode(name: str) -> tuple[StopRule, int]:
     try:
         p = PRESETS[name]
     except KeyError:
-        raise ValueError(f"unknown measurement mode {name!r}; valid: {', '.join(PRESETS)}") from None
+        raise BadInput(f"unknown measurement mode {name!r}; valid: {', '.join(PRESETS)}") from None
     return p["rule"], p["rounds"]
 
 

@@ -17,6 +17,8 @@ import os
 import sys
 import time
 
+from ..errors import BadInput
+
 MARK = "@@DRIFT_EDGE_RESULT@@"
 THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
 INJECT_ENV = "DRIFT_EDGE_INJECT_DELAY_MS"
@@ -32,13 +34,13 @@ def parse_inject(value: str | None) -> list[tuple[str, str, str, float]]:
         key, sep, ms = part.partition("=")
         fields = key.split(":")
         if not sep or len(fields) != 3:
-            raise ValueError(f"{INJECT_ENV}: expected arch:runtime:precision=ms, got {part!r}")
+            raise BadInput(f"{INJECT_ENV}: expected arch:runtime:precision=ms, got {part!r}")
         try:
             delay = float(ms)
         except ValueError:
-            raise ValueError(f"{INJECT_ENV}: delay {ms!r} is not a number in ms") from None
+            raise BadInput(f"{INJECT_ENV}: delay {ms!r} is not a number in ms") from None
         if delay < 0:
-            raise ValueError(f"{INJECT_ENV}: delay must be >= 0, got {delay}")
+            raise BadInput(f"{INJECT_ENV}: delay must be >= 0, got {delay}")
         out.append((fields[0].strip(), fields[1].strip(), fields[2].strip(), delay))
     return out
 
@@ -163,7 +165,7 @@ def run(spec: dict) -> dict:
         import_s = time.perf_counter() - t_imp
         call, load_s, info = _load_torch(spec)
     else:
-        raise ValueError(f"unknown runtime {spec['runtime']!r}")
+        raise BadInput(f"unknown runtime {spec['runtime']!r}")
     if delay_ms:
         inner = call
 

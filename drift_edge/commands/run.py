@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 import time
 
+from ..errors import BadInput
 from ._common import add_arch, add_preset
 
 NAME = "run"
@@ -45,7 +46,7 @@ def run(args) -> int:
     archs = resolve_archs(args.arch)
     threads = parse_threads(args.threads) if args.threads is not None else None
     if args.latency_budget_ms <= 0 or args.accuracy_tolerance < 0:
-        raise ValueError("--latency-budget-ms must be > 0 and --accuracy-tolerance >= 0")
+        raise BadInput("--latency-budget-ms must be > 0 and --accuracy-tolerance >= 0")
     names = args.profiles if args.profiles is not None else ("ci" if args.preset == "tiny" else "")
     profiles = [s.strip() for s in names.split(",") if s.strip()]
     target = f"run: p50 <= {args.latency_budget_ms:g} ms, drop <= {args.accuracy_tolerance:g} pts"

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import BadInput
 from ._common import add_arch, add_json, add_preset
 
 NAME = "train"
@@ -41,9 +42,9 @@ def _seeds(text: str) -> list[int]:
     try:
         seeds = [int(s) for s in text.split(",") if s.strip()]
     except ValueError:
-        raise ValueError(f"--seeds must be comma-separated integers, got {text!r}") from None
+        raise BadInput(f"--seeds must be comma-separated integers, got {text!r}") from None
     if not seeds or len(set(seeds)) != len(seeds):
-        raise ValueError(f"--seeds needs distinct integers, got {text!r}")
+        raise BadInput(f"--seeds needs distinct integers, got {text!r}")
     return seeds
 
 
@@ -56,7 +57,13 @@ def run(args) -> int:
     from ..errors import BadInput
     from ..fileio import atomic_write_json
     from ..models import PUBLISHED, get_preset, resolve_archs
-    from ..train import default_checkpoint_path, dist_info, prepare, recipe_for, train_model
+    from ..train import (
+        default_checkpoint_path,
+        dist_info,
+        prepare,
+        recipe_for,
+        train_model,
+    )
 
     get_preset(args.preset)
     archs = resolve_archs(args.arch)

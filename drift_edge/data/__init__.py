@@ -6,6 +6,7 @@ import numpy as np
 import torch
 
 from ..bands import BandRatios
+from ..errors import BadInput
 from .captures import load_captures
 from .splits import stratified_group_split
 from .synthetic import Difficulty, generate
@@ -45,7 +46,7 @@ def _align_classes(y, names, cfg):
 def split_indices(y, sequences, split: str, test_size: float = TEST_SIZE,
                   random_state: int = SPLIT_RANDOM_STATE) -> np.ndarray:
     if split not in ("train", "test"):
-        raise ValueError(f"split must be 'train' or 'test', got {split!r}")
+        raise BadInput(f"split must be 'train' or 'test', got {split!r}")
     tr, te = stratified_group_split(y, sequences, test_size=test_size, random_state=random_state)
     return tr if split == "train" else te
 
@@ -59,7 +60,7 @@ def load_split(data: str, cfg, split: str, *, seed: int = 42, n_samples: int | N
     the split (a deterministic subset drawn with ``seed``). ``info`` holds ``class_names``,
     ``sequences`` (per sample), ``source``, ``n_total``."""
     if n_samples is not None and n_samples < 1:
-        raise ValueError(f"n_samples must be >= 1, got {n_samples}")
+        raise BadInput(f"n_samples must be >= 1, got {n_samples}")
     synthetic = data == "synthetic"
     x, y, seqs, names, source = load_dataset(data, cfg, seed=seed, n_total=n_samples if synthetic else None)
     y, names = _align_classes(y, names, cfg)
@@ -76,7 +77,7 @@ def normalization_stats(X: np.ndarray, cfg, chunk: int = 64) -> dict:
     """Per-band and per-ratio mean/std of a training split, as the model computes its ratios
     (same pairs, eps and clamp). Std is floored at 1e-6."""
     if len(X) == 0:
-        raise ValueError("normalisation statistics need at least one sample")
+        raise BadInput("normalisation statistics need at least one sample")
     ratios = BandRatios(cfg.ratio_pairs, cfg.eps, cfg.ratio_clamp)
     k, b = len(cfg.ratio_pairs), X.shape[1]
     s = {"b1": torch.zeros(b, dtype=torch.float64), "b2": torch.zeros(b, dtype=torch.float64),

@@ -117,7 +117,7 @@ def fit_size(cube: np.ndarray, size, fit: str = "resize", name: str = "") -> np.
         y0, x0 = (cube.shape[1] - h) // 2, (cube.shape[2] - w) // 2
         return np.ascontiguousarray(cube[:, y0:y0 + h, x0:x0 + w])
     if fit != "resize":
-        raise ValueError(f"fit must be 'resize' or 'crop', got {fit!r}")
+        raise BadInput(f"fit must be 'resize' or 'crop', got {fit!r}")
     t = torch.from_numpy(cube)[None]
     down = cube.shape[1] >= h and cube.shape[2] >= w
     out = F.interpolate(t, size=(h, w), mode="area") if down else \

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import BadInput
+
 
 def group_labels(labels, groups) -> tuple[np.ndarray, np.ndarray]:
     """Unique groups (sorted) and each group's majority label."""
@@ -27,12 +29,12 @@ def stratified_group_split(labels, groups, test_size: float = 0.2, random_state:
     labels = np.asarray(labels, dtype=np.int64)
     groups = np.asarray(groups)
     if labels.shape[0] != groups.shape[0]:
-        raise ValueError(f"{labels.shape[0]} labels but {groups.shape[0]} group ids")
+        raise BadInput(f"{labels.shape[0]} labels but {groups.shape[0]} group ids")
     if not 0.0 < test_size < 1.0:
-        raise ValueError(f"test_size must be in (0, 1), got {test_size}")
+        raise BadInput(f"test_size must be in (0, 1), got {test_size}")
     uniq, glab = group_labels(labels, groups)
     if uniq.size < 2:
-        raise ValueError(f"a sequence-level split needs at least 2 sequences, got {uniq.size}")
+        raise BadInput(f"a sequence-level split needs at least 2 sequences, got {uniq.size}")
     rs = np.random.RandomState(random_state)
     test_groups = []
     for c in np.unique(glab):
@@ -44,5 +46,5 @@ def stratified_group_split(labels, groups, test_size: float = 0.2, random_state:
         test_groups.extend(members[:k].tolist())
     is_test = np.isin(groups, np.asarray(test_groups, dtype=groups.dtype))
     if is_test.all() or not is_test.any():
-        raise ValueError("split left one side empty; provide more sequences")
+        raise BadInput("split left one side empty; provide more sequences")
     return np.flatnonzero(~is_test), np.flatnonzero(is_test)

@@ -26,6 +26,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from ..bands import get_sensor
+from ..errors import BadInput
 
 DN_MAX = 65535.0
 
@@ -194,7 +195,7 @@ def _light_shape(name: str, wl: np.ndarray) -> np.ndarray:
         c2 = 1.4388e7           # nm K
         s = wl ** -5 / (np.exp(c2 / (wl * 2900.0)) - 1.0)
     else:
-        raise ValueError(f"unknown light source {name!r}")
+        raise BadInput(f"unknown light source {name!r}")
     return (s / s.mean()).astype(np.float32)
 
 
@@ -248,10 +249,10 @@ def water_on_grass(n_samples: int, size=(32, 32), seed: int = 42, difficulty: Di
 def generate(sensor: str, n_samples: int, size=(32, 32), seed: int = 42, difficulty: Difficulty | None = None):
     """The scenario matching ``sensor``: ``(X, y, sequences, class_names, extras)``."""
     if n_samples < 1:
-        raise ValueError(f"n_samples must be >= 1, got {n_samples}")
+        raise BadInput(f"n_samples must be >= 1, got {n_samples}")
     scenario = SCENARIOS.get(sensor)
     if scenario is None:
-        raise ValueError(f"no synthetic scenario for sensor {sensor!r}; have {', '.join(SCENARIOS)}")
+        raise BadInput(f"no synthetic scenario for sensor {sensor!r}; have {', '.join(SCENARIOS)}")
     fn = oil_on_soil if scenario == "oil-on-soil" else water_on_grass
     x, y, seqs, extras = fn(n_samples, tuple(size), seed, difficulty)
     extras["scenario"] = scenario

@@ -1,10 +1,11 @@
 """Registry, presets and builders for the four DRIFT architectures."""
 from __future__ import annotations
 
+from ..errors import BadInput
+from . import architectures  # noqa: F401  (registers the four builders)
 from .config import ModelConfig
 from .presets import PRESETS, PUBLISHED, get_preset, list_presets
 from .registry import get_builder, list_models, register_model
-from . import architectures  # noqa: F401  (registers the four builders)
 
 
 def make_config(name: str, preset: str = "tiny", **overrides) -> ModelConfig:
@@ -29,7 +30,7 @@ def model_from_config(cfg: ModelConfig | dict):
 def resolve_archs(arch: str | list[str]) -> list[str]:
     names = arch if isinstance(arch, list) else [a.strip() for a in arch.split(",") if a.strip()]
     if not names:
-        raise ValueError(f"no architecture given; valid: {', '.join(list_models())}, all")
+        raise BadInput(f"no architecture given; valid: {', '.join(list_models())}, all")
     if "all" in names:
         return list_models()
     for n in names:

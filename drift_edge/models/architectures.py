@@ -6,6 +6,7 @@ import torch
 from torch import nn
 
 from ..bands import BandRatios
+from ..errors import BadInput
 from .backbones import ResNetEncoder
 from .config import ModelConfig
 from .registry import register_model
@@ -26,7 +27,7 @@ class _Normalize(nn.Module):
         mean = torch.zeros(n) if mean is None else torch.tensor(mean, dtype=torch.float32)
         std = torch.ones(n) if std is None else torch.tensor(std, dtype=torch.float32)
         if torch.any(std <= 0):
-            raise ValueError("normalisation std must be > 0")
+            raise BadInput("normalisation std must be > 0")
         self.register_buffer("mean", mean.view(1, n, 1, 1))
         self.register_buffer("inv_std", (1.0 / std).view(1, n, 1, 1))
 
@@ -59,7 +60,7 @@ class DriftBase(nn.Module):
             return
         b = self.config.n_bands
         if x.dim() != 4 or x.shape[1] != b:
-            raise ValueError(
+            raise BadInput(
                 f"{self.config.arch}: expected input [N, {b}, H, W] "
                 f"({', '.join(self.config.band_names)}), got {list(x.shape)}")
 

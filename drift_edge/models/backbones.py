@@ -11,6 +11,8 @@ from dataclasses import asdict, dataclass
 import torch
 from torch import nn
 
+from ..errors import BadInput
+
 
 @dataclass(frozen=True)
 class BackboneSpec:
@@ -21,13 +23,13 @@ class BackboneSpec:
 
     def __post_init__(self):
         if self.block not in BLOCKS:
-            raise ValueError(f"unknown block {self.block!r}; valid: {', '.join(BLOCKS)}")
+            raise BadInput(f"unknown block {self.block!r}; valid: {', '.join(BLOCKS)}")
         if not self.layers or any(int(n) < 1 for n in self.layers):
-            raise ValueError(f"layers must be positive block counts, got {self.layers}")
+            raise BadInput(f"layers must be positive block counts, got {self.layers}")
         if self.width < 1:
-            raise ValueError(f"width must be >= 1, got {self.width}")
+            raise BadInput(f"width must be >= 1, got {self.width}")
         if self.stem not in ("imagenet", "small"):
-            raise ValueError(f"unknown stem {self.stem!r}; valid: imagenet, small")
+            raise BadInput(f"unknown stem {self.stem!r}; valid: imagenet, small")
 
     @property
     def out_channels(self) -> int:
@@ -91,7 +93,7 @@ class ResNetEncoder(nn.Module):
     def __init__(self, in_channels: int, spec: BackboneSpec):
         super().__init__()
         if in_channels < 1:
-            raise ValueError(f"encoder needs at least one input channel, got {in_channels}")
+            raise BadInput(f"encoder needs at least one input channel, got {in_channels}")
         self.spec = spec
         block = BLOCKS[spec.block]
         w = spec.width

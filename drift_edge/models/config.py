@@ -5,6 +5,7 @@ import dataclasses
 from dataclasses import dataclass, field
 
 from ..bands import all_ordered_pairs, get_sensor, validate_pairs
+from ..errors import BadInput
 from .backbones import BackboneSpec
 
 
@@ -37,21 +38,21 @@ class ModelConfig:
             self.backbone = BackboneSpec(**bb)
         self.input_size = tuple(int(v) for v in self.input_size)
         if len(self.input_size) != 2 or min(self.input_size) < 8:
-            raise ValueError(f"input_size must be (H, W) with both >= 8, got {self.input_size}")
+            raise BadInput(f"input_size must be (H, W) with both >= 8, got {self.input_size}")
         if self.ratio_pairs == "all" or self.ratio_pairs is None:
             self.ratio_pairs = all_ordered_pairs(sensor.n_bands)
         self.ratio_pairs = validate_pairs(self.ratio_pairs, sensor.n_bands)
         if self.num_classes < 2:
-            raise ValueError(f"num_classes must be >= 2, got {self.num_classes}")
+            raise BadInput(f"num_classes must be >= 2, got {self.num_classes}")
         if len(self.class_names) != self.num_classes:
             self.class_names = [f"class_{i}" for i in range(self.num_classes)]
         if self.diff_groups not in ("full", "depthwise"):
-            raise ValueError(f"diff_groups must be 'full' or 'depthwise', got {self.diff_groups!r}")
+            raise BadInput(f"diff_groups must be 'full' or 'depthwise', got {self.diff_groups!r}")
         for name, n in (("band_mean", sensor.n_bands), ("band_std", sensor.n_bands),
                         ("ratio_mean", len(self.ratio_pairs)), ("ratio_std", len(self.ratio_pairs))):
             v = getattr(self, name)
             if v is not None and len(v) != n:
-                raise ValueError(f"{name} has {len(v)} values, expected {n}")
+                raise BadInput(f"{name} has {len(v)} values, expected {n}")
 
     @property
     def n_bands(self) -> int:
@@ -78,7 +79,7 @@ class ModelConfig:
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = set(d) - names - {"band_names"}
         if unknown:
-            raise ValueError(f"unknown model config fields: {', '.join(sorted(unknown))}")
+            raise BadInput(f"unknown model config fields: {', '.join(sorted(unknown))}")
         kw = {k: v for k, v in d.items() if k in names}
         kw["ratio_pairs"] = [tuple(p) for p in kw.get("ratio_pairs") or []] or "all"
         return cls(**kw)

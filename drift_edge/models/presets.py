@@ -10,6 +10,7 @@
 """
 from __future__ import annotations
 
+from ..errors import BadInput
 from .backbones import BackboneSpec
 
 PRESETS: dict[str, dict] = {
@@ -55,4 +56,4 @@ def get_preset(name: str) -> dict:
     try:
         return dict(PRESETS[name])
     except KeyError:
-        raise ValueError(f"unknown preset {name!r}; valid presets: {', '.join(list_presets())}") from None
+        raise BadInput(f"unknown preset {name!r}; valid presets: {', '.join(list_presets())}") from None

@@ -3,13 +3,15 @@ from __future__ import annotations
 
 from typing import Callable
 
+from ..errors import BadInput
+
 _REGISTRY: dict[str, Callable] = {}
 
 
 def register_model(name: str):
     def deco(builder):
         if name in _REGISTRY:
-            raise ValueError(f"model {name!r} is already registered")
+            raise BadInput(f"model {name!r} is already registered")
         _REGISTRY[name] = builder
         return builder
     return deco
@@ -25,4 +27,4 @@ def get_builder(name: str):
     try:
         return _REGISTRY[name]
     except KeyError:
-        raise ValueError(f"unknown architecture {name!r}; valid: {', '.join(list_models())}, all") from None
+        raise BadInput(f"unknown architecture {name!r}; valid: {', '.join(list_models())}, all") from None

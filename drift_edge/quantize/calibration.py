@@ -4,6 +4,8 @@ from __future__ import annotations
 import numpy as np
 from onnxruntime.quantization import CalibrationDataReader, CalibrationMethod
 
+from ..errors import BadInput
+
 CALIBRATION_METHODS = {
     "minmax": CalibrationMethod.MinMax,
     "percentile": CalibrationMethod.Percentile,
@@ -14,7 +16,7 @@ CALIBRATION_METHODS = {
 def check_method(calibration: str) -> str:
     key = str(calibration).lower()
     if key not in CALIBRATION_METHODS:
-        raise ValueError(f"unknown calibration {calibration!r}; valid: {', '.join(CALIBRATION_METHODS)}")
+        raise BadInput(f"unknown calibration {calibration!r}; valid: {', '.join(CALIBRATION_METHODS)}")
     return key
 
 
@@ -22,10 +24,10 @@ def select_calibration(calib_x: np.ndarray, n_calib: int | None = None) -> np.nd
     """The first ``n_calib`` samples (all when None) as contiguous float32 ``[N, B, H, W]``."""
     x = np.ascontiguousarray(np.asarray(calib_x, dtype=np.float32))
     if x.ndim != 4 or len(x) == 0:
-        raise ValueError(f"calibration data must be a non-empty [N, B, H, W] array, got shape {list(x.shape)}")
+        raise BadInput(f"calibration data must be a non-empty [N, B, H, W] array, got shape {list(x.shape)}")
     if n_calib is not None:
         if int(n_calib) < 1:
-            raise ValueError(f"n_calib must be >= 1, got {n_calib}")
+            raise BadInput(f"n_calib must be >= 1, got {n_calib}")
         x = x[: int(n_calib)]
     return x
 

@@ -12,6 +12,7 @@ import numpy as np
 import torch
 from onnxruntime.quantization import QuantType
 
+from ..errors import BadInput
 from ..fileio import sha256_file
 from ..hostinfo import has_vnni, isa_record
 from ..metrics import retention
@@ -65,20 +66,20 @@ def quantize_variants(model, onnx_fp32: Path, out_dir: Path, *, modes=MODES, cal
     modes = tuple(m.strip() for m in ((modes.split(",")) if isinstance(modes, str) else modes) if m.strip())
     bad = [m for m in modes if m not in MODES]
     if bad:
-        raise ValueError(f"unknown quantisation mode {bad[0]!r}; valid: {', '.join(MODES)}")
+        raise BadInput(f"unknown quantisation mode {bad[0]!r}; valid: {', '.join(MODES)}")
     calibration = check_method(calibration)
     if weights not in WEIGHTS:
-        raise ValueError(f"weights must be one of {', '.join(WEIGHTS)}, got {weights!r}")
+        raise BadInput(f"weights must be one of {', '.join(WEIGHTS)}, got {weights!r}")
     onnx_fp32, out_dir = Path(onnx_fp32), Path(out_dir)
     if not onnx_fp32.is_file():
         raise FileNotFoundError(f"fp32 ONNX model not found: {onnx_fp32}")
     eval_x = np.ascontiguousarray(np.asarray(eval_x, dtype=np.float32))
     eval_y = np.asarray(eval_y, dtype=np.int64)
     if eval_x.ndim != 4 or len(eval_x) == 0 or len(eval_x) != len(eval_y):
-        raise ValueError(f"eval data must be non-empty [N, B, H, W] with N labels, got {list(eval_x.shape)} "
+        raise BadInput(f"eval data must be non-empty [N, B, H, W] with N labels, got {list(eval_x.shape)} "
                          f"and {len(eval_y)} labels")
     if ort_activation not in ORT_ACTIVATIONS:
-        raise ValueError(f"ort_activation must be one of {', '.join(ORT_ACTIVATIONS)}, got {ort_activation!r}")
+        raise BadInput(f"ort_activation must be one of {', '.join(ORT_ACTIVATIONS)}, got {ort_activation!r}")
     calib = select_calibration(calib_x, n_calib)
     out_dir.mkdir(parents=True, exist_ok=True)
 

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 
+from ..errors import BadInput
+
 EXCLUDED_ALWAYS = ("failed-validation", "failed")
 LATENCY_ONLY_LABEL = "latency only: random-init weights, accuracy cannot be judged"
 
@@ -78,11 +80,11 @@ def recommend(candidates: list[Candidate], *, latency_budget_ms: float | None,
     both, ``choice`` is the closest candidate, ``meets`` is false, and ``over_budget_ms`` /
     ``over_tolerance_pts`` say by how much it misses."""
     if metric not in ("p50_ms", "p90_ms"):
-        raise ValueError(f"metric must be p50_ms or p90_ms, got {metric!r}")
+        raise BadInput(f"metric must be p50_ms or p90_ms, got {metric!r}")
     if latency_budget_ms is not None and not (isinstance(latency_budget_ms, (int, float)) and latency_budget_ms > 0):
-        raise ValueError(f"latency budget must be a positive number of ms, got {latency_budget_ms!r}")
+        raise BadInput(f"latency budget must be a positive number of ms, got {latency_budget_ms!r}")
     if accuracy_tolerance_pts is not None and accuracy_tolerance_pts < 0:
-        raise ValueError(f"accuracy tolerance must be >= 0 points, got {accuracy_tolerance_pts!r}")
+        raise BadInput(f"accuracy tolerance must be >= 0 points, got {accuracy_tolerance_pts!r}")
     budget = float("inf") if latency_budget_ms is None else float(latency_budget_ms)
     tol = None if (accuracy_tolerance_pts is None or not accuracy_known) else float(accuracy_tolerance_pts)
     bad = EXCLUDED_ALWAYS + (("failed-tolerance",) if accuracy_known else ())
@@ -210,7 +212,7 @@ class Constraint:
         known = {f for f in cls.__dataclass_fields__}
         unknown = set(d) - known
         if unknown:
-            raise ValueError(f"unknown constraint field(s): {', '.join(sorted(unknown))}")
+            raise BadInput(f"unknown constraint field(s): {', '.join(sorted(unknown))}")
         d = dict(d)
         d.setdefault("profile", "custom")
         if d.get("threads") is not None:
