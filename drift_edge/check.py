@@ -232,7 +232,8 @@ def profile_rule(profile: Profile, quick: bool = False) -> tuple[str, StopRule, 
 def measure_profile(profile: Profile, *, exports="exports", quick: bool = False, progress: bool = True,
                     pin: bool | None = None, spin: bool | None = None, rounds: int | None = None):
     """Run what the profile asks through run_bench; returns ``(doc, remeasure)``."""
-    from .bench.runner import discover_variants, run_bench
+    from .bench.discover import discover_variants
+    from .bench.runner import run_bench
     mode, rule, n_rounds = profile_rule(profile, quick)
     if rounds:
         n_rounds = rounds

@@ -12,7 +12,6 @@ Everything here works from predictions (logits), never from stored summary numbe
 from __future__ import annotations
 
 import hashlib
-import json
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,9 +26,9 @@ from .perturb import Perturbation, standard_suite
 SCHEMA_VERSION = 1
 DEFAULT_JSON = Path("reports/latest-robustness.json")
 # Artifacts with these statuses have a loadable file; "failed" ones usually have none.
-EVALUATED_STATUSES = ("ok", "failed-tolerance", "failed-validation")
-PRECISION_ORDER = {"fp32": 0, "int8-dynamic": 1, "int8-static": 2}
-RUNTIME_ORDER = {"torchscript": 0, "onnxruntime": 1}
+EVALUATED_STATUSES = ("ok", "failed-tolerance", "failed-validation", "inconclusive")
+PRECISION_ORDER = {"fp32": 0, "bf16": 1, "int8-dynamic": 2, "int8-static": 3}
+RUNTIME_ORDER = {"torchscript": 0, "pt2": 1, "onnxruntime": 2, "openvino": 3}
 
 Predictor = Callable[[np.ndarray], np.ndarray]
 
@@ -69,55 +68,39 @@ def _sort_key(v: Variant):
 
 def find_variants(exports: str | Path, preset: str, archs: Iterable[str] | None = None
                   ) -> tuple[list[Variant], list[dict]]:
-    """Artifacts of ``<exports>/<preset>/<arch>/manifest.json``.
+    """Artifacts of ``<exports>/<preset>/<arch>/manifest.json``, through
+    :mod:`drift_edge.artifacts` (schema, containment, sha256: a record that leaves its folder or
+    does not match its hash is refused, not skipped).
 
-    Returns ``(variants, skipped)``: variants with a status and a file to load, and one
+    Returns ``(variants, skipped)``: variants with a status and a verified file to load, and one
     ``{arch, runtime, precision, path, status, reason}`` per listed artifact that cannot be run.
     """
-    root = Path(exports) / preset
-    if archs is None:
-        manifests = sorted(root.glob("*/manifest.json"))
-    else:
-        manifests = [root / a / "manifest.json" for a in archs]
-    missing = [str(m) for m in manifests if not m.is_file()]
-    if missing:
-        raise BadInput(f"no export manifest at {missing[0]}; run `drift-edge export --preset {preset}` first")
-    if not manifests:
-        raise BadInput(f"no export manifests under {root}/; run `drift-edge export --preset {preset}` first")
+    from .artifacts import find_exports
     variants, skipped = [], []
-    for mpath in manifests:
-        try:
-            man = json.loads(mpath.read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError) as e:
-            raise BadInput(f"unreadable manifest {mpath}: {e}") from None
-        if man.get("preset") not in (None, preset):
-            raise BadInput(f"{mpath} is for preset {man.get('preset')!r}, not {preset!r}")
-        arch = man.get("arch") or mpath.parent.name
-        for art in man.get("artifacts", []):
-            status = art.get("status")
-            path = mpath.parent / art.get("path", "")
-            row = {"arch": arch, "runtime": art.get("runtime"), "precision": art.get("precision"),
-                   "path": str(path), "status": status}
-            if status is None:
-                skipped.append({**row, "reason": "no status in manifest"})
-            elif status not in EVALUATED_STATUSES:
-                skipped.append({**row, "reason": art.get("error") or f"status {status}"})
-            elif not path.is_file():
-                skipped.append({**row, "reason": "artifact file missing"})
+    for e in find_exports(exports, preset, None if archs is None else list(archs)):
+        for rec in e.records:
+            status = rec.get("status", "ok")
+            row = {"arch": e.arch, "runtime": rec["runtime"], "precision": rec["precision"],
+                   "path": str(e.folder / rec["path"]), "status": status}
+            if status not in EVALUATED_STATUSES:
+                skipped.append({**row, "reason": rec.get("error") or rec.get("reason") or f"status {status}"})
+            elif rec.get("sha256") is None:
+                skipped.append({**row, "reason": "artifact file not written"})
             else:
-                variants.append(Variant(arch, art["runtime"], art["precision"], path, mpath, status,
-                                        man.get("weights", "trained"), man, art))
+                art = e.verify(rec)
+                variants.append(Variant(e.arch, rec["runtime"], rec["precision"], art.path, e.manifest_path, status,
+                                        e.weights, e.manifest, rec))
     variants.sort(key=_sort_key)
     return variants, skipped
 
 
 def load_predictor(variant: Variant, threads: int | None = None) -> Predictor:
     """A numpy ``[N, B, H, W] -> logits [N, C]`` callable for the artifact, loaded by the
-    deploy-side loader (:func:`drift_edge.runtime.load`, sha256-verified against the manifest)."""
+    deploy-side loader (:func:`drift_edge.runtime.load` on the manifest: contained and
+    sha256-verified)."""
     from . import runtime
-    clf = runtime.load(variant.path, threads=threads)
-    if clf.runtime != variant.runtime:
-        raise BadInput(f"{variant.path}: manifest says {variant.runtime}, file is {clf.runtime}")
+    clf = runtime.load(variant.manifest_path, runtime=variant.runtime, precision=variant.precision,
+                       threads=threads, allow_failed=True)
     return clf.logits
 
 

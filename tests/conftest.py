@@ -14,3 +14,14 @@ ARCHS = list_models()
 @pytest.fixture(params=ARCHS)
 def arch(request):
     return request.param
+
+
+@pytest.fixture(scope="session")
+def tiny_exports(tmp_path_factory):
+    """Random-init tiny exports (fp32 + int8-static) of the four architectures, built once per
+    test session through the real exporter; read-only for tests (copy before changing)."""
+    from drift_edge.export import export_arch
+    root = tmp_path_factory.mktemp("tiny-exports")
+    for a in ARCHS:
+        export_arch(a, "tiny", root, random_init=True, quantize="static", progress=False)
+    return root

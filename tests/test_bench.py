@@ -1,6 +1,5 @@
 import json
 import shutil
-
 import pytest
 
 from drift_edge.bench.runner import parse_threads, plan_rounds
@@ -18,23 +17,9 @@ def run(*argv):
         return e.code
 
 
-def tiny_exports(tmp_path_factory):
-    """Random-init tiny exports (fp32 + int8-static) of the four architectures, built once per
-    test session through the real exporter and shared by test_bench and test_check."""
-    root = tmp_path_factory.getbasetemp() / "drift-edge-tiny-exports"
-    done = root / ".complete"
-    if not done.exists():
-        from drift_edge.export import export_arch
-        shutil.rmtree(root, ignore_errors=True)
-        for arch in ARCHS:
-            export_arch(arch, "tiny", root, random_init=True, quantize="static", progress=False)
-        done.write_text("ok")
-    return root
-
-
 @pytest.fixture(scope="module")
-def exports(tmp_path_factory):
-    return tiny_exports(tmp_path_factory)
+def exports(tiny_exports):
+    return tiny_exports
 
 
 def test_parse_threads():
@@ -116,4 +101,5 @@ def test_tampered_artifact_refused(exports, tmp_path, capsys):
         f.write(b"x")
     rc = run("bench", "--exports", copy, "--arch", "raw-only", "--runtime", "torchscript", "--precision", "fp32",
              "--threads", "1", "--quick", "--reports", "", "--no-progress")
-    assert rc == 2 and "sha256" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert rc == 2 and ("sha256" in err or "modified or truncated" in err)

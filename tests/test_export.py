@@ -255,4 +255,5 @@ def test_trained_checkpoint_export_with_int8(tmp_path):
             assert a["status"] == "ok" and a["accuracy"] == man["eval"]["accuracy"] and a["accuracy_delta"] == 0.0
         else:
             assert a["status"] in ("ok", "failed-tolerance", "failed")
-    assert not [p for p in (tmp_path / "e" / "tiny" / "raw-only").iterdir() if p.name.startswith(".")]
+    from drift_edge.fileio import MARKER
+    assert not [p for p in (tmp_path / "e" / "tiny" / "raw-only").iterdir() if p.name.startswith(".") and p.name != MARKER]

@@ -144,20 +144,21 @@ def test_random_init_is_said_loudly(exported):
     assert random_init_warning(exported["report"]) is None
 
 
-def test_unloadable_artifacts_are_skipped_and_missing_exports_exit_2(exported, tmp_path):
+def test_failed_artifacts_are_skipped_and_a_missing_listed_file_is_refused(exported, tmp_path):
     src = exported["exports"] / "tiny/raw-only"
     dst = tmp_path / "exports/tiny/raw-only"
     shutil.copytree(src, dst)
-    (dst / "model.int8-dynamic.ts").unlink()
     man = json.loads((dst / "manifest.json").read_text())
-    man["artifacts"].append({"path": "model.int8-x.onnx", "runtime": "onnxruntime", "precision": "int8-x",
+    man["artifacts"].append({"path": "model.int8-x.onnx", "runtime": "onnxruntime", "precision": "bf16",
                              "status": "failed", "error": "boom"})
     (dst / "manifest.json").write_text(json.dumps(man))
     variants, skipped = find_variants(tmp_path / "exports", "tiny")
-    assert ("torchscript", "int8-dynamic") not in {(v.runtime, v.precision) for v in variants}
+    assert ("onnxruntime", "bf16") not in {(v.runtime, v.precision) for v in variants}
     reasons = {(s["runtime"], s["precision"]): s["reason"] for s in skipped}
-    assert reasons[("torchscript", "int8-dynamic")] == "artifact file missing"
-    assert reasons[("onnxruntime", "int8-x")] == "boom"
+    assert reasons[("onnxruntime", "bf16")] == "boom"
+    (dst / "model.int8-dynamic.ts").unlink()     # listed as written, now gone: refused, not skipped
+    with pytest.raises(BadInput, match="does not exist"):
+        find_variants(tmp_path / "exports", "tiny")
     with pytest.raises(BadInput):
         find_variants(tmp_path / "nowhere", "tiny")
     assert main(["robustness", "--exports", str(tmp_path / "nowhere"), "--json", str(tmp_path / "r.json")]) == 2

@@ -121,7 +121,7 @@ def test_manifest_path_escape_refused(export_dir, tmp_path):
     man = json.loads((d / "manifest.json").read_text())
     man["artifacts"][1]["path"] = "../../etc/model.onnx"
     (d / "manifest.json").write_text(json.dumps(man))
-    with pytest.raises(runtime.BadInput, match="leaves the export directory"):
+    with pytest.raises(runtime.BadInput, match="not a plain relative path inside the export folder"):
         runtime.load(d / "manifest.json", runtime="onnxruntime")
 
 

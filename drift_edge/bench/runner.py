@@ -7,13 +7,14 @@ import json
 import os
 import subprocess
 import sys
-from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import BadInput
+from ..sessions import check_threads
 from . import SCHEMA_VERSION
+from .discover import Variant, discover_variants
 from .schema import PRECISIONS, RUNTIMES, BenchRecord
-from .stats import NOISY_CV, StopRule, get_mode, median, summarize
+from .stats import NOISY_CV, StopRule, get_mode, median, percentile, summarize
 from .worker import MARK, THREAD_ENV
 
 GEMM_N = 1024
@@ -40,6 +41,7 @@ def parse_threads(text) -> list[int]:
             raise BadInput(f"--threads: {t!r} is not an integer; give e.g. 1,2,4") from None
         if v < 1:
             raise BadInput(f"--threads: {v} is not a positive thread count; give e.g. 1,2,4")
+        check_threads(v, "--threads")
         if v not in out:
             out.append(v)
     return out
@@ -61,122 +63,6 @@ def parse_choice(text, valid, flag: str) -> list[str]:
         if t not in valid:
             raise BadInput(f"{flag}: unknown {t!r}; valid: {', '.join(valid)}")
     return list(dict.fromkeys(items))
-
-
-# ---------------------------------------------------------------- variants
-@dataclass
-class Variant:
-    arch: str
-    preset: str
-    runtime: str
-    precision: str
-    artifact: str | None          # file to load (None: random-init eager model)
-    input_shape: list             # [B, H, W] (no batch)
-    weights: str = "trained"
-    status: str = "ok"
-    sha256: str | None = None
-    file_bytes: int | None = None
-    params: int | None = None
-    gflops: float | None = None
-    extra: dict = field(default_factory=dict)
-
-    @property
-    def key(self) -> tuple:
-        return (self.arch, self.runtime, self.precision)
-
-    @property
-    def name(self) -> str:
-        return f"{self.arch} {self.runtime}:{self.precision}"
-
-
-def _read_manifest(path: Path) -> dict:
-    try:
-        m = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise BadInput(f"manifest {path} cannot be read ({type(e).__name__}); re-run `drift-edge export`") from None
-    if not isinstance(m, dict) or not isinstance(m.get("artifacts"), list):
-        raise BadInput(f"manifest {path} has no artifacts list; re-run `drift-edge export`")
-    return m
-
-
-def _verify(path: Path, sha: str | None, manifest: Path) -> int:
-    from ..fileio import sha256_file
-    if not path.is_file():
-        raise BadInput(f"artifact {path} listed in {manifest} does not exist; re-run `drift-edge export`")
-    if sha and sha256_file(path) != sha:
-        raise BadInput(f"artifact {path} does not match the sha256 in {manifest}; it changed after export, "
-                       "re-run `drift-edge export`")
-    return path.stat().st_size
-
-
-def discover_variants(exports, preset: str, archs: list[str], runtimes: list[str], precisions: list[str],
-                      *, random_init: bool = False) -> tuple[list[Variant], list[dict]]:
-    """Variants to time, from ``<exports>/<preset>/<arch>/manifest.json`` (sha256 verified), plus a
-    list of skipped artifacts. Without exports and with ``random_init``: eager torch only."""
-    if random_init:  # explicit: eager torch with untrained weights, exports are not read
-        return _random_init_variants(preset, archs, runtimes, precisions), []
-    root = Path(exports) / preset
-    manifests = {a: root / a / "manifest.json" for a in archs}
-    present = {a: p for a, p in manifests.items() if p.is_file()}
-    if not present:
-        raise BadInput(f"no exports for preset {preset} under {Path(exports)}/ (looked for "
-                       f"{root}/<arch>/manifest.json); run `drift-edge export --preset {preset}` first, "
-                       "or pass --random-init to bench eager torch with random weights")
-    missing = [a for a in archs if a not in present]
-    if missing:
-        raise BadInput(f"no export for {', '.join(missing)} (preset {preset}) under {root}; "
-                       f"run `drift-edge export --preset {preset}`")
-    variants, skipped = [], []
-    for arch, mpath in present.items():
-        m = _read_manifest(mpath)
-        if m.get("arch", arch) != arch or m.get("preset", preset) != preset:
-            raise BadInput(f"manifest {mpath} describes {m.get('preset')}/{m.get('arch')}, not {preset}/{arch}")
-        shape = list((m.get("input") or {}).get("shape") or [])[1:] or list((m.get("config") or {}).get("input_shape", []))
-        if len(shape) != 3:
-            raise BadInput(f"manifest {mpath}: input.shape must be [N, bands, H, W]")
-        common = dict(arch=arch, preset=preset, input_shape=[int(s) for s in shape],
-                      weights=m.get("weights", "trained"), params=m.get("params"), gflops=m.get("gflops"))
-        if "torch" in runtimes and "fp32" in precisions:
-            ck = m.get("checkpoint") or {}
-            if not ck.get("path"):
-                raise BadInput(f"manifest {mpath} has no checkpoint.path for eager torch")
-            p = mpath.parent / ck["path"]
-            n = _verify(p, ck.get("sha256"), mpath)
-            variants.append(Variant(runtime="torch", precision="fp32", artifact=str(p), status="ok",
-                                    sha256=ck.get("sha256"), file_bytes=n, **common))
-        for a in m["artifacts"]:
-            rt, prec = a.get("runtime"), a.get("precision")
-            if rt not in runtimes or prec not in precisions:
-                continue
-            p = mpath.parent / str(a.get("path", ""))
-            status = a.get("status", "ok")
-            if status != "ok" and not p.is_file():
-                skipped.append({"arch": arch, "runtime": rt, "precision": prec, "status": status,
-                                "reason": "artifact file not written", "error": a.get("error")})
-                continue
-            n = _verify(p, a.get("sha256"), mpath)
-            extra = {k: a.get(k) for k in ("accuracy", "accuracy_delta", "top1_agreement", "int8_mac_share")}
-            variants.append(Variant(runtime=rt, precision=prec, artifact=str(p), status=status,
-                                    sha256=a.get("sha256"), file_bytes=n, extra=extra, **common))
-    if not variants:
-        raise BadInput(f"no artifact under {root} matches --runtime {','.join(runtimes)} "
-                       f"--precision {','.join(precisions)}")
-    return variants, skipped
-
-
-def _random_init_variants(preset, archs, runtimes, precisions) -> list[Variant]:
-    if "torch" not in runtimes or "fp32" not in precisions:
-        raise BadInput("--random-init benches eager torch fp32 only; include --runtime torch --precision fp32")
-    from ..complexity import count_gflops, count_params
-    from ..models import create_model
-    out = []
-    for arch in archs:
-        model = create_model(arch, preset)
-        shape = list(model.config.input_shape)[1:]
-        out.append(Variant(arch=arch, preset=preset, runtime="torch", precision="fp32", artifact=None,
-                           input_shape=shape, weights="random-init", params=count_params(model),
-                           gflops=round(count_gflops(model, model.config.input_shape), 6)))
-    return out
 
 
 # ---------------------------------------------------------------- planning and running
@@ -284,7 +170,7 @@ def run_bench(*, exports="exports", preset: str = "tiny", archs="all", runtimes=
                 else:
                     bar.set_postfix_str(f"round {r + 1}/{rounds} {v.name} @{t}")
                     spec = {"runtime": v.runtime, "precision": v.precision, "arch": v.arch, "preset": v.preset,
-                            "artifact": v.artifact, "random_init": v.artifact is None, "threads": t,
+                            "manifest": v.manifest, "random_init": v.manifest is None, "threads": t,
                             "batch": batch, "input_shape": [batch, *v.input_shape], "rule": rule.to_dict(),
                             "pin": pin, "spin": spin, "seed": 0}
                     results.setdefault((v.key, t), []).append(run_child("drift_edge.bench.worker", spec, t, timeout))
@@ -348,7 +234,6 @@ def _aggregate(v: Variant, t: int, batch: int, runs: list[dict], gemm: dict | No
     for k, val in st.items():
         setattr(rec, k, val if isinstance(val, (bool, int)) else round(val, 6))
     rec.round_p50_ms = [round(median(r["samples_ms"]), 6) for r in ok]
-    from .stats import percentile
     rec.round_p90_ms = [round(percentile(r["samples_ms"], 90), 6) for r in ok]
     rec.rounds = len(ok)
     rec.stopped_by = [r.get("stopped_by") for r in ok]
@@ -357,6 +242,13 @@ def _aggregate(v: Variant, t: int, batch: int, runs: list[dict], gemm: dict | No
     tif = {r.get("threads_in_force") for r in ok}
     rec.threads_in_force = ok[-1].get("threads_in_force") if len(tif) == 1 else sorted(tif)[0]
     rec.interop_threads = ok[-1].get("interop_threads")
+    rec.execution_precision = ok[-1].get("execution_precision")
+    rec.verified = all(r.get("verified") for r in ok)
+    bare = [s for r in ok for s in r.get("bare_samples_ms") or []]
+    if bare:
+        rec.bare_p50_ms = round(median(bare), 6)
+        rec.bare_p90_ms = round(percentile(bare, 90), 6)
+        rec.overhead_ms = round(rec.p50_ms - rec.bare_p50_ms, 6)
     rec.injected_delay_ms = ok[-1].get("injected_delay_ms")
     if rec.gflops and rec.p50_ms:
         rec.gflops_per_s = round(2 * rec.gflops * batch / (rec.p50_ms / 1e3), 4)

@@ -1,9 +1,12 @@
 """Child side of a measurement: ``python -m drift_edge.bench.worker --spec JSON``.
 
-Sets the thread environment and (optionally) CPU affinity *before* the runtime is imported,
-loads one artifact, times cold start (load + first inference) apart from steady state, runs the
-stopping rule and prints one line ``@@DRIFT_EDGE_RESULT@@ {json}`` on stdout. The ONNX Runtime
-path never imports torch.
+Sets the thread environment and (optionally) CPU affinity *before* the runtime is imported, then
+times what deploys: ``drift_edge.runtime.load(manifest, runtime, precision, threads)`` (the
+manifest lookup, containment and sha256 verification included) and ``Classifier.predict``. Cold
+start is load + first predict; steady state is ``predict`` under the stopping rule (the
+headline), then the bare ``session.run`` the same way, so the wrapper's overhead (input checks,
+copy, softmax, arg-max) is a measured number. Prints one line ``@@DRIFT_EDGE_RESULT@@ {json}``
+on stdout. The ONNX Runtime path never imports torch.
 
 Test/diagnostic hook: ``DRIFT_EDGE_INJECT_DELAY_MS="arch:runtime:precision=ms[,...]"`` (``*``
 matches any field) adds a sleep of ``ms`` to every timed call of the matching variant, so that a
@@ -16,6 +19,7 @@ import json
 import os
 import sys
 import time
+from pathlib import Path
 
 from ..errors import BadInput
 
@@ -90,60 +94,54 @@ def _input(shape, seed: int):
     return rng.uniform(0.0, 0.6, size=shape).astype(np.float32)
 
 
-def _load_torch(spec):
+def _eager(spec, threads: int):
+    """Eager PyTorch fp32 (the reference), behind the same ``Classifier.predict`` as an artifact:
+    the checkpoint is contained and sha256-verified through the export's manifest."""
     import torch
-    torch.set_num_threads(spec["threads"])
+
+    from drift_edge.artifacts import Artifact, open_export
+    from drift_edge.runtime import Classifier
+    from drift_edge.sessions import Session, _torch_call
+    if spec.get("random_init"):
+        from drift_edge.models import create_model
+        torch.manual_seed(spec.get("seed", 0))
+        model = create_model(spec["arch"], spec["preset"]).eval()
+        cfg = model.config
+        meta = {"input": {"name": "bands", "shape": ["N", cfg.n_bands, *cfg.input_size]},
+                "class_names": list(cfg.class_names),
+                "normalization": {"band_mean": cfg.band_mean, "band_std": cfg.band_std}}
+        art = Artifact(path=Path("<random-init>"), runtime="torch", precision="fp32", verified=False)
+    else:
+        from drift_edge.checkpoint import load_checkpoint
+        export = open_export(spec["manifest"])
+        ck = export.checkpoint()
+        model, _ = load_checkpoint(ck)
+        m = export.manifest
+        meta = {"input": m["input"], "class_names": m["class_names"], "normalization": m.get("normalization")}
+        art = Artifact(path=ck, runtime="torch", precision="fp32", verified=True, export=export)
+    session = Session(_torch_call(model.eval(), threads),
+                      {"threads_in_force": torch.get_num_threads(), "interop_threads": torch.get_num_interop_threads(),
+                       "execution_precision": "fp32"})
+    return Classifier(art, session, meta)
+
+
+def _load(spec: dict, threads: int):
+    """What a robot runs: ``runtime.load`` (manifest lookup, containment, sha256 of the bytes that
+    are loaded, session options of :mod:`drift_edge.sessions`)."""
+    if spec["runtime"] == "torch":
+        return _eager(spec, threads)
+    from drift_edge.runtime import load
+    return load(spec["manifest"], runtime=spec["runtime"], precision=spec["precision"], threads=threads,
+                allow_failed=True, spin=spec.get("spin", True))
+
+
+def _torch_threads(threads: int) -> None:
+    import torch
+    torch.set_num_threads(threads)
     try:
         torch.set_num_interop_threads(1)
     except RuntimeError:  # already set (cannot happen in a fresh process)
         pass
-    t0 = time.perf_counter()
-    if spec["runtime"] == "torch":
-        if spec.get("random_init"):
-            from drift_edge.models import create_model
-            torch.manual_seed(spec.get("seed", 0))
-            model = create_model(spec["arch"], spec["preset"]).eval()
-        else:
-            from drift_edge.checkpoint import load_checkpoint
-            model, _ = load_checkpoint(spec["artifact"])
-    else:
-        model = torch.jit.load(spec["artifact"], map_location="cpu")
-        model.eval()
-    load_s = time.perf_counter() - t0
-    x = torch.from_numpy(_input(spec["input_shape"], spec.get("seed", 0)))
-    ctx = torch.inference_mode if spec["runtime"] == "torch" else torch.no_grad
-
-    def call():
-        with ctx():
-            return model(x)
-
-    info = {"threads_in_force": torch.get_num_threads(), "interop_threads": torch.get_num_interop_threads()}
-    return call, load_s, info
-
-
-def _load_ort(spec):
-    import onnxruntime as ort
-    so = ort.SessionOptions()
-    so.intra_op_num_threads = spec["threads"]
-    so.inter_op_num_threads = 1
-    so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-    so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-    so.add_session_config_entry("session.intra_op.allow_spinning", "1" if spec.get("spin", True) else "0")
-    so.add_session_config_entry("session.inter_op.allow_spinning", "1" if spec.get("spin", True) else "0")
-    t0 = time.perf_counter()
-    sess = ort.InferenceSession(spec["artifact"], so, providers=["CPUExecutionProvider"])
-    load_s = time.perf_counter() - t0
-    name = sess.get_inputs()[0].name
-    feed = {name: _input(spec["input_shape"], spec.get("seed", 0))}
-
-    def call():
-        return sess.run(None, feed)
-
-    opts = sess.get_session_options()
-    info = {"threads_in_force": opts.intra_op_num_threads, "interop_threads": opts.inter_op_num_threads,
-            "spinning": opts.get_session_config_entry("session.intra_op.allow_spinning") == "1",
-            "providers": sess.get_providers()}
-    return call, load_s, info
 
 
 def run(spec: dict) -> dict:
@@ -156,39 +154,57 @@ def run(spec: dict) -> dict:
     rule = StopRule(**spec["rule"])
     delay_ms = injected_delay_ms(spec["arch"], spec["runtime"], spec["precision"])
     t_imp = time.perf_counter()
-    if spec["runtime"] == "onnxruntime":
-        import onnxruntime  # noqa: F401
-        import_s = time.perf_counter() - t_imp
-        call, load_s, info = _load_ort(spec)
-    elif spec["runtime"] in ("torch", "torchscript"):
+    rt = spec["runtime"]
+    if rt in ("torch", "torchscript", "pt2"):
         import torch  # noqa: F401
-        import_s = time.perf_counter() - t_imp
-        call, load_s, info = _load_torch(spec)
+        _torch_threads(threads)
+    elif rt == "onnxruntime":
+        import onnxruntime  # noqa: F401
+    elif rt == "openvino":
+        from drift_edge.telemetry import disable_telemetry
+        disable_telemetry()
+        import openvino  # noqa: F401
     else:
-        raise BadInput(f"unknown runtime {spec['runtime']!r}")
-    if delay_ms:
-        inner = call
-
-        def call():
-            out = inner()
-            time.sleep(delay_ms / 1e3)
-            return out
-
+        raise BadInput(f"unknown runtime {rt!r}")
+    import_s = time.perf_counter() - t_imp
+    x = _input(spec["input_shape"], spec.get("seed", 0))
+    # cold start: load (verification included) + first predict, as a robot starting up pays it
     t0 = time.perf_counter()
-    call()
+    clf = _load(spec, threads)
+    load_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    clf.predict(x)
     first_s = time.perf_counter() - t0
-    m = measure(call, rule)
+    bare = clf.session.run
+
+    def predict():
+        out = clf.predict(x)
+        if delay_ms:
+            time.sleep(delay_ms / 1e3)
+        return out
+
+    def call():
+        out = bare(x)
+        if delay_ms:
+            time.sleep(delay_ms / 1e3)
+        return out
+
+    m = measure(predict, rule)        # the headline: what deploys
+    mb = measure(call, rule)          # the bare runtime call: the wrapper's overhead is the difference
     try:
         aff_now = sorted(os.sched_getaffinity(0))
     except AttributeError:
         aff_now = None
+    info = {k: v for k, v in clf.session.info.items() if k != "runtime"}
     return {
-        "ok": True, "runtime": spec["runtime"], "precision": spec["precision"], "arch": spec["arch"],
+        "ok": True, "runtime": rt, "precision": spec["precision"], "arch": spec["arch"],
         "threads_requested": threads, **info, "affinity": aff_now, "pinned": affinity is not None,
+        "verified": clf.verified, "artifact": str(clf.path),
         "env": {k: os.environ.get(k) for k in THREAD_ENV},
         "import_ms": import_s * 1e3, "load_ms": load_s * 1e3, "first_ms": first_s * 1e3,
         "cold_start_ms": (load_s + first_s) * 1e3,
         "samples_ms": [s * 1e3 for s in m["samples_s"]], "warmup_runs": m["warmup_runs"],
+        "bare_samples_ms": [s * 1e3 for s in mb["samples_s"]],
         "stopped_by": m["stopped_by"], "peak_rss_mb": peak_rss_mb(), "injected_delay_ms": delay_ms or None,
         "pid": os.getpid(),
     }

@@ -13,8 +13,7 @@ from datetime import datetime, timezone
 from .. import __version__
 
 SCHEMA_VERSION = 1
-TS_EXTRA_FILE = "drift_edge.json"     # TorchScript _extra_files name
-ONNX_METADATA_KEY = "drift_edge"      # ONNX metadata_props key
+from ..artifacts import ONNX_METADATA_KEY, TS_EXTRA_FILE  # noqa: F401 - the constants live with the reader
 TOOL = f"drift-edge {__version__}"
 
 ARTIFACT_NAMES = {

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..artifacts import check_external_data
 from ..errors import BadInput, CheckFailed
 from ..fileio import atomic_write_json, replace_dir, sha256_file, staging_dir
 from .manifest import ARTIFACT_NAMES, CHECKPOINT_NAME, ONNX_METADATA_KEY, build_manifest, metadata_json, model_metadata
@@ -218,9 +219,13 @@ def export_arch(arch: str, preset: str = "tiny", out="exports", *, checkpoint=No
                               f"(tolerance {tol}):\n" + failure_table(failures))
         if modes:
             artifacts += _quantize(model, stage, modes, cx, ex, ey, embedded_meta, weights, progress, arch)
+        for rec in artifacts:
+            if rec["runtime"] == "onnxruntime" and rec.get("sha256"):
+                rec["external_data"] = check_external_data(stage / rec["path"])
         manifest = build_manifest(meta, checkpoint=checkpoint_rec, eval_info=eval_info, artifacts=artifacts,
                                   host_isa=isa_record(), exported_with=library_versions())
         atomic_write_json(stage / "manifest.json", manifest)
+        _reopen(stage)
         _publishable(stage)
         replace_dir(stage, final)
     except BaseException:
@@ -254,6 +259,17 @@ def _quantize(model, stage: Path, modes, cx, ex, ey, embedded_meta, weights, pro
         out.append(r)
         _say(progress, f"  {arch}: {r['path']} {r.get('status')}")
     return out
+
+
+def _reopen(stage: Path) -> None:
+    """Read the staged export back the way every consumer will (drift_edge.artifacts: schema,
+    containment, sha256), so an export that its own loader would refuse is never published."""
+    from ..artifacts import open_export
+    export = open_export(stage)
+    for rec in export.records:
+        if rec.get("sha256") is not None:
+            export.verify(rec)
+    export.checkpoint()
 
 
 def _publishable(stage: Path) -> None:

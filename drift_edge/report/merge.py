@@ -13,11 +13,12 @@ from pathlib import Path
 from ..errors import BadInput
 
 SCHEMA_VERSION = 1
-RUNTIME_LABEL = {"torch": "PyTorch eager", "torchscript": "TorchScript", "onnxruntime": "ONNX Runtime"}
-PRECISION_ORDER = ("fp32", "int8-dynamic", "int8-static")
-RUNTIME_ORDER = ("torch", "torchscript", "onnxruntime")
+RUNTIME_LABEL = {"torch": "PyTorch eager", "torchscript": "TorchScript", "pt2": "PyTorch AOTInductor (.pt2)",
+                 "onnxruntime": "ONNX Runtime", "openvino": "OpenVINO"}
+PRECISION_ORDER = ("fp32", "bf16", "int8-dynamic", "int8-static")
+RUNTIME_ORDER = ("torch", "torchscript", "pt2", "onnxruntime", "openvino")
 STATUS_LABEL = {"ok": "ok", "failed-validation": "failed validation", "failed-tolerance": "failed tolerance",
-                "failed": "failed"}
+                "inconclusive": "inconclusive", "failed": "failed", "skipped": "skipped"}
 
 
 def variant_key(runtime: str, precision: str) -> tuple:
@@ -130,15 +131,17 @@ def load_manifests(exports_dir: str | Path | None) -> dict[str, dict]:
         raise BadInput(f"exports folder {root} not found")
     if not root.is_dir():
         raise BadInput(f"exports {root} is not a folder")
+    from ..artifacts import open_export
     out: dict[str, dict] = {}
     paths = sorted(set(root.glob("*/*/manifest.json")) | set(root.glob("*/manifest.json"))
                    | set(root.glob("manifest.json")))
     for p in paths:
-        m = _read_json(p, "export manifest")
-        if "arch" not in m or "preset" not in m or not isinstance(m.get("artifacts", []), list):
-            raise BadInput(f"export manifest {p} lacks arch, preset or artifacts")
-        m = dict(m)
-        m["_dir"] = str(p.parent)
+        e = open_export(p)          # schema and containment of the manifest itself
+        for rec in e.records:       # a report never describes a file outside its export folder
+            if rec.get("sha256") is not None:
+                e.verify(rec)
+        m = dict(e.manifest)
+        m["_dir"] = str(e.folder)
         out[f"{m['preset']}/{m['arch']}"] = m
     return out
 

@@ -1,0 +1,522 @@
+"""The one way from an export folder, a manifest or an artifact path to a verified artifact.
+
+Every consumer of an export (``runtime``, the bench runner and worker, ``robustness``, ``check``,
+``report`` and export's own re-load) goes through this module, so there is one place to audit:
+
+- **schema**: a manifest is validated when it is read (types, known runtimes and precisions,
+  sha256 of 64 hex digits, sizes), and a broken one is refused with the field that is wrong;
+- **containment**: the *real* path (``os.path.realpath``) of the manifest, of every artifact, of its
+  companion files (OpenVINO's ``.bin``) and of the checkpoint must lie inside the real path of the
+  export folder: no absolute paths, no ``..``, no symlink that leaves the folder;
+- **integrity**: every record with a file must carry its sha256 and size; a missing or empty hash
+  is refused, never skipped. The bytes that are hashed are the bytes that are loaded
+  (:meth:`Artifact.read_verified`), so a file swapped after the check is never run;
+- **lookup**: the manifest of a bare artifact path is looked up beside the path as the user gave
+  it, never beside a symlink's target.
+
+Only the standard library and numpy are imported here; ``onnx`` is imported lazily to read an
+ONNX file's metadata and check its external data.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .errors import BadInput
+
+__all__ = [
+    "MANIFEST",
+    "ONNX_METADATA_KEY",
+    "OPENVINO_RT_KEY",
+    "PRECISIONS",
+    "PT2_METADATA_FILE",
+    "RUNTIMES",
+    "TS_EXTRA_FILE",
+    "Artifact",
+    "ContainmentError",
+    "Export",
+    "IntegrityError",
+    "check_external_data",
+    "find_exports",
+    "open_export",
+    "read_metadata",
+    "resolve",
+    "runtime_of",
+    "sha256_file",
+    "validate_manifest",
+]
+
+MANIFEST = "manifest.json"
+TS_EXTRA_FILE = "drift_edge.json"        # TorchScript ``_extra_files`` name
+ONNX_METADATA_KEY = "drift_edge"         # ONNX ``metadata_props`` key
+OPENVINO_RT_KEY = "drift_edge"           # OpenVINO IR ``rt_info`` key
+PT2_METADATA_FILE = "drift_edge.json"    # file inside an AOTInductor ``.pt2`` package (a zip)
+#: runtimes of artifact files (the bench adds ``torch``: eager PyTorch from the checkpoint)
+RUNTIMES = ("torchscript", "onnxruntime", "openvino", "pt2")
+PRECISIONS = ("fp32", "bf16", "int8-dynamic", "int8-static")
+SUFFIX_RUNTIME = {".onnx": "onnxruntime", ".ts": "torchscript", ".pt": "torchscript",
+                  ".torchscript": "torchscript", ".xml": "openvino", ".pt2": "pt2"}
+#: statuses of a record whose file may exist (``failed``/``skipped`` records usually have none)
+STATUSES = ("ok", "failed-validation", "failed-tolerance", "inconclusive", "failed", "skipped")
+_SHA = re.compile(r"^[0-9a-f]{64}$")
+_CHUNK = 1 << 20
+
+
+class IntegrityError(BadInput):
+    """An artifact does not match the sha256/size its manifest records, or records none."""
+
+
+class ContainmentError(BadInput):
+    """A path in a manifest leaves its export folder."""
+
+
+def sha256_file(path: str | os.PathLike) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(_CHUNK), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def runtime_of(path: str | os.PathLike) -> str:
+    suffix = Path(path).suffix
+    if suffix not in SUFFIX_RUNTIME:
+        raise BadInput(f"{path}: unknown artifact type {suffix or '(no suffix)'!r}; expected one of "
+                       + ", ".join(sorted(SUFFIX_RUNTIME)))
+    return SUFFIX_RUNTIME[suffix]
+
+
+# ---------------------------------------------------------------- manifest schema
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _file_problems(rec, where: str, *, need_file: bool) -> list[str]:
+    errs = []
+    p = rec.get("path")
+    if not isinstance(p, str) or not p:
+        return [f"{where}.path must be a non-empty relative path"]
+    if not _plain_relative(p):
+        errs.append(f"{where}.path {p!r} is not a plain relative path inside the export folder; refused")
+    sha, size = rec.get("sha256"), rec.get("bytes")
+    if need_file or sha is not None or size is not None:
+        if not isinstance(sha, str) or not _SHA.match(sha):
+            errs.append(f"{where}.sha256 must be 64 hex digits (got {sha!r}); an artifact without its hash "
+                        "cannot be verified")
+        if not _is_int(size) or size < 0:
+            errs.append(f"{where}.bytes must be a non-negative integer (got {size!r})")
+    return errs
+
+
+def validate_manifest(m, where: str = "manifest") -> list[str]:
+    """Problems with a manifest document (empty when it follows the schema)."""
+    if not isinstance(m, dict):
+        return [f"{where}: not a JSON object"]
+    errs = []
+    for k in ("arch", "preset", "weights"):
+        if not isinstance(m.get(k), str) or not m.get(k):
+            errs.append(f"{where}: {k} must be a non-empty string")
+    spec = m.get("input")
+    shape = spec.get("shape") if isinstance(spec, dict) else None
+    if not (isinstance(shape, list) and len(shape) == 4 and all(_is_int(s) and 0 < s <= 1 << 16 for s in shape[1:])):
+        errs.append(f"{where}: input.shape must be [N, bands, H, W] with positive integer bands, H and W")
+    names = m.get("class_names")
+    if not (isinstance(names, list) and names and all(isinstance(n, str) for n in names)):
+        errs.append(f"{where}: class_names must be a non-empty list of strings")
+    ck = m.get("checkpoint")
+    if ck is not None:
+        if not isinstance(ck, dict):
+            errs.append(f"{where}: checkpoint must be an object")
+        else:
+            errs += _file_problems(ck, f"{where}: checkpoint", need_file=True)
+    arts = m.get("artifacts")
+    if not isinstance(arts, list):
+        return errs + [f"{where}: artifacts must be a list"]
+    for i, a in enumerate(arts):
+        w = f"{where}: artifacts[{i}]"
+        if not isinstance(a, dict):
+            errs.append(f"{w} is not an object")
+            continue
+        if a.get("runtime") not in RUNTIMES:
+            errs.append(f"{w}.runtime {a.get('runtime')!r} is not one of {', '.join(RUNTIMES)}")
+        if a.get("precision") not in PRECISIONS:
+            errs.append(f"{w}.precision {a.get('precision')!r} is not one of {', '.join(PRECISIONS)}")
+        if a.get("status", "ok") not in STATUSES:
+            errs.append(f"{w}.status {a.get('status')!r} is not one of {', '.join(STATUSES)}")
+        errs += _file_problems(a, w, need_file=a.get("status", "ok") == "ok")
+        comps = a.get("companions", [])
+        if not isinstance(comps, list):
+            errs.append(f"{w}.companions must be a list")
+            continue
+        for j, c in enumerate(comps):
+            if not isinstance(c, dict):
+                errs.append(f"{w}.companions[{j}] is not an object")
+            else:
+                errs += _file_problems(c, f"{w}.companions[{j}]", need_file=a.get("sha256") is not None)
+    return errs
+
+
+def _read_manifest(path: Path) -> dict:
+    try:
+        m = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise BadInput(f"{path}: not a readable manifest ({type(e).__name__}); re-run `drift-edge export`") from None
+    errs = validate_manifest(m, str(path))
+    if errs:
+        more = f" (+{len(errs) - 1} more problems)" if len(errs) > 1 else ""
+        raise BadInput(f"{errs[0]}{more}; re-run `drift-edge export`")
+    return m
+
+
+# ---------------------------------------------------------------- containment
+def _plain_relative(rel) -> bool:
+    return (isinstance(rel, str) and bool(rel) and not os.path.isabs(rel) and not rel.startswith(("/", "\\"))
+            and ".." not in Path(rel).parts and "\x00" not in rel and Path(rel).parts != ())
+
+
+def _inside(folder_real: str, rel: str, manifest_path: Path) -> Path:
+    """The real path of ``rel`` (from a manifest), refused unless it lies inside the folder."""
+    if not _plain_relative(rel):
+        raise ContainmentError(f"{manifest_path}: path {rel!r} is not a plain relative path inside the export "
+                               "folder; refused (re-run `drift-edge export`)")
+    real = os.path.realpath(os.path.join(folder_real, rel))
+    if os.path.commonpath([real, folder_real]) != folder_real or real == folder_real:
+        raise ContainmentError(f"{manifest_path}: {rel!r} resolves to {real}, outside the export folder "
+                               f"{folder_real} (a symlink that leaves it?); refused")
+    return Path(real)
+
+
+def _verify_file(real: Path, rec: dict, shown: str) -> None:
+    if not real.is_file():
+        raise BadInput(f"{shown} is listed in the manifest but does not exist; re-run `drift-edge export`")
+    if not isinstance(rec.get("sha256"), str) or not _SHA.match(rec["sha256"]):
+        raise IntegrityError(f"{shown}: the manifest records no valid sha256 for it; cannot verify, refused")
+    size = real.stat().st_size
+    if size != rec.get("bytes"):
+        raise IntegrityError(f"{shown}: size {size} != {rec.get('bytes')} bytes in the manifest; the file was "
+                             "modified or truncated, re-export it")
+
+
+def _check_digest(got: str, rec: dict, shown: str) -> None:
+    if got != rec["sha256"]:
+        raise IntegrityError(f"{shown}: sha256 {got[:12]}... does not match the manifest's {rec['sha256'][:12]}...; "
+                             "the file was modified after export, refusing to use it")
+
+
+# ---------------------------------------------------------------- records and exports
+@dataclass(frozen=True)
+class Artifact:
+    """One artifact file: where it is, what runs it, and whether it was verified.
+
+    ``record`` and ``manifest`` are None for a bare file loaded without a manifest (``verified``
+    False; only :func:`drift_edge.runtime.load` allows that, for ad-hoc use)."""
+    path: Path                          # real path, inside the export folder when verified
+    runtime: str
+    precision: str
+    verified: bool
+    record: dict | None = field(default=None, repr=False)
+    export: Export | None = field(default=None, repr=False)
+    companions: tuple[Path, ...] = ()   # real paths of companion files (OpenVINO .bin)
+
+    @property
+    def status(self) -> str:
+        return (self.record or {}).get("status", "ok")
+
+    @property
+    def manifest(self) -> dict | None:
+        return self.export.manifest if self.export else None
+
+    def read_verified(self) -> bytes:
+        """The file's bytes, hashed as they are read: the content that is loaded is the content
+        that was checked (a verified artifact is re-checked here, not trusted from before)."""
+        data = self.path.read_bytes()
+        if self.verified:
+            _check_digest(hashlib.sha256(data).hexdigest(), self.record, str(self.path))
+        return data
+
+    def read_companion(self, i: int = 0) -> bytes:
+        data = self.companions[i].read_bytes()
+        if self.verified:
+            rec = self.record["companions"][i]
+            _check_digest(hashlib.sha256(data).hexdigest(), rec, str(self.companions[i]))
+        return data
+
+    def metadata(self) -> dict:
+        return read_metadata(self.path)
+
+
+@dataclass(frozen=True)
+class Export:
+    """An export folder ``<out>/<preset>/<arch>/`` and its validated manifest."""
+    folder: Path          # as given (absolute, symlinks not resolved)
+    real: str             # os.path.realpath of the folder: the containment root
+    manifest_path: Path
+    manifest: dict = field(repr=False)
+
+    @property
+    def arch(self) -> str:
+        return self.manifest["arch"]
+
+    @property
+    def preset(self) -> str:
+        return self.manifest["preset"]
+
+    @property
+    def weights(self) -> str:
+        return self.manifest["weights"]
+
+    @property
+    def input_shape(self) -> list[int]:
+        """``[bands, H, W]`` (no batch)."""
+        return [int(s) for s in self.manifest["input"]["shape"][1:]]
+
+    @property
+    def records(self) -> list[dict]:
+        return list(self.manifest["artifacts"])
+
+    def path_of(self, rel: str) -> Path:
+        return _inside(self.real, rel, self.manifest_path)
+
+    def select(self, runtime: str | None = None, precision: str | None = None,
+               allow_failed: bool = False) -> dict:
+        """The record to load: status ``ok`` (any status with a file when ``allow_failed``),
+        matching runtime/precision; ONNX Runtime fp32 first, then TorchScript fp32."""
+        recs = [r for r in self.records
+                if (r.get("status", "ok") == "ok" or (allow_failed and r.get("sha256")))
+                and (runtime is None or r.get("runtime") == runtime)
+                and (precision is None or r.get("precision") == precision)]
+        if not recs:
+            have = ", ".join(f"{r.get('runtime')}/{r.get('precision')} ({r.get('status', 'ok')})" for r in self.records)
+            raise BadInput(f"{self.manifest_path}: no usable artifact for runtime={runtime or 'any'} "
+                           f"precision={precision or 'any'}; the manifest has: {have or 'none'}")
+        for pref in (("onnxruntime", "fp32"), ("torchscript", "fp32")):
+            for r in recs:
+                if (r.get("runtime"), r.get("precision")) == pref:
+                    return r
+        return recs[0]
+
+    def artifact(self, rec: dict) -> Artifact:
+        """Contain and verify (size now, sha256 when read) one record of this manifest."""
+        if rec.get("sha256") is None:
+            raise BadInput(f"{self.manifest_path}: {rec.get('path')} ({rec.get('status')}) has no file to load")
+        real = self.path_of(rec["path"])
+        _verify_file(real, rec, str(self.folder / rec["path"]))
+        comps = []
+        for c in rec.get("companions", []):
+            cr = self.path_of(c["path"])
+            _verify_file(cr, c, str(self.folder / c["path"]))
+            comps.append(cr)
+        return Artifact(real, rec["runtime"], rec["precision"], True, rec, self, tuple(comps))
+
+    def verify(self, rec: dict) -> Artifact:
+        """:meth:`artifact` plus a full sha256 of the file (and its companions) now."""
+        art = self.artifact(rec)
+        _check_digest(sha256_file(art.path), rec, str(art.path))
+        for c, cr in zip(rec.get("companions", []), art.companions):
+            _check_digest(sha256_file(cr), c, str(cr))
+        return art
+
+    def checkpoint(self) -> Path:
+        """The real path of the export's checkpoint, contained and fully verified."""
+        ck = self.manifest.get("checkpoint")
+        if not ck:
+            raise BadInput(f"{self.manifest_path} records no checkpoint; re-run `drift-edge export`")
+        real = self.path_of(ck["path"])
+        shown = str(self.folder / ck["path"])
+        _verify_file(real, ck, shown)
+        _check_digest(sha256_file(real), ck, shown)
+        return real
+
+
+def open_export(path: str | os.PathLike) -> Export:
+    """An export folder, or the ``manifest.json`` in one, with its manifest validated."""
+    p = Path(os.path.abspath(path))
+    if p.is_dir():
+        p = p / MANIFEST
+    if p.name != MANIFEST:
+        raise BadInput(f"{path}: expected an export folder or its {MANIFEST}")
+    if not p.is_file():
+        raise BadInput(f"{p} does not exist; run `drift-edge export` first")
+    folder = p.parent
+    real = os.path.realpath(folder)
+    if os.path.dirname(os.path.realpath(p)) != real:
+        raise ContainmentError(f"{p} is a symlink to a manifest outside its folder; refused")
+    return Export(folder, real, p, _read_manifest(p))
+
+
+def find_exports(root: str | os.PathLike, preset: str, archs=None) -> list[Export]:
+    """``<root>/<preset>/<arch>/manifest.json`` for each of ``archs`` (all present when None)."""
+    base = Path(root) / preset
+    if archs is None:
+        folders = sorted(p.parent for p in base.glob(f"*/{MANIFEST}"))
+        if not folders:
+            raise BadInput(f"no exports for preset {preset} under {Path(root)}/ (looked for {base}/<arch>/{MANIFEST}); "
+                           f"run `drift-edge export --preset {preset}` first (bench: or --random-init to time eager "
+                           "torch with random weights)")
+    else:
+        folders = [base / a for a in archs]
+        missing = [a for a, f in zip(archs, folders) if not (f / MANIFEST).is_file()]
+        if len(missing) == len(folders):
+            raise BadInput(f"no exports for preset {preset} under {Path(root)}/ (looked for {base}/<arch>/{MANIFEST}); "
+                           f"run `drift-edge export --preset {preset}` first (bench: or --random-init to time eager "
+                           "torch with random weights)")
+        if missing:
+            raise BadInput(f"no export for {', '.join(missing)} (preset {preset}) under {base}; "
+                           f"run `drift-edge export --preset {preset}`")
+    out = []
+    for f in folders:
+        e = open_export(f)
+        if e.preset != preset or e.arch != f.name:
+            raise BadInput(f"{e.manifest_path} describes {e.preset}/{e.arch}, not {preset}/{f.name}")
+        out.append(e)
+    return out
+
+
+def resolve(path: str | os.PathLike, *, runtime: str | None = None, precision: str | None = None,
+            allow_failed: bool = False, verify: bool = True) -> Artifact:
+    """A manifest (file or export folder) or an artifact path -> :class:`Artifact`.
+
+    For an artifact path, the manifest is looked up beside the path as given; if it lists the
+    file, the file is contained and verified against it (a symlink leaving the folder is refused).
+    A file no manifest lists is returned unverified (``verify=False`` skips the lookup)."""
+    p = Path(os.path.abspath(path))
+    if p.is_dir() or p.name == MANIFEST:
+        e = open_export(p)
+        return e.artifact(e.select(runtime, precision, allow_failed))
+    if not p.is_file():
+        raise BadInput(f"{path} does not exist")
+    rt = runtime_of(p)
+    if runtime is not None and runtime != rt:
+        raise BadInput(f"{path} is a {rt} artifact, not {runtime}")
+    beside = p.parent / MANIFEST
+    if verify and beside.is_file():
+        e = open_export(beside)
+        rec = next((r for r in e.records if os.path.normpath(str(r.get("path"))) == p.name), None)
+        if rec is not None:
+            if precision is not None and rec["precision"] != precision:
+                raise BadInput(f"{path} is {rec['precision']}, not {precision}")
+            return e.artifact(rec)
+    meta = read_metadata(p)
+    prec = meta.get("precision", "fp32")
+    comps = ()
+    if rt == "openvino":
+        comps = (Path(os.path.realpath(p.with_suffix(".bin"))),)
+    return Artifact(Path(os.path.realpath(p)), rt, prec, False, None, None, comps)
+
+
+# ---------------------------------------------------------------- embedded metadata
+def read_metadata(path: str | os.PathLike) -> dict:
+    """The drift-edge metadata embedded in an artifact, read without loading it into a runtime."""
+    path = Path(path)
+    if not path.is_file():
+        raise BadInput(f"artifact {path} does not exist")
+    rt = runtime_of(path)
+    if rt in ("torchscript", "pt2"):
+        raw = _zip_member(path, TS_EXTRA_FILE if rt == "torchscript" else PT2_METADATA_FILE)
+    elif rt == "openvino":
+        raw = _openvino_rt_info(path)
+    else:
+        props = {p.key: p.value for p in load_onnx_proto(path).metadata_props}
+        if ONNX_METADATA_KEY not in props:
+            raise BadInput(f"{path}: no embedded drift-edge metadata (metadata_props[{ONNX_METADATA_KEY!r}])")
+        raw = props[ONNX_METADATA_KEY]
+    try:
+        meta = json.loads(raw)
+    except (json.JSONDecodeError, UnicodeDecodeError, TypeError):
+        raise BadInput(f"{path}: embedded metadata is not valid JSON") from None
+    spec = meta.get("input") if isinstance(meta, dict) else None
+    shape = spec.get("shape") if isinstance(spec, dict) else None
+    names = meta.get("class_names") if isinstance(meta, dict) else None
+    if not (isinstance(shape, list) and len(shape) == 4 and all(_is_int(s) and s > 0 for s in shape[1:])
+            and isinstance(names, list) and names and all(isinstance(n, str) for n in names)):
+        raise BadInput(f"{path}: embedded metadata lacks a valid input spec ([N, bands, H, W]) or class names")
+    return meta
+
+
+def _zip_member(path: Path, name: str) -> bytes:
+    try:
+        with zipfile.ZipFile(path) as z:
+            names = [n for n in z.namelist() if n == name or n.endswith(f"/{name}")]
+            if not names:
+                raise BadInput(f"{path}: no embedded drift-edge metadata ({name})")
+            info = z.getinfo(names[0])
+            if info.file_size > 16 << 20:
+                raise BadInput(f"{path}: embedded metadata of {info.file_size} bytes is implausibly large")
+            return z.read(names[0])
+    except (zipfile.BadZipFile, OSError, EOFError, KeyError) as e:
+        raise BadInput(f"{path}: corrupt or not a zip archive ({type(e).__name__})") from None
+
+
+def _openvino_rt_info(path: Path) -> str:
+    """``<rt_info><drift_edge value="..."/></rt_info>`` of an IR ``.xml``, without OpenVINO."""
+    import xml.etree.ElementTree as ET
+    try:
+        root = ET.parse(path).getroot()
+    except (ET.ParseError, OSError) as e:
+        raise BadInput(f"{path}: corrupt or not an OpenVINO IR ({type(e).__name__})") from None
+    node = root.find(f"rt_info/{OPENVINO_RT_KEY}")
+    if node is None or node.get("value") is None:
+        raise BadInput(f"{path}: no embedded drift-edge metadata (rt_info/{OPENVINO_RT_KEY})")
+    return node.get("value")
+
+
+def load_onnx_proto(path: Path, data: bytes | None = None):
+    try:
+        import onnx
+        if data is not None:
+            return onnx.load_from_string(data)
+        return onnx.load(str(path), load_external_data=False)
+    except Exception as e:  # noqa: BLE001 - protobuf DecodeError and friends
+        raise BadInput(f"{path}: corrupt or not an ONNX model ({type(e).__name__})") from None
+
+
+def _onnx_tensors(graph):
+    yield from graph.initializer
+    for sp in graph.sparse_initializer:
+        yield sp.values
+        yield sp.indices
+    for node in graph.node:
+        yield from _node_tensors(node)
+
+
+def _node_tensors(node):
+    for a in node.attribute:
+        if a.HasField("t"):
+            yield a.t
+        yield from a.tensors
+        if a.HasField("g"):
+            yield from _onnx_tensors(a.g)
+        for g in a.graphs:
+            yield from _onnx_tensors(g)
+
+
+def check_external_data(path: str | os.PathLike, proto=None) -> list[str]:
+    """Refuse ONNX external-data locations that leave the model's folder (absolute paths, ``..``,
+    symlinks pointing out), in the main graph, its subgraphs and its local functions. Returns the
+    external files referenced."""
+    import onnx
+
+    path = Path(path)
+    proto = proto if proto is not None else load_onnx_proto(path)
+    base = os.path.realpath(path.parent)
+    tensors = list(_onnx_tensors(proto.graph))
+    for fn in proto.functions:
+        for node in fn.node:
+            tensors += list(_node_tensors(node))
+    files = []
+    for t in tensors:
+        if t.data_location != onnx.TensorProto.EXTERNAL:
+            continue
+        loc = {e.key: e.value for e in t.external_data}.get("location", "")
+        try:
+            _inside(base, loc, path)
+        except ContainmentError:
+            raise BadInput(f"{path}: external data {loc!r} of tensor {t.name!r} points outside the "
+                           "model's directory; refused") from None
+        files.append(loc)
+    return sorted(set(files))

@@ -1,0 +1,151 @@
+"""One way to run a verified artifact: a session per runtime, with its thread settings read back.
+
+:func:`open_session` is what ``drift_edge.runtime.load`` deploys and what the bench worker times,
+so the session options are defined once (:func:`ort_session_options`) and a latency measured by
+``drift-edge bench`` is the latency of what a robot runs. Each runtime is imported lazily and only
+for the artifact that needs it (an ONNX artifact never imports torch).
+"""
+from __future__ import annotations
+
+import io
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .artifacts import Artifact, check_external_data, load_onnx_proto
+from .errors import BadInput
+
+__all__ = ["Session", "check_threads", "open_session", "ort_session_options", "thread_limit"]
+
+#: hard ceiling on a thread count, whatever the host
+MAX_THREADS = 256
+
+
+def _usable_cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def thread_limit() -> int:
+    """The largest thread count accepted: 4x the usable cores, at least 16 (so a 1-16 sweep runs,
+    oversubscribed, on any host), at most :data:`MAX_THREADS`."""
+    return min(MAX_THREADS, max(16, 4 * _usable_cores()))
+
+
+def check_threads(threads, what: str = "threads") -> int | None:
+    """``None`` (the runtime's default) or a positive int not above :func:`thread_limit`."""
+    if threads is None:
+        return None
+    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)):
+        raise BadInput(f"{what} must be a positive integer, got {threads!r}")
+    limit = thread_limit()
+    if not 1 <= int(threads) <= limit:
+        raise BadInput(f"{what} {threads} is outside 1..{limit} (4x the {_usable_cores()} usable cores, "
+                       f"at least 16, at most {MAX_THREADS})")
+    return int(threads)
+
+
+@dataclass
+class Session:
+    """``run(x)``: float32 ``[N, B, H, W]`` -> logits ``[N, C]``, nothing else (no checks)."""
+    run: Callable[[np.ndarray], np.ndarray]
+    info: dict = field(default_factory=dict)
+
+
+def open_session(art: Artifact, *, threads: int | None = None, spin: bool = True) -> Session:
+    threads = check_threads(threads)
+    opener = _OPENERS.get(art.runtime)
+    if opener is None:
+        raise BadInput(f"{art.path}: runtime {art.runtime!r} cannot be loaded by this drift-edge")
+    session = opener(art, threads, spin)
+    session.info.setdefault("runtime", art.runtime)
+    session.info["threads_requested"] = threads
+    return session
+
+
+# ---------------------------------------------------------------- ONNX Runtime
+def ort_session_options(threads: int | None, spin: bool = True):
+    """The session options of every ONNX Runtime session drift-edge opens: ``threads`` intra-op
+    threads (ORT's default, all cores, when None), one inter-op thread, sequential execution, all
+    graph optimisations, intra-op spinning on or off."""
+    import onnxruntime as ort
+    so = ort.SessionOptions()
+    if threads:
+        so.intra_op_num_threads = int(threads)
+    so.inter_op_num_threads = 1
+    so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    so.add_session_config_entry("session.intra_op.allow_spinning", "1" if spin else "0")
+    so.add_session_config_entry("session.inter_op.allow_spinning", "1" if spin else "0")
+    return so
+
+
+def _onnxruntime(art: Artifact, threads, spin) -> Session:
+    import onnxruntime as ort
+    data = art.read_verified()
+    rec = art.record or {}
+    external = rec.get("external_data")
+    if external is None:   # not recorded by the exporter (or a bare file): look inside
+        external = check_external_data(art.path, load_onnx_proto(art.path, data))
+    if external:
+        raise BadInput(f"{art.path}: ONNX external data ({', '.join(external)}) is not loaded by drift-edge; "
+                       "export without external data (models under 2 GB never need it)")
+    try:
+        sess = ort.InferenceSession(data, sess_options=ort_session_options(threads, spin),
+                                    providers=["CPUExecutionProvider"])
+    except Exception as e:  # noqa: BLE001 - ORT raises its own Fail/InvalidGraph types
+        raise BadInput(f"{art.path}: ONNX Runtime cannot load it: {str(e).splitlines()[0][:200]}") from None
+    del data
+    inputs = sess.get_inputs()
+    if len(inputs) != 1:
+        raise BadInput(f"{art.path}: expected one input, the model has {len(inputs)}")
+    name, out = inputs[0].name, sess.get_outputs()[0].name
+    opts = sess.get_session_options()
+    info = {"threads_in_force": opts.intra_op_num_threads or None, "interop_threads": opts.inter_op_num_threads,
+            "spinning": opts.get_session_config_entry("session.intra_op.allow_spinning") == "1",
+            "providers": sess.get_providers(), "execution_precision": art.precision}
+
+    def run(x):
+        return sess.run([out], {name: x})[0]
+    return Session(run, info)
+
+
+# ---------------------------------------------------------------- TorchScript
+def _torchscript(art: Artifact, threads, spin) -> Session:
+    import torch
+    data = art.read_verified()
+    try:
+        module = torch.jit.load(io.BytesIO(data), map_location="cpu")
+    except Exception as e:  # noqa: BLE001 - RuntimeError on corrupt archives
+        raise BadInput(f"{art.path}: TorchScript cannot load it: {str(e).splitlines()[0][:200]}") from None
+    del data
+    module.eval()
+    run = _torch_call(module, threads)
+    return Session(run, {"threads_in_force": threads or torch.get_num_threads(),
+                         "interop_threads": torch.get_num_interop_threads(), "execution_precision": art.precision})
+
+
+def _torch_call(module, threads: int | None) -> Callable:
+    """Call ``module`` with ``threads`` intra-op threads without changing the caller's setting for
+    good: the global count is set for the call and restored after it (a no-op when it already is
+    ``threads``, as in a bench worker, which sets it once at start)."""
+    import torch
+
+    def run(x):
+        prev = torch.get_num_threads()
+        if threads and prev != threads:
+            torch.set_num_threads(threads)
+        try:
+            with torch.inference_mode():
+                return module(torch.from_numpy(x)).numpy()
+        finally:
+            if threads and prev != threads:
+                torch.set_num_threads(prev)
+    return run
+
+
+_OPENERS = {"onnxruntime": _onnxruntime, "torchscript": _torchscript}
