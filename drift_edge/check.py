@@ -8,6 +8,7 @@ rounds before it fails.
 from __future__ import annotations
 
 import datetime as _dt
+import math
 from pathlib import Path
 from typing import Callable
 
@@ -58,7 +59,8 @@ def evaluate(profile: Profile, doc: dict) -> list[dict]:
                     recs = [r for (a, rt, pr, _), r in idx.items() if (a, rt, pr) == (arch, *var)]
                     r = recs[0] if recs else None
                     delta = None if r is None else r.get("accuracy_delta")
-                    drop = None if delta is None else -100.0 * delta if abs(delta) <= 1 else -delta
+                    # accuracy_delta is a fraction (int8 - fp32 accuracy) everywhere; the budget is in points
+                    drop = None if delta is None else -100.0 * delta
                     v = _verdict(b, arch, var, None, "accuracy_drop", b.max_drop_pts, drop, "pts",
                                  status=None if r is None else r.get("status"))
                     if r is not None and r.get("weights") == "random-init":
@@ -263,7 +265,7 @@ def measure_profile(profile: Profile, *, exports="exports", quick: bool = False,
 def calibrate(profile: Profile, doc: dict, margin: float) -> dict:
     """A new profile dict: the source profile with its absolute budgets replaced by measured
     values (median over rounds) times (1 + margin); relative and accuracy budgets kept."""
-    if not (0 <= margin < 10):
+    if not (isinstance(margin, (int, float)) and math.isfinite(margin) and 0 <= margin < 10):
         raise BadInput(f"--margin must be in [0, 10), got {margin}")
     raw = {k: v for k, v in profile.raw.items() if k not in ("budgets", "calibration")}
     kept = [b for b in profile.raw.get("budgets", []) if b.get("kind") != "absolute"]
@@ -291,6 +293,7 @@ def calibrate(profile: Profile, doc: dict, margin: float) -> dict:
 
 def write_profile(raw: dict, out: Path, header: str = "") -> Path:
     import tomli_w
+
     from .fileio import atomic_write_text
     from .profiles import parse_profile
     parse_profile(raw, out)  # never write a profile that would not load

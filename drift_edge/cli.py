@@ -6,15 +6,15 @@ import argparse
 import importlib
 import pkgutil
 import sys
+import traceback
 
 from . import __version__
-from .errors import BadInput, CheckFailed
+from .errors import EXIT_INTERRUPTED, BadInput, CheckFailed, InternalError, is_path_error, path_error_message
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # usage errors exit 2 with one line
-        self.print_usage(sys.stderr)
-        self.exit(2, f"{self.prog}: error: {message}\n")
+    def error(self, message):  # usage errors: exit 2 with one line saying what and where to look
+        self.exit(BadInput.exit_code, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
 
 
 def _commands():
@@ -43,21 +43,47 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _one_line(e: BaseException) -> str:
+    text = str(e).strip()
+    return text.splitlines()[0] if text else type(e).__name__
+
+
 def main(argv=None) -> int:
+    """Run one subcommand; returns its exit code (see :mod:`drift_edge.errors`): 0 success,
+    1 a check failed, 2 bad input or usage (one line on stderr), 3 an internal error (a bug:
+    traceback and a line asking to report it), 130 interrupted."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:               # --help, --version (0) and usage errors (2): a code, like the rest
+        return e.code if isinstance(e.code, int) else (0 if e.code is None else BadInput.exit_code)
+    cmd = f"drift-edge {args.command}"
     try:
         return int(args._run(args) or 0)
     except CheckFailed as e:
-        print(f"drift-edge {args.command}: FAILED: {e}", file=sys.stderr)
-        return 1
-    except (BadInput, ValueError, FileNotFoundError, IsADirectoryError, PermissionError) as e:
-        msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        print(f"drift-edge {args.command}: error: {msg}", file=sys.stderr)
-        return 2
+        print(f"{cmd}: FAILED: {e}", file=sys.stderr)
+        return CheckFailed.exit_code
+    except BadInput as e:
+        print(f"{cmd}: error: {_one_line(e)}", file=sys.stderr)
+        return BadInput.exit_code
+    except OSError as e:
+        if not is_path_error(e):
+            return _internal(cmd, e)
+        print(f"{cmd}: error: {path_error_message(e)}", file=sys.stderr)
+        return BadInput.exit_code
     except KeyboardInterrupt:
-        print(f"drift-edge {args.command}: interrupted; nothing half-written was kept", file=sys.stderr)
-        return 130
+        print(f"{cmd}: interrupted; nothing half-written was kept", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Exception as e:  # noqa: BLE001 - everything else is a bug, never a failed check
+        return _internal(cmd, e)
+
+
+def _internal(cmd: str, e: BaseException) -> int:
+    traceback.print_exception(type(e), e, e.__traceback__, file=sys.stderr)
+    print(f"{cmd}: internal error ({type(e).__name__}: {_one_line(e)}). This is a bug in drift-edge, not a "
+          f"problem with your input; please report it with the traceback above (drift-edge {__version__}).",
+          file=sys.stderr)
+    return InternalError.exit_code
 
 
 if __name__ == "__main__":

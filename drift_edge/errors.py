@@ -1,11 +1,69 @@
-"""Exceptions that map to the toolkit's exit codes: 2 bad input/usage, 1 a check failed."""
+"""Exceptions that map to the toolkit's exit codes (README, "Commands"; DESIGN section 3):
+
+- 0 success;
+- 1 a check, tolerance or budget failed (:class:`CheckFailed`), and nothing else;
+- 2 bad input or usage (:class:`BadInput`, argparse errors, and the OS errors of a bad path in
+  :data:`PATH_ERRORS`): one line on stderr saying what is wrong and how to fix it;
+- 3 an internal error (any other exception): a bug, printed with its traceback;
+- 130 interrupted (Ctrl-C).
+
+``drift_edge.cli.main`` reads the ``exit_code`` attribute of these classes; nothing else
+hard-codes the numbers.
+"""
+from __future__ import annotations
+
+import errno
+
+EXIT_OK = 0
+EXIT_INTERRUPTED = 130
 
 
-class BadInput(ValueError):
-    """Bad user input (file, flag, profile, checkpoint): exit code 2, one-line message."""
+class DriftEdgeError(Exception):
+    """Base of the toolkit's own exceptions; an unclassified one is a bug (exit 3)."""
+    exit_code = 3
+
+
+class BadInput(DriftEdgeError, ValueError):
+    """Bad user input (file, flag, profile, checkpoint, output path): exit code 2, one-line message
+    that says what is wrong and how to fix it."""
     exit_code = 2
 
 
-class CheckFailed(RuntimeError):
+class CheckFailed(DriftEdgeError, RuntimeError):
     """A validation, tolerance or budget check failed: exit code 1."""
     exit_code = 1
+
+
+class InternalError(DriftEdgeError, RuntimeError):
+    """A bug: exit code 3, with the traceback. Any exception that is neither BadInput, CheckFailed
+    nor a bad-path OS error is treated the same way."""
+    exit_code = 3
+
+
+# OS errors that mean "the path the user gave is wrong": exit 2, naming the path.
+PATH_ERRORS = (FileNotFoundError, NotADirectoryError, IsADirectoryError, FileExistsError, PermissionError)
+# other OS errors caused by where the user pointed the tool (read-only or full disk, a name
+# too long, a symlink loop): also exit 2, not a bug.
+PATH_ERRNOS = frozenset(getattr(errno, n) for n in ("EROFS", "ENOSPC", "EDQUOT", "ENAMETOOLONG", "ELOOP")
+                        if hasattr(errno, n))
+
+_PATH_HINTS = {
+    FileNotFoundError: "no such file or folder; check the path",
+    NotADirectoryError: "a part of this path is a file, not a folder; choose a path inside a folder",
+    IsADirectoryError: "is a folder where a file was expected; give a file path",
+    FileExistsError: "already exists and is in the way (a file where a folder is needed?); choose another path",
+    PermissionError: "permission denied; choose a path you may read and write",
+}
+
+
+def is_path_error(e: BaseException) -> bool:
+    return isinstance(e, PATH_ERRORS) or (isinstance(e, OSError) and e.errno in PATH_ERRNOS)
+
+
+def path_error_message(e: OSError) -> str:
+    """One line for an OS error of a bad path: the path(s) and what to do."""
+    where = " -> ".join(str(p) for p in (e.filename, e.filename2) if p is not None) or "(unknown path)"
+    hint = next((h for cls, h in _PATH_HINTS.items() if isinstance(e, cls)), None)
+    if hint is None:
+        hint = f"{e.strerror or type(e).__name__}; choose another path"
+    return f"{where}: {hint} ({type(e).__name__})"

@@ -61,16 +61,147 @@ def _default(o):
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
-def replace_dir(staging: Path, final: Path) -> None:
-    """Swap a fully written staging directory into place; the old one survives any failure
-    before the swap and is removed only after it."""
+# --- output folders the tool creates and replaces ------------------------------------------
+# Every folder drift-edge builds in a staging folder and swaps into place (exports/<preset>/<arch>/,
+# reports/<name>/, explain's --out) carries MARKER, a small JSON file of its own. A folder is
+# replaced only when it carries one (or is an export written before markers existed, or is empty):
+# drift-edge never deletes a folder of somebody else's files unless told to with --force, and
+# never deletes a plain file at all.
+
+MARKER = ".drift-edge-output"
+TOOL = "drift-edge"
+_STAGING = ".staging-"
+_OLD = ".old-"
+
+
+def _marker_doc(kind: str) -> dict:
+    import socket
+    from datetime import datetime, timezone
+
+    from . import __version__
+    return {"tool": TOOL, "kind": kind, "version": __version__, "created": datetime.now(timezone.utc).isoformat(),
+            "pid": os.getpid(), "host": socket.gethostname()}
+
+
+def write_marker(folder: str | os.PathLike, kind: str = "output") -> Path:
+    """Mark ``folder`` as written by drift-edge (``MARKER``: JSON tool, kind, version, created, pid, host)."""
+    return atomic_write_json(Path(folder) / MARKER, _marker_doc(kind))
+
+
+def read_marker(folder: str | os.PathLike) -> dict | None:
+    """The marker of ``folder``, or None when it has none (or an unreadable or foreign one)."""
+    p = Path(folder) / MARKER
+    try:
+        if p.is_symlink() or not p.is_file() or p.stat().st_size > 65536:
+            return None
+        doc = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return doc if isinstance(doc, dict) and doc.get("tool") == TOOL else None
+
+
+def _legacy_ours(folder: Path) -> bool:
+    """Folders written before markers existed: an export folder (its manifest.json says
+    ``"tool": "drift-edge..."``) or a report folder (results.json names this very report, next
+    to index.html and report.md)."""
+    def doc(name):
+        p = folder / name
+        try:
+            if p.is_symlink() or not p.is_file() or p.stat().st_size > 64 << 20:
+                return None
+            d = json.loads(p.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return None
+        return d if isinstance(d, dict) else None
+
+    m = doc("manifest.json")
+    if m is not None and isinstance(m.get("tool"), str) and m["tool"].startswith(TOOL):
+        return True
+    if (folder / "index.html").is_file() and (folder / "report.md").is_file():
+        r = doc("results.json")
+        rep = r.get("report") if r else None
+        if isinstance(rep, dict) and rep.get("name") == folder.name:
+            return True
+    return False
+
+
+def is_tool_output(folder: str | os.PathLike) -> bool:
+    """True when ``folder`` is a folder drift-edge wrote (its marker, or a legacy export/report)."""
+    folder = Path(folder)
+    if folder.is_symlink() or not folder.is_dir():
+        return False
+    return read_marker(folder) is not None or _legacy_ours(folder)
+
+
+def _is_empty_dir(folder: Path) -> bool:
+    try:
+        with os.scandir(folder) as it:
+            return next(it, None) is None
+    except OSError:
+        return False
+
+
+def _refusal(final: Path, force: bool, flag: str) -> str | None:
+    """Why ``final`` may not be (created or) replaced, or None when it may."""
+    try:
+        resolved = final.resolve()
+        cwd = Path.cwd().resolve()
+    except OSError as e:
+        return f"output folder {final}: cannot be resolved ({e.strerror or type(e).__name__}); choose another {flag}"
+    if resolved == Path(resolved.anchor) or resolved == cwd or resolved in cwd.parents or resolved == Path.home():
+        return (f"output folder {final} is the current folder, one of its parents, the home folder or the root; "
+                f"drift-edge replaces its output folder as a whole: choose a new folder with {flag}")
+    if final.is_symlink():
+        return (f"output folder {final} is a symbolic link; drift-edge does not replace links (even with --force): "
+                f"choose another {flag} or remove the link yourself")
+    if final.exists() and not final.is_dir():
+        return (f"output folder {final} exists and is a file, not a folder; drift-edge never deletes a file it did "
+                f"not write (even with --force): choose another {flag} or move the file away")
+    for parent in final.parents:      # nearest existing ancestor must be a writable folder
+        if parent.exists() or parent.is_symlink():
+            if not parent.is_dir():
+                return f"output folder {final}: {parent} is a file, not a folder; choose another {flag}"
+            if not os.access(parent, os.W_OK | os.X_OK):
+                return f"output folder {final}: {parent} is not writable; choose another {flag}"
+            break
+    if final.is_dir() and not force and not _is_empty_dir(final) and not is_tool_output(final):
+        return (f"output folder {final} exists and was not written by drift-edge (no {MARKER} marker in it); "
+                f"choose another {flag}, or pass --force to replace it and everything in it")
+    return None
+
+
+def check_output_dir(final: str | os.PathLike, *, force: bool = False, flag: str = "--out") -> Path:
+    """Refuse (BadInput, exit 2) an output folder that :func:`replace_dir` would refuse, without
+    doing any work, so a command can validate its outputs before it starts. Returns ``final``.
+
+    Refused: a file or a symbolic link at ``final`` (even with ``force``: a file is never deleted),
+    the current folder or one of its parents, a parent that is a file or not writable, and, unless
+    ``force``, an existing non-empty folder that drift-edge did not write (no ``MARKER``; exports
+    written by an older drift-edge, recognised by their manifest, count as drift-edge's)."""
     final = Path(final)
+    why = _refusal(final, force, flag)
+    if why:
+        from .errors import BadInput
+        raise BadInput(why)
+    return final
+
+
+def replace_dir(staging: Path, final: Path, *, force: bool = False, flag: str = "--out") -> None:
+    """Swap a fully written staging directory into place; the old one survives any failure
+    before the swap and is removed only after it. Refuses (BadInput) what
+    :func:`check_output_dir` refuses, checked again at the swap (the folder may have changed
+    since the command started); ``staging`` is then left for the caller to remove."""
+    final = Path(final)
+    check_output_dir(final, force=force, flag=flag)
     final.parent.mkdir(parents=True, exist_ok=True)
     old = None
     if final.exists():
-        old = final.with_name(f".{final.name}.old-{os.getpid()}")
-        if old.exists():
-            shutil.rmtree(old)
+        old = final.with_name(f".{final.name}{_OLD}{os.getpid()}")
+        if old.is_symlink() or old.exists():
+            if old.is_symlink() or not old.is_dir():
+                old.unlink()
+            else:
+                shutil.rmtree(old)
         os.replace(final, old)
     try:
         os.replace(staging, final)
@@ -82,9 +213,83 @@ def replace_dir(staging: Path, final: Path) -> None:
         shutil.rmtree(old, ignore_errors=True)
 
 
-def staging_dir(final: Path) -> Path:
+def _pid_alive(pid) -> bool:
+    if isinstance(pid, bool) or not isinstance(pid, int) or pid <= 0:
+        return True            # unknown: assume alive, never remove
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:            # PermissionError: it exists, owned by someone else
+        return True
+    return True
+
+
+def remove_stale_staging(final: str | os.PathLike) -> list[Path]:
+    """Remove the staging (``.<name>.staging-*``) and swapped-out (``.<name>.old-<pid>``) folders
+    next to ``final`` that an interrupted (e.g. SIGKILLed) drift-edge left behind: only those that
+    carry drift-edge's marker, written on this host by a process that is no longer alive.
+    Returns what was removed."""
+    import socket
+
+    final = Path(final)
+    removed = []
+    if not final.parent.is_dir():
+        return removed
+    host = socket.gethostname()
+    for prefix in (f".{final.name}{_STAGING}", f".{final.name}{_OLD}"):
+        for cand in final.parent.glob(f"{_glob_escape(prefix)}*"):
+            if cand.is_symlink() or not cand.is_dir():
+                continue
+            m = read_marker(cand)
+            if m is None or m.get("host") != host:
+                continue
+            pid = m.get("pid")
+            if prefix.endswith(_OLD):
+                tail = cand.name[len(prefix):]
+                pid = int(tail) if tail.isdigit() else None   # the process that swapped it out
+            if pid == os.getpid() or _pid_alive(pid):
+                continue
+            shutil.rmtree(cand, ignore_errors=True)
+            if not cand.exists():
+                removed.append(cand)
+    return removed
+
+
+def _glob_escape(s: str) -> str:
+    import glob
+    return glob.escape(s)
+
+
+def staging_dir(final: Path, *, kind: str = "output") -> Path:
+    """A fresh, marked staging folder next to ``final`` (``.<name>.staging-XXXX``), for
+    :func:`replace_dir`. Stale staging folders of dead drift-edge processes are removed first."""
     final = Path(final)
     final.parent.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=f".{final.name}.staging-", dir=final.parent))
-    os.chmod(stage, 0o777 & ~_umask())  # mkdtemp makes 0700
+    remove_stale_staging(final)
+    stage = Path(tempfile.mkdtemp(prefix=f".{final.name}{_STAGING}", dir=final.parent))
+    try:
+        os.chmod(stage, 0o777 & ~_umask())  # mkdtemp makes 0700
+        write_marker(stage, kind)
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
     return stage
+
+
+def check_output_file(path: str | os.PathLike, *, flag: str = "--json") -> Path:
+    """Refuse (BadInput) a file path the tool could not write atomically, before any work: an
+    existing folder at ``path``, an ancestor that is a file, or a non-writable folder."""
+    from .errors import BadInput
+
+    path = Path(path)
+    if path.is_dir():
+        raise BadInput(f"{flag} {path} is a folder; give a file path")
+    for parent in path.parents:
+        if parent.exists() or parent.is_symlink():
+            if not parent.is_dir():
+                raise BadInput(f"{flag} {path}: {parent} is a file, not a folder; choose another path")
+            if not os.access(parent, os.W_OK | os.X_OK):
+                raise BadInput(f"{flag} {path}: {parent} is not writable; choose another path")
+            break
+    return path

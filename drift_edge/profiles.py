@@ -2,6 +2,10 @@
 
 A profile is validated on load; every problem raises :class:`BadInput` (exit 2) naming the file
 and the field (``budgets[2].max_ratio``). Format: docs/readme-bench.md, "Profiles".
+
+The built-in profiles are package data (``drift_edge/profile_data/*.toml``; the repository's
+``profiles/`` is a link to that folder), so ``--profile ci`` works from any folder and in any
+install. A name is looked up in ``./profiles/`` first (a user's own profiles), then there.
 """
 from __future__ import annotations
 
@@ -19,7 +23,12 @@ from .bench.schema import PRECISIONS, RUNTIMES
 from .bench.stats import PRESETS as MODES
 from .errors import BadInput
 
-PROFILE_DIR = Path(__file__).resolve().parent.parent / "profiles"
+PROFILE_DIR = Path(__file__).resolve().parent / "profile_data"
+MAX_THREADS = 4096
+MAX_BATCH = 65536
+MEASURE_INT_MAX = {"rounds": 1000, "remeasure_rounds": 1000, "gemm_n": 16384, "warmup_runs": 10 ** 6,
+                   "min_runs": 10 ** 7}
+MEASURE_S_MAX = 24 * 3600.0
 KINDS = ("absolute", "relative", "accuracy")
 TOP_KEYS = {"name", "description", "preset", "threads", "batch", "archs", "variants", "measure", "budgets",
             "calibrate_on_device", "hardware", "calibration"}
@@ -107,10 +116,19 @@ def _err(path, field_, msg):
     return BadInput(f"profile {path}: {field_} {msg}")
 
 
-def _posnum(v, path, f, allow_zero=False):
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
-        raise _err(path, f, f"must be a {'non-negative' if allow_zero else 'positive'} number, got {v!r}")
+def _posnum(v, path, f, allow_zero=False, hi=None):
+    if (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0
+            or (v == 0 and not allow_zero)):
+        raise _err(path, f, f"must be a finite {'non-negative' if allow_zero else 'positive'} number, got {v!r}")
+    if hi is not None and v > hi:
+        raise _err(path, f, f"must be at most {hi:g}, got {v!r}")
     return float(v)
+
+
+def _text(v, path, f):
+    if v is not None and not isinstance(v, str):
+        raise _err(path, f, f"must be a string, got {v!r}")
+    return v
 
 
 def _threads(v, path, f) -> list[int]:
@@ -118,8 +136,8 @@ def _threads(v, path, f) -> list[int]:
     if not items:
         raise _err(path, f, "must not be empty")
     for t in items:
-        if isinstance(t, bool) or not isinstance(t, int) or t < 1:
-            raise _err(path, f, f"must be positive integers, got {t!r}")
+        if isinstance(t, bool) or not isinstance(t, int) or not 1 <= t <= MAX_THREADS:
+            raise _err(path, f, f"must be positive integers up to {MAX_THREADS}, got {t!r}")
     return list(dict.fromkeys(items))
 
 
@@ -152,8 +170,12 @@ def parse_profile(raw: dict, path="<profile>") -> Profile:
         raise _err(path, "preset", f"{preset!r} is not one of {', '.join(list_presets())}")
     threads = _threads(raw["threads"], path, "threads")
     batch = raw.get("batch", 1)
-    if isinstance(batch, bool) or not isinstance(batch, int) or batch < 1:
-        raise _err(path, "batch", f"must be a positive integer, got {batch!r}")
+    if isinstance(batch, bool) or not isinstance(batch, int) or not 1 <= batch <= MAX_BATCH:
+        raise _err(path, "batch", f"must be a positive integer up to {MAX_BATCH}, got {batch!r}")
+    description = _text(raw.get("description", ""), path, "description")
+    _text(raw.get("hardware"), path, "hardware")
+    if "calibration" in raw and not isinstance(raw["calibration"], dict):
+        raise _err(path, "calibration", "must be a table")
     archs = raw.get("archs", "all")
     if archs == "all":
         archs = list_models()
@@ -172,26 +194,30 @@ def parse_profile(raw: dict, path="<profile>") -> Profile:
         f = f"measure.{k}"
         if k not in MEASURE_KEYS:
             raise _err(path, f, f"is not a measurement setting (known: {', '.join(sorted(MEASURE_KEYS))})")
-        if k == "mode" and v not in MODES:
+        if k == "mode" and (not isinstance(v, str) or v not in MODES):
             raise _err(path, f, f"must be one of {', '.join(MODES)}, got {v!r}")
         elif k == "spin" and v not in ("on", "off"):
             raise _err(path, f, f"must be \"on\" or \"off\", got {v!r}")
         elif k == "pin" and not isinstance(v, bool):
             raise _err(path, f, f"must be true or false, got {v!r}")
-        elif k in ("rounds", "remeasure_rounds", "gemm_n", "warmup_runs", "min_runs"):
-            if isinstance(v, bool) or not isinstance(v, int) or v < (0 if k in ("warmup_runs", "remeasure_rounds") else 1):
-                raise _err(path, f, f"must be a positive integer, got {v!r}")
+        elif k in MEASURE_INT_MAX:
+            lo = 0 if k in ("warmup_runs", "remeasure_rounds") else 1
+            if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= MEASURE_INT_MAX[k]:
+                raise _err(path, f, f"must be an integer in {lo}..{MEASURE_INT_MAX[k]}, got {v!r}")
         elif k in ("warmup_s", "max_warmup_s", "min_s", "max_s", "noisy_cv"):
-            _posnum(v, path, f, allow_zero=k != "noisy_cv")
+            _posnum(v, path, f, allow_zero=k != "noisy_cv", hi=MEASURE_S_MAX if k != "noisy_cv" else 100.0)
     budgets_raw = raw["budgets"]
     if not isinstance(budgets_raw, list):
         raise _err(path, "budgets", "must be an array of tables ([[budgets]])")
+    if not budgets_raw:
+        raise _err(path, "budgets", "is empty; a profile needs at least one [[budgets]] table (a profile "
+                                    "without budgets would pass every check)")
     budgets = [_budget(i, b, path, archs, threads, variants) for i, b in enumerate(budgets_raw)]
     cal = raw.get("calibrate_on_device", False)
     if not isinstance(cal, bool):
         raise _err(path, "calibrate_on_device", f"must be true or false, got {cal!r}")
     return Profile(name=name, path=Path(str(path)), preset=preset, threads=threads, batch=batch, archs=archs,
-                   variants=variants, budgets=budgets, measure=measure, description=str(raw.get("description", "")),
+                   variants=variants, budgets=budgets, measure=measure, description=description or "",
                    calibrate_on_device=cal, raw=raw)
 
 
@@ -223,7 +249,9 @@ def _budget(i, b, path, archs, threads, variants) -> Budget:
     for x in bt:
         if x not in threads:
             raise _err(path, f"{f}.threads", f"{x} is not in the profile's threads {threads}")
-    out = Budget(index=i, kind=kind, variants=bv, archs=list(ba), threads=list(bt), name=str(b.get("name", "")),
+    for k in ("name", "source", "note"):
+        _text(b.get(k), path, f"{f}.{k}")
+    out = Budget(index=i, kind=kind, variants=bv, archs=list(ba), threads=list(bt), name=b.get("name") or "",
                  source=b.get("source"), note=b.get("note"))
     if kind == "absolute":
         if "p50_ms" not in b and "p90_ms" not in b:
@@ -231,6 +259,8 @@ def _budget(i, b, path, archs, threads, variants) -> Budget:
         for k in ("p50_ms", "p90_ms"):
             if k in b:
                 setattr(out, k, _posnum(b[k], path, f"{f}.{k}"))
+        if "published_ms" in b:
+            _posnum(b["published_ms"], path, f"{f}.published_ms")
     elif kind == "relative":
         for k in ("reference", "max_ratio"):
             if k not in b:

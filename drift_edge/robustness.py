@@ -302,17 +302,13 @@ def markdown(report: dict) -> str:
 
 def plot_png(report: dict) -> bytes:
     """Accuracy per perturbation, one panel per architecture, one line per variant (PNG bytes)."""
-    import io
-
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from .figures import new_figure, png_bytes
 
     names = report["perturbations"]
     archs = list(dict.fromkeys(r["arch"] for r in report["results"]))
-    fig, axes = plt.subplots(len(archs), 1, figsize=(max(9, 0.45 * len(names) + 5), 3.0 * len(archs) + 1.8),
-                             squeeze=False, sharex=True)
-    styles = {"fp32": "-", "int8-dynamic": "--", "int8-static": ":"}
+    fig = new_figure(figsize=(max(9, 0.45 * len(names) + 5), 3.0 * len(archs) + 1.8), layout=None)
+    axes = fig.subplots(len(archs), 1, squeeze=False, sharex=True)
+    styles = {"fp32": "-", "bf16": "-.", "int8-dynamic": "--", "int8-static": ":"}
     for ax, arch in zip(axes[:, 0], archs):
         series: dict[tuple, dict] = {}
         for r in report["results"]:
@@ -335,7 +331,4 @@ def plot_png(report: dict) -> bytes:
         title += f"\nRANDOM-INIT WEIGHTS ({report['weights']}): accuracy NOT meaningful"
     fig.suptitle(title, fontsize=11, color="black" if report["weights"] == "trained" else "red")
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90)
-    plt.close(fig)
-    return buf.getvalue()
+    return png_bytes(fig, dpi=90)

@@ -44,6 +44,38 @@ class Recipe:
     margin: float = 1.0
 
 
+# Valid range of every recipe setting: (low, high, low excluded, integer). NaN and +-inf are
+# never valid; a value outside is refused (BadInput, exit 2) before any work.
+RECIPE_BOUNDS = {
+    "lr": (0.0, 1.0, True, False),
+    "weight_decay": (0.0, 1.0, False, False),
+    "label_smoothing": (0.0, 0.99, False, False),
+    "contrastive_lambda": (0.0, 1e3, False, False),
+    "margin": (0.0, 1e6, True, False),
+    "epochs": (1, 10_000, False, True),
+    "batch_size": (2, 65_536, False, True),
+    "patience": (1, 10_000, False, True),
+}
+RECIPE_CHOICES = {"optimizer": ("adam", "adamw"), "schedule": ("none", "cosine"), "early_stopping": (True, False)}
+
+
+def validate_recipe(r: Recipe) -> Recipe:
+    """Refuse (BadInput) any recipe setting that is not finite and in :data:`RECIPE_BOUNDS`."""
+    for k, (lo, hi, lo_open, integer) in RECIPE_BOUNDS.items():
+        v = getattr(r, k)
+        flag = f"--{k.replace('_', '-')}"
+        ok_type = isinstance(v, int) if integer else isinstance(v, (int, float))
+        if isinstance(v, bool) or not ok_type or not math.isfinite(v) or v > hi or (v <= lo if lo_open else v < lo):
+            want = (f"an integer in {lo}..{hi}" if integer else
+                    f"a finite number in {'(' if lo_open else '['}{lo:g}, {hi:g}]")
+            raise BadInput(f"training setting {k} ({flag}) must be {want}, got {v!r}")
+    for k, allowed in RECIPE_CHOICES.items():
+        v = getattr(r, k)
+        if not any(v is a if isinstance(a, bool) else v == a for a in allowed):
+            raise BadInput(f"training setting {k} must be one of {', '.join(map(str, allowed))}, got {v!r}")
+    return r
+
+
 def recipe_for(arch: str, **kw) -> Recipe:
     if arch == "drift":
         r = Recipe(optimizer="adamw", weight_decay=0.01, label_smoothing=0.1, schedule="cosine",
@@ -53,11 +85,7 @@ def recipe_for(arch: str, **kw) -> Recipe:
     for k, v in kw.items():
         if v is not None:
             setattr(r, k, v)
-    if r.epochs < 1 or r.batch_size < 2 or r.lr <= 0 or r.contrastive_lambda < 0 or r.margin <= 0:
-        raise BadInput(f"bad training settings: epochs {r.epochs} (>= 1), batch size {r.batch_size} (>= 2), "
-                         f"lr {r.lr} (> 0), contrastive lambda {r.contrastive_lambda} (>= 0), "
-                         f"margin {r.margin} (> 0)")
-    return r
+    return validate_recipe(r)
 
 
 def default_checkpoint_path(preset: str, arch: str, root="checkpoints") -> Path:

@@ -76,7 +76,7 @@ def test_real_bench_tiny_1_and_2_threads(exports, tmp_path, capsys):
     for r in doc["results"]:
         assert r["status"] == "ok", r.get("error")
         assert r["min_ms"] <= r["p50_ms"] <= r["p90_ms"] <= r["p99_ms"]
-        assert r["n_runs"] >= 10 and r["cv"] >= 0 and r["throughput_ips"] > 0
+        assert r["n_runs"] >= 3 and r["cv"] >= 0 and r["throughput_ips"] > 0   # the stop rule's floor
         # the thread count actually in force in the child, read back from the runtime
         assert r["threads_in_force"] == r["threads"]
         assert r["interop_threads"] == 1
@@ -88,6 +88,11 @@ def test_real_bench_tiny_1_and_2_threads(exports, tmp_path, capsys):
             assert r["speedup_vs_torch"] == 1.0
     h = doc["host"]
     assert set(h["gemm_gflops"]) == {"1", "2"} and h["gemm_threads_in_force"] == {"1": 1, "2": 2}
+    for t, peaks in h["gemm_peaks"].items():   # one peak per precision benched, each from its own kernels
+        assert {"fp32", "int8"} <= set(peaks) and all(p["gflops_per_s"] > 0 for p in peaks.values())
+    for r in doc["results"]:
+        if r["precision"].startswith("int8"):
+            assert r["peak_precision"] == "int8"
     assert h["loadavg_before"] is not None and h["loadavg_after"] is not None
     assert doc["settings"]["threads"] == [1, 2]
     text = capsys.readouterr().out

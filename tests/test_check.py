@@ -8,7 +8,6 @@ from drift_edge.check import calibrate, check, evaluate, exit_code, merge
 from drift_edge.cli import main
 from drift_edge.profiles import load_profile, parse_profile
 
-from test_bench import tiny_exports
 
 PROFILE = """
 preset = "tiny"
@@ -197,8 +196,8 @@ def test_merge_keeps_best_gemm():
     assert d["host"]["gemm_unit_ms"]["2"] == 20.0
 
 
-def test_end_to_end_ci_profile_catches_injected_slowdown(tmp_path_factory, tmp_path, monkeypatch, capsys):
-    exports = tiny_exports(tmp_path_factory)
+def test_end_to_end_ci_profile_catches_injected_slowdown(tiny_exports, tmp_path, monkeypatch, capsys):
+    exports = tiny_exports
     monkeypatch.setenv("DRIFT_EDGE_INJECT_DELAY_MS", "drift:onnxruntime:int8-static=30")
     out = tmp_path / "check.json"
     rc = run("check", "--profile", "ci", "--exports", exports, "--quick", "--json", out, "--reports", "",

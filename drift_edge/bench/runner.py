@@ -13,6 +13,7 @@ from ..errors import BadInput
 from ..sessions import check_threads
 from . import SCHEMA_VERSION
 from .discover import Variant, discover_variants
+from .gemm import peak_precision
 from .schema import PRECISIONS, RUNTIMES, BenchRecord
 from .stats import NOISY_CV, StopRule, get_mode, median, percentile, summarize
 from .worker import MARK, THREAD_ENV
@@ -143,6 +144,7 @@ def run_bench(*, exports="exports", preset: str = "tiny", archs="all", runtimes=
     if not jobs:
         raise BadInput("nothing to benchmark for the given selection")
     gemm_threads = sorted({t for _, t in jobs}) if gemm else []
+    peak_precs = sorted({peak_precision(v.precision) for v, _ in jobs} | {"fp32"})
     all_jobs = [("gemm", t) for t in gemm_threads] + jobs
     plan = plan_rounds(all_jobs, rounds)
     if any(v.weights == "random-init" for v, _ in jobs):
@@ -164,7 +166,8 @@ def run_bench(*, exports="exports", preset: str = "tiny", archs="all", runtimes=
             for v, t in order:
                 if v == "gemm":
                     bar.set_postfix_str(f"round {r + 1}/{rounds} gemm @{t}")
-                    spec = {"threads": t, "pin": pin, "n": gemm_n, "repeats": max(5, rule.min_runs // 2),
+                    spec = {"threads": t, "pin": pin, "sizes": sorted({gemm_n, 2 * gemm_n}), "precisions": peak_precs,
+                            "repeats": max(5, rule.min_runs // 2),
                             "max_s": max(1.0, rule.max_s)}
                     gemm_res.setdefault(t, []).append(run_child("drift_edge.bench.gemm", spec, t, timeout))
                 else:
@@ -178,18 +181,17 @@ def run_bench(*, exports="exports", preset: str = "tiny", archs="all", runtimes=
     finally:
         bar.close()
     host["loadavg_after"] = _loadavg()
-    gemm_best = {}
-    for t, rs in gemm_res.items():
-        ok = [g for g in rs if g.get("ok")]
-        if ok:
-            gemm_best[t] = max(ok, key=lambda g: g["gflops_per_s"])
-        else:
-            log(f"warning: GEMM calibration at {t} thread(s) failed: {rs[-1].get('error')}")
+    gemm_best = _best_peaks(gemm_res, log)
     host["gemm_n"] = gemm_n
-    host["gemm_flop_convention"] = "2*n^3 FLOPs per n x n x n GEMM; model FLOPs = 2 * fvcore GFLOPs (MACs)"
-    host["gemm_gflops"] = {str(t): round(g["gflops_per_s"], 3) for t, g in gemm_best.items()}
-    host["gemm_unit_ms"] = {str(t): round(g["unit_ms"], 4) for t, g in gemm_best.items()}
-    host["gemm_threads_in_force"] = {str(t): g.get("threads_in_force") for t, g in gemm_best.items()}
+    host["gemm_flop_convention"] = ("2*n^3 operations per n x n x n GEMM; model FLOPs = 2 * fvcore GFLOPs (MACs); "
+                                    "each precision's peak is the best of several kernels and sizes (bench/gemm.py)")
+    host["gemm_gflops"] = {str(t): round(g["fp32"]["gflops_per_s"], 3) for t, g in gemm_best.items()}
+    host["gemm_unit_ms"] = {str(t): round(2 * 1024 ** 3 / g["fp32"]["gflops_per_s"] / 1e6, 4)
+                            for t, g in gemm_best.items()}
+    host["gemm_threads_in_force"] = {str(t): r.get("threads_in_force") for t, rs in gemm_res.items()
+                                     for r in rs[-1:] if r.get("ok")}
+    host["gemm_peaks"] = {str(t): {p: {k: (round(v, 3) if isinstance(v, float) else v) for k, v in pk.items()}
+                                   for p, pk in g.items()} for t, g in gemm_best.items()}
 
     records = []
     for v, t in jobs:
@@ -209,6 +211,23 @@ def run_bench(*, exports="exports", preset: str = "tiny", archs="all", runtimes=
     if skipped:
         doc["skipped"] = skipped
     return doc
+
+
+def _best_peaks(gemm_res: dict[int, list[dict]], log) -> dict[int, dict[str, dict]]:
+    """Per thread count and precision, the best peak over every round."""
+    out: dict[int, dict[str, dict]] = {}
+    for t, rs in gemm_res.items():
+        ok = [g for g in rs if g.get("ok")]
+        if not ok:
+            log(f"warning: GEMM calibration at {t} thread(s) failed: {rs[-1].get('error')}")
+            continue
+        best: dict[str, dict] = {}
+        for g in ok:
+            for prec, pk in g["peaks"].items():
+                if prec not in best or pk["gflops_per_s"] > best[prec]["gflops_per_s"]:
+                    best[prec] = pk
+        out[t] = best
+    return out
 
 
 def _aggregate(v: Variant, t: int, batch: int, runs: list[dict], gemm: dict | None, usable: int,
@@ -252,8 +271,10 @@ def _aggregate(v: Variant, t: int, batch: int, runs: list[dict], gemm: dict | No
     rec.injected_delay_ms = ok[-1].get("injected_delay_ms")
     if rec.gflops and rec.p50_ms:
         rec.gflops_per_s = round(2 * rec.gflops * batch / (rec.p50_ms / 1e3), 4)
-        if gemm:
-            rec.peak_fraction = round(rec.gflops_per_s / gemm["gflops_per_s"], 5)
+        peak = (gemm or {}).get(peak_precision(rec.precision))
+        if peak:
+            rec.peak_precision = peak_precision(rec.precision)
+            rec.peak_fraction = round(rec.gflops_per_s / peak["gflops_per_s"], 5)
     return rec
 
 
@@ -287,7 +308,7 @@ def _f(x, fmt="{:.2f}", none="-"):
 
 def format_table(doc: dict) -> str:
     rows = doc["results"]
-    hdr = (f"{'arch':<14} {'runtime':<12} {'precision':<13} {'thr':>3} {'p50 ms':>9} {'p90 ms':>9} "
+    hdr = (f"{'arch':<14} {'runtime':<12} {'precision':<13} {'thr':>3} {'p50 ms':>9} {'bare ms':>9} {'p90 ms':>9} "
            f"{'vs eager':>8} {'peak%':>6} {'cold ms':>8} {'rss MB':>7}  flags")
     lines = [hdr, "-" * len(hdr)]
     for r in rows:
@@ -307,14 +328,17 @@ def format_table(doc: dict) -> str:
         sp = r.get("speedup_vs_torch")
         pf = r.get("peak_fraction")
         lines.append(f"{r['arch']:<14} {r['runtime']:<12} {r['precision']:<13} {r['threads']:>3} "
-                     f"{_f(r.get('p50_ms'), '{:.3f}'):>9} {_f(r.get('p90_ms'), '{:.3f}'):>9} "
+                     f"{_f(r.get('p50_ms'), '{:.3f}'):>9} {_f(r.get('bare_p50_ms'), '{:.3f}'):>9} "
+                     f"{_f(r.get('p90_ms'), '{:.3f}'):>9} "
                      f"{_f(sp, '{:.2f}x'):>8} {_f(None if pf is None else pf * 100, '{:.1f}'):>6} "
                      f"{_f(r.get('cold_start_ms'), '{:.0f}'):>8} {_f(r.get('peak_rss_mb'), '{:.0f}'):>7}  "
                      f"{' '.join(flags)}")
     h = doc["host"]
-    g = ", ".join(f"{t} thr {v:.1f}" for t, v in h.get("gemm_gflops", {}).items())
+    g = "; ".join(f"{t} thr " + ", ".join(f"{p} {pk['gflops_per_s']:.0f}" for p, pk in peaks.items())
+                  for t, peaks in h.get("gemm_peaks", {}).items())
     lines.append(f"host: {h.get('cpu_model')} ({h.get('cores_usable', h.get('cores_logical'))} usable cores); "
-                 f"fp32 GEMM peak GFLOP/s: {g or 'n/a'}; loadavg {h.get('loadavg_before')} -> {h.get('loadavg_after')}")
-    lines.append("vs eager: p50 speed-up over PyTorch eager fp32 at the same threads; peak%: 2*fvcore GFLOPs*batch/p50 "
-                 "as a share of the fp32 GEMM peak")
+                 f"GEMM peaks GFLOP/s: {g or 'n/a'}; loadavg {h.get('loadavg_before')} -> {h.get('loadavg_after')}")
+    lines.append("p50: Classifier.predict (what deploys: input checks, copy, softmax); bare: the runtime call alone; "
+                 "vs eager: p50 speed-up over PyTorch eager fp32 at the same threads; peak%: 2*fvcore GFLOPs*batch/p50 "
+                 "as a share of the GEMM peak of the record's own precision")
     return "\n".join(lines)

@@ -12,8 +12,12 @@ from dataclasses import asdict, dataclass, field, fields
 
 from . import SCHEMA_VERSION
 
-RUNTIMES = ("torch", "torchscript", "onnxruntime")
-PRECISIONS = ("fp32", "int8-dynamic", "int8-static")
+from ..artifacts import PRECISIONS as _ARTIFACT_PRECISIONS
+from ..artifacts import RUNTIMES as _ARTIFACT_RUNTIMES
+
+#: ``torch`` is eager PyTorch from the checkpoint; the others run an exported artifact
+RUNTIMES = ("torch", *_ARTIFACT_RUNTIMES)
+PRECISIONS = _ARTIFACT_PRECISIONS
 
 
 @dataclass
@@ -35,6 +39,10 @@ class BenchRecord:
     cv: float | None = None
     n_runs: int = 0
     throughput_ips: float | None = None
+    # the bare runtime call (``session.run``, no input checks, softmax or arg-max), same worker
+    bare_p50_ms: float | None = None
+    bare_p90_ms: float | None = None
+    overhead_ms: float | None = None     # p50_ms - bare_p50_ms: what Classifier.predict adds
     # process
     peak_rss_mb: float | None = None
     cold_start_ms: float | None = None
@@ -56,6 +64,9 @@ class BenchRecord:
     variant: str = ""
     threads_in_force: int | None = None
     interop_threads: int | None = None
+    execution_precision: str | None = None   # what the runtime reports it executes (e.g. bf16)
+    verified: bool | None = None              # the worker loaded a manifest-verified artifact
+    peak_precision: str | None = None         # the precision of the GEMM peak in peak_fraction
     rounds: int = 0
     round_p50_ms: list = field(default_factory=list)
     round_p90_ms: list = field(default_factory=list)
@@ -94,32 +105,157 @@ REQUIRED_HOST = ("cpu_model", "cores_logical", "cores_physical", "isa", "version
                  "loadavg_after", "gemm_gflops")
 
 
-def validate_results(doc, where: str = "results") -> list[str]:
-    """Problems with a results document (empty list when it follows the schema)."""
+# Bounds of the identity fields: beyond them a document is not a real measurement.
+MAX_THREADS = 4096
+MAX_BATCH = 65536
+MAX_ERRORS = 20
+
+IDENTITY_RESULT = ("arch", "runtime", "precision", "threads")
+_STR = ("arch", "preset", "runtime", "precision", "status", "variant", "weights")
+_STR_OR_NULL = ("artifact", "sha256", "error", "host", "execution_precision", "peak_precision")
+_INT = {"n_runs": 0, "rounds": 0}                                     # field: minimum
+_INT_OR_NULL = {"file_bytes": 0, "params": 0, "interop_threads": 0, "threads_in_force": 1}
+_NUM_OR_NULL = ("cv", "throughput_ips", "peak_rss_mb", "gflops", "gflops_per_s", "peak_fraction",
+                "speedup_vs_torch", "int8_mac_share", "accuracy", "top1_agreement")
+_SIGNED_OR_NULL = ("accuracy_delta", "overhead_ms")                   # finite, may be negative
+_FRACTION = ("accuracy", "top1_agreement", "int8_mac_share")           # also <= 1
+_BOOL = ("noisy", "oversubscribed", "pinned", "remeasured")
+_BOOL_OR_NULL = ("spin", "verified")
+_NUM_LISTS = ("round_p50_ms", "round_p90_ms")
+_LISTS = ("stopped_by",)
+
+
+def _is_num(v) -> bool:
+    import math
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _result_problems(r: dict, at: str, complete: bool) -> list[str]:
     errs = []
+    need = REQUIRED_RESULT if complete else IDENTITY_RESULT
+    errs += [f"{at}.{k} missing" for k in need if k not in r]
+    for k in _STR:
+        if k in r and (not isinstance(r[k], str) or not r[k]):
+            errs.append(f"{at}.{k} must be a non-empty string, got {r[k]!r}")
+    for k in _STR_OR_NULL:
+        if r.get(k) is not None and not isinstance(r[k], str):
+            errs.append(f"{at}.{k} must be a string or null, got {r[k]!r}")
+    if isinstance(r.get("runtime"), str) and r["runtime"] not in RUNTIMES:
+        errs.append(f"{at}.runtime {r['runtime']!r} not one of {', '.join(RUNTIMES)}")
+    if isinstance(r.get("precision"), str) and r["precision"] not in PRECISIONS:
+        errs.append(f"{at}.precision {r['precision']!r} not one of {', '.join(PRECISIONS)}")
+    for k, hi in (("threads", MAX_THREADS), ("batch", MAX_BATCH)):
+        if k in r and not (_is_int(r[k]) and 1 <= r[k] <= hi):
+            errs.append(f"{at}.{k} must be a positive integer up to {hi}, got {r[k]!r}")
+    for k, lo in _INT.items():
+        if k in r and not (_is_int(r[k]) and r[k] >= lo):
+            errs.append(f"{at}.{k} must be an integer >= {lo}, got {r[k]!r}")
+    for k, lo in _INT_OR_NULL.items():
+        if r.get(k) is not None and not (_is_int(r[k]) and r[k] >= lo):
+            errs.append(f"{at}.{k} must be an integer >= {lo} or null, got {r[k]!r}")
+    for k in _BOOL:
+        if k in r and not isinstance(r[k], bool):
+            errs.append(f"{at}.{k} must be true or false, got {r[k]!r}")
+    for k in _BOOL_OR_NULL:
+        if r.get(k) is not None and not isinstance(r[k], bool):
+            errs.append(f"{at}.{k} must be true, false or null, got {r[k]!r}")
+    for k in _NUM_LISTS:
+        if k in r and not (isinstance(r[k], list) and all(_is_num(x) and x >= 0 for x in r[k])):
+            errs.append(f"{at}.{k} must be a list of finite non-negative numbers, got {r[k]!r}")
+    for k in _LISTS:
+        if k in r and not isinstance(r[k], list):
+            errs.append(f"{at}.{k} must be a list, got {r[k]!r}")
+    timing = [k for k in r if k.endswith("_ms") and k not in _NUM_LISTS and k not in _SIGNED_OR_NULL]
+    for k in (*timing, *_NUM_OR_NULL):
+        v = r.get(k)
+        if v is not None and not (_is_num(v) and v >= 0):
+            errs.append(f"{at}.{k} must be a finite non-negative number or null, got {v!r}")
+        elif k in _FRACTION and v is not None and v > 1:
+            errs.append(f"{at}.{k} is a fraction (0..1), got {v!r}")
+    for k in _SIGNED_OR_NULL:
+        if r.get(k) is not None and not _is_num(r[k]):
+            errs.append(f"{at}.{k} must be a finite number or null, got {r[k]!r}")
+    return errs
+
+
+def _host_problems(host: dict, at: str, complete: bool) -> list[str]:
+    errs = [f"{at}.{k} missing" for k in REQUIRED_HOST if k not in host] if complete else []
+    if host.get("cpu_model") is not None and not isinstance(host["cpu_model"], str):
+        errs.append(f"{at}.cpu_model must be a string, got {host['cpu_model']!r}")
+    for k in ("hostname",):
+        if host.get(k) is not None and not isinstance(host[k], str):
+            errs.append(f"{at}.{k} must be a string, got {host[k]!r}")
+    for k in ("cores_logical", "cores_physical", "cores_usable"):
+        if host.get(k) is not None and not (_is_int(host[k]) and 1 <= host[k] <= 1 << 20):
+            errs.append(f"{at}.{k} must be a positive integer, got {host[k]!r}")
+    for k in ("isa", "versions"):
+        if k in host and not isinstance(host[k], dict):
+            errs.append(f"{at}.{k} must be an object, got {host[k]!r}")
+    for k in ("loadavg", "loadavg_before", "loadavg_after"):
+        v = host.get(k)
+        if v is not None and not (isinstance(v, list) and all(_is_num(x) and x >= 0 for x in v)):
+            errs.append(f"{at}.{k} must be a list of non-negative numbers or null, got {v!r}")
+    for k in ("gemm_gflops", "gemm_unit_ms"):
+        v = host.get(k)
+        if v is not None and not (isinstance(v, dict) and all(_is_num(x) and x > 0 for x in v.values())):
+            errs.append(f"{at}.{k} must map thread counts to positive numbers, got {v!r}")
+    return errs
+
+
+def validate_results(doc, where: str = "results", *, complete: bool = True) -> list[str]:
+    """Problems with a bench results document (``drift-edge bench --json``; an empty list when
+    it follows the schema), each ``"<where>: <field> <what is wrong>"``, at most ``MAX_ERRORS``.
+
+    Types are checked wherever a field is present: ``arch``, ``preset``, ``runtime``,
+    ``precision``, ``status``, ``weights`` non-empty strings (runtime and precision from
+    :data:`RUNTIMES` / :data:`PRECISIONS`); ``threads`` and ``batch`` integers in
+    1..``MAX_THREADS`` / ``MAX_BATCH``; every ``*_ms`` field and every other numeric field
+    finite and non-negative or null (``accuracy_delta`` and ``overhead_ms`` may be negative;
+    fractions <= 1);
+    lists (``round_p50_ms``...), objects (``host.isa``...) and booleans where the schema has them.
+    ``complete=True`` (what ``check`` judges) also requires every field of
+    :data:`REQUIRED_RESULT` and :data:`REQUIRED_HOST` and a ``settings`` object;
+    ``complete=False`` (what ``report`` merges: older or partial files) requires only a
+    ``host`` object and each result's :data:`IDENTITY_RESULT`."""
+    errs: list[str] = []
     if not isinstance(doc, dict):
         return [f"{where}: not a JSON object"]
-    if doc.get("schema_version") != SCHEMA_VERSION:
+    if doc.get("schema_version") != SCHEMA_VERSION or isinstance(doc.get("schema_version"), bool):
         errs.append(f"{where}: schema_version must be {SCHEMA_VERSION}, got {doc.get('schema_version')!r}")
     host = doc.get("host")
     if not isinstance(host, dict):
-        errs.append(f"{where}: host missing")
+        errs.append(f"{where}: host must be an object, got {'nothing' if host is None else repr(host)}")
     else:
-        errs += [f"{where}: host.{k} missing" for k in REQUIRED_HOST if k not in host]
-    if not isinstance(doc.get("settings"), dict):
-        errs.append(f"{where}: settings missing")
+        errs += [f"{where}: {e}" for e in _host_problems(host, "host", complete)]
+    settings = doc.get("settings")
+    if (complete and not isinstance(settings, dict)) or (settings is not None and not isinstance(settings, dict)):
+        errs.append(f"{where}: settings must be an object")
+    for k in ("skipped", "verdicts"):
+        if k in doc and not isinstance(doc[k], list):
+            errs.append(f"{where}: {k} must be a list")
     res = doc.get("results")
     if not isinstance(res, list):
-        return errs + [f"{where}: results must be a list"]
+        return (errs + [f"{where}: results must be a list"])[:MAX_ERRORS]
     for i, r in enumerate(res):
+        if len(errs) >= MAX_ERRORS:
+            break
         if not isinstance(r, dict):
             errs.append(f"{where}: results[{i}] is not an object")
             continue
-        errs += [f"{where}: results[{i}].{k} missing" for k in REQUIRED_RESULT if k not in r]
-        if r.get("runtime") not in RUNTIMES:
-            errs.append(f"{where}: results[{i}].runtime {r.get('runtime')!r} not one of {', '.join(RUNTIMES)}")
-        if r.get("precision") not in PRECISIONS:
-            errs.append(f"{where}: results[{i}].precision {r.get('precision')!r} not one of {', '.join(PRECISIONS)}")
-        if not isinstance(r.get("threads"), int) or r.get("threads", 0) < 1:
-            errs.append(f"{where}: results[{i}].threads must be a positive integer")
-    return errs
+        errs += [f"{where}: {e}" for e in _result_problems(r, f"results[{i}]", complete)]
+    return errs[:MAX_ERRORS]
+
+
+def require_valid_results(doc, where: str = "results", *, complete: bool = True) -> dict:
+    """``doc`` when :func:`validate_results` finds nothing; else BadInput (exit 2) with the first
+    problem, how many more there are, and what to do."""
+    errs = validate_results(doc, where, complete=complete)
+    if errs:
+        from ..errors import BadInput
+        more = f" (+{len(errs) - 1} more problem{'s' if len(errs) > 2 else ''})" if len(errs) > 1 else ""
+        raise BadInput(f"{errs[0]}{more}; give a file written by `drift-edge bench --json`")
+    return doc

@@ -1,31 +1,32 @@
-"""Latency statistics and the stopping rule (no numpy needed; exact on known arrays).
+"""Latency statistics (numpy) and the stopping rule.
 
-Percentiles use linear interpolation between closest ranks (numpy's default ``"linear"``
-method): ``q`` in [0, 100], position ``(n - 1) * q / 100`` in the sorted samples.
+Percentiles are numpy's default ``"linear"`` method: position ``(n - 1) * q / 100`` in the
+sorted samples; the standard deviation is the sample one (``ddof=1``, 0 for a single sample).
 """
 from __future__ import annotations
 
-import math
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, replace
-from typing import Callable, Sequence
+
+import numpy as np
 
 from ..errors import BadInput
 
 NOISY_CV = 0.10  # a record whose coefficient of variation is above this is flagged noisy
 
 
+def _array(samples: Sequence[float], what: str) -> np.ndarray:
+    a = np.asarray(samples, dtype=np.float64)
+    if a.size == 0:
+        raise BadInput(f"{what} of no samples")
+    return a
+
+
 def percentile(samples: Sequence[float], q: float) -> float:
-    if not samples:
-        raise BadInput("percentile of no samples")
     if not 0 <= q <= 100:
         raise BadInput(f"percentile q must be in [0, 100], got {q}")
-    xs = sorted(samples)
-    pos = (len(xs) - 1) * q / 100.0
-    lo = math.floor(pos)
-    hi = min(lo + 1, len(xs) - 1)
-    frac = pos - lo
-    return xs[lo] + (xs[hi] - xs[lo]) * frac
+    return float(np.percentile(_array(samples, "percentile"), q))
 
 
 def median(samples: Sequence[float]) -> float:
@@ -33,18 +34,13 @@ def median(samples: Sequence[float]) -> float:
 
 
 def mean(samples: Sequence[float]) -> float:
-    if not samples:
-        raise BadInput("mean of no samples")
-    return math.fsum(samples) / len(samples)
+    return float(_array(samples, "mean").mean())
 
 
 def std(samples: Sequence[float]) -> float:
     """Sample standard deviation (n - 1); 0 for a single sample."""
-    n = len(samples)
-    if n < 2:
-        return 0.0
-    m = mean(samples)
-    return math.sqrt(math.fsum((x - m) ** 2 for x in samples) / (n - 1))
+    a = _array(samples, "std")
+    return float(a.std(ddof=1)) if a.size > 1 else 0.0
 
 
 def cv(samples: Sequence[float]) -> float:
@@ -90,11 +86,11 @@ class StopRule:
     def to_dict(self) -> dict:
         return asdict(self)
 
-    def with_overrides(self, **kw) -> "StopRule":
+    def with_overrides(self, **kw) -> StopRule:
         return replace(self, **{k: v for k, v in kw.items() if v is not None})
 
 
-PRESETS = {
+MEASURE_MODES = {
     # one round, short: tests and smoke runs
     "quick": {"rule": StopRule(warmup_runs=2, warmup_s=0.05, max_warmup_s=1.0, min_runs=10, min_s=0.1,
                                max_s=1.5), "rounds": 1},
@@ -106,11 +102,14 @@ PRESETS = {
 }
 
 
+PRESETS = MEASURE_MODES  # the old name (profiles.py); model presets live in drift_edge.models.presets
+
+
 def get_mode(name: str) -> tuple[StopRule, int]:
     try:
-        p = PRESETS[name]
+        p = MEASURE_MODES[name]
     except KeyError:
-        raise BadInput(f"unknown measurement mode {name!r}; valid: {', '.join(PRESETS)}") from None
+        raise BadInput(f"unknown measurement mode {name!r}; valid: {', '.join(MEASURE_MODES)}") from None
     return p["rule"], p["rounds"]
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from ._common import add_arch, add_json, add_preset
+from ._common import add_arch, add_json, add_preset, int_range, positive_int
 
 NAME = "bench"
 HELP = "time exported variants (torch eager, TorchScript, ONNX Runtime; fp32/int8) across thread counts"
@@ -21,7 +21,7 @@ def add_common_measure_args(p) -> None:
                    help="short measurement: 1 round, >= 10 runs and 0.1 s per variant")
     g.add_argument("--thorough", dest="mode", action="store_const", const="thorough",
                    help="long measurement: 5 rounds, >= 100 runs and 2 s per variant")
-    p.add_argument("--rounds", type=int, default=None, help="override the number of interleaved rounds")
+    p.add_argument("--rounds", type=positive_int, default=None, help="override the number of interleaved rounds")
     p.add_argument("--pin", action="store_true", help="pin each worker to the first N cores (N = threads)")
     p.add_argument("--spin", choices=("on", "off"), default="on",
                    help="ONNX Runtime intra-op thread spinning (session.intra_op.allow_spinning; default on)")
@@ -37,7 +37,7 @@ def add_arguments(p):
     p.add_argument("--precision", default=None, help="fp32,int8-dynamic,int8-static (default: all)")
     p.add_argument("--threads", default=None,
                    help="thread counts, comma separated (default: 2 where $CI is set, else 1,2)")
-    p.add_argument("--batch", type=int, default=1, help="batch size (default: 1)")
+    p.add_argument("--batch", type=int_range(1, 65536), default=1, help="batch size (default: 1)")
     p.add_argument("--random-init", action="store_true",
                    help="bench eager torch fp32 with untrained weights (no exports needed); labelled random-init")
     p.add_argument("--reports", metavar="DIR", default="reports",

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from ..errors import BadInput
-from ._common import add_json
+from ._common import add_json, non_negative_float
 
 NAME = "check"
 HELP = "hold measured latency and accuracy to a profile's budgets (exit 1 naming a broken one)"
@@ -24,7 +24,7 @@ def add_arguments(p):
     p.add_argument("--quick", action="store_true", help="quick measurement settings (1 round) instead of the profile's")
     p.add_argument("--calibrate", action="store_true",
                    help="write measured values x (1 + --margin) into a profile as absolute budgets")
-    p.add_argument("--margin", type=float, default=0.25, help="calibration margin (default: 0.25)")
+    p.add_argument("--margin", type=non_negative_float, default=0.25, help="calibration margin (default: 0.25)")
     p.add_argument("--out", metavar="PATH", default=None,
                    help="where --calibrate writes (default: the profile itself when it says calibrate_on_device)")
     p.add_argument("--reports", metavar="DIR", default="reports",
@@ -39,8 +39,16 @@ def _log(msg):
 
 def run(args) -> int:
     from ..bench.schema import validate_results
-    from ..check import (calibrate, check, exit_code, failure_summary, format_verdicts, measure_profile,
-                         missing_summary, write_profile)
+    from ..check import (
+        calibrate,
+        check,
+        exit_code,
+        failure_summary,
+        format_verdicts,
+        measure_profile,
+        missing_summary,
+        write_profile,
+    )
     from ..errors import CheckFailed
     from ..fileio import atomic_write_json
     from ..profiles import load_profile

@@ -22,11 +22,19 @@ def run(args) -> int:
     from ..fileio import atomic_write_json
     from ..train import evaluate_arrays
 
+    from pathlib import Path
+
+    from ..fileio import check_output_file
+
+    if args.json:
+        check_output_file(args.json)
+    if args.data != "synthetic" and not Path(args.data).exists():
+        raise BadInput(f"--data {args.data} does not exist (use 'synthetic' or a captures path)")
     model, meta = load_checkpoint(args.checkpoint)
     cfg = model.config
     info_t = meta.get("train_info", {})
     synthetic = args.data == "synthetic"
-    kw = {"seed": int(info_t.get("data_seed", 42))}
+    kw = {"seed": int(info_t.get("data_seed", 42))}    # types and bounds checked by load_checkpoint
     if synthetic and info_t.get("data") == "synthetic" and info_t.get("n_samples"):
         kw["n_samples"] = int(info_t["n_samples"])     # the very dataset the checkpoint was trained on
     x, y, info = load_split(args.data, cfg, args.split, **kw)

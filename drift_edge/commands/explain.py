@@ -3,6 +3,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ._common import add_force, positive_int
+
 NAME = "explain"
 HELP = "Grad-CAM (paper Eqs. 9-10) of a trained checkpoint, as PNG overlays per stream"
 
@@ -10,10 +12,13 @@ HELP = "Grad-CAM (paper Eqs. 9-10) of a trained checkpoint, as PNG overlays per 
 def add_arguments(p):
     p.add_argument("--checkpoint", required=True, help="checkpoint written by drift-edge train")
     p.add_argument("--data", default="synthetic", help="synthetic or a captures path (default: synthetic)")
-    p.add_argument("--n", type=int, default=4, help="held-out samples to explain (default: 4)")
+    p.add_argument("--n", type=positive_int, default=4, help="held-out samples to explain (default: 4)")
     p.add_argument("--class", dest="class_name", default=None,
                    help="class to explain (default: each sample's predicted class)")
-    p.add_argument("--out", default=None, help="output folder (default: reports/explain-<preset>-<arch>)")
+    p.add_argument("--out", default=None,
+                   help="output folder, replaced as a whole (default: reports/explain-<preset>-<arch>); an "
+                        "existing folder that drift-edge did not write is refused unless --force")
+    add_force(p)
 
 
 def run(args) -> int:
@@ -23,10 +28,14 @@ def run(args) -> int:
     from ..data import load_split
     from ..errors import BadInput
     from ..explain import false_colour, gradcam
-    from ..fileio import replace_dir, staging_dir
+    from ..fileio import check_output_dir, replace_dir, staging_dir
 
     if args.n < 1:
         raise BadInput(f"--n must be >= 1, got {args.n}")
+    if args.out is not None:
+        check_output_dir(args.out, force=args.force)          # before loading anything
+    if args.data != "synthetic" and not Path(args.data).exists():
+        raise BadInput(f"--data {args.data} does not exist (use 'synthetic' or a captures path)")
     model, meta = load_checkpoint(args.checkpoint)
     cfg = model.config
     class_idx = None
@@ -34,14 +43,14 @@ def run(args) -> int:
         if args.class_name not in cfg.class_names:
             raise BadInput(f"unknown class {args.class_name!r}; classes: {', '.join(cfg.class_names)}")
         class_idx = cfg.class_names.index(args.class_name)
+    out = check_output_dir(args.out or f"reports/explain-{cfg.preset}-{cfg.arch}", force=args.force)
     x, y, _info = load_split(args.data, cfg, "test", n_samples=None)
     x, y = torch.from_numpy(x[: args.n]), y[: args.n]
     res = gradcam(model, x, class_idx)
-    out = Path(args.out or f"reports/explain-{cfg.preset}-{cfg.arch}")
-    stage = staging_dir(out)
+    stage = staging_dir(out, kind="explain")
     try:
         _write_pngs(stage, x, y, res, cfg, meta.get("weights", "trained"), false_colour)
-        replace_dir(stage, out)
+        replace_dir(stage, out, force=args.force)
     except BaseException:
         import shutil
         shutil.rmtree(stage, ignore_errors=True)

@@ -5,7 +5,7 @@ import sys
 
 from ..errors import BadInput, CheckFailed
 from ..models import get_preset, resolve_archs
-from ._common import add_arch, add_preset
+from ._common import add_arch, add_force, add_preset
 
 NAME = "export"
 HELP = "export TorchScript and ONNX artifacts (fp32 validated against PyTorch, int8) with a manifest"
@@ -36,6 +36,7 @@ def add_arguments(p):
     p.add_argument("--checkpoints-root", default="checkpoints",
                    help="where `drift-edge train` wrote checkpoints (default: checkpoints)")
     p.add_argument("--quiet", action="store_true", help="only the summary table")
+    add_force(p)
 
 
 def run(args) -> int:
@@ -52,6 +53,11 @@ def run(args) -> int:
                        f"({', '.join(archs)}); give one per architecture")
     if args.checkpoint and args.random_init:
         raise BadInput("--checkpoint and --random-init are mutually exclusive")
+    from pathlib import Path
+
+    from ..fileio import check_output_dir
+    for arch in archs:   # every output folder is acceptable before the first export starts
+        check_output_dir(Path(args.out) / args.preset / arch, force=args.force, flag="--out")
     if args.random_init:
         print("!" * 78 + "\n!! RANDOM-INIT: exporting UNTRAINED weights (latency-only work). Predictions are\n"
               "!! meaningless; every manifest says weights='random-init'.\n" + "!" * 78, file=sys.stderr)
@@ -62,7 +68,7 @@ def run(args) -> int:
             m = export_arch(arch, args.preset, args.out, checkpoint=args.checkpoint[i] if args.checkpoint else None,
                             formats=args.formats, quantize=args.quantize, random_init=args.random_init,
                             opset=args.opset, data=args.data, progress=not args.quiet,
-                            checkpoints_root=args.checkpoints_root)
+                            checkpoints_root=args.checkpoints_root, force=args.force)
             manifests.append(m)
         except CheckFailed as e:
             failed.append((arch, str(e)))

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from ..complexity import model_record
-from ..fileio import atomic_write_json
+from ..fileio import atomic_write_json, check_output_file
 from ..models import PUBLISHED, get_preset, resolve_archs
 from ._common import add_arch, add_json, add_preset
 
@@ -19,6 +19,8 @@ def add_arguments(p):
 def run(args) -> int:
     get_preset(args.preset)
     archs = resolve_archs(args.arch)
+    if args.json:
+        check_output_file(args.json)
     records = [model_record(a, args.preset) for a in archs]
     print(f"preset {args.preset}: fvcore GFLOPs count one multiply-add as one flop, batch 1")
     hdr = f"{'arch':<14} {'params':>12} {'params (M)':>10} {'GFLOPs':>8}  {'input':<16} {'ratios':>6}"

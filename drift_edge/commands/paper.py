@@ -1,7 +1,8 @@
 """``drift-edge paper``: the paper's protocol (Table I and the computational figures)."""
 from __future__ import annotations
 
-from ._common import add_arch, add_json, add_preset, write_study
+from ..data import MAX_N_SAMPLES
+from ._common import add_arch, add_json, add_preset, check_study_outputs, int_range, write_study
 
 NAME = "paper"
 HELP = "the paper's protocol: four architectures x seeds 42, 7, 21 -> Table I and computational table"
@@ -16,11 +17,11 @@ def add_arguments(p):
     add_preset(p)
     p.add_argument("--data", default="synthetic", help="synthetic or a captures path (default: synthetic)")
     p.add_argument("--seeds", default="42,7,21", help="comma-separated seeds (default: 42,7,21)")
-    p.add_argument("--epochs", type=int, default=None, help="epoch budget (default: the recipe's 20)")
-    p.add_argument("--n-samples", type=int, default=None,
+    p.add_argument("--epochs", type=int_range(1, 10_000), default=None, help="epoch budget (default: the recipe's 20)")
+    p.add_argument("--n-samples", type=int_range(1, MAX_N_SAMPLES), default=None,
                    help="synthetic dataset size before the split (default per preset)")
     add_arch(p)
-    p.add_argument("--latency-runs", type=int, default=7,
+    p.add_argument("--latency-runs", type=int_range(1, 10_000), default=7,
                    help="timed forward passes per architecture, median reported (default: 7)")
     add_json(p)
     p.add_argument("--out", default=None, help="output folder (default: reports/paper-<preset>/)")
@@ -29,19 +30,21 @@ def add_arguments(p):
 def run(args) -> int:
     from ..errors import BadInput
     from ..experiments import paper_markdown, paper_protocol
-    from ..models import resolve_archs
+    from ..models import get_preset, resolve_archs
+    from .train import _seeds
 
-    try:
-        seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
-    except ValueError:
-        raise BadInput(f"--seeds must be comma-separated integers, got {args.seeds!r}") from None
+    get_preset(args.preset)
+    seeds = _seeds(args.seeds)
     for name, v, lo in (("--epochs", args.epochs, 1), ("--n-samples", args.n_samples, 1),
                         ("--latency-runs", args.latency_runs, 1)):
         if v is not None and v < lo:
             raise BadInput(f"{name} must be >= {lo}, got {v}")
+    archs = resolve_archs(args.arch)
+    out = args.out or f"reports/paper-{args.preset}"
+    check_study_outputs(out, "paper", args.json)
     report = paper_protocol(args.preset, data=args.data, seeds=seeds, epochs=args.epochs,
-                            archs=resolve_archs(args.arch), n_samples=args.n_samples,
+                            archs=archs, n_samples=args.n_samples,
                             latency_runs=args.latency_runs)
     md = paper_markdown(report)
-    write_study(args.out or f"reports/paper-{args.preset}", "paper", report, md, args.json)
+    write_study(out, "paper", report, md, args.json)
     return 0

@@ -1,7 +1,8 @@
 """``drift-edge ratios``: the single band-ratio experiment (paper Table II)."""
 from __future__ import annotations
 
-from ._common import add_json, add_preset, write_study
+from ..data import MAX_N_SAMPLES
+from ._common import add_json, add_preset, check_study_outputs, int_range, write_study
 
 NAME = "ratios"
 HELP = "single band-ratio study (paper Table II): one ratio-only classifier per ordered band pair"
@@ -16,9 +17,9 @@ def add_arguments(p):
     add_preset(p)
     p.add_argument("--data", default="synthetic", help="synthetic or a captures path (default: synthetic)")
     p.add_argument("--seed", type=int, default=42, help="training seed (default: 42)")
-    p.add_argument("--epochs", type=int, default=None,
+    p.add_argument("--epochs", type=int_range(1, 10_000), default=None,
                    help="epochs per pair (default: 6 on tiny, the recipe's 20 otherwise)")
-    p.add_argument("--n-samples", type=int, default=None,
+    p.add_argument("--n-samples", type=int_range(1, MAX_N_SAMPLES), default=None,
                    help="synthetic dataset size before the split (default per preset)")
     p.add_argument("--pairs", default=None,
                    help="only these pairs, 1-based as in the paper, e.g. B5/B3,B5/B1 (default: all)")
@@ -53,8 +54,10 @@ def run(args) -> int:
         raise BadInput(f"--n-samples must be >= 1, got {args.n_samples}")
     n_bands = get_sensor(get_preset(args.preset)["sensor"]).n_bands
     pairs = _parse_pairs(args.pairs, n_bands) if args.pairs else None
+    out = args.out or f"reports/ratios-{args.preset}"
+    check_study_outputs(out, "ratios", args.json)
     report = ratio_experiment(args.preset, data=args.data, seed=args.seed, epochs=args.epochs,
                               n_samples=args.n_samples, pairs=pairs)
     md = ratio_markdown(report)
-    write_study(args.out or f"reports/ratios-{args.preset}", "ratios", report, md, args.json)
+    write_study(out, "ratios", report, md, args.json)
     return 0

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ._common import add_force
+
 NAME = "report"
 HELP = "merge bench results with export manifests into a markdown + self-contained HTML report with plots"
 DESCRIPTION = (
@@ -26,17 +28,45 @@ def add_arguments(p):
                         "(default: reports/latest-robustness.json, if present)")
     p.add_argument("--profiles", metavar="NAME[,NAME...]", default=None,
                    help="profiles (names under profiles/ or TOML paths) to recommend a variant for")
+    add_force(p)
+
+
+def _check_results(paths) -> None:
+    """Every results file readable and of the bench schema's types (one line naming the field)."""
+    import json
+
+    from ..bench.schema import require_valid_results
+    from ..errors import BadInput
+    for p in paths:
+        try:
+            doc = json.loads(Path(p).read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise BadInput(f"bench results {p} not found; run `drift-edge bench` or give --results") from None
+        except IsADirectoryError:
+            raise BadInput(f"bench results {p} is a folder, expected a JSON file") from None
+        except (OSError, UnicodeDecodeError, ValueError, RecursionError) as e:
+            raise BadInput(f"bench results {p} cannot be read as JSON ({type(e).__name__})") from None
+        require_valid_results(doc, f"bench results {p}", complete=False)
 
 
 def run(args) -> int:
     from ..report import DEFAULT_RESULTS, build_report
+    from ..report.recommend import resolve_profiles
 
     results = args.results or [DEFAULT_RESULTS]
     exports = args.exports
     if exports is None and Path("exports").is_dir():
         exports = "exports"
     profiles = [s.strip() for s in args.profiles.split(",") if s.strip()] if args.profiles else None
-    out = build_report(results, exports, args.out, args.name, profiles=profiles, robustness=args.robustness)
+    _check_results(results)                      # every input, before anything is written
+    if profiles:
+        resolve_profiles(profiles)
+    if args.name is not None:
+        from ..fileio import check_output_dir
+        from ..report import _check_name
+        check_output_dir(Path(args.out) / _check_name(args.name), force=args.force, flag="--out/--name")
+    out = build_report(results, exports, args.out, args.name, profiles=profiles, robustness=args.robustness,
+                       force=args.force)
     print(f"wrote report {out}/ (report.md, index.html, results.json, plots)")
     print(f"open it: file://{(out / 'index.html').resolve()}")
     return 0

@@ -4,7 +4,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from ._common import add_arch, add_preset
+from ..data import MAX_N_SAMPLES
+from ._common import add_arch, add_preset, int_range
 
 NAME = "robustness"
 HELP = "accuracy of every exported variant (fp32, int8; TorchScript, ONNX Runtime) under perturbations"
@@ -22,7 +23,7 @@ def add_arguments(p):
                                                         "(default: exports)")
     add_arch(p)
     p.add_argument("--data", default="synthetic", help="synthetic or a captures path (default: synthetic)")
-    p.add_argument("--n-samples", type=int, default=None,
+    p.add_argument("--n-samples", type=int_range(1, MAX_N_SAMPLES), default=None,
                    help="evaluate an evenly spread subset of this many held-out samples (default: the whole "
                         "test split of the dataset the models were trained on)")
     p.add_argument("--seed", type=int, default=42, help="seed of the perturbation generators (default: 42)")
@@ -37,7 +38,13 @@ def run(args) -> int:
     from ..errors import BadInput
     from ..fileio import atomic_write_bytes, atomic_write_json, atomic_write_text
     from ..models import resolve_archs
-    from ..robustness import DEFAULT_JSON, markdown, plot_png, random_init_warning, run_robustness
+    from ..robustness import (
+        DEFAULT_JSON,
+        markdown,
+        plot_png,
+        random_init_warning,
+        run_robustness,
+    )
 
     if args.n_samples is not None and args.n_samples < 1:
         raise BadInput(f"--n-samples must be >= 1, got {args.n_samples}")

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import sys
 import time
+from pathlib import Path
 
 from ..errors import BadInput
-from ._common import add_arch, add_preset
+from ._common import add_arch, add_force, add_preset, int_range, non_negative_float, positive_float
 
 NAME = "run"
 HELP = "the whole pipeline: train if needed, export + int8, bench, robustness, deployment report"
@@ -25,41 +26,84 @@ def add_arguments(p):
     p.add_argument("--quantize", default="dynamic,static", help="int8 modes, or none (default: dynamic,static)")
     p.add_argument("--profiles", default=None,
                    help="profiles the report also recommends for (default: ci for the tiny preset)")
-    p.add_argument("--latency-budget-ms", type=float, default=100.0,
+    p.add_argument("--latency-budget-ms", type=positive_float, default=100.0,
                    help="p50 target of the report's recommendation (default: 100 ms, 10 images/s)")
-    p.add_argument("--accuracy-tolerance", type=float, default=1.0,
+    p.add_argument("--accuracy-tolerance", type=non_negative_float, default=1.0,
                    help="largest accuracy drop against fp32, in points (default: 1.0)")
     p.add_argument("--random-init", action="store_true",
                    help="latency-only run on untrained weights (said loudly in every output)")
-    p.add_argument("--robustness-samples", type=int, default=64,
+    p.add_argument("--robustness-samples", type=int_range(1, 1_000_000), default=64,
                    help="held-out samples for the robustness study (default: 64)")
     p.add_argument("--thorough", action="store_true", help="longer benchmark (default: quick)")
+    add_force(p)
 
 
-def run(args) -> int:
-    from ..bench.runner import format_table, parse_threads, run_bench, save_results
-    from ..export import export_arch
+def validate(args) -> dict:
+    """Every flag of ``run``, checked before the first export writes anything: returns the parsed
+    values (archs, threads, profiles). Refuses (BadInput) bad names, thresholds, sample counts,
+    unreadable profiles, a missing --data path, a paper checkpoint that is not there, and output
+    folders or files that could not be written or that drift-edge would not replace."""
+    import math
+
+    from ..bench.runner import parse_threads
+    from ..export import parse_quantize
+    from ..fileio import check_output_dir, check_output_file
     from ..models import get_preset, resolve_archs
-    from ..report import build_report
+    from ..report.recommend import resolve_profiles
 
     get_preset(args.preset)
     archs = resolve_archs(args.arch)
     threads = parse_threads(args.threads) if args.threads is not None else None
-    if args.latency_budget_ms <= 0 or args.accuracy_tolerance < 0:
-        raise BadInput("--latency-budget-ms must be > 0 and --accuracy-tolerance >= 0")
+    parse_quantize(args.quantize)
+    if not (math.isfinite(args.latency_budget_ms) and args.latency_budget_ms > 0):
+        raise BadInput(f"--latency-budget-ms must be a finite number > 0, got {args.latency_budget_ms}")
+    if not (math.isfinite(args.accuracy_tolerance) and args.accuracy_tolerance >= 0):
+        raise BadInput(f"--accuracy-tolerance must be a finite number >= 0, got {args.accuracy_tolerance}")
+    if args.robustness_samples < 1:
+        raise BadInput(f"--robustness-samples must be >= 1, got {args.robustness_samples}")
+    if args.data != "synthetic" and not Path(args.data).exists():
+        raise BadInput(f"--data {args.data} does not exist (use 'synthetic' or a captures path)")
     names = args.profiles if args.profiles is not None else ("ci" if args.preset == "tiny" else "")
     profiles = [s.strip() for s in names.split(",") if s.strip()]
     target = f"run: p50 <= {args.latency_budget_ms:g} ms, drop <= {args.accuracy_tolerance:g} pts"
     profiles += [{"profile": target, "latency_budget_ms": args.latency_budget_ms,
                   "accuracy_tolerance_pts": args.accuracy_tolerance, "arch": a, "preset": args.preset}
                  for a in archs]
+    resolve_profiles(profiles, presets=[args.preset])            # every profile loads and validates
+    if not args.random_init:
+        from ..export.pipeline import TRAINABLE_PRESETS
+        from ..train import default_checkpoint_path
+        for a in archs:
+            ck = Path(default_checkpoint_path(args.preset, a, args.checkpoints_root))
+            if ck.is_file():
+                continue
+            if args.preset not in TRAINABLE_PRESETS:
+                raise BadInput(f"no checkpoint for {args.preset}/{a} at {ck}; run `drift-edge train --preset "
+                               f"{args.preset} --arch {a}` first, or pass --random-init for latency-only work")
+            check_output_file(ck, flag="--checkpoints-root")
+    for a in archs:
+        check_output_dir(Path(args.exports) / args.preset / a, force=args.force, flag="--exports")
+    reports = Path(args.reports)
+    for f in ("latest-bench.json", "latest-robustness.json"):
+        check_output_file(reports / f, flag="--reports")
+    check_output_dir(reports / f"{args.preset}-latest", force=args.force, flag="--reports")
+    return {"archs": archs, "threads": threads, "profiles": profiles}
+
+
+def run(args) -> int:
+    from ..bench.runner import format_table, run_bench, save_results
+    from ..export import export_arch
+    from ..report import build_report
+
+    v = validate(args)
+    archs, threads, profiles = v["archs"], v["threads"], v["profiles"]
     t0 = time.perf_counter()
     failed = []
     for i, arch in enumerate(archs, 1):
         print(f"[run {i}/{len(archs)}] export {arch} ({args.preset})", flush=True)
         manifest = export_arch(arch, args.preset, args.exports, quantize=args.quantize,
                                random_init=args.random_init, data=args.data,
-                               checkpoints_root=args.checkpoints_root)
+                               checkpoints_root=args.checkpoints_root, force=args.force)
         failed += [f"{arch} {a['runtime']}:{a['precision']} ({a['status']})"
                    for a in manifest["artifacts"] if a.get("status") != "ok"]
     print("[run] bench", flush=True)
@@ -76,7 +120,7 @@ def run(args) -> int:
     rob_path = atomic_write_json(f"{args.reports}/latest-robustness.json", rob)
     print("[run] report", flush=True)
     out = build_report([str(results[0])], args.exports, args.reports, name=f"{args.preset}-latest",
-                       profiles=profiles, robustness=rob_path)
+                       profiles=profiles, robustness=rob_path, force=args.force)
     if failed:
         print("variants that did not pass their check (kept, marked in the manifest and report): "
               + "; ".join(failed), file=sys.stderr)

@@ -7,7 +7,14 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import BadInput
-from ._common import add_arch, add_json, add_preset
+from ..data import MAX_N_SAMPLES
+from ..train import RECIPE_BOUNDS
+from ._common import add_arch, add_json, add_preset, float_range, int_range
+
+
+def _bounded(key):
+    lo, hi, lo_open, integer = RECIPE_BOUNDS[key]
+    return int_range(lo, hi) if integer else float_range(lo, hi, lo_open=lo_open)
 
 NAME = "train"
 HELP = "train architectures with the paper's recipe over seeds; print accuracy/F1 mean +- std (Table I)"
@@ -24,13 +31,15 @@ def add_arguments(p):
                    help="checkpoint root: <out>/<preset>/<arch>.safetensors (first seed) and "
                         "<arch>.seed<S>.safetensors (default: checkpoints)")
     add_json(p)
-    p.add_argument("--epochs", type=int, default=None, help="epoch budget (default: 20, the paper's)")
-    p.add_argument("--lr", type=float, default=None, help="learning rate (default: the paper's 1e-4; 3e-3 for the tiny preset, where 1e-4 is measured not to train)")
-    p.add_argument("--batch-size", type=int, default=None, help="batch size (default: 16)")
-    p.add_argument("--contrastive-lambda", type=float, default=None,
+    p.add_argument("--epochs", type=_bounded("epochs"), default=None, help="epoch budget (default: 20, the paper's)")
+    p.add_argument("--lr", type=_bounded("lr"), default=None,
+                   help="learning rate in (0, 1] (default: the paper's 1e-4; 3e-3 for the tiny preset, where 1e-4 "
+                        "is measured not to train)")
+    p.add_argument("--batch-size", type=_bounded("batch_size"), default=None, help="batch size (default: 16)")
+    p.add_argument("--contrastive-lambda", type=_bounded("contrastive_lambda"), default=None,
                    help="weight of the contrastive term on GAP(F_delta), DRIFT only (default: 0)")
-    p.add_argument("--margin", type=float, default=None, help="contrastive margin m (default: 1.0)")
-    p.add_argument("--n-samples", type=int, default=None,
+    p.add_argument("--margin", type=_bounded("margin"), default=None, help="contrastive margin m (default: 1.0)")
+    p.add_argument("--n-samples", type=int_range(1, MAX_N_SAMPLES), default=None,
                    help="synthetic dataset size before the split (default per preset: tiny 960, edge 480, "
                         "paper 160); for captures, ignored")
     p.add_argument("--sensor", default=None,
@@ -55,7 +64,7 @@ def _mean_std(v: list[float]) -> tuple[float, float]:
 
 def run(args) -> int:
     from ..errors import BadInput
-    from ..fileio import atomic_write_json
+    from ..fileio import atomic_write_json, check_output_file
     from ..models import PUBLISHED, get_preset, resolve_archs
     from ..train import (
         default_checkpoint_path,
@@ -73,8 +82,16 @@ def run(args) -> int:
     if args.data != "synthetic" and not Path(args.data).exists():
         raise BadInput(f"--data {args.data} does not exist (use 'synthetic' or a captures path)")
     overrides = {"sensor": args.sensor} if args.sensor else {}
+    if args.sensor:
+        from ..bands import get_sensor
+        get_sensor(args.sensor)
     recipe = {k: getattr(args, k) for k in ("lr", "batch_size", "contrastive_lambda", "margin")}
-    recipe_for("drift", epochs=args.epochs, **recipe)           # bad settings: exit 2 before any work
+    for arch in archs:
+        recipe_for(arch, epochs=args.epochs, **recipe)          # bad settings: exit 2 before any work
+    for arch in archs:                                          # every output writable before training
+        check_output_file(default_checkpoint_path(args.preset, arch, args.out), flag="--out")
+    if args.json:
+        check_output_file(args.json)
     world, rank = dist_info()
     progress = not args.no_progress
     try:

@@ -16,10 +16,28 @@ SPLIT_RANDOM_STATE = 42
 # default synthetic dataset size (train + test, before the split) per preset: small enough that
 # `drift-edge train --preset tiny --arch all` takes minutes on two cores
 DEFAULT_N_SAMPLES = {"tiny": 960, "edge": 480, "paper": 160}
+# Sanity bounds of a synthetic dataset: beyond them a request is a typo or a hostile file
+# (a checkpoint's train_info.n_samples), not a dataset to generate.
+MAX_N_SAMPLES = 1_000_000
+MAX_SYNTHETIC_BYTES = 8 << 30
 
 
 def default_n_samples(cfg) -> int:
     return DEFAULT_N_SAMPLES.get(cfg.preset, 240)
+
+
+def check_n_samples(n, cfg=None, *, what: str = "--n-samples") -> int:
+    """``n`` when it is an integer in 1..MAX_N_SAMPLES whose synthetic dataset (for ``cfg``'s
+    bands and input size, float32) stays under MAX_SYNTHETIC_BYTES; else BadInput."""
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= MAX_N_SAMPLES:
+        raise BadInput(f"{what} must be an integer in 1..{MAX_N_SAMPLES}, got {n!r}")
+    if cfg is not None:
+        nbytes = int(n) * cfg.n_bands * cfg.input_size[0] * cfg.input_size[1] * 4
+        if nbytes > MAX_SYNTHETIC_BYTES:
+            raise BadInput(f"{what} {n}: {n} synthetic samples of {cfg.n_bands}x{cfg.input_size[0]}x"
+                           f"{cfg.input_size[1]} would take {nbytes / 2**30:.0f} GiB (limit "
+                           f"{MAX_SYNTHETIC_BYTES >> 30} GiB); ask for fewer samples")
+    return int(n)
 
 
 def load_dataset(data: str, cfg, *, seed: int = 42, n_total: int | None = None):
@@ -28,7 +46,7 @@ def load_dataset(data: str, cfg, *, seed: int = 42, n_total: int | None = None):
     For ``"synthetic"`` ``n_total`` is the number of generated samples (default per preset)
     and ``seed`` the generator seed; for a path it is ignored."""
     if data == "synthetic":
-        n = n_total or default_n_samples(cfg)
+        n = check_n_samples(n_total, cfg) if n_total is not None else default_n_samples(cfg)
         x, y, seqs, names, extras = generate(cfg.sensor, n, cfg.input_size, seed=seed)
         return x, y, seqs, names, f"synthetic:{extras['scenario']}(n={n},seed={seed})"
     x, y, seqs, names = load_captures(data, cfg)
@@ -59,8 +77,8 @@ def load_split(data: str, cfg, split: str, *, seed: int = 42, n_samples: int | N
     (default per preset, ``DEFAULT_N_SAMPLES``); for captures, at most this many samples of
     the split (a deterministic subset drawn with ``seed``). ``info`` holds ``class_names``,
     ``sequences`` (per sample), ``source``, ``n_total``."""
-    if n_samples is not None and n_samples < 1:
-        raise BadInput(f"n_samples must be >= 1, got {n_samples}")
+    if n_samples is not None:
+        check_n_samples(n_samples, what="n_samples")
     synthetic = data == "synthetic"
     x, y, seqs, names, source = load_dataset(data, cfg, seed=seed, n_total=n_samples if synthetic else None)
     y, names = _align_classes(y, names, cfg)
@@ -100,5 +118,6 @@ def normalization_stats(X: np.ndarray, cfg, chunk: int = 64) -> dict:
     return {"band_mean": bm, "band_std": bs, "ratio_mean": rm, "ratio_std": rs}
 
 
-__all__ = ["DEFAULT_N_SAMPLES", "Difficulty", "default_n_samples", "generate", "load_captures",
-           "load_dataset", "load_split", "normalization_stats", "split_indices", "stratified_group_split"]
+__all__ = ["DEFAULT_N_SAMPLES", "MAX_N_SAMPLES", "Difficulty", "check_n_samples", "default_n_samples", "generate",
+           "load_captures", "load_dataset", "load_split", "normalization_stats", "split_indices",
+           "stratified_group_split"]

@@ -176,19 +176,39 @@ def _load_npz_dataset(path: Path, cfg, fit: str):
                 raise BadInput(f"{path}: an .npz dataset needs 'sequences' (per-sample sequence ids) next "
                                "to X and y, for the sequence-level split")
             X, y, seqs = z["X"], z["y"], z["sequences"].astype(str)
-            names = [str(c) for c in z["class_names"]] if "class_names" in z else None
+            names = None
+            if "class_names" in z:
+                cn = z["class_names"]
+                if cn.ndim != 1:
+                    raise BadInput(f"{path}: class_names must be a 1-D list of names, got shape {list(cn.shape)}")
+                names = [str(c) for c in cn]
     except BadInput:
         raise
     except Exception as e:  # noqa: BLE001
         raise BadInput(f"{path}: cannot read npz dataset ({type(e).__name__})") from None
-    if X.ndim != 4 or X.shape[3] != cfg.n_bands or len(y) != len(X) or len(seqs) != len(X):
+    if X.ndim != 4 or X.shape[3] != cfg.n_bands:
+        raise BadInput(f"{path}: expected X [N, H, W, {cfg.n_bands}], got X {list(X.shape)}")
+    if y.ndim != 1 or seqs.ndim != 1:
+        raise BadInput(f"{path}: y and sequences must be 1-D, one entry per sample; got y {list(y.shape)}, "
+                       f"sequences {list(seqs.shape)}")
+    if len(y) != len(X) or len(seqs) != len(X):
         raise BadInput(f"{path}: expected X [N, H, W, {cfg.n_bands}] with matching y and sequences, got "
                        f"X {list(X.shape)}, y {len(y)}, sequences {len(seqs)}")
-    if not np.issubdtype(y.dtype, np.integer) or (len(y) and y.min() < 0):
+    if len(X) == 0:
+        raise BadInput(f"{path}: the dataset is empty (X has 0 samples); give at least two sequences of "
+                       "at least two classes")
+    if X.shape[1] < 1 or X.shape[2] < 1:
+        raise BadInput(f"{path}: X has empty images ({X.shape[1]}x{X.shape[2]})")
+    if not np.issubdtype(y.dtype, np.integer) or y.min() < 0:
         raise BadInput(f"{path}: y must hold non-negative integer class indices")
+    if names is not None and (len(names) != len(set(names)) or not all(names)):
+        raise BadInput(f"{path}: class_names must be distinct, non-empty names, got {names}")
     names = names or [f"class_{i}" for i in range(int(y.max()) + 1)]
     if y.max() >= len(names):
         raise BadInput(f"{path}: label {int(y.max())} has no class name ({len(names)} given)")
+    if len(np.unique(y)) < 2:
+        raise BadInput(f"{path}: every sample has class {names[int(y[0])]!r}; training and evaluation need at "
+                       "least two classes")
     cubes = [fit_size(_check_cube(_scale(np.ascontiguousarray(np.moveaxis(X[i], 2, 0)), f"{path}[{i}]"),
                                   cfg.n_bands, f"{path}[{i}]"), cfg.input_size, fit, f"{path}[{i}]")
              for i in range(len(X))]

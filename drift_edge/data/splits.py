@@ -26,8 +26,14 @@ def group_labels(labels, groups) -> tuple[np.ndarray, np.ndarray]:
 
 def stratified_group_split(labels, groups, test_size: float = 0.2, random_state: int = 42):
     """Return ``(train_idx, test_idx)`` (sorted sample indices) with no group on both sides."""
-    labels = np.asarray(labels, dtype=np.int64)
+    labels = np.asarray(labels)
     groups = np.asarray(groups)
+    if labels.ndim != 1 or groups.ndim != 1:
+        raise BadInput(f"labels and group ids must be 1-D (one per sample), got shapes {list(labels.shape)} "
+                       f"and {list(groups.shape)}")
+    if labels.size and (not np.issubdtype(labels.dtype, np.integer) or labels.min() < 0):
+        raise BadInput("labels must be non-negative integer class indices")
+    labels = labels.astype(np.int64)
     if labels.shape[0] != groups.shape[0]:
         raise BadInput(f"{labels.shape[0]} labels but {groups.shape[0]} group ids")
     if not 0.0 < test_size < 1.0:

@@ -12,7 +12,7 @@ import torch
 
 from ..artifacts import check_external_data
 from ..errors import BadInput, CheckFailed
-from ..fileio import atomic_write_json, replace_dir, sha256_file, staging_dir
+from ..fileio import atomic_write_json, check_output_dir, replace_dir, sha256_file, staging_dir
 from .manifest import ARTIFACT_NAMES, CHECKPOINT_NAME, ONNX_METADATA_KEY, build_manifest, metadata_json, model_metadata
 from .validate import edge_cases, failure_table, tolerance_for, validate_artifact
 
@@ -134,7 +134,7 @@ def load_eval_data(cfg, data: str, *, need_calib: bool, weights: str):
 def export_arch(arch: str, preset: str = "tiny", out="exports", *, checkpoint=None,
                 formats=FORMATS, quantize=QUANT_MODES, random_init: bool = False,
                 opset: int | None = None, data: str = "synthetic", progress: bool = True,
-                checkpoints_root="checkpoints") -> dict:
+                checkpoints_root="checkpoints", force: bool = False) -> dict:
     """Export one architecture to ``<out>/<preset>/<arch>/`` and return its manifest.
 
     Every fp32 artifact is validated against eager PyTorch (held-out samples + edge cases, batch
@@ -152,6 +152,8 @@ def export_arch(arch: str, preset: str = "tiny", out="exports", *, checkpoint=No
     formats, modes = parse_formats(formats), parse_quantize(quantize)
     if modes and "onnx" not in formats:
         raise BadInput("int8 variants are built from the fp32 ONNX export: add onnx to --formats or pass --quantize none")
+    final = Path(out) / preset / arch
+    check_output_dir(final, force=force, flag="--out")   # before any training or export work
     model, weights, source, ck_meta = resolve_weights(arch, preset, checkpoint=checkpoint, random_init=random_init,
                                                       checkpoints_root=checkpoints_root, progress=progress)
     cfg = model.config
@@ -176,8 +178,7 @@ def export_arch(arch: str, preset: str = "tiny", out="exports", *, checkpoint=No
     meta_s = metadata_json(embedded_meta)
     tol = tolerance_for(preset)
 
-    final = Path(out) / preset / arch
-    stage = staging_dir(final)
+    stage = staging_dir(final, kind="export")
     try:
         ck_path = stage / CHECKPOINT_NAME
         if source is not None and source.suffix == ".safetensors":
@@ -227,7 +228,7 @@ def export_arch(arch: str, preset: str = "tiny", out="exports", *, checkpoint=No
         atomic_write_json(stage / "manifest.json", manifest)
         _reopen(stage)
         _publishable(stage)
-        replace_dir(stage, final)
+        replace_dir(stage, final, force=force)
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)
         raise

@@ -10,7 +10,7 @@ from datetime import date
 from pathlib import Path
 
 from ..errors import BadInput
-from ..fileio import atomic_write_json, atomic_write_text, replace_dir, staging_dir
+from ..fileio import atomic_write_json, atomic_write_text, check_output_dir, replace_dir, staging_dir
 from .document import Banner, Image, ReportDoc, Section
 from .html import render_html
 from .markdown import render_markdown
@@ -20,7 +20,7 @@ from .plots import make_plots
 from .recommend import (LATENCY_ONLY_LABEL, Candidate, Constraint, ProfileConstraint, Recommendation, profile_breaches,
                         recommend, resolve_profiles)
 from .tables import (PUBLISHED_LABEL, Table, Variant, arch_tables, collect_variants, flagged_records, fmt_ms,
-                     fmt_pts, host_table, published_table)
+                     fmt_pts, host_table, published_table, ranking_tables, scaling_table)
 
 DEFAULT_RESULTS = "reports/latest-bench.json"
 
@@ -53,6 +53,8 @@ def candidates_for(variants: list[Variant], host: str, c: Constraint,
             if c.batch and int(r.get("batch", 1) or 1) != c.batch:
                 continue
             if r.get("status", "ok") != "ok" or not isinstance(r.get("p50_ms"), (int, float)):
+                continue
+            if r.get("oversubscribed"):   # more threads than the host has: measured, never recommended
                 continue
             out.append(Candidate(name=f"{v.arch} {variant_label(v.runtime, v.precision)} @{t}t",
                                  p50_ms=float(r["p50_ms"]), p90_ms=r.get("p90_ms"),
@@ -164,11 +166,19 @@ def assemble(merged: dict, manifests: dict, variants: list[Variant], recs: list[
     summary.paragraphs += profile_notes
     doc.sections.append(summary)
 
+    rank = Section("All runtimes ranked", anchor="ranking", tables=ranking_tables(variants))
+    rank.paragraphs.append("Every variant of every runtime at each thread count, fastest first, with what it keeps of "
+                           "the fp32 model's accuracy. Variants that failed their accuracy tolerance are listed (their "
+                           "latency is real) but never recommended.")
+    doc.sections.append(rank)
     res = Section("Results per architecture", anchor="results", tables=arch_tables(variants))
     res.paragraphs.append("Status: ok, failed validation (fp32 parity against eager PyTorch), failed tolerance "
                           "(int8 accuracy loss beyond the export tolerance) or failed. int8 MACs: the share of the "
                           "model's multiply-adds that really run in int8.")
     doc.sections.append(res)
+    scaling = scaling_table(variants)
+    if scaling is not None:
+        doc.sections.append(Section("Thread scaling", anchor="scaling", tables=[scaling]))
     doc.sections.append(Section("Plots", anchor="plots", images=[Image(f, c) for f, c in plots]))
     doc.sections.append(Section("Paper figures", anchor="published",
                                 paragraphs=[f"Figures from the DRIFT paper ({PUBLISHED_LABEL})."],
@@ -210,13 +220,16 @@ def random_init_set(merged: dict, manifests: dict, variants: list[Variant]) -> s
     return s
 
 
-def build_report(results_paths, exports_dir, out_dir, name=None, profiles=None, robustness=None) -> Path:
+def build_report(results_paths, exports_dir, out_dir, name=None, profiles=None, robustness=None, *,
+                 force: bool = False) -> Path:
     """Merge bench result file(s) with the export manifests under ``exports_dir`` (``None``: no
     manifests) and write ``<out_dir>/<name>/`` atomically: report.md, index.html, results.json and
     the PNG plots. ``profiles``: names or paths read by ``drift_edge.profiles``, or
     :class:`Constraint` objects / dicts with ``latency_budget_ms`` and ``accuracy_tolerance_pts``;
     ``None`` makes no recommendation. ``robustness``: a ``drift-edge robustness`` JSON, included
-    when it is for a benchmarked preset. Returns the report folder."""
+    when it is for a benchmarked preset. An existing ``<out_dir>/<name>/`` is replaced only when
+    drift-edge wrote it (``drift_edge.fileio.check_output_dir``) or ``force``; a file there is
+    never deleted. Returns the report folder."""
     if isinstance(results_paths, (str, os.PathLike)):
         results_paths = [results_paths]
     paths = [Path(p) for p in results_paths]
@@ -234,13 +247,13 @@ def build_report(results_paths, exports_dir, out_dir, name=None, profiles=None, 
     if not variants:
         raise BadInput("the bench results hold no measurement to report")
     name = _check_name(name or default_name(merged))
+    final = check_output_dir(Path(out_dir) / name, force=force, flag="--out/--name")
     ri = random_init_set(merged, manifests, variants)
     presets = sorted({v.preset for v in variants})
     constraints, notes = resolve_profiles(profiles, presets=presets)
     recs = make_recommendations(variants, merged, constraints, random_init=bool(ri))
 
-    final = Path(out_dir) / name
-    stage = staging_dir(final)
+    stage = staging_dir(final, kind="report")
     try:
         plots = make_plots(variants, stage, random_init=bool(ri))
         doc = assemble(merged, manifests, variants, recs, plots, name=name, random_init=ri, profile_notes=notes)
@@ -257,7 +270,7 @@ def build_report(results_paths, exports_dir, out_dir, name=None, profiles=None, 
         for f in stage.iterdir():
             os.chmod(f, 0o644)
         os.chmod(stage, 0o755)
-        replace_dir(stage, final)
+        replace_dir(stage, final, force=force, flag="--out/--name")
     except BaseException:
         import shutil
         shutil.rmtree(stage, ignore_errors=True)

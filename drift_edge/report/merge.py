@@ -48,24 +48,12 @@ def _read_json(path: Path, what: str) -> dict:
 
 
 def load_results_file(path: str | Path) -> dict:
-    """Read one bench results file (the ``drift-edge bench --json`` contract) and check its shape."""
+    """Read one bench results file (the ``drift-edge bench --json`` contract) and check its shape
+    and types (:func:`drift_edge.bench.schema.require_valid_results`; fields a report can do without
+    may be absent)."""
+    from ..bench.schema import require_valid_results
     path = Path(path)
-    doc = _read_json(path, "bench results")
-    if doc.get("schema_version") != 1:
-        raise BadInput(f"bench results {path}: schema_version {doc.get('schema_version')!r} is not supported "
-                       "(expected 1)")
-    if not isinstance(doc.get("host"), dict):
-        raise BadInput(f"bench results {path}: missing 'host' object")
-    results = doc.get("results")
-    if not isinstance(results, list):
-        raise BadInput(f"bench results {path}: missing 'results' list")
-    for i, r in enumerate(results):
-        if not isinstance(r, dict):
-            raise BadInput(f"bench results {path}: results[{i}] is not an object")
-        for k in ("arch", "runtime", "precision", "threads"):
-            if k not in r:
-                raise BadInput(f"bench results {path}: results[{i}] has no {k!r}")
-    return doc
+    return require_valid_results(_read_json(path, "bench results"), f"bench results {path}", complete=False)
 
 
 def host_key(host: dict) -> str:

@@ -1,23 +1,24 @@
-"""PNG plots of a report (matplotlib, Agg backend; nothing is shown, nothing leaves the process)."""
+"""PNG plots of a report. Figures are built with ``matplotlib.figure.Figure`` and rendered to PNG
+bytes, without pyplot: the caller's matplotlib backend is never changed and nothing is shown.
+
+Thread counts above the host's usable cores (``oversubscribed`` records) are drawn apart: hollow
+markers on a dotted segment, never joined to the measured curve as if they were comparable.
+"""
 from __future__ import annotations
 
-import io
 from pathlib import Path
 
-import matplotlib
+from ..figures import new_figure, png_bytes
+from .merge import PRECISION_ORDER, RUNTIME_ORDER, variant_key
+from .tables import Variant, thread_counts
 
-matplotlib.use("Agg", force=True)
-import matplotlib.pyplot as plt  # noqa: E402
-
-from .merge import PRECISION_ORDER, RUNTIME_ORDER, variant_key  # noqa: E402
-from .tables import Variant, thread_counts  # noqa: E402
-
-_MARKERS = {"torch": "o", "torchscript": "s", "onnxruntime": "^"}
+_MARKERS = {"torch": "o", "torchscript": "s", "pt2": "D", "onnxruntime": "^", "openvino": "v"}
 _LINESTYLES = ["-", "--", ":", "-."]
 _COLORS = {("torch", "fp32"): "#555555", ("torchscript", "fp32"): "#1f77b4",
            ("torchscript", "int8-dynamic"): "#9ecae1", ("torchscript", "int8-static"): "#08519c",
            ("onnxruntime", "fp32"): "#ff7f0e", ("onnxruntime", "int8-dynamic"): "#fdd0a2",
-           ("onnxruntime", "int8-static"): "#a63603"}
+           ("onnxruntime", "int8-static"): "#a63603", ("pt2", "fp32"): "#74c476", ("pt2", "int8-static"): "#006d2c",
+           ("openvino", "fp32"): "#bcbddc", ("openvino", "bf16"): "#807dba", ("openvino", "int8-static"): "#3f007d"}
 _ARCH_COLORS = {"raw-only": "#1b9e77", "ratio-only": "#d95f02", "concat-fusion": "#7570b3", "drift": "#e7298a"}
 
 
@@ -26,17 +27,15 @@ def _color(v: Variant) -> str:
 
 
 def _save(fig, path: Path) -> Path:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100, bbox_inches="tight", facecolor="white")
-    plt.close(fig)
-    path.write_bytes(buf.getvalue())
+    path.write_bytes(png_bytes(fig))
     return path
 
 
 def _grid(n: int):
     cols = min(2, max(n, 1))
     rows = (max(n, 1) + cols - 1) // cols
-    fig, axes = plt.subplots(rows, cols, figsize=(6.2 * cols, 3.9 * rows), squeeze=False, layout="constrained")
+    fig = new_figure(figsize=(6.2 * cols, 3.9 * rows))
+    axes = fig.subplots(rows, cols, squeeze=False)
     flat = list(axes.flat)
     for ax in flat[n:]:
         ax.set_visible(False)
@@ -63,13 +62,21 @@ def plot_latency_threads(variants: list[Variant], path: Path) -> Path:
                          if r.get("status", "ok") == "ok" and isinstance(r.get("p50_ms"), (int, float)))
             if not pts:
                 continue
-            ts = [t for t, _ in pts]
-            p50 = [r["p50_ms"] for _, r in pts]
-            up = [max(0.0, (r.get("p90_ms") or r["p50_ms"]) - r["p50_ms"]) for _, r in pts]
             ls = _LINESTYLES[hosts.index(v.host) % len(_LINESTYLES)]
             label = v.label + (f" [{v.host}]" if len(hosts) > 1 else "")
-            ax.errorbar(ts, p50, yerr=[[0.0] * len(up), up], marker=_MARKERS.get(v.runtime, "o"), linestyle=ls,
-                        color=_color(v), capsize=4, label=label)
+            fair = [(t, r) for t, r in pts if not r.get("oversubscribed")]
+            over = [(t, r) for t, r in pts if r.get("oversubscribed")]
+            for i, (group, style) in enumerate(((fair, ls), (over, ":"))):
+                if not group:
+                    continue
+                if group is over and fair:   # a dotted bridge from the last fair point, hollow markers
+                    group = [fair[-1]] + group
+                ts = [t for t, _ in group]
+                p50 = [r["p50_ms"] for _, r in group]
+                up = [max(0.0, (r.get("p90_ms") or r["p50_ms"]) - r["p50_ms"]) for _, r in group]
+                ax.errorbar(ts, p50, yerr=[[0.0] * len(up), up], marker=_MARKERS.get(v.runtime, "o"), linestyle=style,
+                            color=_color(v), capsize=4, label=label if i == 0 or not fair else None,
+                            mfc="none" if i == 1 else _color(v))
         ax.set_title(arch)
         ax.set_xlabel("threads")
         ax.set_yscale("log")
@@ -80,7 +87,7 @@ def plot_latency_threads(variants: list[Variant], path: Path) -> Path:
         ax.grid(alpha=0.3)
         if ax.lines or ax.collections:
             ax.legend(fontsize=7)
-    fig.suptitle("Latency against threads (batch 1)")
+    fig.suptitle("Latency against threads (batch 1); hollow markers on dotted lines: more threads than usable cores")
     return _save(fig, path)
 
 
@@ -192,7 +199,8 @@ def plot_size(variants: list[Variant], path: Path) -> Path:
     vs = [v for v in variants if v.host == host and isinstance(v.bytes, (int, float))]
     archs = _archs(vs)
     kinds = sorted({(v.runtime, v.precision) for v in vs}, key=lambda k: variant_key(*k))
-    fig, ax = plt.subplots(figsize=(10, 4.2), layout="constrained")
+    fig = new_figure(figsize=(10, 4.2))
+    ax = fig.subplots()
     width = 0.8 / max(len(kinds), 1)
     for k, kind in enumerate(kinds):
         xs, ys = [], []

@@ -51,8 +51,9 @@ class Variant:
         return (self.host, self.preset, a, self.arch) + variant_key(self.runtime, self.precision)
 
     def best(self) -> tuple[int, dict] | None:
-        """(threads, record) with the lowest p50 among successful measurements."""
-        ok = [(t, r) for t, r in self.by_threads.items() if _measured(r)]
+        """(threads, record) with the lowest p50 among successful measurements at thread counts
+        the host really has (an oversubscribed count is never the best)."""
+        ok = [(t, r) for t, r in self.by_threads.items() if _measured(r) and not r.get("oversubscribed")]
         return min(ok, key=lambda tr: (tr[1]["p50_ms"], tr[0])) if ok else None
 
 
@@ -245,6 +246,74 @@ def arch_tables(variants: list[Variant]) -> list[Table]:
     return tables
 
 
+def ranking_tables(variants: list[Variant]) -> list[Table]:
+    """Per host, preset and thread count: every (arch, runtime, precision) ranked by p50, with its
+    speed-up over ONNX Runtime fp32 and over PyTorch eager fp32 of the same arch (same run, same
+    threads) and the accuracy it keeps. The speed-ups are ratios of medians measured in one run."""
+    out = []
+    groups: dict[tuple, list[Variant]] = {}
+    for v in variants:
+        groups.setdefault((v.host, v.preset), []).append(v)
+    multi_host = len({v.host for v in variants}) > 1
+    for (host, preset), vs in groups.items():
+        for t in thread_counts(vs):
+            rows, classes = [], []
+            ref = {}
+            for v in vs:
+                r = v.by_threads.get(t)
+                if r is not None and _measured(r) and (v.runtime, v.precision) in (("onnxruntime", "fp32"),
+                                                                                    ("torch", "fp32")):
+                    ref[(v.arch, v.runtime)] = r["p50_ms"]
+            timed = [(v, v.by_threads[t]) for v in vs if t in v.by_threads and _timed(v.by_threads[t])]
+            timed.sort(key=lambda vr: vr[1]["p50_ms"])
+            for rank, (v, r) in enumerate(timed, 1):
+                ort, eager = ref.get((v.arch, "onnxruntime")), ref.get((v.arch, "torch"))
+                rnd = v.weights == "random-init"
+                keeps = ("reference" if v.reference else "n/a (random)" if rnd
+                         else f"{fmt_pts(v.accuracy_delta)}, agr. {fmt_pct(v.top1_agreement)}")
+                rows.append([str(rank), v.arch, v.label, f"{fmt_ms(r['p50_ms'])}{' ~' if r.get('noisy') else ''}",
+                             fmt_x(ort / r["p50_ms"]) if ort else "—", fmt_x(eager / r["p50_ms"]) if eager else "—",
+                             keeps, status_label(v.status)])
+                classes.append("ok" if v.status == "ok" else "fail")
+            over = any(r.get("oversubscribed") for _, r in timed)
+            title = (f"Ranking at {t} thread{'s' if t != 1 else ''} ({preset})" + (f" on {host}" if multi_host else "")
+                     + (" — OVERSUBSCRIBED: more threads than usable cores" if over else ""))
+            out.append(Table(title, ["#", "arch", "variant", "p50 (ms)", "vs ONNX Runtime fp32", "vs PyTorch eager",
+                                     "accuracy kept (Δ vs fp32, top-1 agreement)", "status"], rows, classes,
+                             "Speed-ups are p50 ratios against the same architecture measured in the same run at the "
+                             "same thread count (above 1 is faster). Latency is Classifier.predict, what deploys."))
+    return out
+
+
+def scaling_table(variants: list[Variant]) -> Table | None:
+    """Thread scaling per variant: speed-up over its own 1-thread p50 and efficiency
+    (speed-up / threads); oversubscribed counts are marked, never read as scaling."""
+    rows = []
+    for v in variants:
+        one = v.by_threads.get(1)
+        if not one or not _measured(one):
+            continue
+        cells = []
+        for t in sorted(v.by_threads):
+            r = v.by_threads[t]
+            if t == 1 or not _measured(r):
+                continue
+            sp = one["p50_ms"] / r["p50_ms"]
+            cells.append(f"{t}t: {sp:.2f}x ({100 * sp / t:.0f} %)" + (" oversubscribed" if r.get("oversubscribed") else ""))
+        if cells:
+            rows.append([v.host, v.arch, v.label, fmt_ms(one["p50_ms"]), "; ".join(cells)])
+    if not rows:
+        return None
+    return Table("Thread scaling", ["host", "arch", "variant", "p50 at 1 thread (ms)",
+                                    "speed-up over 1 thread (efficiency = speed-up / threads)"], rows,
+                 note="Efficiency below 100 % is lost to synchronisation, memory bandwidth or too little work per "
+                      "thread; counts above the usable cores are oversubscribed and say nothing about scaling.")
+
+
+def fmt_x(x) -> str:
+    return "—" if not isinstance(x, (int, float)) else f"{x:.2f}x"
+
+
 def published_table(manifests: dict[str, dict], archs: list[str]) -> Table:
     """The paper's figures beside the params/GFLOPs of the exported preset."""
     P = PUBLISHED
@@ -284,12 +353,15 @@ def host_table(hosts: dict[str, dict]) -> Table:
         if h.get("cores_usable") is not None:
             cores += f" ({h['cores_usable']} usable)"
         load = f"{_load(h.get('loadavg_before'))} → {_load(h.get('loadavg_after'))}"
-        gemm = h.get("gemm_gflops") or {}
-        gemm_s = ", ".join(f"{t}t {fmt_num(g)}" for t, g in gemm.items()) or "—"
+        peaks = h.get("gemm_peaks") or {}
+        gemm_s = "; ".join(f"{t}t " + ", ".join(f"{p} {fmt_num(pk.get('gflops_per_s'), 0)}" for p, pk in pp.items())
+                           for t, pp in peaks.items())
+        if not gemm_s:
+            gemm_s = ", ".join(f"{t}t fp32 {fmt_num(g)}" for t, g in (h.get("gemm_gflops") or {}).items()) or "—"
         rows.append([key, str(h.get("cpu_model", "?")), cores, flags + (f" (absent: {missing})" if missing else ""),
                      vers or "—", load, gemm_s])
     return Table("Hosts", ["host", "CPU", "cores", "ISA flags", "library versions", "load avg before → after",
-                           "fp32 GEMM GFLOP/s"], rows)
+                           "GEMM peaks (GFLOP/s, best kernel per precision)"], rows)
 
 
 def _load(x) -> str:
