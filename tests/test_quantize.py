@@ -130,37 +130,65 @@ def test_mac_share_of_hand_built_graph(kind):
 
 
 # --------------------------------------------------------------------------- all architectures
+def assert_op_counts(census: dict, **expected: int) -> None:
+    """Every expected op count at once (absent op = 0), like onnxruntime's ``check_op_type_count``."""
+    wrong = {k: (census.get(k, 0), v) for k, v in expected.items() if census.get(k, 0) != v}
+    assert not wrong, "op counts (got, expected): " + ", ".join(f"{k}={g} vs {e}" for k, (g, e) in wrong.items())
+
+
 @pytest.mark.parametrize("arch_name", ARCHS)
-def test_variants_census_and_coverage(quantised, arch_name):
+def test_every_variant_is_written_recorded_and_no_temp_file_is_left(quantised, arch_name):
     q = quantised(arch_name)
     recs, d = q["recs"], q["dir"]
     assert set(recs) == FILES
-    assert {p.name for p in d.iterdir()} - {"model.onnx.data"} == FILES | {"model.onnx"}  # no temp files left
-    fp32 = onnx_census(q["onnx"])
-    n_conv = fp32["op_census"]["Conv"]
+    assert {p.name for p in d.iterdir()} - {"model.onnx.data"} == FILES | {"model.onnx"}
     for path, r in recs.items():
         assert r["status"] == "ok", r
         assert r["sha256"] == sha256_file(d / path) and r["bytes"] == (d / path).stat().st_size
         assert r["reduce_range"] == (not has_vnni())
         assert set(r["host_isa"]) >= {"avx2", "avx512_vnni", "amx"}
-        assert r["macs_total"] == fp32["macs_total"]          # hooks on torch == shapes on the graph
-    dyn, sta = recs["model.int8-dynamic.onnx"], recs["model.int8-static.onnx"]
-    assert dyn["op_census"]["ConvInteger"] == n_conv and "Conv" not in dyn["op_census"]
-    assert dyn["op_census"]["DynamicQuantizeLinear"] > 0
-    assert "ConvInteger" not in sta["op_census"] and "DynamicQuantizeLinear" not in sta["op_census"]
-    static_graph = onnx.load(str(d / "model.int8-static.onnx"))
-    assert sum(n.op_type == "Conv" for n in static_graph.graph.node) == n_conv
-    assert qdq_unwrapped_convs(static_graph) == []          # every Conv/Gemm: input and weight from DQ
+
+
+@pytest.mark.parametrize("arch_name", ARCHS)
+def test_torch_hooks_and_onnx_shapes_count_the_same_macs(quantised, arch_name):
+    q = quantised(arch_name)
+    total = onnx_census(q["onnx"])["macs_total"]
+    assert {p: r["macs_total"] for p, r in q["recs"].items()} == {p: total for p in FILES}
+
+
+@pytest.mark.parametrize("arch_name", ARCHS)
+def test_onnx_dynamic_graph_uses_convinteger_for_every_conv(quantised, arch_name):
+    q = quantised(arch_name)
+    n_conv = onnx_census(q["onnx"])["op_census"]["Conv"]
+    census = q["recs"]["model.int8-dynamic.onnx"]["op_census"]
+    assert_op_counts(census, ConvInteger=n_conv, Conv=0)
+    assert census["DynamicQuantizeLinear"] > 0
+
+
+@pytest.mark.parametrize("arch_name", ARCHS)
+def test_onnx_static_graph_wraps_every_conv_in_qdq(quantised, arch_name):
+    q = quantised(arch_name)
+    n_conv = onnx_census(q["onnx"])["op_census"]["Conv"]
+    sta = q["recs"]["model.int8-static.onnx"]
+    assert_op_counts(sta["op_census"], ConvInteger=0, DynamicQuantizeLinear=0, Conv=n_conv)
+    assert qdq_unwrapped_convs(onnx.load(str(q["dir"] / "model.int8-static.onnx"))) == []
     assert sta["int8_mac_share"] > 0.9 and sta["float_islands"] == []
-    assert recs["model.int8-static.ts"]["int8_mac_share"] > 0.9
     assert sta["calibration"] == "minmax" and sta["n_calib"] == len(q["calib_x"])
 
-    # torch dynamic quantises only nn.Linear: its share is exactly the head's MACs
+
+@pytest.mark.parametrize("arch_name", ARCHS)
+def test_torchscript_static_runs_the_convolutions_in_int8(quantised, arch_name):
+    assert quantised(arch_name)["recs"]["model.int8-static.ts"]["int8_mac_share"] > 0.9
+
+
+@pytest.mark.parametrize("arch_name", ARCHS)
+def test_torch_dynamic_quantises_exactly_the_head(quantised, arch_name):
+    q = quantised(arch_name)
     head = [m for n, m in q["model"].named_modules() if n.startswith("head.") and isinstance(m, torch.nn.Linear)]
     head_macs = sum(m.in_features * m.out_features for m in head)
-    tdyn = recs["model.int8-dynamic.ts"]
+    tdyn = q["recs"]["model.int8-dynamic.ts"]
     assert tdyn["macs_int8"] == head_macs
-    assert tdyn["int8_mac_share"] == pytest.approx(head_macs / fp32["macs_total"])
+    assert tdyn["int8_mac_share"] == pytest.approx(head_macs / onnx_census(q["onnx"])["macs_total"])
     assert tdyn["int8_mac_share"] < 0.01
     assert tdyn["op_census"]["quantized.dynamic.Linear"] == 2 and "Conv2d" in tdyn["op_census"]
     assert all(not f.startswith("head.") for f in tdyn["float_islands"])
@@ -247,6 +275,7 @@ def test_random_weights_skip_the_judgement(quantised, tmp_path):
         assert r["status"] == "ok" and r["tolerance"] == "not-applied"
         assert r["accuracy_note"] == "random weights: retention not meaningful"
         assert r["top1_agreement"] is not None and "attempts" not in r
+        assert r["accuracy"] is None and r["f1"] is None and r["accuracy_delta"] is None
 
 
 def test_one_failing_variant_does_not_stop_the_others(quantised, tmp_path):

@@ -35,6 +35,9 @@ def add_arguments(p):
                    help="held-out/calibration data: synthetic or a PATH (default: synthetic)")
     p.add_argument("--checkpoints-root", default="checkpoints",
                    help="where `drift-edge train` wrote checkpoints (default: checkpoints)")
+    p.add_argument("--ort-activation", choices=("auto", "uint8", "int8"), default="auto",
+                   help="ONNX Runtime static int8 activation type: auto measures U8S8 against S8S8 on this host "
+                        "and keeps the faster (default: auto)")
     p.add_argument("--quiet", action="store_true", help="only the summary table")
     add_force(p)
 
@@ -68,7 +71,8 @@ def run(args) -> int:
             m = export_arch(arch, args.preset, args.out, checkpoint=args.checkpoint[i] if args.checkpoint else None,
                             formats=args.formats, quantize=args.quantize, random_init=args.random_init,
                             opset=args.opset, data=args.data, progress=not args.quiet,
-                            checkpoints_root=args.checkpoints_root, force=args.force)
+                            checkpoints_root=args.checkpoints_root, force=args.force,
+                            ort_activation=args.ort_activation)
             manifests.append(m)
         except CheckFailed as e:
             failed.append((arch, str(e)))

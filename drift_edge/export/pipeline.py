@@ -134,7 +134,7 @@ def load_eval_data(cfg, data: str, *, need_calib: bool, weights: str):
 def export_arch(arch: str, preset: str = "tiny", out="exports", *, checkpoint=None,
                 formats=FORMATS, quantize=QUANT_MODES, random_init: bool = False,
                 opset: int | None = None, data: str = "synthetic", progress: bool = True,
-                checkpoints_root="checkpoints", force: bool = False) -> dict:
+                checkpoints_root="checkpoints", force: bool = False, ort_activation: str = "auto") -> dict:
     """Export one architecture to ``<out>/<preset>/<arch>/`` and return its manifest.
 
     Every fp32 artifact is validated against eager PyTorch (held-out samples + edge cases, batch
@@ -219,7 +219,8 @@ def export_arch(arch: str, preset: str = "tiny", out="exports", *, checkpoint=No
             raise CheckFailed(f"{arch} ({preset}): fp32 artifacts disagree with eager PyTorch "
                               f"(tolerance {tol}):\n" + failure_table(failures))
         if modes:
-            artifacts += _quantize(model, stage, modes, cx, ex, ey, embedded_meta, weights, progress, arch)
+            artifacts += _quantize(model, stage, modes, cx, ex, ey, embedded_meta, weights, progress, arch,
+                                   ort_activation)
         for rec in artifacts:
             if rec["runtime"] == "onnxruntime" and rec.get("sha256"):
                 rec["external_data"] = check_external_data(stage / rec["path"])
@@ -236,7 +237,8 @@ def export_arch(arch: str, preset: str = "tiny", out="exports", *, checkpoint=No
     return manifest
 
 
-def _quantize(model, stage: Path, modes, cx, ex, ey, embedded_meta, weights, progress, arch) -> list[dict]:
+def _quantize(model, stage: Path, modes, cx, ex, ey, embedded_meta, weights, progress, arch,
+              ort_activation: str = "auto") -> list[dict]:
     try:
         from ..quantize import quantize_variants
     except ImportError as e:
@@ -244,6 +246,7 @@ def _quantize(model, stage: Path, modes, cx, ex, ey, embedded_meta, weights, pro
                        "pass --quantize none") from None
     _say(progress, f"  {arch}: quantising ({', '.join(modes)}) with {len(cx)} calibration samples")
     records = quantize_variants(model, stage / "model.onnx", stage, modes=modes, calib_x=cx, eval_x=ex,
+                                ort_activation=ort_activation,
                                 eval_y=ey, metadata=embedded_meta, weights=weights)
     out = []
     for r in records:

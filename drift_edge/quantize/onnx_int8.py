@@ -1,7 +1,18 @@
-"""ONNX Runtime int8: dynamic (ConvInteger / MatMulInteger) and static QDQ, per-channel."""
+"""ONNX Runtime int8: dynamic (ConvInteger / MatMulInteger) and static QDQ, per-channel.
+
+Static settings, from measurements on this project's DRIFT exports (x86 with AVX-512 VNNI and
+AMX, ORT 1.32; README / DESIGN section 2): QDQ, per-channel int8 weights, uint8 activations
+where measured faster (``activation.choose_activation``), ORT's default op types (every op it
+can quantise: Conv, Gemm, Add, Concat, MaxPool, ...), default ``extra_options``.
+``ActivationSymmetric`` was slower (uint8 with zero point 128 keeps every ReLU as a float op),
+``DedicatedQDQPair``, ``ForceQuantizeNoInputCheck`` and ``QuantizeBias=False`` changed nothing
+in the optimised graph, quantising only Conv/Gemm lost QLinearAdd/QLinearConcat, and
+per-tensor weights were not faster. ``reduce_range`` (7-bit) only on hosts without VNNI.
+"""
 from __future__ import annotations
 
 import contextlib
+import inspect
 import json
 import sys
 from pathlib import Path
@@ -16,10 +27,20 @@ from ..fileio import atomic_write_bytes
 from .calibration import CALIBRATION_METHODS, NumpyCalibrationReader, batches, check_method
 from .census import nodes_in_scopes
 
+#: ``quantize_static(calibration_cache_path=...)`` (ORT >= 1.2x): calibrate once, quantise many times
+HAS_CALIBRATION_CACHE = "calibration_cache_path" in inspect.signature(quantize_static).parameters
 
-def preprocess(src: Path, dst: Path) -> Path:
-    """Symbolic shape inference + ORT graph optimisation (BN folding etc.) before quantising."""
-    quant_pre_process(str(src), str(dst))
+
+def preprocess(src: Path, dst: Path, *, optimize: bool | None = None) -> Path:
+    """Symbolic + ONNX shape inference before quantising; ORT's basic graph optimisation too
+    when ``optimize`` (default: only if the graph still holds a ``BatchNormalization`` to fold).
+
+    On the toolkit's dynamo exports (BN already folded) the optimisation left the graph
+    unchanged and cost ~2 s on paper DRIFT, so it is skipped there."""
+    if optimize is None:
+        graph = onnx.load(str(src), load_external_data=False).graph
+        optimize = any(n.op_type == "BatchNormalization" for n in graph.node)
+    quant_pre_process(str(src), str(dst), skip_optimization=not optimize)
     return dst
 
 
@@ -37,17 +58,25 @@ def quantize_onnx_dynamic(pre: Path, dst: Path, *, reduce_range: bool) -> Path:
 
 def quantize_onnx_static(pre: Path, dst: Path, calib_x: np.ndarray, *, calibration: str = "minmax",
                          reduce_range: bool = False, exclude_scopes=(), batch_size: int = 16,
-                         activation_type=QuantType.QInt8, weight_type=QuantType.QInt8) -> list[str]:
-    """QDQ, per-channel, S8S8 by default. Returns the node names kept in float
-    (``nodes_to_exclude``), found from module scopes in the pre-processed graph."""
+                         activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
+                         calibration_cache: Path | None = None) -> list[str]:
+    """QDQ, per-channel, U8S8 by default. Returns the node names kept in float
+    (``nodes_to_exclude``), found from module scopes in the pre-processed graph.
+
+    With ``calibration_cache`` (a path), the first call calibrates and saves the tensor ranges
+    and later calls (another activation type, more scopes kept in float) reuse them: the ranges
+    do not depend on either."""
     method = CALIBRATION_METHODS[check_method(calibration)]
     model = onnx.load(str(pre))
     exclude = nodes_in_scopes(model, exclude_scopes) if exclude_scopes else []
     reader = NumpyCalibrationReader(calib_x, input_name(pre), batch_size)
+    kw = {}
+    if calibration_cache is not None and HAS_CALIBRATION_CACHE:
+        kw["calibration_cache_path"] = str(calibration_cache)
     with contextlib.redirect_stdout(sys.stderr):   # the histogram calibrators print progress
         quantize_static(str(pre), str(dst), reader, quant_format=QuantFormat.QDQ, per_channel=True,
                         reduce_range=reduce_range, activation_type=activation_type, weight_type=weight_type,
-                        nodes_to_exclude=exclude or None, calibrate_method=method)
+                        nodes_to_exclude=exclude or None, calibrate_method=method, **kw)
     return exclude
 
 

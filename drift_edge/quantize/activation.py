@@ -1,0 +1,149 @@
+"""ONNX Runtime static int8: choose the activation type (U8S8 or S8S8) by measuring, not guessing.
+
+Why it matters (DESIGN.md section 2, re-measured here): with int8 activations (S8S8) ONNX
+Runtime's x86 optimiser converts activations to uint8 only where a ``QuantizeLinear`` has one
+consumer, so every convolution whose input also feeds a shortcut stays float
+(``DequantizeLinear -> Conv -> QuantizeLinear``) and residual Adds stay float; with uint8
+activations (U8S8) every convolution becomes ``QLinearConv`` and every residual Add
+``QLinearAdd``. Which is faster is a property of the host's kernels (x86 VNNI/AMX: U8S8; ARM
+kernels often prefer S8S8), so ``"auto"`` quantises once per activation type from one shared
+calibration, times the two optimised sessions in one process with interleaved rounds, and keeps
+the faster file. The measurement is recorded with the artifact.
+"""
+from __future__ import annotations
+
+import platform
+import statistics
+import tempfile
+import time
+from collections import Counter
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import onnx
+import onnxruntime as ort
+from onnxruntime.quantization import QuantType
+
+from ..errors import BadInput
+from .ort_census import FLOAT_CONV_OPS
+
+ACTIVATIONS = {"uint8": QuantType.QUInt8, "int8": QuantType.QInt8}
+ACTIVATION_CHOICES = ("auto", *ACTIVATIONS)
+#: QuantType name as recorded in artifacts (``activation_dtype``)
+ACTIVATION_DTYPES = {"uint8": "QUInt8", "int8": "QInt8"}
+
+
+def check_activation(name: str) -> str:
+    key = str(name).lower()
+    if key not in ACTIVATION_CHOICES:
+        raise BadInput(f"ort_activation must be one of {', '.join(ACTIVATION_CHOICES)}, got {name!r}")
+    return key
+
+
+def host_default() -> str:
+    """ONNX Runtime's documented choice when a measurement cannot separate the two: uint8
+    activations on x86 (its VNNI/AMX kernels are U8S8), int8 elsewhere (ARM)."""
+    return "uint8" if platform.machine().lower() in ("x86_64", "amd64", "i386", "i686") else "int8"
+
+
+@dataclass(frozen=True)
+class TimingPlan:
+    """How ``auto`` times the candidates: batch 1, ``rounds`` rounds, each running every candidate
+    ``runs_per_round`` times in turn (A,B,A,B...), p50 = median of the per-round medians.
+    Within ``tie_margin`` (relative) the candidate with fewer float convolutions after ORT
+    optimisation wins, then :func:`host_default`."""
+    threads: int = 1
+    rounds: int = 5
+    runs_per_round: int = 3
+    warmup: int = 2
+    tie_margin: float = 0.05
+
+
+def _session(path: Path, threads: int, optimized_to: Path | None = None) -> ort.InferenceSession:
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = max(1, int(threads))
+    so.inter_op_num_threads = 1
+    so.log_severity_level = 3
+    if optimized_to is not None:
+        so.optimized_model_filepath = str(optimized_to)
+    return ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
+
+
+def time_interleaved(paths: Mapping[str, Path], x: np.ndarray, plan: TimingPlan,
+                     *, on_graph: Callable[[str, onnx.ModelProto], None] | None = None) -> dict[str, list[float]]:
+    """Per-round median latency (ms) of each model on ``x``, sessions built once and rounds
+    interleaved so that a noisy neighbour hits every candidate alike. ``on_graph(name, graph)``
+    receives each session's optimised graph (ORT_ENABLE_ALL, what was timed)."""
+    x = np.ascontiguousarray(x, dtype=np.float32)
+    sessions = {}
+    with tempfile.TemporaryDirectory(prefix="ort-auto-") as d:
+        for name, path in paths.items():
+            opt = Path(d) / f"{name}.opt.onnx"
+            sessions[name] = _session(path, plan.threads, opt if on_graph else None)
+            if on_graph:
+                on_graph(name, onnx.load(str(opt), load_external_data=False))
+    feeds = {name: {s.get_inputs()[0].name: x} for name, s in sessions.items()}
+    for name, s in sessions.items():
+        for _ in range(plan.warmup):
+            s.run(None, feeds[name])
+    rounds: dict[str, list[float]] = {name: [] for name in sessions}
+    for _ in range(plan.rounds):
+        for name, s in sessions.items():
+            times = []
+            for _ in range(plan.runs_per_round):
+                t0 = time.perf_counter()
+                s.run(None, feeds[name])
+                times.append((time.perf_counter() - t0) * 1e3)
+            rounds[name].append(statistics.median(times))
+    return rounds
+
+
+def pick_activation(p50_ms: Mapping[str, float], float_convs: Mapping[str, int], *,
+                    tie_margin: float, default: str) -> tuple[str, str]:
+    """The faster candidate and why. Within ``tie_margin`` of each other: fewer float
+    convolutions after ORT optimisation, then ``default``."""
+    fast = min(p50_ms, key=p50_ms.get)
+    slow = max(p50_ms, key=p50_ms.get)
+    ratio = p50_ms[fast] / p50_ms[slow] if p50_ms[slow] > 0 else 1.0
+    if fast != slow and ratio < 1.0 - tie_margin:
+        return fast, f"faster: p50 {ratio:.2f}x of {slow}"
+    fewest = min(float_convs.values())
+    by_graph = [k for k in p50_ms if float_convs[k] == fewest]
+    if len(by_graph) == 1:
+        return by_graph[0], (f"p50 within {tie_margin:.0%} (ratio {ratio:.2f}); fewer float Conv after "
+                             f"ORT optimisation ({float_convs[by_graph[0]]} vs {max(float_convs.values())})")
+    return default, f"p50 within {tie_margin:.0%} (ratio {ratio:.2f}) and same graph quality; host default"
+
+
+def choose_activation(build: Callable[[str, Path], None], workdir: Path, x: np.ndarray,
+                      plan: TimingPlan = TimingPlan()) -> tuple[str, Path, dict]:
+    """Quantise with each activation type via ``build(activation, dst)``, time the two
+    optimised sessions (interleaved) on ``x`` (batch 1) and return
+    ``(chosen, path_of_chosen_model, activation_choice_record)``."""
+    t0 = time.perf_counter()
+    paths = {}
+    for act in ACTIVATIONS:
+        paths[act] = Path(workdir) / f"auto.{act}.onnx"
+        build(act, paths[act])
+    graphs: dict[str, dict[str, int]] = {}
+
+    def keep(name, graph):
+        c = Counter(n.op_type for n in graph.graph.node)
+        graphs[name] = {"QLinearConv": c["QLinearConv"], "float_conv": sum(c[o] for o in FLOAT_CONV_OPS),
+                        "Transpose": c["Transpose"]}
+
+    rounds = time_interleaved(paths, x[:1], plan, on_graph=keep)
+    p50 = {k: statistics.median(v) for k, v in rounds.items()}
+    chosen, why = pick_activation(p50, {k: g["float_conv"] for k, g in graphs.items()},
+                                  tie_margin=plan.tie_margin, default=host_default())
+    record = {"chosen": chosen, "how": why,
+              "p50_ms": {k: round(v, 3) for k, v in p50.items()},
+              "round_p50_ms": {k: [round(t, 3) for t in v] for k, v in rounds.items()},
+              "optimized_graph": graphs,
+              "method": ("one calibration, quantised once per activation type; both ORT_ENABLE_ALL sessions "
+                         "timed in this process, batch 1, interleaved rounds, p50 = median of round medians"),
+              "plan": asdict(plan),
+              "seconds": round(time.perf_counter() - t0, 2)}
+    return chosen, paths[chosen], record
