@@ -55,6 +55,9 @@ def evaluate(profile: Profile, doc: dict) -> list[dict]:
     for b in profile.budgets:
         for arch in b.archs:
             for var in b.variants:
+                if b.kind == "coverage":
+                    out += _coverage_verdicts(b, arch, var, idx)
+                    continue
                 if b.kind == "accuracy":
                     recs = [r for (a, rt, pr, _), r in idx.items() if (a, rt, pr) == (arch, *var)]
                     r = recs[0] if recs else None
@@ -98,6 +101,31 @@ def evaluate(profile: Profile, doc: dict) -> list[dict]:
     return out
 
 
+def _coverage_verdicts(b: Budget, arch: str, var, idx: dict) -> list[dict]:
+    """How much of the graph really runs in int8, from the export's census (carried on every bench
+    record of the variant): the int8 share of the MACs, and the float convolutions ONNX Runtime's
+    optimised graph keeps that the accuracy fallback did not ask for."""
+    recs = [r for (a, rt, pr, _), r in idx.items() if (a, rt, pr) == (arch, *var)]
+    r = recs[0] if recs else None
+    out = []
+    if b.min_int8_mac_share is not None:
+        share = None if r is None else r.get("int8_mac_share")
+        # judged as the float share <= 1 - min, so "measured <= budget" holds for every verdict
+        v = _verdict(b, arch, var, None, "float_mac_share", 1.0 - b.min_int8_mac_share,
+                     None if share is None else 1.0 - share, "share")
+        out.append(v)
+    if b.max_float_convs is not None:
+        n = None if r is None else r.get("float_conv_unexpected")
+        out.append(_verdict(b, arch, var, None, "float_convs", float(b.max_float_convs),
+                            None if n is None else float(n), "convs"))
+    for v in out:
+        if r is None:
+            v["note"] = "no bench record of this variant"
+        elif v["measured"] is None:
+            v["note"] = "the export records no int8 census for this artifact"
+    return out
+
+
 def _with_status(v: dict, r: dict | None) -> dict:
     if r is not None:
         v["status"] = r.get("status")
@@ -114,7 +142,7 @@ def breached_keys(verdicts: list[dict]) -> set[tuple]:
     references (the GEMM reference is re-run with them anyway)."""
     keys = set()
     for v in verdicts:
-        if v["verdict"] != FAIL or v["kind"] == "accuracy":
+        if v["verdict"] != FAIL or v["kind"] in ("accuracy", "coverage"):   # not a timing: nothing to re-measure
             continue
         keys.add((v["arch"], *v["variant"].split(":"), v["threads"]))
         if v.get("reference") and v["reference"] != "gemm":
@@ -178,6 +206,10 @@ def exit_code(verdicts: list[dict]) -> int:
 def _fmt(v, unit):
     if v is None:
         return "-"
+    if unit == "share":
+        return f"{100 * v:.1f} %"
+    if unit == "convs":
+        return f"{v:.0f}"
     return f"{v:.3f} ms" if unit == "ms" else f"{v:.3f}x" if unit == "x" else f"{v:.2f} pts"
 
 

@@ -29,7 +29,7 @@ MAX_BATCH = 65536
 MEASURE_INT_MAX = {"rounds": 1000, "remeasure_rounds": 1000, "gemm_n": 16384, "warmup_runs": 10 ** 6,
                    "min_runs": 10 ** 7}
 MEASURE_S_MAX = 24 * 3600.0
-KINDS = ("absolute", "relative", "accuracy")
+KINDS = ("absolute", "relative", "accuracy", "coverage")
 TOP_KEYS = {"name", "description", "preset", "threads", "batch", "archs", "variants", "measure", "budgets",
             "calibrate_on_device", "hardware", "calibration"}
 MEASURE_KEYS = {"mode", "rounds", "remeasure_rounds", "spin", "pin", "gemm_n", "noisy_cv",
@@ -38,6 +38,8 @@ BUDGET_KEYS = {
     "absolute": {"kind", "name", "arch", "variant", "threads", "p50_ms", "p90_ms", "source", "note", "published_ms"},
     "relative": {"kind", "name", "arch", "variant", "threads", "metric", "reference", "max_ratio", "note"},
     "accuracy": {"kind", "name", "arch", "variant", "max_drop_pts", "note"},
+    # what of the graph really runs in int8, from the export (no timing): catches a fall-back to float kernels
+    "coverage": {"kind", "name", "arch", "variant", "min_int8_mac_share", "max_float_convs", "note"},
 }
 
 
@@ -55,6 +57,8 @@ class Budget:
     reference: str | None = None            # "runtime:precision" or "gemm"
     max_ratio: float | None = None
     max_drop_pts: float | None = None
+    min_int8_mac_share: float | None = None
+    max_float_convs: int | None = None
     source: str | None = None
     note: str | None = None
 
@@ -277,6 +281,19 @@ def _budget(i, b, path, archs, threads, variants) -> Budget:
             if rv in bv:
                 raise _err(path, f"{f}.reference", "must differ from the budget's variant")
         out.reference = ref
+    elif kind == "coverage":
+        if "min_int8_mac_share" not in b and "max_float_convs" not in b:
+            raise _err(path, f"{f}.min_int8_mac_share", "is missing (a coverage budget needs min_int8_mac_share "
+                                                        "and/or max_float_convs)")
+        if "min_int8_mac_share" in b:
+            out.min_int8_mac_share = _posnum(b["min_int8_mac_share"], path, f"{f}.min_int8_mac_share",
+                                             allow_zero=True, hi=1.0)
+        if "max_float_convs" in b:
+            v = b["max_float_convs"]
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise _err(path, f"{f}.max_float_convs", f"must be a non-negative integer, got {v!r}")
+            out.max_float_convs = v
+        out.threads = []
     else:
         if "max_drop_pts" not in b:
             raise _err(path, f"{f}.max_drop_pts", "is missing")

@@ -213,3 +213,46 @@ def test_end_to_end_ci_profile_catches_injected_slowdown(tiny_exports, tmp_path,
     assert slowed["injected_delay_ms"] == 30 and slowed["threads_in_force"] == 2
     # records of the other variants carry no injection
     assert all(not r.get("injected_delay_ms") for r in data["results"] if r is not slowed)
+
+
+COVERAGE = """
+preset = "tiny"
+threads = [2]
+archs = ["drift"]
+variants = ["onnxruntime:fp32", "onnxruntime:int8-static"]
+[[budgets]]
+kind = "coverage"
+name = "int8 coverage"
+variant = "onnxruntime:int8-static"
+min_int8_mac_share = 0.95
+max_float_convs = 0
+"""
+
+
+@pytest.mark.parametrize("share, convs, verdicts", [
+    (1.0, 0, ["pass", "pass"]),
+    (0.74, 0, ["FAIL", "pass"]),          # the fallback kept a quarter of the MACs in float
+    (1.0, 40, ["pass", "FAIL"]),          # ONNX Runtime left 40 convolutions float (the S8S8 regression)
+])
+def test_coverage_budget_catches_a_fall_back_to_float_kernels_without_timing(tmp_path, share, convs, verdicts):
+    p = tmp_path / "cov.toml"
+    p.write_text(COVERAGE)
+    d = doc()
+    d["results"][1].update(int8_mac_share=share, float_conv_unexpected=convs)
+    got = [v["verdict"] for v in evaluate(load_profile(str(p)), d)]
+    assert got == verdicts
+    assert exit_code(evaluate(load_profile(str(p)), d)) == (0 if verdicts == ["pass", "pass"] else 1)
+
+
+def test_coverage_budget_without_a_census_cannot_pass(tmp_path):
+    p = tmp_path / "cov.toml"
+    p.write_text(COVERAGE)
+    vs = evaluate(load_profile(str(p)), doc())      # no int8_mac_share / float_conv_unexpected recorded
+    assert {v["verdict"] for v in vs} == {"missing"} and exit_code(vs) == 2
+
+
+def test_coverage_budget_needs_a_threshold(tmp_path):
+    p = tmp_path / "cov.toml"
+    p.write_text(COVERAGE.replace("min_int8_mac_share = 0.95\nmax_float_convs = 0\n", ""))
+    with pytest.raises(Exception, match="min_int8_mac_share"):
+        load_profile(str(p))

@@ -14,6 +14,16 @@ from ..errors import BadInput
 CARRIED = ("accuracy", "accuracy_delta", "top1_agreement", "int8_mac_share")
 
 
+def _float_convs(rec: dict) -> int | None:
+    """Float convolutions the optimised graph keeps that no fallback asked for (ONNX Runtime census;
+    OpenVINO census), None when the export recorded no census."""
+    for key in ("ort_optimized_census", "ov_census"):
+        c = rec.get(key)
+        if isinstance(c, dict) and isinstance(c.get("float_conv_unexpected"), int):
+            return c["float_conv_unexpected"]
+    return None
+
+
 @dataclass
 class Variant:
     arch: str
@@ -68,7 +78,8 @@ def discover_variants(exports, preset: str, archs: list[str], runtimes: list[str
             art = e.verify(rec)
             variants.append(Variant(runtime=rt, precision=prec, artifact=str(art.path), status=status,
                                     sha256=rec["sha256"], file_bytes=rec["bytes"],
-                                    extra={k: rec.get(k) for k in CARRIED}, **common))
+                                    extra={**{k: rec.get(k) for k in CARRIED},
+                                           "float_conv_unexpected": _float_convs(rec)}, **common))
     if not variants:
         raise BadInput(f"no artifact under {exports}/{preset} matches --runtime {','.join(runtimes)} "
                        f"--precision {','.join(precisions)}")

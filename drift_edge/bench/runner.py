@@ -237,7 +237,7 @@ def _aggregate(v: Variant, t: int, batch: int, runs: list[dict], gemm: dict | No
                       weights=v.weights, artifact=v.artifact, sha256=v.sha256, status=v.status,
                       oversubscribed=t > usable, pinned=pin, spin=spin if v.runtime == "onnxruntime" else None,
                       **{k: v.extra.get(k) for k in ("accuracy", "accuracy_delta", "top1_agreement",
-                                                     "int8_mac_share")})
+                                                     "int8_mac_share", "float_conv_unexpected")})
     ok = [r for r in runs if r.get("ok")]
     rss = [r["peak_rss_mb"] for r in runs if r.get("peak_rss_mb") is not None]
     rec.peak_rss_mb = round(max(rss), 2) if rss else None

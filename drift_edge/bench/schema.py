@@ -77,6 +77,7 @@ class BenchRecord:
     accuracy_delta: float | None = None
     top1_agreement: float | None = None
     int8_mac_share: float | None = None
+    float_conv_unexpected: int | None = None   # float Convs left in the optimised int8 graph (export census)
     injected_delay_ms: float | None = None
     error: str | None = None
 
@@ -114,7 +115,8 @@ IDENTITY_RESULT = ("arch", "runtime", "precision", "threads")
 _STR = ("arch", "preset", "runtime", "precision", "status", "variant", "weights")
 _STR_OR_NULL = ("artifact", "sha256", "error", "host", "execution_precision", "peak_precision")
 _INT = {"n_runs": 0, "rounds": 0}                                     # field: minimum
-_INT_OR_NULL = {"file_bytes": 0, "params": 0, "interop_threads": 0, "threads_in_force": 1}
+_INT_OR_NULL = {"file_bytes": 0, "params": 0, "interop_threads": 0, "threads_in_force": 1,
+                "float_conv_unexpected": 0}
 _NUM_OR_NULL = ("cv", "throughput_ips", "peak_rss_mb", "gflops", "gflops_per_s", "peak_fraction",
                 "speedup_vs_torch", "int8_mac_share", "accuracy", "top1_agreement")
 _SIGNED_OR_NULL = ("accuracy_delta", "overhead_ms")                   # finite, may be negative
