@@ -1,4 +1,4 @@
-"""Exceptions that map to the toolkit's exit codes (README, "Commands"; DESIGN section 3):
+"""Exceptions that map to the toolkit's exit codes (README, "Commands"):
 
 - 0 success;
 - 1 a check, tolerance or budget failed (:class:`CheckFailed`), and nothing else;

@@ -1,22 +1,33 @@
 """The paper's experiments on a dataset: the single band-ratio study (Table II) and the main
 protocol (four architectures x seeds 42, 7, 21: Table I and the computational figures).
 
-Training goes through :func:`drift_edge.train.train_model` (the paper's recipe per architecture);
-the published figures sit next to ours, labelled as published (i7-10700, real oil-on-soil data),
-never mixed with what was measured here.
+The architecture x seed loop is written once, :func:`seed_sweep` (``drift-edge paper`` runs it
+through :func:`paper_protocol`, ``drift-edge train`` directly); every run goes through
+:func:`drift_edge.train.train_model` with the paper's recipe of its architecture. The published
+figures sit next to ours, labelled as published (i7-10700, real oil-on-soil data), never mixed
+with what was measured here.
 """
 from __future__ import annotations
 
 import statistics
 import sys
 import time
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import asdict, dataclass, field
 from datetime import datetime, timezone
-from typing import Callable
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from . import mdtable
 from .bands import all_ordered_pairs, pair_names
 from .errors import BadInput
+from .train import Recipe, TrainData, default_checkpoint_path, is_main_process, prepare, recipe_for, train_model
+
+__all__ = ["PAPER_SEEDS", "ArchSummary", "SeedRun", "Sweep", "check_seeds", "mean_std", "measure_latency",
+           "paper_markdown", "paper_protocol", "ratio_experiment", "ratio_markdown", "seed_checkpoint_path",
+           "seed_sweep", "summarize", "table2_pair_order"]
 
 SCHEMA_VERSION = 1
 PUBLISHED_LABEL = "published, i7-10700 / real data"
@@ -40,6 +51,9 @@ TABLE2_PUBLISHED: list[tuple[str, float]] = [
 # Small default epoch counts per preset for the 30-model ratio study (None: the recipe's default).
 RATIO_DEFAULT_EPOCHS = {"tiny": 6}
 
+#: what trains one model: :func:`drift_edge.train.train_model`'s keyword signature
+#: ``(arch, preset, *, recipe, data, prepared, seed, model_overrides, out, progress) -> (model, meta)``,
+#: ``meta["metrics"]`` holding test ``accuracy`` and ``f1`` (``confusion_matrix``, ``n_test`` if known)
 TrainFn = Callable[..., tuple]
 
 
@@ -56,58 +70,162 @@ def table2_pair_order(n_bands: int) -> list[tuple[int, int]]:
     return listed + [pq for pq in pairs if pq not in listed]
 
 
-def _default_train_fn() -> TrainFn:
-    from .train import train_model
-    return train_model
+def mean_std(values: Iterable[float]) -> tuple[float, float]:
+    """Mean and sample standard deviation (ddof=1) of ``values``; the std of one value is 0."""
+    v = [float(x) for x in values]
+    if not v:
+        raise ValueError("mean_std needs at least one value")
+    return statistics.fmean(v), (statistics.stdev(v) if len(v) > 1 else 0.0)
 
 
-def _test_metrics(model, meta: dict, data: str, n_samples: int | None) -> dict:
-    """Test-split accuracy and macro F1 of a training run: the run's own held-out metrics, or,
-    when a training function does not report them, computed here on ``load_split(..., "test")``."""
-    m = (meta or {}).get("metrics") or {}
-    if "accuracy" in m and "f1" in m:
-        cm = np.asarray(m.get("confusion_matrix") or [[0]])
-        maj = float(cm.sum(1).max() / cm.sum()) if cm.sum() > 0 else None
-        return {"accuracy": float(m["accuracy"]), "f1": float(m["f1"]), "n_test": m.get("n_test"),
-                "majority": maj}
-    import torch
-
-    from .data import load_split
-    from .metrics import accuracy, macro_f1
-    cfg = model.config
-    x, y, _ = load_split(data, cfg, "test", seed=42, n_samples=n_samples)
-    model.eval()
-    with torch.no_grad():
-        pred = torch.cat([model(torch.from_numpy(x[i:i + 64])) for i in range(0, len(x), 64)]).argmax(1).numpy()
-    return {"accuracy": accuracy(y, pred), "f1": macro_f1(y, pred, cfg.num_classes), "n_test": int(len(y)),
-            "majority": float(np.bincount(y).max() / len(y))}
-
-
-def _prepare(train_fn, data, arch, preset, n_samples, **overrides):
-    """Load and split the dataset once for many runs, when training is drift_edge.train's."""
-    from . import train as _t
-    if train_fn is not _t.train_model:
-        return None
-    return _t.prepare(data, arch, preset, n_samples=n_samples, **overrides)
+def check_seeds(seeds: Iterable[int]) -> list[int]:
+    """``seeds`` as a list of distinct integers, at least one; else BadInput."""
+    seeds = list(seeds)
+    if not seeds:
+        raise BadInput("--seeds needs at least one seed")
+    if any(isinstance(s, bool) or not isinstance(s, (int, np.integer)) for s in seeds):
+        raise BadInput(f"--seeds must be integers, got {seeds}")
+    seeds = [int(s) for s in seeds]
+    if len(set(seeds)) != len(seeds):
+        raise BadInput(f"--seeds has duplicates: {seeds}")
+    return seeds
 
 
 def _log(progress: bool, msg: str) -> None:
-    if progress:
+    if progress and is_main_process():
         print(msg, file=sys.stderr, flush=True)
-
-
-def _train(train_fn: TrainFn, arch: str, preset: str, *, data, seed, epochs, progress, n_samples,
-           prepared=None, **kw):
-    extra = dict(kw)
-    if n_samples is not None:
-        extra["n_samples"] = n_samples
-    if prepared is not None:
-        extra["prepared"] = prepared
-    return train_fn(arch, preset, data=data, seed=seed, out=None, epochs=epochs, progress=progress, **extra)
 
 
 def _weights(meta: dict) -> str:
     return (meta or {}).get("weights", "trained")
+
+
+def _test_metrics(meta: dict) -> dict:
+    """Test accuracy, F1, test size and majority-class accuracy of one training run's ``meta``."""
+    m = (meta or {}).get("metrics") or {}
+    if "accuracy" not in m or "f1" not in m:
+        raise ValueError("a training function must report metrics.accuracy and metrics.f1 (test split)")
+    cm = np.asarray(m.get("confusion_matrix") or [[0]])
+    maj = float(cm.sum(1).max() / cm.sum()) if cm.sum() > 0 else None
+    return {"accuracy": float(m["accuracy"]), "f1": float(m["f1"]), "n_test": m.get("n_test"), "majority": maj}
+
+
+# --------------------------------------------------------------------------- architecture x seed
+
+
+@dataclass(frozen=True)
+class SeedRun:
+    """One trained model of a sweep: its test metrics and where it was written."""
+    arch: str
+    seed: int
+    accuracy: float
+    f1: float
+    n_test: int | None
+    majority_class_accuracy: float | None
+    epochs_run: int | None
+    seconds_per_epoch: float | None
+    train_seconds: float
+    weights: str = "trained"
+    checkpoint: str | None = None
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class ArchSummary:
+    """Mean +- sample std (ddof=1) over the seeds of one architecture."""
+    arch: str
+    seeds: tuple[int, ...]
+    accuracy_mean: float
+    accuracy_std: float
+    f1_mean: float
+    f1_std: float
+    seconds_per_epoch: float | None
+    epochs_run: tuple
+    weights: str
+
+
+def summarize(runs: Iterable[SeedRun]) -> list[ArchSummary]:
+    """One :class:`ArchSummary` per architecture, in the order the runs first name them."""
+    by: dict[str, list[SeedRun]] = {}
+    for r in runs:
+        by.setdefault(r.arch, []).append(r)
+    out = []
+    for arch, rs in by.items():
+        am, asd = mean_std(r.accuracy for r in rs)
+        fm, fsd = mean_std(r.f1 for r in rs)
+        spe = [r.seconds_per_epoch for r in rs if r.seconds_per_epoch is not None]
+        out.append(ArchSummary(arch, tuple(r.seed for r in rs), am, asd, fm, fsd,
+                               statistics.fmean(spe) if spe else None, tuple(r.epochs_run for r in rs),
+                               "/".join(sorted({r.weights for r in rs}))))
+    return out
+
+
+@dataclass
+class Sweep:
+    """What :func:`seed_sweep` trained: every run, the first seed's model of each architecture
+    (what its default checkpoint holds) and the first run's ``train_info`` (data, split sizes)."""
+    runs: list[SeedRun]
+    models: dict[str, Any] = field(repr=False)
+    train_info: dict = field(repr=False)
+
+    def summaries(self) -> list[ArchSummary]:
+        return summarize(self.runs)
+
+
+def seed_checkpoint_path(root, preset: str, arch: str, seed: int) -> Path:
+    """``<root>/<preset>/<arch>.seed<S>.safetensors``: one run of a sweep."""
+    return Path(root) / preset / f"{arch}.seed{seed}.safetensors"
+
+
+def seed_sweep(preset: str, *, archs: Iterable[str], seeds: Iterable[int] = PAPER_SEEDS,
+               recipes: Mapping[str, Recipe] | None = None, data: TrainData | None = None,
+               model_overrides: Mapping[str, Any] | None = None, checkpoints=None, progress: bool = True,
+               train_fn: TrainFn | None = None) -> Sweep:
+    """Train every architecture with every seed, all on one split of ``data`` (loaded once).
+
+    ``recipes``: per architecture (default :func:`drift_edge.train.recipe_for` ``(arch, preset)``,
+    the paper's). ``checkpoints``: a root folder: each run is written to
+    :func:`seed_checkpoint_path` and each architecture's first seed also to its default
+    checkpoint ``<root>/<preset>/<arch>.safetensors`` (rank 0 only under torchrun); ``None``
+    writes nothing. ``progress``: a line per run (and per epoch) on stderr. ``train_fn``: see
+    :data:`TrainFn`; one that is not ``train_model`` loads its own data."""
+    from .checkpoint import save_checkpoint
+    from .models import make_config
+
+    archs, seeds = list(archs), check_seeds(seeds)
+    if not archs:
+        raise BadInput("no architecture to train")
+    data = data or TrainData()
+    overrides = dict(model_overrides or {})
+    recipes = {a: (recipes or {}).get(a) or recipe_for(a, preset) for a in archs}
+    train_fn = train_fn or train_model
+    # one load and split for all runs: the split depends on the data only, and all architectures
+    # of a preset take the same bands and ratio pairs, hence the same normalisation statistics
+    prepared = prepare(data, make_config(archs[0], preset, **overrides)) if train_fn is train_model else None
+    runs, models, info = [], {}, {}
+    total = len(archs) * len(seeds)
+    for arch in archs:
+        for seed in seeds:
+            t = time.perf_counter()
+            out = seed_checkpoint_path(checkpoints, preset, arch, seed) if checkpoints is not None else None
+            model, meta = train_fn(arch, preset, recipe=recipes[arch], data=data,
+                                   prepared=prepared, seed=seed, model_overrides=overrides, out=out,
+                                   progress=progress)
+            m, ti = _test_metrics(meta), (meta or {}).get("train_info") or {}
+            if arch not in models:
+                models[arch] = model
+                info = info or ti
+                if checkpoints is not None and is_main_process():
+                    save_checkpoint(default_checkpoint_path(preset, arch, checkpoints), model,
+                                    metrics=meta.get("metrics"), train_info=ti)
+            runs.append(SeedRun(arch, seed, m["accuracy"], m["f1"], m["n_test"], m["majority"], ti.get("epochs_run"),
+                                ti.get("seconds_per_epoch"), round(time.perf_counter() - t, 2), _weights(meta),
+                                None if out is None else str(out)))
+            _log(progress, f"[{len(runs)}/{total}] {arch} seed {seed}: accuracy {100 * m['accuracy']:.1f} %, "
+                           f"F1 {m['f1']:.3f} ({time.perf_counter() - t:.0f} s)")
+    return Sweep(runs, models, info)
 
 
 # --------------------------------------------------------------------------- Table II
@@ -120,30 +238,34 @@ def ratio_experiment(preset: str = "tiny", *, data: str = "synthetic", seed: int
     """Train one ratio-only classifier per ordered pair (``ratio_pairs=[(p, q)]``) with the
     baseline recipe and report its test accuracy; by default all ``B(B-1)`` pairs."""
     from .bands import get_sensor
-    from .models import get_preset
+    from .models import get_preset, make_config
 
-    train_fn = train_fn or _default_train_fn()
+    train_fn = train_fn or train_model
     sensor = get_sensor(get_preset(preset)["sensor"])
     order = table2_pair_order(sensor.n_bands)
     pairs = order if pairs is None else [tuple(p) for p in pairs]
     if epochs is None:
         epochs = RATIO_DEFAULT_EPOCHS.get(preset)
+    recipe = recipe_for("ratio-only", preset, epochs=epochs)
+    spec = TrainData(data, n_samples)
     published = dict(TABLE2_PUBLISHED) if sensor.name == "rededge-p" else {}
     rows = []
     t0 = time.perf_counter()
     for i, (p, q) in enumerate(pairs, 1):
         name = pair_names([(p, q)])[0]
+        overrides = {"ratio_pairs": [(p, q)]}
         # normalisation statistics depend on the ratio pair, so the dataset is prepared per pair
-        prepared = _prepare(train_fn, data, "ratio-only", preset, n_samples, ratio_pairs=[(p, q)])
-        model, meta = _train(train_fn, "ratio-only", preset, data=data, seed=seed, epochs=epochs,
-                             progress=False, n_samples=n_samples, prepared=prepared, ratio_pairs=[(p, q)])
-        m = _test_metrics(model, meta, data, n_samples)
+        prepared = (prepare(spec, make_config("ratio-only", preset, **overrides))
+                    if train_fn is train_model else None)
+        model, meta = train_fn("ratio-only", preset, recipe=recipe, data=spec, prepared=prepared, seed=seed,
+                               model_overrides=overrides, out=None, progress=False)
+        m = _test_metrics(meta)
         ti = (meta or {}).get("train_info") or {}
         rows.append({"pair": [p, q], "name": name,
                      "band_names": pair_names([(p, q)], sensor)[0],
                      "accuracy": m["accuracy"], "f1": m["f1"], "n_test": m["n_test"],
-                     "majority_class_accuracy": m["majority"], "epochs_run": ti.get("epochs_run"), "weights": _weights(meta),
-                     "published_accuracy_pct": published.get(name)})
+                     "majority_class_accuracy": m["majority"], "epochs_run": ti.get("epochs_run"),
+                     "weights": _weights(meta), "published_accuracy_pct": published.get(name)})
         _log(progress, f"[{i}/{len(pairs)}] ratio {name} ({rows[-1]['band_names']}): "
                        f"test accuracy {100 * m['accuracy']:.1f} %  ({time.perf_counter() - t0:.0f} s)")
     return {"schema_version": SCHEMA_VERSION, "experiment": "single-band-ratio (paper Table II)",
@@ -158,13 +280,16 @@ def ratio_experiment(preset: str = "tiny", *, data: str = "synthetic", seed: int
 
 
 def _grid(cells: list[tuple[str, str]], ncols: int = 3) -> list[str]:
-    head = "| " + " | ".join(["pair | acc (%)"] * ncols) + " |"
-    sep = "|" + "---|---:|" * ncols
-    lines = [head, sep]
+    """Table II's layout: ``ncols`` (pair, accuracy) cells per row, row by row."""
+    rows = []
     for i in range(0, len(cells), ncols):
-        row = cells[i:i + ncols] + [("", "")] * (ncols - len(cells[i:i + ncols]))
-        lines.append("| " + " | ".join(f"{n} | {a}" for n, a in row) + " |")
-    return lines
+        chunk = cells[i:i + ncols] + [("", "")] * (ncols - len(cells[i:i + ncols]))
+        rows.append([v for cell in chunk for v in cell])
+    return mdtable.markdown(["pair", "acc (%)"] * ncols, rows, align="lr" * ncols).splitlines()
+
+
+def _pct(p: float | None) -> str:
+    return "-" if p is None else f"{p:.1f}"
 
 
 def ratio_markdown(report: dict) -> str:
@@ -174,7 +299,7 @@ def ratio_markdown(report: dict) -> str:
     bands = ", ".join(f"B{i + 1} {b}" for i, b in enumerate(report["band_names"]))
     ep = report["epochs"] if report["epochs"] is not None else "recipe default"
     weights = sorted({r["weights"] for r in rows})
-    lines = [f"## Single band-ratio classification accuracy (paper Table II layout)", "",
+    lines = ["## Single band-ratio classification accuracy (paper Table II layout)", "",
              f"Measured here: ratio-only, one ratio per model, preset `{report['preset']}`, data "
              f"`{report['data']}`, seed {report['seed']}, epochs {ep}, weights {'/'.join(weights)}; "
              f"bands {bands}.", ""]
@@ -189,12 +314,10 @@ def ratio_markdown(report: dict) -> str:
         lines += ["", f"### {report['published']['label']}", ""]
         lines += _grid([(n, f"{a:.1f}") for n, a in TABLE2_PUBLISHED])
         lines += ["", "Not listed in the paper: " + ", ".join(report["published"]["not_listed"]) + ".", ""]
-        lines += ["### Per pair", "", "| pair | bands | measured acc (%) | F1 | published acc (%) |",
-                  "|---|---|---:|---:|---:|"]
-        for r in rows:
-            p = pub.get(r["name"])
-            lines.append(f"| {r['name']} | {r['band_names']} | {100 * r['accuracy']:.1f} | {r['f1']:.3f} | "
-                         f"{'-' if p is None else f'{p:.1f}'} |")
+        lines += ["### Per pair", "", mdtable.markdown(
+            ["pair", "bands", "measured acc (%)", "F1", "published acc (%)"],
+            [[r["name"], r["band_names"], f"{100 * r['accuracy']:.1f}", f"{r['f1']:.3f}", _pct(pub.get(r["name"]))]
+             for r in rows], align="llrrr")]
     lines.append("")
     return "\n".join(lines)
 
@@ -225,70 +348,43 @@ def measure_latency(model, input_shape, *, threads: int = 1, runs: int = 7, warm
             "threads": threads, "batch": 1, "n_runs": runs, "warmup": warmup}
 
 
-def _mean_std(values: list[float]) -> tuple[float, float]:
-    v = np.asarray(values, dtype=float)
-    return float(v.mean()), float(v.std(ddof=1)) if len(v) > 1 else 0.0
+def _published_pair(v) -> list | None:
+    return list(v) if v else None
 
 
 def paper_protocol(preset: str = "tiny", *, data: str = "synthetic", seeds=PAPER_SEEDS,
                    epochs: int | None = None, archs: list[str] | None = None,
                    n_samples: int | None = None, latency_runs: int = 7, progress: bool = True,
                    train_fn: TrainFn | None = None) -> dict:
-    """Train every architecture with every seed (the paper's recipe per architecture), report test
-    accuracy and macro F1 per run and mean +- std (sample std, ddof=1) per architecture; params,
-    GFLOPs (fvcore) and measured eager fp32 latency at 1 thread."""
+    """Train every architecture with every seed (:func:`seed_sweep`, the paper's recipe per
+    architecture), report test accuracy and macro F1 per run and mean +- std (sample std, ddof=1)
+    per architecture; params, GFLOPs (fvcore) and measured eager fp32 latency at 1 thread of the
+    first seed's model."""
     from .complexity import model_record
     from .hostinfo import cpu_model
     from .models import PUBLISHED, list_models
 
-    train_fn = train_fn or _default_train_fn()
     archs = list(archs or list_models())
-    seeds = [int(s) for s in seeds]
-    if not seeds:
-        raise BadInput("--seeds needs at least one seed")
-    if len(set(seeds)) != len(seeds):
-        raise BadInput(f"--seeds has duplicates: {seeds}")
-    runs, table1, compute = [], [], []
-    total, k = len(archs) * len(seeds), 0
-    # one load and split for all runs (the split depends on the data only; all four architectures
-    # take the preset's default ratio pairs, so their normalisation statistics are the same)
-    prepared = _prepare(train_fn, data, archs[0], preset, n_samples)
-    for arch in archs:
-        accs, f1s, last_model, weights = [], [], None, set()
-        for seed in seeds:
-            k += 1
-            t = time.perf_counter()
-            model, meta = _train(train_fn, arch, preset, data=data, seed=seed, epochs=epochs,
-                                 progress=False, n_samples=n_samples, prepared=prepared)
-            m = _test_metrics(model, meta, data, n_samples)
-            ti = (meta or {}).get("train_info") or {}
-            weights.add(_weights(meta))
-            runs.append({"arch": arch, "seed": seed, "accuracy": m["accuracy"], "f1": m["f1"],
-                         "n_test": m["n_test"], "majority_class_accuracy": m["majority"],
-                         "epochs_run": ti.get("epochs_run"),
-                         "train_seconds": round(time.perf_counter() - t, 2)})
-            accs.append(m["accuracy"])
-            f1s.append(m["f1"])
-            last_model = model
-            _log(progress, f"[{k}/{total}] {arch} seed {seed}: accuracy {100 * m['accuracy']:.1f} %, "
-                           f"F1 {m['f1']:.3f} ({time.perf_counter() - t:.0f} s)")
-        am, asd = _mean_std(accs)
-        fm, fsd = _mean_std(f1s)
-        pa = PUBLISHED["accuracy_pct"].get(arch)
-        pf = PUBLISHED["f1"].get(arch)
-        table1.append({"arch": arch, "seeds": seeds, "accuracy_mean": am, "accuracy_std": asd,
-                       "f1_mean": fm, "f1_std": fsd, "weights": "/".join(sorted(weights)),
-                       "published_accuracy_pct": list(pa) if pa else None,
-                       "published_f1": list(pf) if pf else None})
-        rec = model_record(arch, preset)
-        lat = measure_latency(last_model, rec["input_shape"], threads=1, runs=latency_runs)
-        pg = PUBLISHED["gflops"].get(arch)
-        compute.append({"arch": arch, "params": rec["params"], "gflops": rec["gflops"],
+    seeds = check_seeds(seeds)
+    sweep = seed_sweep(preset, archs=archs, seeds=seeds, recipes={a: recipe_for(a, preset, epochs=epochs) for a in archs},
+                       data=TrainData(data, n_samples), progress=progress, train_fn=train_fn)
+    table1, compute = [], []
+    for s in sweep.summaries():
+        table1.append({"arch": s.arch, "seeds": list(s.seeds), "accuracy_mean": s.accuracy_mean,
+                       "accuracy_std": s.accuracy_std, "f1_mean": s.f1_mean, "f1_std": s.f1_std,
+                       "weights": s.weights,
+                       "published_accuracy_pct": _published_pair(PUBLISHED["accuracy_pct"].get(s.arch)),
+                       "published_f1": _published_pair(PUBLISHED["f1"].get(s.arch))})
+        rec = model_record(s.arch, preset)
+        lat = measure_latency(sweep.models[s.arch], rec["input_shape"], threads=1, runs=latency_runs)
+        pg = PUBLISHED["gflops"].get(s.arch)
+        compute.append({"arch": s.arch, "params": rec["params"], "gflops": rec["gflops"],
                         "n_ratios": rec["n_ratios"], "input_shape": rec["input_shape"],
                         "latency_ms_1thread": lat["median_ms"], "latency": lat,
-                        "published_params_m": PUBLISHED["params_m"].get(arch),
+                        "published_params_m": PUBLISHED["params_m"].get(s.arch),
                         "published_gflops": list(pg) if isinstance(pg, tuple) else pg,
-                        "published_latency_ms_1thread": PUBLISHED["latency_ms"].get(arch, {}).get("1")})
+                        "published_latency_ms_1thread": PUBLISHED["latency_ms"].get(s.arch, {}).get("1")})
+    runs = [{k: v for k, v in r.to_dict().items() if k != "checkpoint"} for r in sweep.runs]
     return {"schema_version": SCHEMA_VERSION, "experiment": "paper protocol (Table I + computational aspects)",
             "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
             "preset": preset, "data": data, "seeds": seeds, "epochs": epochs, "n_samples": n_samples,
@@ -319,6 +415,18 @@ def _pm(mean, std, scale=1.0, nd=2):
     return f"{scale * mean:.{nd}f} +- {scale * std:.{nd}f}"
 
 
+def _published_pm(v, nd_mean: int, nd_std: int = 2) -> str:
+    return "-" if not v else f"{v[0]:.{nd_mean}f} +- {v[1]:.{nd_std}f}"
+
+
+def _published_compute(r: dict) -> tuple[str, str, str]:
+    pp, pg, pl = r["published_params_m"], r["published_gflops"], r["published_latency_ms_1thread"]
+    if pp is None and r["arch"] == "concat-fusion":
+        return "~2x single-stream", "~2x single-stream", "-" if pl is None else str(pl)
+    pgs = "-" if pg is None else (f"{pg[0]}-{pg[1]}" if isinstance(pg, list) else f"{pg}")
+    return ("-" if pp is None else f"{pp}M"), pgs, ("-" if pl is None else str(pl))
+
+
 def paper_markdown(report: dict) -> str:
     ep = report["epochs"] if report["epochs"] is not None else "recipe default"
     seeds = ", ".join(str(s) for s in report["seeds"])
@@ -328,37 +436,28 @@ def paper_markdown(report: dict) -> str:
     if report["data"] == "synthetic":
         lines += ["*Synthetic scenes: not comparable with the published accuracies, which are on real data.*", ""]
     lines += _majority_note(report["runs"])
-    lines += ["| method | accuracy (%) | F1 | published accuracy (%) | published F1 |",
-              "|---|---:|---:|---:|---:|"]
-    for r in report["table1"]:
-        pa, pf = r["published_accuracy_pct"], r["published_f1"]
-        lines.append(f"| {r['arch']} | {_pm(r['accuracy_mean'], r['accuracy_std'], 100)} | "
-                     f"{_pm(r['f1_mean'], r['f1_std'], 1, 3)} | "
-                     f"{'-' if not pa else f'{pa[0]:.2f} +- {pa[1]:.2f}'} | "
-                     f"{'-' if not pf else f'{pf[0]:.3f} +- {pf[1]:.2f}'} |")
-    lines += ["", "Per run:", "", "| method | " + " | ".join(f"seed {s}" for s in report["seeds"]) + " |",
-              "|---|" + "---:|" * len(report["seeds"])]
+    lines.append(mdtable.markdown(
+        ["method", "accuracy (%)", "F1", "published accuracy (%)", "published F1"],
+        [[r["arch"], _pm(r["accuracy_mean"], r["accuracy_std"], 100), _pm(r["f1_mean"], r["f1_std"], 1, 3),
+          _published_pm(r["published_accuracy_pct"], 2), _published_pm(r["published_f1"], 3)]
+         for r in report["table1"]], align="lrrrr"))
+    per_run = []
     for r in report["table1"]:
         cells = {x["seed"]: x for x in report["runs"] if x["arch"] == r["arch"]}
-        lines.append(f"| {r['arch']} | " + " | ".join(
-            f"{100 * cells[s]['accuracy']:.1f} % / {cells[s]['f1']:.3f}" for s in report["seeds"]) + " |")
+        per_run.append([r["arch"]] + [f"{100 * cells[s]['accuracy']:.1f} % / {cells[s]['f1']:.3f}"
+                                      for s in report["seeds"]])
+    lines += ["", "Per run:", "", mdtable.markdown(["method"] + [f"seed {s}" for s in report["seeds"]], per_run,
+                                                   align="l" + "r" * len(report["seeds"]))]
+    n_runs = report["computational"][0]["latency"]["n_runs"] if report["computational"] else 0
     lines += ["", f"## Computational aspects (preset `{report['preset']}`)", "",
               f"Measured here on {report['host_cpu']}: params, fvcore GFLOPs (batch 1) and eager PyTorch "
-              "fp32 latency at 1 thread, batch 1, median of "
-              f"{report['computational'][0]['latency']['n_runs'] if report['computational'] else 0} in-process "
-              f"runs. Published figures: {report['published']['label']} (`paper` size).", ""]
-    lines += ["| method | params | GFLOPs | latency 1 thread (ms) | published params | published GFLOPs "
-              "| published latency 1 thread (ms) |", "|---|---:|---:|---:|---:|---:|---:|"]
-    for r in report["computational"]:
-        pp, pg, pl = r["published_params_m"], r["published_gflops"], r["published_latency_ms_1thread"]
-        pgs = "-" if pg is None else (f"{pg[0]}-{pg[1]}" if isinstance(pg, list) else f"{pg}")
-        if pp is None and r["arch"] == "concat-fusion":
-            pps = "~2x single-stream"
-            pgs = "~2x single-stream"
-        else:
-            pps = "-" if pp is None else f"{pp}M"
-        lines.append(f"| {r['arch']} | {_fmt_params(r['params'])} | {r['gflops']:.4g} | "
-                     f"{r['latency_ms_1thread']:.2f} | {pps} | {pgs} | {'-' if pl is None else pl} |")
+              f"fp32 latency at 1 thread, batch 1, median of {n_runs} in-process runs. "
+              f"Published figures: {report['published']['label']} (`paper` size).", ""]
+    lines.append(mdtable.markdown(
+        ["method", "params", "GFLOPs", "latency 1 thread (ms)", "published params", "published GFLOPs",
+         "published latency 1 thread (ms)"],
+        [[r["arch"], _fmt_params(r["params"]), f"{r['gflops']:.4g}", f"{r['latency_ms_1thread']:.2f}",
+          *_published_compute(r)] for r in report["computational"]], align="lrrrrrr"))
     lines.append("")
     return "\n".join(lines)
 

@@ -62,8 +62,8 @@ def shadow(x: np.ndarray, rng: np.random.Generator, strength: float) -> np.ndarr
 
 
 def standard_suite(band_names: list[str]) -> list[Perturbation]:
-    """The robustness suite of issue 9: gain x0.25..x2, band jitter, noise at SNRs,
-    each band missing in turn, shadows."""
+    """The suite of ``drift-edge robustness`` (README, "Experiments"): gain x0.25..x2, band
+    jitter, noise at SNRs, each band missing in turn, shadows."""
     suite = [Perturbation("clean", "none", 0, lambda x, r: x)]
     for f in (0.25, 0.5, 1.5, 2.0):
         suite.append(Perturbation(f"gain x{f:g}", "gain", f, lambda x, r, f=f: global_gain(x, f)))

@@ -189,7 +189,7 @@ def run_robustness(preset: str = "tiny", exports: str | Path = "exports", archs=
                    batch: int = 32, progress: bool = True,
                    loader: Callable[[Variant], Predictor] = load_predictor) -> dict:
     """Evaluate every runnable artifact of the preset's exports under the standard suite and
-    return the report dict (schema in docs/readme-experiments.md)."""
+    return the report dict (schema in the README, "`drift-edge robustness`")."""
     from .data import load_split
     from .models.config import ModelConfig
 

@@ -10,6 +10,10 @@
   by sequence (stratified 80/20, random_state 42); test metrics on the held-out test split.
 - Under ``torchrun`` (``WORLD_SIZE`` > 1) the same code runs with DistributedDataParallel
   (gloo on CPU) and a DistributedSampler; only rank 0 writes files and prints.
+
+One run is ``train_model(arch, preset, recipe=Recipe, data=TrainData | prepared=Prepared, seed=...)``:
+the recipe says how (frozen, validated; :func:`recipe_for` gives the paper's), the data what on.
+Many runs on one split: :func:`drift_edge.experiments.seed_sweep`.
 """
 from __future__ import annotations
 
@@ -17,8 +21,10 @@ import math
 import os
 import sys
 import time
-from dataclasses import asdict, dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -26,26 +32,15 @@ import torch.nn.functional as F
 
 from .errors import BadInput
 
+__all__ = ["BATCH_SIZE", "PRESET_LR", "RECIPE_BOUNDS", "Prepared", "Recipe", "TrainData", "batch_augmenter",
+           "contrastive_loss", "default_checkpoint_path", "dist_info", "ensure_checkpoint", "evaluate_arrays",
+           "is_main_process", "predict_logits", "prepare", "prepare_arrays", "recipe_for", "train_model",
+           "validate_recipe"]
+
 BATCH_SIZE = 16
 
-
-@dataclass
-class Recipe:
-    optimizer: str = "adam"           # "adam" | "adamw"
-    lr: float = 1e-4
-    weight_decay: float = 0.0
-    label_smoothing: float = 0.0
-    schedule: str = "none"            # "none" | "cosine"
-    early_stopping: bool = False
-    patience: int = 5
-    epochs: int = 20
-    batch_size: int = BATCH_SIZE
-    contrastive_lambda: float = 0.0
-    margin: float = 1.0
-
-
-# Valid range of every recipe setting: (low, high, low excluded, integer). NaN and +-inf are
-# never valid; a value outside is refused (BadInput, exit 2) before any work.
+# Valid range of every numeric recipe setting: (low, high, low excluded, integer). NaN and +-inf
+# are never valid; a value outside is refused (BadInput, exit 2) before any work.
 RECIPE_BOUNDS = {
     "lr": (0.0, 1.0, True, False),
     "weight_decay": (0.0, 1.0, False, False),
@@ -57,6 +52,63 @@ RECIPE_BOUNDS = {
     "patience": (1, 10_000, False, True),
 }
 RECIPE_CHOICES = {"optimizer": ("adam", "adamw"), "schedule": ("none", "cosine"), "early_stopping": (True, False)}
+
+# Learning rate per preset where the paper's 1e-4 is measured not to train. The paper's
+# models are ~24.6M parameters per stream; the tiny preset (80k parameters from scratch, 608
+# training samples, ~38 steps an epoch) barely learns at 1e-4 in 20 epochs (test accuracy:
+# raw-only 65.6 %, DRIFT 68.2 %) and reaches 81.2 % / 95.8 % at 3e-3 (seed 42, measured).
+# Everything else in the recipe is the paper's. ``--lr`` overrides.
+PRESET_LR = {"tiny": 3e-3}
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """How one model is optimised: the paper's recipe by default (:func:`recipe_for` gives the
+    one of an architecture). Frozen and validated on construction (BadInput naming the setting);
+    stored whole in a checkpoint's ``train_info["recipe"]`` (:meth:`to_dict`).
+
+    A new setting (e.g. ``augment``, see :func:`batch_augmenter`) is a new field with a default:
+    :func:`train_model`, :func:`recipe_for` and :meth:`from_dict` take it without changing."""
+    optimizer: str = "adam"           # "adam" | "adamw"
+    lr: float = 1e-4
+    weight_decay: float = 0.0
+    label_smoothing: float = 0.0
+    schedule: str = "none"            # "none" | "cosine" (over the epoch budget)
+    early_stopping: bool = False      # stop after `patience` epochs without val-loss gain, restore the best
+    patience: int = 5
+    epochs: int = 20
+    batch_size: int = BATCH_SIZE
+    contrastive_lambda: float = 0.0   # weight of paper Eq. 7 on GAP(F_delta); DRIFT only
+    margin: float = 1.0
+
+    def __post_init__(self):
+        validate_recipe(self)
+
+    def replace(self, **changes) -> "Recipe":
+        """A copy with ``changes`` (a ``None`` value keeps the setting: unset command-line flags);
+        an unknown setting is refused."""
+        known = [f.name for f in fields(self)]
+        unknown = sorted(set(changes) - set(known))
+        if unknown:
+            raise BadInput(f"unknown training setting(s) {', '.join(unknown)}; known: {', '.join(known)}")
+        return replace(self, **{k: v for k, v in changes.items() if v is not None})
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "Recipe":
+        """The recipe a :meth:`to_dict` wrote (a nested setting is rebuilt by its own type's
+        ``from_dict`` when it has one)."""
+        by_name = {f.name: f for f in fields(cls)}
+        unknown = sorted(set(d) - set(by_name))
+        if unknown:
+            raise BadInput(f"unknown training setting(s) {', '.join(unknown)}; known: {', '.join(by_name)}")
+        kw = {}
+        for k, v in d.items():
+            kind = type(by_name[k].default)
+            kw[k] = kind.from_dict(v) if isinstance(v, Mapping) and hasattr(kind, "from_dict") else v
+        return cls(**kw)
 
 
 def validate_recipe(r: Recipe) -> Recipe:
@@ -76,16 +128,92 @@ def validate_recipe(r: Recipe) -> Recipe:
     return r
 
 
-def recipe_for(arch: str, **kw) -> Recipe:
-    if arch == "drift":
-        r = Recipe(optimizer="adamw", weight_decay=0.01, label_smoothing=0.1, schedule="cosine",
-                   early_stopping=True)
-    else:
-        r = Recipe()
-    for k, v in kw.items():
-        if v is not None:
-            setattr(r, k, v)
-    return validate_recipe(r)
+_DRIFT_RECIPE = Recipe(optimizer="adamw", weight_decay=0.01, label_smoothing=0.1, schedule="cosine",
+                       early_stopping=True)
+
+
+def recipe_for(arch: str, preset: str | None = None, **overrides) -> Recipe:
+    """The paper's recipe of ``arch`` (DRIFT: AdamW, weight decay 0.01, label smoothing 0.1, cosine
+    schedule, early stopping; the baselines: Adam and plain cross-entropy), at the learning rate
+    of ``preset`` (:data:`PRESET_LR`) unless ``lr`` is given, with ``overrides`` (fields of
+    :class:`Recipe`; ``None`` keeps the default). Validated: bad settings raise BadInput."""
+    base = _DRIFT_RECIPE if arch == "drift" else Recipe()
+    if overrides.get("lr") is None and preset in PRESET_LR:
+        overrides = {**overrides, "lr": PRESET_LR[preset]}
+    return base.replace(**overrides)
+
+
+@dataclass(frozen=True)
+class TrainData:
+    """What a model is trained on: ``"synthetic"`` (the acquisition-model scenes of the model's
+    sensor) or a captures path; for synthetic data the dataset size before the split
+    (``None``: the preset's default, ``drift_edge.data.DEFAULT_N_SAMPLES``) and generator seed."""
+    source: str = "synthetic"
+    n_samples: int | None = None
+    seed: int = 42
+
+    def __post_init__(self):
+        from .data import check_n_samples
+        if self.n_samples is not None:
+            check_n_samples(self.n_samples, what="n_samples")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < 2 ** 32:
+            raise BadInput(f"data seed must be an integer in 0..{2 ** 32 - 1}, got {self.seed!r}")
+        if self.source != "synthetic" and not Path(self.source).exists():
+            raise BadInput(f"data {self.source} does not exist (--data: 'synthetic' or a captures path)")
+
+
+@dataclass(frozen=True, eq=False)
+class Prepared:
+    """A dataset loaded and split once (:func:`prepare`, :func:`prepare_arrays`), reused by many
+    :func:`train_model` calls: the split depends on the data only, the normalisation statistics
+    on the data and the model's bands, input size and ratio pairs (``inputs``)."""
+    x: np.ndarray                 # [N, B, H, W] float32, the whole dataset
+    y: np.ndarray                 # [N] int64, in the order of class_names
+    sequences: np.ndarray         # [N] sequence id per sample (the split keeps sequences whole)
+    class_names: tuple[str, ...]
+    source: str                   # what was loaded, e.g. "synthetic:oil-on-soil(n=96,seed=42)"
+    fit: np.ndarray               # indices: train split minus the validation carve-out
+    val: np.ndarray
+    test: np.ndarray
+    stats: dict = field(repr=False)   # band_mean, band_std, ratio_mean, ratio_std of the train split
+    inputs: tuple = ()            # (sensor, input_size, ratio_pairs, eps, ratio_clamp) the stats are for
+    data: TrainData | None = None     # None: in-memory arrays
+
+
+def _inputs_of(cfg) -> tuple:
+    return (cfg.sensor, tuple(cfg.input_size), tuple(map(tuple, cfg.ratio_pairs)), cfg.eps, cfg.ratio_clamp)
+
+
+def prepare_arrays(x: np.ndarray, y: np.ndarray, sequences: np.ndarray, class_names, cfg, *,
+                   source: str = "arrays", data: TrainData | None = None) -> Prepared:
+    """Split in-memory data the way every run is split (train/test by sequence, stratified 80/20,
+    random_state 42; validation carved from train the same way) and compute the normalisation
+    statistics of the train split for ``cfg``."""
+    from .data import _align_classes, normalization_stats, split_indices
+    x = np.ascontiguousarray(x, dtype=np.float32)
+    y, names = _align_classes(np.asarray(y, dtype=np.int64), list(class_names), cfg)
+    seqs = np.asarray(sequences)
+    if x.ndim != 4 or x.shape[1] != cfg.n_bands or tuple(x.shape[2:]) != tuple(cfg.input_size):
+        raise BadInput(f"training data has shape {list(x.shape)}, the model takes [N, {cfg.n_bands}, "
+                       f"{cfg.input_size[0]}, {cfg.input_size[1]}]")
+    if not len(x) == len(y) == len(seqs):
+        raise BadInput(f"training data: {len(x)} samples, {len(y)} labels, {len(seqs)} sequence ids")
+    tr, te = split_indices(y, seqs, "train"), split_indices(y, seqs, "test")
+    try:
+        fit_rel, val_rel = split_indices(y[tr], seqs[tr], "train"), split_indices(y[tr], seqs[tr], "test")
+    except ValueError as e:
+        raise BadInput(f"cannot carve a validation split from {len(np.unique(seqs[tr]))} training "
+                       f"sequences ({e}); use more data (--n-samples)") from None
+    return Prepared(x=x, y=y, sequences=seqs, class_names=tuple(names), source=source, fit=tr[fit_rel],
+                    val=tr[val_rel], test=te, stats=normalization_stats(x[tr], cfg), inputs=_inputs_of(cfg),
+                    data=data)
+
+
+def prepare(data: TrainData, cfg) -> Prepared:
+    """Load ``data`` for the model config ``cfg`` and split it (:func:`prepare_arrays`)."""
+    from .data import load_dataset
+    x, y, seqs, names, source = load_dataset(data.source, cfg, seed=data.seed, n_total=data.n_samples)
+    return prepare_arrays(x, y, seqs, names, cfg, source=source, data=data)
 
 
 def default_checkpoint_path(preset: str, arch: str, root="checkpoints") -> Path:
@@ -155,94 +283,69 @@ def evaluate_arrays(model, x: np.ndarray, y: np.ndarray) -> dict:
 
 
 # --- training -------------------------------------------------------------------------------
-_RECIPE_KEYS = {"lr", "batch_size", "contrastive_lambda", "margin", "patience"}
-
-# Learning rate per preset where the paper's 1e-4 is measured not to train. The paper's
-# models are ~24.6M parameters per stream; the tiny preset (80k parameters from scratch, 608
-# training samples, ~38 steps an epoch) barely learns at 1e-4 in 20 epochs (test accuracy:
-# raw-only 65.6 %, DRIFT 68.2 %) and reaches 81.2 % / 95.8 % at 3e-3 (seed 42, measured).
-# Everything else in the recipe is the paper's. ``--lr`` overrides.
-PRESET_LR = {"tiny": 3e-3}
-
-
 def _log(msg: str, progress: bool) -> None:
     if progress and is_main_process():
         print(msg, file=sys.stderr, flush=True)
 
 
-def _prepare_data(data, cfg, n_samples, data_seed):
-    from .data import _align_classes, load_dataset, normalization_stats, split_indices
-    x, y, seqs, names, source = load_dataset(data, cfg, seed=data_seed, n_total=n_samples)
-    y, names = _align_classes(y, names, cfg)
-    tr, te = split_indices(y, seqs, "train"), split_indices(y, seqs, "test")
-    try:
-        fit_rel, val_rel = split_indices(y[tr], seqs[tr], "train"), split_indices(y[tr], seqs[tr], "test")
-    except ValueError as e:
-        raise BadInput(f"cannot carve a validation split from {len(np.unique(seqs[tr]))} training "
-                       f"sequences ({e}); use more data (--n-samples)") from None
-    fit, val = tr[fit_rel], tr[val_rel]
-    stats = normalization_stats(x[tr], cfg)
-    return {"x": x, "y": y, "seqs": seqs, "names": names, "source": source, "fit": fit, "val": val,
-            "test": te, "stats": stats}
+def batch_augmenter(recipe: Recipe, *, seed: int, rank: int = 0) -> Callable[[torch.Tensor], torch.Tensor] | None:
+    """The augmentation hook of the training loop: the transform :func:`train_model` applies to
+    every training batch ``x [N, B, H, W]`` (labels unchanged; never to validation or test data),
+    or ``None`` when ``recipe`` asks for none, as every recipe does today.
+
+    ``drift_edge.data.augment`` plugs in here, without any signature changing: a field
+    ``augment: Augment = NO_AUGMENT`` on :class:`Recipe` (stored with the recipe, read back by
+    :meth:`Recipe.from_dict`) and, in this function, when ``recipe.augment.enabled``, a function
+    of one batch over one generator per run and rank, e.g.
+    ``gen = augment.generator(seed * 1009 + rank)``; ``lambda x: augment.augment_batch(x, gen, recipe.augment)``."""
+    return None
 
 
-def train_model(arch, preset, *, data="synthetic", seed=42, out=None, epochs=None, progress=True, **kw):
-    """Train one architecture with the paper's recipe; returns ``(model in eval mode, meta)``.
+def _optimizer(recipe: Recipe, params) -> torch.optim.Optimizer:
+    if recipe.optimizer == "adamw":
+        return torch.optim.AdamW(params, lr=recipe.lr, weight_decay=recipe.weight_decay)
+    return torch.optim.Adam(params, lr=recipe.lr)
 
-    ``kw``: ``lr``, ``batch_size``, ``contrastive_lambda``, ``margin``, ``patience`` (recipe),
-    ``n_samples`` and ``data_seed`` (synthetic dataset size and generator seed, default per
-    preset and 42), ``prepared`` (a cached dataset from a previous call); other keys override
-    the model config (e.g. ``sensor="nir-10"``). ``out``: checkpoint path written (rank 0)."""
-    from .checkpoint import save_checkpoint
-    from .models import make_config, model_from_config
 
-    n_samples = kw.pop("n_samples", None)
-    data_seed = kw.pop("data_seed", 42)
-    prepared = kw.pop("prepared", None)
-    rkw = {k: kw.pop(k) for k in list(kw) if k in _RECIPE_KEYS}
-    if rkw.get("lr") is None and preset in PRESET_LR:
-        rkw["lr"] = PRESET_LR[preset]
-    recipe = recipe_for(arch, epochs=epochs, **rkw)
-    cfg = make_config(arch, preset, **kw)
-    world, rank = dist_info()
-    d = prepared or _prepare_data(data, cfg, n_samples, data_seed)
-    if list(d["names"]) != list(cfg.class_names):
-        cfg = make_config(arch, preset, num_classes=len(d["names"]), class_names=list(d["names"]), **kw)
-    torch.manual_seed(seed)
-    np.random.seed(seed % (2 ** 32))
-    model = model_from_config(cfg)
-    model.set_normalization(**d["stats"])
-    net = model
-    if world > 1:
-        from torch.nn.parallel import DistributedDataParallel as DDP
-        net = DDP(model)
-    params = [p for p in model.parameters() if p.requires_grad]
-    opt = (torch.optim.AdamW(params, lr=recipe.lr, weight_decay=recipe.weight_decay)
-           if recipe.optimizer == "adamw" else torch.optim.Adam(params, lr=recipe.lr))
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=recipe.epochs) \
-        if recipe.schedule == "cosine" else None
-    use_ctr = arch == "drift" and recipe.contrastive_lambda > 0
-    xt, yt = torch.from_numpy(d["x"][d["fit"]]), torch.from_numpy(d["y"][d["fit"]])
+def _batches(sampler, epoch: int, batch_size: int) -> list[torch.Tensor]:
+    sampler.set_epoch(epoch)
+    idx = torch.tensor(list(sampler), dtype=torch.long)
+    batches = [idx[i:i + batch_size] for i in range(0, len(idx), batch_size)]
+    if len(batches) > 1 and len(batches[-1]) < 2:       # BatchNorm needs >= 2 samples
+        batches = batches[:-1]
+    return batches
+
+
+@dataclass
+class _Fit:
+    history: list = field(default_factory=list)
+    seconds: list = field(default_factory=list)
+    best_val_loss: float = math.inf
+    best_state: dict | None = None
+    epochs_run: int = 0
+
+
+def _fit(model, net, d: Prepared, recipe: Recipe, *, seed: int, world: int, rank: int, use_ctr: bool,
+         label: str, progress: bool) -> _Fit:
+    """The epoch loop: one pass over the fit split per epoch, validation loss after each, early
+    stopping and best-weights tracking as the recipe says."""
     from torch.utils.data.distributed import DistributedSampler
+    opt = _optimizer(recipe, [p for p in model.parameters() if p.requires_grad])
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=recipe.epochs) if recipe.schedule == "cosine" else None
+    augment = batch_augmenter(recipe, seed=seed, rank=rank)
+    xt, yt = torch.from_numpy(d.x[d.fit]), torch.from_numpy(d.y[d.fit])
     sampler = DistributedSampler(range(len(xt)), num_replicas=world, rank=rank, shuffle=True, seed=seed)
-    best, best_state, bad, history, times = math.inf, None, 0, [], []
-    epochs_run = 0
+    state, bad = _Fit(), 0
     for epoch in range(recipe.epochs):
         t0 = time.perf_counter()
         model.train()
-        sampler.set_epoch(epoch)
-        idx = torch.tensor(list(sampler), dtype=torch.long)
-        batches = [idx[i:i + recipe.batch_size] for i in range(0, len(idx), recipe.batch_size)]
-        if len(batches) > 1 and len(batches[-1]) < 2:       # BatchNorm needs >= 2 samples
-            batches = batches[:-1]
-        bar = _bar(batches, f"{arch} s{seed} ep{epoch + 1}/{recipe.epochs}", progress and rank == 0)
         total, nb = 0.0, 0
-        for b in bar:
+        for b in _bar(_batches(sampler, epoch, recipe.batch_size), f"{label} ep{epoch + 1}/{recipe.epochs}",
+                      progress and rank == 0):
             xb, yb = xt[b], yt[b]
-            if use_ctr:
-                logits, zd = net(xb, return_diff=True)
-            else:
-                logits, zd = net(xb), None
+            if augment is not None:
+                xb = augment(xb)
+            logits, zd = net(xb, return_diff=True) if use_ctr else (net(xb), None)
             loss = F.cross_entropy(logits, yb, label_smoothing=recipe.label_smoothing)
             if zd is not None:
                 loss = loss + recipe.contrastive_lambda * contrastive_loss(zd, yb, recipe.margin)
@@ -254,8 +357,8 @@ def train_model(arch, preset, *, data="synthetic", seed=42, out=None, epochs=Non
             sched.step()
         if world > 1:
             _sync_buffers(model)
-        val = evaluate_arrays(model, d["x"][d["val"]], d["y"][d["val"]])
-        improved = val["loss"] < best - 1e-6
+        val = evaluate_arrays(model, d.x[d.val], d.y[d.val])
+        improved = val["loss"] < state.best_val_loss - 1e-6
         stop = False
         if recipe.early_stopping:
             bad = 0 if improved else bad + 1
@@ -263,29 +366,86 @@ def train_model(arch, preset, *, data="synthetic", seed=42, out=None, epochs=Non
         if world > 1:
             improved, stop = _broadcast_flags(improved, stop)
         if improved:
-            best = val["loss"]
-            best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
-        epochs_run = epoch + 1
-        times.append(time.perf_counter() - t0)
-        history.append({"epoch": epochs_run, "train_loss": total / max(nb, 1), "val_loss": val["loss"],
-                        "val_accuracy": val["accuracy"], "seconds": times[-1]})
-        _log(f"[{arch} seed {seed}] epoch {epochs_run}/{recipe.epochs} loss {total / max(nb, 1):.4f} "
-             f"val_loss {val['loss']:.4f} val_acc {val['accuracy']:.3f} ({times[-1]:.1f}s)", progress)
+            state.best_val_loss = val["loss"]
+            state.best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+        state.epochs_run = epoch + 1
+        state.seconds.append(time.perf_counter() - t0)
+        train_loss = total / max(nb, 1)
+        state.history.append({"epoch": state.epochs_run, "train_loss": train_loss, "val_loss": val["loss"],
+                              "val_accuracy": val["accuracy"], "seconds": state.seconds[-1]})
+        _log(f"[{label}] epoch {state.epochs_run}/{recipe.epochs} loss {train_loss:.4f} "
+             f"val_loss {val['loss']:.4f} val_acc {val['accuracy']:.3f} ({state.seconds[-1]:.1f}s)", progress)
         if stop:
-            _log(f"[{arch} seed {seed}] early stop: no val-loss gain for {recipe.patience} epochs", progress)
+            _log(f"[{label}] early stop: no val-loss gain for {recipe.patience} epochs", progress)
             break
-    if recipe.early_stopping and best_state is not None:
-        model.load_state_dict(best_state)
+    if recipe.early_stopping and state.best_state is not None:
+        model.load_state_dict(state.best_state)
+    return state
+
+
+def _model_for(arch: str, preset: str, overrides: Mapping[str, Any], d: Prepared | None, data: TrainData | None):
+    """The config of the run (classes taken from the data) and the dataset, loaded unless given."""
+    from .models import make_config
+    cfg = make_config(arch, preset, **overrides)
+    if d is None:
+        d = prepare(data, cfg)
+    elif d.inputs != _inputs_of(cfg):
+        raise BadInput(f"the prepared dataset is for {d.inputs[:3]} (sensor, input size, ratio pairs), "
+                       f"the {arch} model takes {_inputs_of(cfg)[:3]}; prepare it for this model")
+    if list(d.class_names) != list(cfg.class_names):
+        cfg = make_config(arch, preset, **{**overrides, "num_classes": len(d.class_names),
+                                           "class_names": list(d.class_names)})
+    return cfg, d
+
+
+def train_model(arch: str, preset: str, *, recipe: Recipe | None = None, data: TrainData | None = None,
+                prepared: Prepared | None = None, seed: int = 42, model_overrides: Mapping[str, Any] | None = None,
+                out: str | os.PathLike | None = None, progress: bool = True):
+    """Train one architecture; returns ``(model in eval mode, meta)``.
+
+    - ``recipe``: how (default :func:`recipe_for` ``(arch, preset)``: the paper's, at the preset's
+      learning rate);
+    - ``data``: on what (default ``TrainData()``: synthetic scenes of the preset's default size);
+      ``prepared``: that data already loaded and split (:func:`prepare`), for many runs on one
+      split (its ``data`` is used, ``data`` must be None or the same);
+    - ``seed``: model initialisation and shuffling; ``model_overrides``: ModelConfig fields that
+      differ from the preset (``{"sensor": "nir-10"}``, ``{"ratio_pairs": [(4, 2)]}``);
+    - ``out``: the checkpoint written (rank 0 under torchrun); ``progress``: epoch lines on stderr.
+
+    ``meta``: ``metrics`` (test accuracy, f1, confusion_matrix, n_test, best_val_loss),
+    ``train_info`` (data, split sizes, epochs run, seconds per epoch, recipe, history), ``path``."""
+    from .checkpoint import save_checkpoint
+    from .models import model_from_config
+
+    if prepared is not None and data is not None and prepared.data != data:
+        raise BadInput(f"train_model: data {data} differs from the prepared dataset's {prepared.data}")
+    data = prepared.data if prepared is not None else (data or TrainData())
+    recipe = recipe or recipe_for(arch, preset)
+    cfg, d = _model_for(arch, preset, dict(model_overrides or {}), prepared, data)
+    world, rank = dist_info()
+    torch.manual_seed(seed)
+    np.random.seed(seed % (2 ** 32))
+    model = model_from_config(cfg)
+    model.set_normalization(**d.stats)
+    net = model
+    if world > 1:
+        from torch.nn.parallel import DistributedDataParallel as DDP
+        net = DDP(model)
+    use_ctr = arch == "drift" and recipe.contrastive_lambda > 0
+    fit = _fit(model, net, d, recipe, seed=seed, world=world, rank=rank, use_ctr=use_ctr,
+               label=f"{arch} seed {seed}", progress=progress)
     model.eval()
-    test = evaluate_arrays(model, d["x"][d["test"]], d["y"][d["test"]])
+    test = evaluate_arrays(model, d.x[d.test], d.y[d.test])
     metrics = {"accuracy": test["accuracy"], "f1": test["f1"], "confusion_matrix": test["confusion_matrix"],
-               "n_test": test["n_samples"], "split": "test", "best_val_loss": best}
-    train_info = {"data": str(data), "source": d["source"], "seed": seed, "data_seed": data_seed,
-                  "n_samples": int(len(d["y"])), "n_train": int(len(d["fit"])), "n_val": int(len(d["val"])),
-                  "n_test": int(len(d["test"])), "epochs_run": epochs_run, "epochs_max": recipe.epochs,
-                  "seconds_per_epoch": float(np.mean(times)), "world_size": world,
-                  "recipe": asdict(recipe), "contrastive_applied": use_ctr, "history": history,
+               "n_test": test["n_samples"], "split": "test", "best_val_loss": fit.best_val_loss}
+    train_info = {"data": data.source if data else "arrays", "source": d.source, "seed": seed,
+                  "n_samples": int(len(d.y)), "n_train": int(len(d.fit)), "n_val": int(len(d.val)),
+                  "n_test": int(len(d.test)), "epochs_run": fit.epochs_run, "epochs_max": recipe.epochs,
+                  "seconds_per_epoch": float(np.mean(fit.seconds)), "world_size": world,
+                  "recipe": recipe.to_dict(), "contrastive_applied": use_ctr, "history": fit.history,
                   "split": "sequence-level stratified 80/20, random_state 42; val carved from train the same way"}
+    if data is not None:
+        train_info["data_seed"] = data.seed
     meta = {"metrics": metrics, "train_info": train_info, "path": None}
     if out is not None and rank == 0:
         meta["path"] = str(save_checkpoint(out, model, metrics=metrics, train_info=train_info))
@@ -299,18 +459,13 @@ def _bar(items, desc, enabled):
     return tqdm(items, desc=desc, file=sys.stderr, leave=False, unit="batch")
 
 
-def ensure_checkpoint(preset, arch, *, root="checkpoints", data="synthetic", progress=True) -> Path:
-    """The default checkpoint ``<root>/<preset>/<arch>.safetensors``; trained (seed 42) if absent."""
+def ensure_checkpoint(preset: str, arch: str, *, root="checkpoints", data: str = "synthetic",
+                      progress: bool = True) -> Path:
+    """The default checkpoint ``<root>/<preset>/<arch>.safetensors``; trained (seed 42, the
+    paper's recipe at the preset's learning rate) if absent."""
     path = default_checkpoint_path(preset, arch, root)
     if path.is_file():
         return path
     _log(f"no checkpoint at {path}; training {arch} ({preset}, seed 42, data {data})", progress)
-    train_model(arch, preset, data=data, seed=42, out=path, progress=progress)
+    train_model(arch, preset, data=TrainData(data), seed=42, out=path, progress=progress)
     return path
-
-
-def prepare(data, arch, preset, *, n_samples=None, data_seed=42, **overrides):
-    """Load and split a dataset once, for reuse across seeds and architectures (train_model
-    ``prepared=``); the split depends on the data only, never on the architecture."""
-    from .models import make_config
-    return _prepare_data(data, make_config(arch, preset, **overrides), n_samples, data_seed)

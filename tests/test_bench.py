@@ -50,6 +50,7 @@ def test_plan_rounds_rotates_and_covers_every_job():
     assert all(sorted(p) == jobs for p in plan)
 
 
+@pytest.mark.slow
 def test_random_init_eager_only_is_labelled(tmp_path, capsys):
     out = tmp_path / "r.json"
     assert run("bench", "--exports", tmp_path, "--random-init", "--arch", "raw-only", "--threads", "1",
@@ -59,6 +60,7 @@ def test_random_init_eager_only_is_labelled(tmp_path, capsys):
     assert "RANDOM-INIT" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_real_bench_tiny_1_and_2_threads(exports, tmp_path, capsys):
     out = tmp_path / "bench.json"
     rc = run("bench", "--exports", exports, "--preset", "tiny", "--arch", "drift", "--threads", "1,2",

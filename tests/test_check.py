@@ -196,6 +196,7 @@ def test_merge_keeps_best_gemm():
     assert d["host"]["gemm_unit_ms"]["2"] == 20.0
 
 
+@pytest.mark.slow
 def test_end_to_end_ci_profile_catches_injected_slowdown(tiny_exports, tmp_path, monkeypatch, capsys):
     exports = tiny_exports
     monkeypatch.setenv("DRIFT_EDGE_INJECT_DELAY_MS", "drift:onnxruntime:int8-static=30")

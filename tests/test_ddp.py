@@ -4,9 +4,12 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 from drift_edge.checkpoint import load_checkpoint
 
 
+@pytest.mark.slow
 def test_train_under_torchrun_two_processes(tmp_path):
     out, js = tmp_path / "ck", tmp_path / "ddp.json"
     env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONWARNINGS="ignore")

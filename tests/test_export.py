@@ -239,10 +239,10 @@ def test_cli_corrupt_checkpoint_exits_2(tmp_path, capsys):
 def test_trained_checkpoint_export_with_int8(tmp_path):
     pytest.importorskip("drift_edge.train")
     pytest.importorskip("drift_edge.quantize")
-    from drift_edge.train import train_model
+    from drift_edge.train import recipe_for, train_model
 
     ck = tmp_path / "raw-only.safetensors"
-    train_model("raw-only", "tiny", epochs=2, out=ck, progress=False)
+    train_model("raw-only", "tiny", recipe=recipe_for("raw-only", "tiny", epochs=2), out=ck, progress=False)
     man = export_arch("raw-only", "tiny", tmp_path / "e", checkpoint=ck, progress=False)
     assert man["weights"] == "trained" and 0.0 <= man["eval"]["accuracy"] <= 1.0
     assert man["checkpoint"]["sha256"] == sha256_file(ck) and man["checkpoint"]["source"] == str(ck)

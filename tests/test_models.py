@@ -4,8 +4,10 @@ import pytest
 import torch
 
 from drift_edge.complexity import count_gflops, count_params
-from drift_edge.models import create_model, list_models, make_config, model_from_config, register_model
-from drift_edge.models.backbones import BackboneSpec, ResNetEncoder
+from drift_edge.errors import BadInput
+from drift_edge.models import (create_model, is_model, list_models, make_config, model_from_config, register_model,
+                               require_model)
+from drift_edge.models.backbones import BLOCKS, BackboneSpec, ResNetEncoder
 
 B, H = 6, 32
 
@@ -112,12 +114,61 @@ def test_backbone_out_channels(block, layers, expected_d):
     assert enc(torch.rand(1, 6, 16, 16)).shape[1] == enc.out_channels
 
 
-def test_residual_block_is_relu_of_sum():
-    from drift_edge.models.backbones import BasicBlock
-    blk = BasicBlock(4, 4).eval()
-    x = torch.randn(1, 4, 8, 8)
-    expected = torch.relu(x + blk.residual(x))
-    torch.testing.assert_close(blk(x), expected)
+def _randomise_batchnorms(module: torch.nn.Module, gen: torch.Generator) -> None:
+    """Non-trivial BN weights, biases and running statistics (the last BN of each branch is
+    zero-initialised, which would make every residual branch output exactly zero)."""
+    for m in module.modules():
+        if isinstance(m, torch.nn.BatchNorm2d):
+            with torch.no_grad():
+                m.weight.copy_(torch.rand(m.num_features, generator=gen) + 0.5)
+                m.bias.copy_(torch.randn(m.num_features, generator=gen) * 0.5)
+                m.running_mean.copy_(torch.randn(m.num_features, generator=gen) * 0.1)
+                m.running_var.copy_(torch.rand(m.num_features, generator=gen) + 0.5)
+
+
+@pytest.mark.parametrize("block,in_ch,planes,stride", [("basic", 8, 8, 1), ("basic", 4, 8, 2),
+                                                       ("bottleneck", 16, 4, 1), ("bottleneck", 8, 4, 2)])
+def test_residual_block_is_relu_of_shortcut_plus_branch(block, in_ch, planes, stride):
+    """Eq. (4) on the real block: H = ReLU(shortcut(x) + f(x)), with f and the shortcut the block's own."""
+    gen = torch.Generator().manual_seed(0)
+    blk = BLOCKS[block](in_ch, planes, stride).eval()
+    _randomise_batchnorms(blk, gen)
+    x = torch.randn(2, in_ch, 8, 8, generator=gen)
+    with torch.no_grad():
+        out = blk(x)
+        branch, skip = blk.residual(x), blk.shortcut(x)
+    assert isinstance(blk.shortcut, torch.nn.Identity) == (stride == 1 and in_ch == planes * blk.expansion)
+    torch.testing.assert_close(out, torch.relu(skip + branch))
+    # the check above tells the right block from a wrong one: each of these differs from it
+    assert branch.abs().max() > 0.1                                   # the branch contributes
+    assert not torch.allclose(out, torch.relu(branch), atol=1e-3)     # a block that dropped the identity
+    assert not torch.allclose(out, torch.relu(skip), atol=1e-3)       # a block that dropped the branch
+    assert not torch.allclose(out, skip + branch, atol=1e-3)          # a block that forgot the ReLU
+    assert (out >= 0).all()
+
+
+def test_a_fresh_encoder_block_starts_as_relu_of_its_input():
+    """The last BN of every residual branch starts at zero (``_init_weights``): a new block is ReLU(x)."""
+    enc = ResNetEncoder(6, BackboneSpec(block="basic", layers=(2,), width=6, stem="small")).eval()
+    blk = enc.stages[0][1]
+    assert torch.count_nonzero(blk.residual[-1].weight) == 0
+    x = torch.randn(2, 6, 8, 8)
+    with torch.no_grad():
+        torch.testing.assert_close(blk(x), torch.relu(x))
+
+
+def test_class_names_must_match_num_classes():
+    with pytest.raises(BadInput, match=r"class_names has 2 name\(s\) \['soil', 'oil'\] but num_classes is 3"):
+        make_config("drift", "tiny", num_classes=3)
+    cfg = make_config("drift", "tiny", num_classes=3, class_names=["soil", "oil", "water"])
+    assert cfg.class_names == ["soil", "oil", "water"]
+    assert create_model("raw-only", "tiny", num_classes=3, class_names=["a", "b", "c"]).head[-1].out_features == 3
+
+
+def test_is_model_and_require_model():
+    assert all(is_model(a) for a in list_models()) and not is_model("resnet")
+    with pytest.raises(BadInput, match="unknown architecture 'resnet'"):
+        require_model("resnet")
 
 
 @pytest.mark.parametrize("arch,published", [("raw-only", 24.6e6), ("ratio-only", 24.6e6), ("drift", 48.67e6)])

@@ -5,32 +5,61 @@ import json
 import re
 import shutil
 import subprocess
+from datetime import date
 from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from drift_edge.cli import main
 from drift_edge.errors import BadInput
-from drift_edge.report import build_report
+from drift_edge.report import build_report, default_name
 from drift_edge.report.tables import fmt_ms
 
 ARCHS = ("raw-only", "drift")
 VARIANTS = ["torch:fp32", "torchscript:fp32", "onnxruntime:fp32", "torchscript:int8-static", "onnxruntime:int8-static"]
+THREADS = (1, 2)
+# a made-up but plausible latency per variant (ms, 1 thread) and architecture factor, all distinct
+BASE_MS = {("torch", "fp32"): 2.0, ("torchscript", "fp32"): 1.7, ("onnxruntime", "fp32"): 1.1,
+           ("torchscript", "int8-static"): 1.3, ("onnxruntime", "int8-static"): 0.7}
+ARCH_FACTOR = {"raw-only": 1.0, "ratio-only": 1.1, "concat-fusion": 1.9, "drift": 2.3}
+
+
+def _bench_doc(exports: Path, archs=ARCHS, hostname="report-box") -> dict:
+    """A bench results document over the given exports, with known latencies: what the report
+    is given, without timing anything (the real bench -> report path is the slow test below)."""
+    results = []
+    for arch in archs:
+        man = json.loads((exports / "tiny" / arch / "manifest.json").read_text())
+        recs = {(a["runtime"], a["precision"]): a for a in man["artifacts"]}
+        for (rt, pr), base in BASE_MS.items():
+            art = recs.get((rt, pr), {})
+            for t in THREADS:
+                p50 = round(base * ARCH_FACTOR[arch] / (1.0 + 0.6 * (t - 1)), 4)
+                noisy = (arch, rt, pr, t) == ("drift", "onnxruntime", "int8-static", 2)
+                results.append({"arch": arch, "preset": "tiny", "runtime": rt, "precision": pr, "threads": t,
+                                "batch": 1, "p50_ms": p50, "p90_ms": round(1.2 * p50, 4), "n_runs": 50,
+                                "cv": 0.2 if noisy else 0.02, "noisy": noisy, "oversubscribed": False,
+                                "status": art.get("status", "ok"), "weights": man["weights"],
+                                "artifact": str(exports / "tiny" / arch / art["path"]) if art else None,
+                                "file_bytes": art.get("bytes"), "peak_rss_mb": 150.0, "variant": f"{rt}:{pr}"})
+    host = {"hostname": hostname, "cpu_model": "Test CPU (2 cores)", "cores_logical": 2, "cores_physical": 2,
+            "cores_usable": 2, "isa": {"avx2": True}, "versions": {"torch": torch.__version__},
+            "loadavg_before": [0.1, 0.1, 0.1], "loadavg_after": [0.2, 0.1, 0.1], "gemm_gflops": {"1": 50.0, "2": 95.0}}
+    return {"schema_version": 1, "host": host, "settings": {"mode": "quick", "rounds": 1, "batch": 1,
+                                                            "threads": list(THREADS)}, "results": results}
 
 
 @pytest.fixture(scope="module")
-def bench(tmp_path_factory):
-    """Export two tiny archs with random weights (fp32 + static int8) and bench them quickly at 1 thread."""
-    from drift_edge.bench import run_bench
-    from drift_edge.export import export_arch
-
+def bench(tiny_exports, tmp_path_factory):
+    """Two architectures of the session's random-init tiny exports (fp32 + static int8, copied),
+    with a bench document of known latencies."""
     root = tmp_path_factory.mktemp("report-bench")
     exports = root / "exports"
     for arch in ARCHS:
-        export_arch(arch, "tiny", exports, random_init=True, quantize=("static",), progress=False)
-    doc = run_bench(exports=exports, preset="tiny", archs=",".join(ARCHS), threads=[1], mode="quick",
-                    progress=False, gemm=False)
+        shutil.copytree(tiny_exports / "tiny" / arch, exports / "tiny" / arch)
+    doc = _bench_doc(exports)
     path = root / "bench.json"
     path.write_text(json.dumps(doc))
     return {"root": root, "exports": exports, "json": path, "doc": doc}
@@ -115,7 +144,7 @@ def test_recommendations_from_profiles(bench, report):
     allowed = {tuple(v.split(":")) for v in VARIANTS}
     for arch in ARCHS:
         ok = [r for r in bench["doc"]["results"] if r["arch"] == arch and r["status"] == "ok"
-              and (r["runtime"], r["precision"]) in allowed]
+              and (r["runtime"], r["precision"]) in allowed and r["threads"] == 1]   # the profiles' threads
         fastest = min(ok, key=lambda r: r["p50_ms"])
         roomy = recs[("roomy", arch)]
         assert roomy["meets"] and roomy["latency_only"]
@@ -174,7 +203,9 @@ def test_plots_are_real_images(report):
     for f in ("latency_threads.png", "pareto.png", "speedup.png", "size.png"):
         img = mpimg.imread(report / f)
         assert img.shape[0] > 200 and img.shape[1] > 300
-        assert len(np.unique(img.reshape(-1, img.shape[-1]), axis=0)) > 20, f
+        rgb = (img[..., :3] * 255).astype(np.uint32)
+        colours = np.unique((rgb[..., 0] << 16) | (rgb[..., 1] << 8) | rgb[..., 2])
+        assert len(colours) > 20, f
 
 
 def test_merge_two_hosts(bench, tmp_path):
@@ -202,9 +233,10 @@ def test_merge_two_hosts(bench, tmp_path):
     assert by_host["edge-box-2"] == pytest.approx(3 * by_host[first])
 
 
-def test_failed_build_keeps_previous_report(bench, tmp_path, monkeypatch):
+def test_failed_build_keeps_previous_report(report, bench, tmp_path, monkeypatch):
     import drift_edge.report as rep
-    d = build_report([bench["json"]], bench["exports"], tmp_path, "keep")
+    d = tmp_path / "keep"
+    shutil.copytree(report, d)                       # a report drift-edge wrote (its marker included)
     before = (d / "report.md").read_text()
 
     def boom(*a, **k):
@@ -223,9 +255,12 @@ def test_cli_report(bench, tmp_path, capsys):
     out = capsys.readouterr().out
     assert f"file://{(tmp_path / 'cli' / 'index.html').resolve()}" in out
     assert (tmp_path / "cli" / "index.html").is_file()
-    # default name: preset + date
-    assert main(["report", "--results", str(bench["json"]), "--out", str(tmp_path)]) == 0
-    assert any(re.fullmatch(r"tiny-\d{4}-\d{2}-\d{2}", p.name) for p in tmp_path.iterdir())
+
+
+def test_default_report_name_is_preset_and_date():
+    merged = {"results": [{"preset": "tiny"}, {"preset": "edge"}, {"preset": "tiny"}]}
+    assert default_name(merged, date(2026, 3, 1)) == "edge+tiny-2026-03-01"
+    assert default_name({"results": []}, date(2026, 3, 1)) == "report-2026-03-01"
 
 
 def test_cli_bad_input(bench, tmp_path, capsys):
@@ -239,6 +274,27 @@ def test_cli_bad_input(bench, tmp_path, capsys):
         build_report([bench["json"]], tmp_path / "no-exports", tmp_path, "x")
 
 
+@pytest.mark.slow
+def test_real_quick_bench_reaches_the_report(bench, tmp_path):
+    """The bench -> report seam end to end: each architecture's variants timed in fresh processes
+    (quick mode, 1 thread), then reported; every measured p50 / p90 is in the markdown."""
+    from drift_edge.bench import run_bench
+    doc = run_bench(exports=bench["exports"], preset="tiny", archs=",".join(ARCHS), threads=[1], mode="quick",
+                    progress=False, gemm=False)
+    path = tmp_path / "bench.json"
+    path.write_text(json.dumps(doc))
+    d = build_report([path], bench["exports"], tmp_path / "reports", "real",
+                     profiles=[str(_profile(tmp_path / "roomy.toml", "roomy", 10000.0))])
+    md = (d / "report.md").read_text()
+    ok = [r for r in doc["results"] if r["status"] == "ok"]
+    assert {r["runtime"] for r in ok} >= {"torch", "torchscript", "onnxruntime"}
+    for r in ok:
+        assert f"{fmt_ms(r['p50_ms'])} / {fmt_ms(r['p90_ms'])}" in md, r["variant"]
+    recs = json.loads((d / "results.json").read_text())["recommendations"]
+    assert len(recs) == len(ARCHS) and all(r["meets"] and r["latency_only"] for r in recs)
+
+
+@pytest.mark.slow
 def test_html_renders_in_headless_chromium(report, tmp_path):
     exe = shutil.which("chromium") or shutil.which("chromium-browser")
     if exe is None:

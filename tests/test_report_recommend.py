@@ -4,7 +4,8 @@ import pytest
 from drift_edge.errors import BadInput
 from drift_edge.report import Candidate, Constraint, merge_results, recommend
 from drift_edge.report.plots import pareto_front
-from drift_edge.report.recommend import LATENCY_ONLY_LABEL, resolve_profiles
+from drift_edge.report.recommend import (LATENCY_ONLY_LABEL, MEETS, MISSES_ACCURACY, MISSES_BOTH, MISSES_LATENCY,
+                                         NO_CANDIDATE, decide, explain, resolve_profiles)
 
 
 def C(name, p50, delta=0.0, status="ok", p90=None):
@@ -93,6 +94,43 @@ def test_p90_metric_and_bad_arguments():
         recommend(cands, latency_budget_ms=1, metric="mean")
     with pytest.raises(ValueError):
         recommend(cands, latency_budget_ms=1, accuracy_tolerance_pts=-1)
+
+
+@pytest.mark.parametrize("cands,budget,tol,outcome,choice,over_ms,over_pts", [
+    ([C("a", 3.0), C("b", 1.0, -0.02)], 5.0, 1.0, MEETS, "a", None, None),
+    ([C("a", 9.0), C("b", 7.0, -0.001)], 5.0, 1.0, MISSES_LATENCY, "b", 2.0, None),
+    ([C("a", 1.0, -0.05), C("b", 2.0, -0.03), C("c", 9.0, -0.04)], 5.0, 1.0, MISSES_ACCURACY, "b", None, 2.0),
+    ([C("a", 10.0, -0.05), C("b", 4.0, -0.20)], 2.0, 1.0, MISSES_BOTH, "a", 8.0, 4.0),
+    ([C("x", 1.0, status="failed")], 5.0, 1.0, NO_CANDIDATE, None, None, None),
+])
+def test_decide_says_which_target_the_choice_misses_and_by_how_much(cands, budget, tol, outcome, choice,
+                                                                     over_ms, over_pts):
+    d = decide(cands, latency_budget_ms=budget, accuracy_tolerance_pts=tol)
+    assert d.outcome == outcome and d.meets == (outcome == MEETS)
+    assert (d.choice.name if d.choice else None) == choice
+    assert d.over_budget_ms == (None if over_ms is None else pytest.approx(over_ms))
+    assert d.over_tolerance_pts == (None if over_pts is None else pytest.approx(over_pts))
+
+
+def test_decide_lists_the_faster_candidates_fastest_first():
+    cands = [C("mid-lossy", 2.0, -0.05), C("ok", 3.0, 0.0), C("fastest-lossy", 1.0, -0.09), C("slow", 8.0)]
+    d = decide(cands, latency_budget_ms=10.0, accuracy_tolerance_pts=1.0)
+    assert d.choice.name == "ok" and d.n_meeting == 2
+    assert [c.name for c in d.faster] == ["fastest-lossy", "mid-lossy"]
+    assert "2 faster variant(s) miss the accuracy tolerance (fastest: fastest-lossy at 1.00 ms, drop 9.00 pts)" \
+        in explain(d)
+
+
+def test_recommend_is_the_decision_worded_by_explain():
+    cases = [([C("a", 3.0), C("b", 1.0, -0.02)], dict(latency_budget_ms=5.0, accuracy_tolerance_pts=1.0)),
+             ([C("p", 10.0, -0.05), C("q", 4.0, -0.20)], dict(latency_budget_ms=2.0, accuracy_tolerance_pts=1.0)),
+             ([C("r", 1.0, -0.3)], dict(latency_budget_ms=None, accuracy_known=False))]
+    for cands, kw in cases:
+        d, r = decide(cands, **kw), recommend(cands, **kw)
+        assert r.reason == explain(d) and r.meets == d.meets and r.choice == d.choice
+        assert (r.over_budget_ms, r.over_tolerance_pts, r.considered, r.latency_only) == \
+            (d.over_budget_ms, d.over_tolerance_pts, d.considered, d.latency_only)
+        assert r.excluded == list(d.excluded)
 
 
 def test_resolve_profiles_plain_values():

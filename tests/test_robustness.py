@@ -24,11 +24,12 @@ def exported(tmp_path_factory):
     """A quickly trained raw-only tiny model (so predictions depend on the input), exported with
     dynamic and static int8 for TorchScript and ONNX Runtime, then the robustness command."""
     from drift_edge.export import export_arch
-    from drift_edge.train import train_model
+    from drift_edge.train import TrainData, recipe_for, train_model
 
     root = tmp_path_factory.mktemp("rob")
     ck = root / "raw-only.safetensors"
-    train_model("raw-only", "tiny", epochs=3, lr=3e-3, n_samples=N_SAMPLES, out=ck, progress=False)
+    train_model("raw-only", "tiny", recipe=recipe_for("raw-only", "tiny", epochs=3, lr=3e-3),
+                data=TrainData(n_samples=N_SAMPLES), out=ck, progress=False)
     exports = root / "exports"
     export_arch("raw-only", "tiny", exports, checkpoint=ck, progress=False)
     out = root / "rob.json"

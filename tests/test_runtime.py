@@ -35,6 +35,7 @@ def _x(n=3, seed=0):
     return np.random.default_rng(seed).uniform(0, 0.7, size=(n, 6, 32, 32)).astype(np.float32)
 
 
+@pytest.mark.slow
 def test_import_does_not_pull_models_or_torch():
     code = ("import sys, drift_edge.runtime as r; "
             "bad = [m for m in ('drift_edge.models', 'drift_edge.train', 'drift_edge.export', 'torch', "
@@ -44,6 +45,7 @@ def test_import_does_not_pull_models_or_torch():
     assert res.returncode == 0, res.stdout + res.stderr
 
 
+@pytest.mark.slow
 def test_onnx_path_does_not_import_torch(export_dir):
     code = ("import sys, numpy as np, drift_edge.runtime as r; "
             f"c = r.load({str(export_dir / 'manifest.json')!r}, runtime='onnxruntime'); "

@@ -9,6 +9,8 @@ import torch
 from drift_edge import train as T
 from drift_edge.checkpoint import load_checkpoint
 from drift_edge.cli import main
+from drift_edge.errors import BadInput
+from drift_edge.models import make_config
 
 N = 96   # tiny synthetic dataset: 12 sequences of 8 frames
 
@@ -27,10 +29,30 @@ def test_contrastive_loss_matches_eq7_by_hand():
 def test_recipes_follow_the_paper():
     base, drift = T.recipe_for("raw-only"), T.recipe_for("drift")
     assert (base.optimizer, base.lr, base.label_smoothing, base.early_stopping) == ("adam", 1e-4, 0.0, False)
-    assert (drift.optimizer, drift.label_smoothing, drift.schedule, drift.patience, drift.epochs) == \
-        ("adamw", 0.1, "cosine", 5, 20)
+    assert (drift.optimizer, drift.weight_decay, drift.label_smoothing, drift.schedule, drift.patience,
+            drift.epochs, drift.early_stopping) == ("adamw", 0.01, 0.1, "cosine", 5, 20, True)
     with pytest.raises(ValueError):
         T.recipe_for("drift", lr=-1.0)
+
+
+def test_recipe_takes_the_presets_learning_rate_unless_given():
+    assert T.recipe_for("drift", "tiny").lr == T.PRESET_LR["tiny"]
+    assert T.recipe_for("drift", "edge").lr == 1e-4
+    assert T.recipe_for("drift", "tiny", lr=5e-4).lr == 5e-4
+    assert T.recipe_for("drift", "tiny", lr=None, epochs=None) == T.recipe_for("drift", "tiny")  # unset flags
+
+
+def test_recipe_is_frozen_validated_and_round_trips():
+    r = T.recipe_for("drift", "tiny", epochs=3)
+    with pytest.raises(AttributeError):
+        r.epochs = 4
+    with pytest.raises(BadInput, match="batch_size"):
+        T.Recipe(batch_size=1)
+    with pytest.raises(BadInput, match="unknown training setting.*momentum"):
+        r.replace(momentum=0.9)
+    assert T.Recipe.from_dict(json.loads(json.dumps(r.to_dict()))) == r
+    with pytest.raises(BadInput, match="unknown training setting"):
+        T.Recipe.from_dict({**r.to_dict(), "warmup": 1})
 
 
 def test_default_checkpoint_path():
@@ -39,14 +61,17 @@ def test_default_checkpoint_path():
 
 def test_train_model_saves_a_complete_checkpoint(tmp_path):
     out = tmp_path / "m.safetensors"
-    model, meta = T.train_model("drift", "tiny", seed=7, out=out, epochs=1, progress=False, n_samples=N,
-                                contrastive_lambda=0.1, margin=1.0)
+    recipe = T.recipe_for("drift", "tiny", epochs=1, contrastive_lambda=0.1, margin=1.0)
+    model, meta = T.train_model("drift", "tiny", recipe=recipe, data=T.TrainData(n_samples=N), seed=7, out=out,
+                                progress=False)
     assert meta["train_info"]["contrastive_applied"] and meta["train_info"]["epochs_run"] == 1
+    assert meta["train_info"]["recipe"] == recipe.to_dict() and meta["path"] == str(out)
     for k in ("data", "seed", "epochs_run", "seconds_per_epoch"):
         assert k in meta["train_info"]
     assert 0.0 <= meta["metrics"]["accuracy"] <= 1.0 and "f1" in meta["metrics"]
     loaded, m2 = load_checkpoint(out)
     assert m2["train_info"]["seed"] == 7 and m2["metrics"]["f1"] == meta["metrics"]["f1"]
+    assert T.Recipe.from_dict(m2["train_info"]["recipe"]) == recipe
     cfg = loaded.config
     assert cfg.band_mean is not None and len(cfg.ratio_std) == 30 and cfg.class_names == ["soil", "oil"]
     assert torch.allclose(loaded.norm_raw.mean.flatten(), torch.tensor(cfg.band_mean))
@@ -66,9 +91,14 @@ def test_early_stopping_stops_after_patience(monkeypatch):
         return r
 
     monkeypatch.setattr(T, "evaluate_arrays", worse_every_epoch)
-    _, meta = T.train_model("drift", "tiny", epochs=10, patience=2, progress=False, n_samples=N)
+    overrides = {"input_size": (16, 16)}
+    x, y, seqs = _separable()
+    d = T.prepare_arrays(x, y, seqs, ["soil", "oil"], make_config("drift", "tiny", **overrides))
+    _, meta = T.train_model("drift", "tiny", recipe=T.recipe_for("drift", "tiny", epochs=10, patience=2),
+                            prepared=d, model_overrides=overrides, progress=False)
     assert meta["train_info"]["epochs_run"] == 3          # best at epoch 1, then 2 without gain
-    _, meta = T.train_model("raw-only", "tiny", epochs=3, patience=1, progress=False, n_samples=N)
+    _, meta = T.train_model("raw-only", "tiny", recipe=T.recipe_for("raw-only", "tiny", epochs=3, patience=1),
+                            prepared=d, model_overrides=overrides, progress=False)
     assert meta["train_info"]["epochs_run"] == 3          # baselines: no early stopping
 
 
@@ -76,15 +106,94 @@ def test_ensure_checkpoint_trains_once(tmp_path, monkeypatch):
     calls = []
     real = T.train_model
 
-    def spy(*a, **k):
-        calls.append(a)
-        return real(*a, epochs=1, n_samples=N, **{kk: v for kk, v in k.items() if kk != "epochs"})
+    def spy(arch, preset, **k):
+        calls.append((arch, preset, k["seed"], k["data"]))
+        return real(arch, preset, **{**k, "recipe": T.recipe_for(arch, preset, epochs=1),
+                                     "data": T.TrainData(n_samples=N)})
 
     monkeypatch.setattr(T, "train_model", spy)
     p = T.ensure_checkpoint("tiny", "raw-only", root=tmp_path, progress=False)
     assert p == tmp_path / "tiny" / "raw-only.safetensors" and p.is_file()
     assert T.ensure_checkpoint("tiny", "raw-only", root=tmp_path, progress=False) == p
-    assert len(calls) == 1
+    assert calls == [("raw-only", "tiny", 42, T.TrainData("synthetic"))]
+
+
+def _separable(n_seq=24, per_seq=4, size=16, seed=0):
+    """Two classes told apart by the NIR/red balance (vegetation-like vs soil-like), under a random
+    illumination gain per sample: separable by the raw bands and by their ratios alike."""
+    rng = np.random.default_rng(seed)
+    seqs = np.repeat(np.arange(n_seq), per_seq)
+    y = (seqs % 2).astype(np.int64)
+    x = rng.uniform(0.2, 0.4, size=(len(y), 6, size, size)).astype(np.float32)
+    x[y == 1, 4] *= 2.5
+    x[y == 0, 2] *= 2.5
+    x *= rng.uniform(0.5, 2.0, size=(len(y), 1, 1, 1)).astype(np.float32)
+    return x, y, seqs
+
+
+def test_every_architecture_learns_a_separable_task_in_a_few_epochs(arch):
+    overrides = {"input_size": (16, 16)}
+    x, y, seqs = _separable()
+    d = T.prepare_arrays(x, y, seqs, ["soil", "oil"], make_config(arch, "tiny", **overrides))
+    chance = np.bincount(d.y[d.test]).max() / len(d.test)
+    model, meta = T.train_model(arch, "tiny", recipe=T.recipe_for(arch, "tiny", epochs=3), prepared=d,
+                                model_overrides=overrides, progress=False)
+    acc = meta["metrics"]["accuracy"]
+    assert chance <= 0.6 and acc >= 0.9, f"{arch}: test accuracy {acc:.2f} after 3 epochs, chance {chance:.2f}"
+    assert meta["train_info"]["data"] == "arrays" and meta["train_info"]["n_test"] == len(d.test)
+
+
+def test_a_prepared_dataset_is_refused_for_another_model_or_data():
+    x, y, seqs = _separable()
+    d = T.prepare_arrays(x, y, seqs, ["soil", "oil"], make_config("ratio-only", "tiny", input_size=(16, 16),
+                                                                   ratio_pairs=[(4, 2)]))
+    with pytest.raises(BadInput, match="prepared dataset"):
+        T.train_model("ratio-only", "tiny", prepared=d, model_overrides={"input_size": (16, 16)}, progress=False)
+    with pytest.raises(BadInput, match="differs from the prepared"):
+        T.train_model("ratio-only", "tiny", prepared=d, data=T.TrainData(n_samples=N), progress=False)
+    with pytest.raises(BadInput, match="shape"):
+        T.prepare_arrays(x[:, :5], y, seqs, ["soil", "oil"], make_config("raw-only", "tiny", input_size=(16, 16)))
+
+
+def test_no_recipe_of_the_paper_augments():
+    for arch in ("raw-only", "ratio-only", "concat-fusion", "drift"):
+        assert T.batch_augmenter(T.recipe_for(arch, "tiny"), seed=42) is None
+
+
+def test_augmentation_hook_transforms_every_training_batch_and_nothing_else(monkeypatch):
+    """The hook drift_edge.data.augment plugs into: what it returns is what the model trains on,
+    for every training batch of every epoch, never the validation or test data."""
+    x, y, seqs = _separable()
+    overrides = {"input_size": (16, 16)}
+    d = T.prepare_arrays(x, y, seqs, ["soil", "oil"], make_config("raw-only", "tiny", **overrides))
+    recipe = T.recipe_for("raw-only", "tiny", epochs=2, batch_size=8)
+    seen, asked = [], []
+
+    def hook(transform):
+        def make(r, *, seed, rank=0):
+            asked.append((r, seed, rank))
+            return transform
+        return make
+
+    def record(xb):
+        seen.append(xb.shape[0])
+        return xb
+
+    def train(transform):
+        monkeypatch.setattr(T, "batch_augmenter", hook(transform))
+        m, _ = T.train_model("raw-only", "tiny", recipe=recipe, prepared=d, seed=3, model_overrides=overrides,
+                             progress=False)
+        return torch.cat([p.detach().flatten() for p in m.parameters()])
+
+    identity = train(record)
+    assert asked == [(recipe, 3, 0)]
+    assert sum(seen) == 2 * len(d.fit) and max(seen) == 8            # every fit sample, each epoch, nothing more
+    monkeypatch.undo()
+    plain, _ = T.train_model("raw-only", "tiny", recipe=recipe, prepared=d, seed=3, model_overrides=overrides,
+                             progress=False)
+    torch.testing.assert_close(identity, torch.cat([p.detach().flatten() for p in plain.parameters()]))
+    flipped = train(lambda xb: xb.flip(3) * 0.5)
+    assert not torch.allclose(flipped, identity)                      # the transformed batch is what trains
 
 
 @pytest.fixture(scope="module")

@@ -1,6 +1,7 @@
 """``drift-edge evaluate``: accuracy, macro F1 and confusion matrix of a checkpoint."""
 from __future__ import annotations
 
+from ..errors import BadInput
 from ._common import add_json
 
 NAME = "evaluate"
@@ -18,24 +19,18 @@ def add_arguments(p):
 def run(args) -> int:
     from ..checkpoint import load_checkpoint
     from ..data import load_split
-    from ..errors import BadInput
-    from ..fileio import atomic_write_json
-    from ..train import evaluate_arrays
-
-    from pathlib import Path
-
-    from ..fileio import check_output_file
+    from ..fileio import atomic_write_json, check_output_file
+    from ..mdtable import console
+    from ..train import TrainData, evaluate_arrays
 
     if args.json:
         check_output_file(args.json)
-    if args.data != "synthetic" and not Path(args.data).exists():
-        raise BadInput(f"--data {args.data} does not exist (use 'synthetic' or a captures path)")
+    TrainData(args.data)                               # a missing path: exit 2 before loading anything
     model, meta = load_checkpoint(args.checkpoint)
     cfg = model.config
     info_t = meta.get("train_info", {})
-    synthetic = args.data == "synthetic"
     kw = {"seed": int(info_t.get("data_seed", 42))}    # types and bounds checked by load_checkpoint
-    if synthetic and info_t.get("data") == "synthetic" and info_t.get("n_samples"):
+    if args.data == "synthetic" and info_t.get("data") == "synthetic" and info_t.get("n_samples"):
         kw["n_samples"] = int(info_t["n_samples"])     # the very dataset the checkpoint was trained on
     x, y, info = load_split(args.data, cfg, args.split, **kw)
     if list(info["class_names"]) != list(cfg.class_names):
@@ -44,11 +39,9 @@ def run(args) -> int:
     print(f"{cfg.arch} ({cfg.preset}, {meta.get('weights', 'trained')} weights) on {info['source']} "
           f"{args.split} split: {res['n_samples']} samples")
     print(f"accuracy {res['accuracy'] * 100:.2f} %   macro F1 {res['f1']:.3f}")
-    width = max(len(c) for c in cfg.class_names) + 2
     print("confusion matrix (rows true, columns predicted):")
-    print(" " * width + "".join(f"{c:>{width}}" for c in cfg.class_names))
-    for name, row in zip(cfg.class_names, res["confusion_matrix"]):
-        print(f"{name:<{width}}" + "".join(f"{v:>{width}}" for v in row))
+    print(console(["true \\ predicted", *cfg.class_names],
+                  [[name, *row] for name, row in zip(cfg.class_names, res["confusion_matrix"])], rule=None))
     if args.json:
         atomic_write_json(args.json, {
             "schema_version": 1, "checkpoint": str(args.checkpoint), "arch": cfg.arch, "preset": cfg.preset,

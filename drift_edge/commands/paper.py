@@ -28,23 +28,19 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from ..errors import BadInput
     from ..experiments import paper_markdown, paper_protocol
     from ..models import get_preset, resolve_archs
+    from ..train import TrainData
     from .train import _seeds
 
     get_preset(args.preset)
     seeds = _seeds(args.seeds)
-    for name, v, lo in (("--epochs", args.epochs, 1), ("--n-samples", args.n_samples, 1),
-                        ("--latency-runs", args.latency_runs, 1)):
-        if v is not None and v < lo:
-            raise BadInput(f"{name} must be >= {lo}, got {v}")
     archs = resolve_archs(args.arch)
+    TrainData(args.data, args.n_samples)                 # a missing path: exit 2 before any work
     out = args.out or f"reports/paper-{args.preset}"
     check_study_outputs(out, "paper", args.json)
     report = paper_protocol(args.preset, data=args.data, seeds=seeds, epochs=args.epochs,
                             archs=archs, n_samples=args.n_samples,
                             latency_runs=args.latency_runs)
-    md = paper_markdown(report)
-    write_study(out, "paper", report, md, args.json)
+    write_study(out, "paper", report, paper_markdown(report), args.json)
     return 0

@@ -1,11 +1,6 @@
 """``drift-edge train``: the paper's recipe over seeds, a Table-I-shaped summary and checkpoints."""
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
-import numpy as np
-
 from ..errors import BadInput
 from ..data import MAX_N_SAMPLES
 from ..train import RECIPE_BOUNDS
@@ -48,72 +43,40 @@ def add_arguments(p):
 
 
 def _seeds(text: str) -> list[int]:
+    from ..experiments import check_seeds
     try:
         seeds = [int(s) for s in text.split(",") if s.strip()]
     except ValueError:
         raise BadInput(f"--seeds must be comma-separated integers, got {text!r}") from None
-    if not seeds or len(set(seeds)) != len(seeds):
-        raise BadInput(f"--seeds needs distinct integers, got {text!r}")
-    return seeds
-
-
-def _mean_std(v: list[float]) -> tuple[float, float]:
-    a = np.asarray(v, dtype=float)
-    return float(a.mean()), float(a.std(ddof=1)) if a.size > 1 else 0.0
+    return check_seeds(seeds)
 
 
 def run(args) -> int:
-    from ..errors import BadInput
+    from ..experiments import seed_checkpoint_path, seed_sweep
     from ..fileio import atomic_write_json, check_output_file
     from ..models import PUBLISHED, get_preset, resolve_archs
-    from ..train import (
-        default_checkpoint_path,
-        dist_info,
-        prepare,
-        recipe_for,
-        train_model,
-    )
+    from ..train import TrainData, default_checkpoint_path, dist_info, recipe_for
 
     get_preset(args.preset)
     archs = resolve_archs(args.arch)
     seeds = _seeds(args.seeds)
-    if args.n_samples is not None and args.n_samples < 1:
-        raise BadInput(f"--n-samples must be >= 1, got {args.n_samples}")
-    if args.data != "synthetic" and not Path(args.data).exists():
-        raise BadInput(f"--data {args.data} does not exist (use 'synthetic' or a captures path)")
-    overrides = {"sensor": args.sensor} if args.sensor else {}
+    data = TrainData(args.data, args.n_samples)
+    overrides = {}
     if args.sensor:
         from ..bands import get_sensor
-        get_sensor(args.sensor)
-    recipe = {k: getattr(args, k) for k in ("lr", "batch_size", "contrastive_lambda", "margin")}
-    for arch in archs:
-        recipe_for(arch, epochs=args.epochs, **recipe)          # bad settings: exit 2 before any work
-    for arch in archs:                                          # every output writable before training
+        overrides["sensor"] = get_sensor(args.sensor).name
+    settings = {k: getattr(args, k) for k in ("epochs", "lr", "batch_size", "contrastive_lambda", "margin")}
+    recipes = {a: recipe_for(a, args.preset, **settings) for a in archs}   # bad settings: exit 2 before any work
+    for arch in archs:                                                       # every output writable before training
         check_output_file(default_checkpoint_path(args.preset, arch, args.out), flag="--out")
+        for seed in seeds:
+            check_output_file(seed_checkpoint_path(args.out, args.preset, arch, seed), flag="--out")
     if args.json:
         check_output_file(args.json)
     world, rank = dist_info()
-    progress = not args.no_progress
     try:
-        prepared = prepare(args.data, archs[0], args.preset, n_samples=args.n_samples, **overrides)
-        rows = []
-        for arch in archs:
-            per_seed = []
-            for i, seed in enumerate(seeds):
-                out = Path(args.out) / args.preset / f"{arch}.seed{seed}.safetensors"
-                model, meta = train_model(arch, args.preset, data=args.data, seed=seed, out=out,
-                                          epochs=args.epochs, progress=progress, prepared=prepared,
-                                          **recipe, **overrides)
-                if rank == 0 and i == 0:
-                    from ..checkpoint import save_checkpoint
-                    save_checkpoint(default_checkpoint_path(args.preset, arch, args.out), model,
-                                    metrics=meta["metrics"], train_info=meta["train_info"])
-                per_seed.append({"seed": seed, "accuracy": meta["metrics"]["accuracy"], "f1": meta["metrics"]["f1"],
-                                 "epochs_run": meta["train_info"]["epochs_run"],
-                                 "seconds_per_epoch": meta["train_info"]["seconds_per_epoch"],
-                                 "checkpoint": str(out)})
-            rows.append(_row(arch, per_seed, args, PUBLISHED))
-        info = meta["train_info"]
+        sweep = seed_sweep(args.preset, archs=archs, seeds=seeds, recipes=recipes, data=data,
+                           model_overrides=overrides, checkpoints=args.out, progress=not args.no_progress)
     finally:
         if world > 1:
             import torch.distributed as dist
@@ -122,6 +85,8 @@ def run(args) -> int:
                 dist.destroy_process_group()
     if rank != 0:
         return 0
+    rows = [_row(s, sweep, args, PUBLISHED) for s in sweep.summaries()]
+    info = sweep.train_info
     _print_table(rows, args, info, len(seeds))
     if args.json:
         atomic_write_json(args.json, {
@@ -137,29 +102,31 @@ def run(args) -> int:
     return 0
 
 
-def _row(arch, per_seed, args, published):
-    am, asd = _mean_std([r["accuracy"] * 100 for r in per_seed])
-    fm, fsd = _mean_std([r["f1"] for r in per_seed])
-    return {"arch": arch, "accuracy_pct_mean": am, "accuracy_pct_std": asd, "f1_mean": fm, "f1_std": fsd,
-            "seconds_per_epoch": float(np.mean([r["seconds_per_epoch"] for r in per_seed])),
-            "epochs_run": [r["epochs_run"] for r in per_seed], "per_seed": per_seed,
-            "checkpoint": str(Path(args.out) / args.preset / f"{arch}.safetensors"),
-            "published_accuracy_pct": published["accuracy_pct"].get(arch),
-            "published_f1": published["f1"].get(arch)}
+def _row(s, sweep, args, published) -> dict:
+    from ..train import default_checkpoint_path
+    per_seed = [{"seed": r.seed, "accuracy": r.accuracy, "f1": r.f1, "epochs_run": r.epochs_run,
+                 "seconds_per_epoch": r.seconds_per_epoch, "checkpoint": r.checkpoint}
+                for r in sweep.runs if r.arch == s.arch]
+    return {"arch": s.arch, "accuracy_pct_mean": 100 * s.accuracy_mean, "accuracy_pct_std": 100 * s.accuracy_std,
+            "f1_mean": s.f1_mean, "f1_std": s.f1_std, "seconds_per_epoch": s.seconds_per_epoch,
+            "epochs_run": list(s.epochs_run), "per_seed": per_seed,
+            "checkpoint": str(default_checkpoint_path(args.preset, s.arch, args.out)),
+            "published_accuracy_pct": published["accuracy_pct"].get(s.arch),
+            "published_f1": published["f1"].get(s.arch)}
 
 
 def _print_table(rows, args, info, n_seeds):
+    from ..mdtable import console
     print(f"preset {args.preset}, data {info['source']}: {info['n_train']} train / {info['n_val']} val / "
           f"{info['n_test']} test samples, sequence-level split; mean +- std over {n_seeds} seed(s)")
-    hdr = (f"{'arch':<14} {'accuracy (%)':>15} {'F1':>15} {'s/epoch':>8} {'epochs':>8}   "
-           f"{'published acc (%)':>17} {'published F1':>13}")
-    print(hdr)
-    print("-" * len(hdr))
+    body = []
     for r in rows:
         pa, pf = r["published_accuracy_pct"], r["published_f1"]
-        pub = f"{pa[0]:>8.2f} +- {pa[1]:<5.2f} {pf[0]:>6.3f} +- {pf[1]:<4.2f}" if pa else ""
-        print(f"{r['arch']:<14} {r['accuracy_pct_mean']:>7.2f} +- {r['accuracy_pct_std']:<5.2f}"
-              f"{r['f1_mean']:>7.3f} +- {r['f1_std']:<5.3f} {r['seconds_per_epoch']:>8.2f} "
-              f"{','.join(map(str, r['epochs_run'])):>8}   {pub}")
+        body.append([r["arch"], f"{r['accuracy_pct_mean']:.2f} +- {r['accuracy_pct_std']:.2f}",
+                     f"{r['f1_mean']:.3f} +- {r['f1_std']:.3f}", f"{r['seconds_per_epoch']:.2f}",
+                     ",".join(map(str, r["epochs_run"])),
+                     f"{pa[0]:.2f} +- {pa[1]:.2f}" if pa else "-", f"{pf[0]:.3f} +- {pf[1]:.2f}" if pf else "-"])
+    print(console(["arch", "accuracy (%)", "F1", "s/epoch", "epochs", "published acc (%)", "published F1"],
+                  body, align="lrrrrrr"))
     print("published: paper Table I on the real oil-on-soil data with paper-size models; "
-          "the rows above are this run's data and preset.", file=sys.stdout)
+          "the rows above are this run's data and preset.")

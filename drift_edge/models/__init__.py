@@ -5,11 +5,12 @@ from ..errors import BadInput
 from . import architectures  # noqa: F401  (registers the four builders)
 from .config import ModelConfig
 from .presets import PRESETS, PUBLISHED, get_preset, list_presets
-from .registry import get_builder, list_models, register_model
+from .registry import get_builder, is_model, list_models, register_model, require_model
 
 
 def make_config(name: str, preset: str = "tiny", **overrides) -> ModelConfig:
-    get_builder(name)
+    """The config of architecture ``name`` at a preset, any field overridden by keyword."""
+    require_model(name)
     kw = get_preset(preset)
     kw.update(overrides)
     return ModelConfig(arch=name, preset=preset, **kw)
@@ -34,9 +35,9 @@ def resolve_archs(arch: str | list[str]) -> list[str]:
     if "all" in names:
         return list_models()
     for n in names:
-        get_builder(n)
+        require_model(n)
     return names
 
 
-__all__ = ["ModelConfig", "PRESETS", "PUBLISHED", "create_model", "get_preset", "list_models",
-           "list_presets", "make_config", "model_from_config", "register_model", "resolve_archs"]
+__all__ = ["ModelConfig", "PRESETS", "PUBLISHED", "create_model", "get_preset", "is_model", "list_models",
+           "list_presets", "make_config", "model_from_config", "register_model", "require_model", "resolve_archs"]

@@ -44,8 +44,10 @@ class ModelConfig:
         self.ratio_pairs = validate_pairs(self.ratio_pairs, sensor.n_bands)
         if self.num_classes < 2:
             raise BadInput(f"num_classes must be >= 2, got {self.num_classes}")
+        self.class_names = list(self.class_names)
         if len(self.class_names) != self.num_classes:
-            self.class_names = [f"class_{i}" for i in range(self.num_classes)]
+            raise BadInput(f"class_names has {len(self.class_names)} name(s) {self.class_names} but num_classes is "
+                           f"{self.num_classes}; give one name per class")
         if self.diff_groups not in ("full", "depthwise"):
             raise BadInput(f"diff_groups must be 'full' or 'depthwise', got {self.diff_groups!r}")
         for name, n in (("band_mean", sensor.n_bands), ("band_std", sensor.n_bands),

@@ -1,4 +1,6 @@
-"""Model registry: small builder classes registered by name (timm-style)."""
+"""Model registry: small builder classes registered by name (timm-style), listed in the order
+they were registered (``architectures.py`` registers the paper's order: raw-only, ratio-only,
+concat-fusion, drift)."""
 from __future__ import annotations
 
 from typing import Callable
@@ -18,13 +20,20 @@ def register_model(name: str):
 
 
 def list_models() -> list[str]:
-    # the paper's order: raw-only, ratio-only, concat-fusion, drift
-    order = ["raw-only", "ratio-only", "concat-fusion", "drift"]
-    return [n for n in order if n in _REGISTRY] + sorted(n for n in _REGISTRY if n not in order)
+    """Every registered architecture, in registration order."""
+    return list(_REGISTRY)
+
+
+def is_model(name: str) -> bool:
+    return name in _REGISTRY
+
+
+def require_model(name: str) -> str:
+    """``name`` when it is registered; else BadInput listing the valid names."""
+    if name not in _REGISTRY:
+        raise BadInput(f"unknown architecture {name!r}; valid: {', '.join(list_models())}, all")
+    return name
 
 
 def get_builder(name: str):
-    try:
-        return _REGISTRY[name]
-    except KeyError:
-        raise BadInput(f"unknown architecture {name!r}; valid: {', '.join(list_models())}, all") from None
+    return _REGISTRY[require_model(name)]

@@ -1,6 +1,6 @@
 """ONNX Runtime static int8: choose the activation type (U8S8 or S8S8) by measuring, not guessing.
 
-Why it matters (DESIGN.md section 2, re-measured here): with int8 activations (S8S8) ONNX
+Why it matters (README, "Int8 quantisation"; re-measured here): with int8 activations (S8S8) ONNX
 Runtime's x86 optimiser converts activations to uint8 only where a ``QuantizeLinear`` has one
 consumer, so every convolution whose input also feeds a shortcut stays float
 (``DequantizeLinear -> Conv -> QuantizeLinear``) and residual Adds stay float; with uint8

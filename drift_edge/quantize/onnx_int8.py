@@ -1,7 +1,7 @@
 """ONNX Runtime int8: dynamic (ConvInteger / MatMulInteger) and static QDQ, per-channel.
 
 Static settings, from measurements on this project's DRIFT exports (x86 with AVX-512 VNNI and
-AMX, ORT 1.32; README / DESIGN section 2): QDQ, per-channel int8 weights, uint8 activations
+AMX, ORT 1.32; README, "Int8 quantisation"): QDQ, per-channel int8 weights, uint8 activations
 where measured faster (``activation.choose_activation``), ORT's default op types (every op it
 can quantise: Conv, Gemm, Add, Concat, MaxPool, ...), default ``extra_options``.
 ``ActivationSymmetric`` was slower (uint8 with zero point 128 keeps every ReLU as a float op),

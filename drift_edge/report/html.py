@@ -6,6 +6,7 @@ import base64
 from html import escape
 from pathlib import Path
 
+from .. import mdtable
 from .document import ReportDoc
 from .tables import Table
 
@@ -34,15 +35,20 @@ figure img{max-width:100%;height:auto;display:block;margin:0 auto}
 figcaption{color:#444c5a;font-size:13px;margin-top:6px;text-align:center}
 ul{margin:6px 0 6px 20px;padding:0}li{margin:3px 0}
 code{background:#eef0f4;padding:1px 4px;border-radius:3px}
+th.num,td.num{text-align:right}
 """
 
 
 def table_html(t: Table) -> str:
-    head = "".join(f"<th>{escape(str(c))}</th>" for c in t.columns)
+    """A report table as a card; numeric columns right-aligned, as in the markdown
+    (:func:`drift_edge.mdtable.resolve_align`)."""
+    align = mdtable.resolve_align(None, t.columns, [[str(c) for c in row] for row in t.rows])
+    num = [' class="num"' if a == "r" else "" for a in align]
+    head = "".join(f"<th{n}>{escape(str(c))}</th>" for c, n in zip(t.columns, num))
     body = []
     for i, row in enumerate(t.rows):
         cls = t.row_classes[i] if i < len(t.row_classes) else ""
-        cells = "".join(f"<td>{escape(str(c))}</td>" for c in row)
+        cells = "".join(f"<td{n}>{escape(str(c))}</td>" for c, n in zip(row, num))
         body.append(f'<tr class="{escape(cls)}">{cells}</tr>')
     note = f'<p class="note">{escape(t.note)}</p>' if t.note else ""
     return (f'<div class="card"><h3>{escape(t.title)}</h3><table><thead><tr>{head}</tr></thead>'

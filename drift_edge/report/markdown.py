@@ -1,18 +1,14 @@
 """Render a :class:`~drift_edge.report.document.ReportDoc` to GitHub-flavoured markdown."""
 from __future__ import annotations
 
+from .. import mdtable
 from .document import ReportDoc
 from .tables import Table
 
 
-def _cell(s) -> str:
-    return str(s).replace("|", "\\|").replace("\n", " ")
-
-
 def table_md(t: Table) -> str:
-    lines = [f"**{t.title}**", "", "| " + " | ".join(_cell(c) for c in t.columns) + " |",
-             "|" + "|".join("---" for _ in t.columns) + "|"]
-    lines += ["| " + " | ".join(_cell(c) for c in row) + " |" for row in t.rows]
+    """A report table: bold title, the pipe table (numeric columns right-aligned), the note."""
+    lines = [f"**{t.title}**", "", mdtable.markdown(t.columns, t.rows)]
     if t.note:
         lines += ["", f"_{t.note}_"]
     return "\n".join(lines)

@@ -2,6 +2,8 @@
 
 Pure logic on plain values (no files, no profiles), so it is testable on constructed cases; the
 report feeds it candidates built from bench results and budgets read by ``drift_edge.profiles``.
+The decision (:func:`decide`, a typed :class:`Decision`) is apart from its wording
+(:func:`explain`); :func:`recommend` is both, as the report stores it.
 """
 from __future__ import annotations
 
@@ -11,6 +13,14 @@ from ..errors import BadInput
 
 EXCLUDED_ALWAYS = ("failed-validation", "failed")
 LATENCY_ONLY_LABEL = "latency only: random-init weights, accuracy cannot be judged"
+METRICS = ("p50_ms", "p90_ms")
+
+#: :attr:`Decision.outcome` values
+MEETS = "meets"                    # the fastest candidate that meets every target
+MISSES_LATENCY = "misses-latency"  # none meets the latency targets within the tolerance: the fastest accurate one
+MISSES_ACCURACY = "misses-accuracy"  # none within the tolerance meets latency: the least lossy fast one
+MISSES_BOTH = "misses-both"        # nothing is accurate or fast enough: the smallest combined miss
+NO_CANDIDATE = "no-candidate"      # every candidate failed or was not measured
 
 
 @dataclass(frozen=True)
@@ -34,6 +44,27 @@ class Candidate:
 
     def drop_pts(self) -> float | None:
         return None if self.accuracy_delta is None else max(0.0, -100.0 * self.accuracy_delta)
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What :func:`decide` chose and why, as values: no wording."""
+    outcome: str                            # MEETS, MISSES_LATENCY, MISSES_ACCURACY, MISSES_BOTH, NO_CANDIDATE
+    choice: Candidate | None
+    metric: str
+    latency_budget_ms: float | None         # None: no absolute latency target
+    tolerance_pts: float | None             # the tolerance judged (None: none, or accuracy unknown)
+    latency_only: bool                      # accuracy unknown (random-init): judged on latency only
+    considered: int                         # usable candidates
+    excluded: tuple[str, ...] = ()          # "name (status)" of the candidates never eligible
+    n_meeting: int = 0                      # how many candidates meet every target
+    faster: tuple[Candidate, ...] = ()      # usable candidates faster than a meeting choice, fastest first
+    over_budget_ms: float | None = None     # how far the choice misses the latency budget
+    over_tolerance_pts: float | None = None  # how far the choice misses the tolerance
+
+    @property
+    def meets(self) -> bool:
+        return self.outcome == MEETS
 
 
 @dataclass
@@ -67,41 +98,41 @@ def _ms(x: float) -> str:
     return f"{x:.3f} ms" if x < 1 else f"{x:.2f} ms"
 
 
-def recommend(candidates: list[Candidate], *, latency_budget_ms: float | None,
-              accuracy_tolerance_pts: float | None = None,
-              accuracy_known: bool = True, metric: str = "p50_ms") -> Recommendation:
+def _check_targets(latency_budget_ms, accuracy_tolerance_pts, metric) -> None:
+    if metric not in METRICS:
+        raise BadInput(f"metric must be p50_ms or p90_ms, got {metric!r}")
+    if latency_budget_ms is not None and not (isinstance(latency_budget_ms, (int, float)) and latency_budget_ms > 0):
+        raise BadInput(f"latency budget must be a positive number of ms, got {latency_budget_ms!r}")
+    if accuracy_tolerance_pts is not None and accuracy_tolerance_pts < 0:
+        raise BadInput(f"accuracy tolerance must be >= 0 points, got {accuracy_tolerance_pts!r}")
+
+
+def decide(candidates: list[Candidate], *, latency_budget_ms: float | None,
+           accuracy_tolerance_pts: float | None = None, accuracy_known: bool = True,
+           metric: str = "p50_ms") -> Decision:
     """The fastest candidate whose ``metric`` latency is within ``latency_budget_ms`` (``None``: no
     latency target), that breaks none of its own budgets (``Candidate.breaches``) and whose
     accuracy drop is at most ``accuracy_tolerance_pts`` points (``None``: no accuracy limit).
 
     Candidates with status ``failed-validation`` or ``failed`` are never chosen; ``failed-tolerance``
     ones are excluded unless ``accuracy_known`` is false (random-init weights), in which case
-    accuracy is ignored altogether and the result is labelled latency-only. When nothing meets
-    both, ``choice`` is the closest candidate, ``meets`` is false, and ``over_budget_ms`` /
-    ``over_tolerance_pts`` say by how much it misses."""
-    if metric not in ("p50_ms", "p90_ms"):
-        raise BadInput(f"metric must be p50_ms or p90_ms, got {metric!r}")
-    if latency_budget_ms is not None and not (isinstance(latency_budget_ms, (int, float)) and latency_budget_ms > 0):
-        raise BadInput(f"latency budget must be a positive number of ms, got {latency_budget_ms!r}")
-    if accuracy_tolerance_pts is not None and accuracy_tolerance_pts < 0:
-        raise BadInput(f"accuracy tolerance must be >= 0 points, got {accuracy_tolerance_pts!r}")
+    accuracy is ignored altogether (``latency_only``). When nothing meets every target, the choice
+    is the closest candidate (``outcome`` says which target it misses) and ``over_budget_ms`` /
+    ``over_tolerance_pts`` say by how much."""
+    _check_targets(latency_budget_ms, accuracy_tolerance_pts, metric)
     budget = float("inf") if latency_budget_ms is None else float(latency_budget_ms)
     tol = None if (accuracy_tolerance_pts is None or not accuracy_known) else float(accuracy_tolerance_pts)
     bad = EXCLUDED_ALWAYS + (("failed-tolerance",) if accuracy_known else ())
-    excluded = [f"{c.name} ({c.status})" for c in candidates if c.status in bad]
+    excluded = tuple(f"{c.name} ({c.status})" for c in candidates if c.status in bad)
     pool = [c for c in candidates if c.status not in bad and isinstance(c.latency(metric), (int, float))]
-    rec = Recommendation(False, None, "", latency_budget_ms, accuracy_tolerance_pts, metric, latency_only=not accuracy_known,
-                         considered=len(pool), excluded=excluded)
-    label = metric.replace("_ms", "")
+    base = dict(metric=metric, latency_budget_ms=latency_budget_ms, tolerance_pts=tol,
+                latency_only=not accuracy_known, considered=len(pool), excluded=excluded)
     if not pool:
-        rec.reason = "no usable variant: every candidate failed or was not measured"
-        return rec
+        return Decision(NO_CANDIDATE, None, **base)
 
     def acc_ok(c: Candidate) -> bool:
-        if tol is None:
-            return True
         d = c.drop_pts()
-        return d is not None and d <= tol + 1e-9
+        return tol is None or (d is not None and d <= tol + 1e-9)
 
     def lat_ok(c: Candidate) -> bool:
         return c.latency(metric) <= budget and not c.breaches
@@ -109,56 +140,26 @@ def recommend(candidates: list[Candidate], *, latency_budget_ms: float | None,
     def speed(c: Candidate) -> tuple:
         return (c.latency(metric), c.p90_ms if c.p90_ms is not None else c.latency(metric), c.name)
 
+    def over_budget(c: Candidate) -> float | None:
+        return c.latency(metric) - budget if c.latency(metric) > budget else None
+
+    def over_tol(c: Candidate) -> float | None:
+        d = c.drop_pts()
+        return None if d is None else d - tol
+
     meets = sorted((c for c in pool if acc_ok(c) and lat_ok(c)), key=speed)
-    suffix = f" [{LATENCY_ONLY_LABEL}]" if not accuracy_known else ""
     if meets:
         c = meets[0]
-        rec.meets, rec.choice = True, c
-        parts = [f"{c.name}: {label} {_ms(c.latency(metric))} within the {_ms(budget)} budget "
-                 f"({_ms(budget - c.latency(metric))} to spare)" if latency_budget_ms is not None else
-                 f"{c.name}: {label} {_ms(c.latency(metric))}, fastest that holds every budget of its own "
-                 "(no absolute latency target)"]
-        if tol is not None:
-            parts.append(f"accuracy drop {_pts(c.drop_pts())} within the {_pts(tol)} tolerance")
-        faster = [x for x in pool if speed(x) < speed(c)]
-        if faster:
-            parts.append(f"{len(faster)} faster variant(s) miss the accuracy tolerance (fastest: {faster[0].name} "
-                         f"at {_ms(faster[0].latency(metric))}, drop "
-                         f"{_pts(faster[0].drop_pts()) if faster[0].drop_pts() is not None else 'unknown'})"
-                         if tol is not None else f"{len(faster)} faster variant(s)")
-        what = ("both" if latency_budget_ms is not None else "the tolerance and their own budgets") \
-            if tol is not None else ("the budget" if latency_budget_ms is not None else "their own budgets")
-        parts.append(f"fastest of {len(meets)} that meet {what}")
-        rec.reason = "; ".join(parts) + suffix
-        return rec
-
+        faster = tuple(sorted((x for x in pool if speed(x) < speed(c)), key=speed))
+        return Decision(MEETS, c, n_meeting=len(meets), faster=faster, **base)
     accurate = sorted((c for c in pool if acc_ok(c)), key=speed)
     if accurate:
         c = accurate[0]
-        rec.choice = c
-        target = f"the {_ms(budget)} {label} budget" if latency_budget_ms is not None else "its latency budgets"
-        rec.reason = f"none meets {target}" + (" within the accuracy tolerance" if tol is not None else "")
-        rec.reason += f"; closest: {c.name} at {_ms(c.latency(metric))}"
-        if c.latency(metric) > budget:
-            rec.over_budget_ms = c.latency(metric) - budget
-            rec.reason += f", {_ms(rec.over_budget_ms)} ({100 * rec.over_budget_ms / budget:.0f} %) over budget"
-        if c.breaches:
-            rec.reason += "; breaks " + "; ".join(c.breaches)
-        rec.reason += suffix
-        return rec
-
+        return Decision(MISSES_LATENCY, c, over_budget_ms=over_budget(c), **base)
     fast = [c for c in pool if lat_ok(c)]  # only reached with an accuracy tolerance (tol is not None)
     if fast:
         c = min(fast, key=lambda x: (x.drop_pts() if x.drop_pts() is not None else float("inf"), speed(x)))
-        rec.choice = c
-        d = c.drop_pts()
-        rec.over_tolerance_pts = None if d is None else d - tol
-        inside = f"the {_ms(budget)} budget" if latency_budget_ms is not None else "its latency budgets"
-        rec.reason = (f"none stays within the {_pts(tol)} accuracy tolerance inside {inside}; "
-                      f"closest: {c.name} ({label} {_ms(c.latency(metric))}) loses "
-                      + (f"{_pts(d)}, {_pts(rec.over_tolerance_pts)} beyond tolerance" if d is not None
-                         else "an unknown amount (no accuracy measured)"))
-        return rec
+        return Decision(MISSES_ACCURACY, c, over_tolerance_pts=over_tol(c), **base)
 
     def miss(x: Candidate) -> float:
         d = x.drop_pts()
@@ -167,18 +168,69 @@ def recommend(candidates: list[Candidate], *, latency_budget_ms: float | None,
         return max(lat_miss, 0.0) + max(acc_miss, 0.0) + len(x.breaches)
 
     c = min(pool, key=lambda x: (miss(x), speed(x)))
-    rec.choice = c
-    rec.over_budget_ms = max(0.0, c.latency(metric) - budget) if latency_budget_ms is not None else None
-    d = c.drop_pts()
-    rec.over_tolerance_pts = None if d is None else d - tol
-    target = f"the {_ms(budget)} {label} budget" if latency_budget_ms is not None else "its latency budgets"
-    rec.reason = (f"none meets either {target} or the {_pts(tol)} tolerance; closest: {c.name} at "
-                  f"{_ms(c.latency(metric))}"
-                  + (f" ({_ms(rec.over_budget_ms)} over budget)" if rec.over_budget_ms else "")
-                  + (f", breaking {'; '.join(c.breaches)}" if c.breaches else "") + ", losing "
-                  + (f"{_pts(d)} ({_pts(rec.over_tolerance_pts)} beyond tolerance)" if d is not None else
-                     "an unknown amount of accuracy"))
-    return rec
+    over = max(0.0, c.latency(metric) - budget) if latency_budget_ms is not None else None
+    return Decision(MISSES_BOTH, c, over_budget_ms=over, over_tolerance_pts=over_tol(c), **base)
+
+
+def explain(d: Decision) -> str:
+    """One sentence for a :class:`Decision`: what was chosen, against which targets, by how much
+    it meets or misses them."""
+    c, tol, m = d.choice, d.tolerance_pts, d.metric
+    has_budget = d.latency_budget_ms is not None
+    budget = float(d.latency_budget_ms) if has_budget else float("inf")
+    label = m.replace("_ms", "")
+    suffix = f" [{LATENCY_ONLY_LABEL}]" if d.latency_only else ""
+    if d.outcome == NO_CANDIDATE:
+        return "no usable variant: every candidate failed or was not measured"
+    lat = c.latency(m)
+    if d.outcome == MEETS:
+        parts = [f"{c.name}: {label} {_ms(lat)} within the {_ms(budget)} budget ({_ms(budget - lat)} to spare)"
+                 if has_budget else
+                 f"{c.name}: {label} {_ms(lat)}, fastest that holds every budget of its own (no absolute latency target)"]
+        if tol is not None:
+            parts.append(f"accuracy drop {_pts(c.drop_pts())} within the {_pts(tol)} tolerance")
+        if d.faster:
+            f = d.faster[0]
+            parts.append(f"{len(d.faster)} faster variant(s) miss the accuracy tolerance (fastest: {f.name} "
+                         f"at {_ms(f.latency(m))}, drop {_pts(f.drop_pts()) if f.drop_pts() is not None else 'unknown'})"
+                         if tol is not None else f"{len(d.faster)} faster variant(s)")
+        what = ("both" if has_budget else "the tolerance and their own budgets") if tol is not None \
+            else ("the budget" if has_budget else "their own budgets")
+        parts.append(f"fastest of {d.n_meeting} that meet {what}")
+        return "; ".join(parts) + suffix
+    target = f"the {_ms(budget)} {label} budget" if has_budget else "its latency budgets"
+    if d.outcome == MISSES_LATENCY:
+        reason = f"none meets {target}" + (" within the accuracy tolerance" if tol is not None else "")
+        reason += f"; closest: {c.name} at {_ms(lat)}"
+        if d.over_budget_ms is not None:
+            reason += f", {_ms(d.over_budget_ms)} ({100 * d.over_budget_ms / budget:.0f} %) over budget"
+        if c.breaches:
+            reason += "; breaks " + "; ".join(c.breaches)
+        return reason + suffix
+    drop = c.drop_pts()
+    if d.outcome == MISSES_ACCURACY:
+        inside = f"the {_ms(budget)} budget" if has_budget else "its latency budgets"
+        return (f"none stays within the {_pts(tol)} accuracy tolerance inside {inside}; "
+                f"closest: {c.name} ({label} {_ms(lat)}) loses "
+                + (f"{_pts(drop)}, {_pts(d.over_tolerance_pts)} beyond tolerance" if drop is not None
+                   else "an unknown amount (no accuracy measured)"))
+    return (f"none meets either {target} or the {_pts(tol)} tolerance; closest: {c.name} at {_ms(lat)}"
+            + (f" ({_ms(d.over_budget_ms)} over budget)" if d.over_budget_ms else "")
+            + (f", breaking {'; '.join(c.breaches)}" if c.breaches else "") + ", losing "
+            + (f"{_pts(drop)} ({_pts(d.over_tolerance_pts)} beyond tolerance)" if drop is not None else
+               "an unknown amount of accuracy"))
+
+
+def recommend(candidates: list[Candidate], *, latency_budget_ms: float | None,
+              accuracy_tolerance_pts: float | None = None,
+              accuracy_known: bool = True, metric: str = "p50_ms") -> Recommendation:
+    """:func:`decide`, worded by :func:`explain`, as the report stores it (the targets as given)."""
+    d = decide(candidates, latency_budget_ms=latency_budget_ms, accuracy_tolerance_pts=accuracy_tolerance_pts,
+               accuracy_known=accuracy_known, metric=metric)
+    return Recommendation(d.meets, d.choice, explain(d), latency_budget_ms, accuracy_tolerance_pts, metric,
+                          latency_only=d.latency_only, over_budget_ms=d.over_budget_ms,
+                          over_tolerance_pts=d.over_tolerance_pts, considered=d.considered,
+                          excluded=list(d.excluded))
 
 
 @dataclass(frozen=True)

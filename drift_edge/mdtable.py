@@ -1,0 +1,107 @@
+"""The one table renderer: GitHub-flavoured markdown pipe tables and fixed-width console tables.
+
+Both take the same arguments, so a table is built once (header + rows of cells) and printed
+either way::
+
+    cols = ["arch", "p50 ms", "status"]
+    rows = [["drift", 1.234, "ok"], ["raw-only", 0.5, None]]
+    markdown(cols, rows)             # | arch | p50 ms | status |  /  |---|---:|---|  / ...
+    console(cols, rows, rule="-")    # padded columns, a dashed rule under the header
+
+Cells are formatted with ``str`` (``None`` becomes ``missing``, "-" by default); format numbers
+before passing them when the digits matter. ``align`` is one letter per column, ``l`` (left),
+``r`` (right) or ``c`` (centre), e.g. ``"lrr"``, or ``None`` for automatic: a column whose every
+non-missing cell reads as a number (optionally with a unit such as ``ms``, ``%``, ``x``,
+``kB``) is right-aligned, any other column left-aligned.
+
+Markdown cells are not padded (the rendered page aligns them); ``|`` inside a cell is escaped
+and a newline becomes a space, so a cell can never break the table.
+"""
+from __future__ import annotations
+
+import re
+from collections.abc import Iterable, Sequence
+
+__all__ = ["ALIGNMENTS", "console", "markdown", "resolve_align"]
+
+ALIGNMENTS = ("l", "r", "c")
+_NUMBER = re.compile(r"^[-+~<>≤≥]?\s?\d[\d,_]*(\.\d+)?([eE][-+]?\d+)?"
+                     r"(\s?(%|x|ms|s|B|kB|MB|GB|k|M|G|pts|GFLOP/s))?$")
+
+
+def _text(cell, missing: str) -> str:
+    return missing if cell is None else str(cell)
+
+
+def _is_number(text: str) -> bool:
+    return bool(_NUMBER.match(text.strip()))
+
+
+def resolve_align(align: str | None, columns: Sequence, rows: Sequence[Sequence[str]],
+                  missing: str = "-") -> str:
+    """One of ``l``/``r``/``c`` per column: ``align`` checked against the column count, or the
+    automatic choice (numbers right, text left) when it is None."""
+    n = len(columns)
+    if align is not None:
+        if len(align) != n or any(a not in ALIGNMENTS for a in align):
+            raise ValueError(f"align {align!r} must be one of {'/'.join(ALIGNMENTS)} per column ({n} columns)")
+        return align
+    out = []
+    for i in range(n):
+        cells = [r[i] for r in rows if r[i].strip() not in ("", missing)]
+        out.append("r" if cells and all(_is_number(c) for c in cells) else "l")
+    return "".join(out)
+
+
+def _cells(columns: Sequence, rows: Iterable[Sequence], missing: str) -> tuple[list[str], list[list[str]]]:
+    head = [_text(c, missing) for c in columns]
+    body = []
+    for i, row in enumerate(rows):
+        row = list(row)
+        if len(row) != len(head):
+            raise ValueError(f"row {i} has {len(row)} cells, the table has {len(head)} columns: {row!r}")
+        body.append([_text(c, missing) for c in row])
+    return head, body
+
+
+def _md_cell(text: str) -> str:
+    return text.replace("|", "\\|").replace("\r", " ").replace("\n", " ")
+
+
+_MD_RULE = {"l": "---", "r": "---:", "c": ":---:"}
+
+
+def markdown(columns: Sequence, rows: Iterable[Sequence], *, align: str | None = None,
+             missing: str = "-") -> str:
+    """A markdown pipe table (header, alignment row, one line per row), no trailing newline."""
+    head, body = _cells(columns, rows, missing)
+    al = resolve_align(align, head, body, missing)
+    lines = ["| " + " | ".join(_md_cell(c) for c in head) + " |",
+             "|" + "|".join(_MD_RULE[a] for a in al) + "|"]
+    lines += ["| " + " | ".join(_md_cell(c) for c in row) + " |" for row in body]
+    return "\n".join(lines)
+
+
+def _pad(text: str, width: int, a: str) -> str:
+    return text.rjust(width) if a == "r" else text.center(width) if a == "c" else text.ljust(width)
+
+
+def console(columns: Sequence, rows: Iterable[Sequence], *, align: str | None = None, missing: str = "-",
+            sep: str = "  ", rule: str | None = "-") -> str:
+    """A fixed-width table: every column as wide as its widest cell, cells joined by ``sep``,
+    a line of ``rule`` characters under the header (``None``: no rule); trailing spaces are
+    stripped, no trailing newline. Cells are single-line (newlines become spaces)."""
+    head, body = _cells(columns, rows, missing)
+    head = [c.replace("\n", " ") for c in head]
+    body = [[c.replace("\n", " ") for c in row] for row in body]
+    al = resolve_align(align, head, body, missing)
+    widths = [max([len(head[i])] + [len(r[i]) for r in body]) for i in range(len(head))]
+
+    def line(cells):
+        return sep.join(_pad(c, w, a) for c, w, a in zip(cells, widths, al)).rstrip()
+
+    lines = [line(head)]
+    if rule:
+        lines.append(rule * len(sep.join(" " * w for w in widths)))
+    lines += [line(r) for r in body]
+    return "\n".join(lines)
