@@ -214,20 +214,8 @@ def _fmt(v, unit):
 
 
 def format_verdicts(verdicts: list[dict]) -> str:
-    hdr = (f"{'budget':<28} {'arch':<14} {'variant':<24} {'thr':>3} {'metric':<13} {'budget':>11} "
-           f"{'measured':>11} {'margin':>7}  verdict")
-    lines = [hdr, "-" * len(hdr)]
-    for v in verdicts:
-        what = v["metric"] + (f"/{v['reference'].split(':')[-1] if v['reference'] != 'gemm' else 'gemm'}"
-                              if v.get("reference") else "")
-        ref = v.get("reference")
-        name = v["budget"][:28]
-        lines.append(f"{name:<28} {v['arch']:<14} {v['variant']:<24} {v['threads'] if v['threads'] else '-':>3} "
-                     f"{what:<13} {_fmt(v['budget_value'], v['unit']):>11} {_fmt(v['measured'], v['unit']):>11} "
-                     f"{'-' if v['margin'] is None else format(v['margin'] * 100, '+.0f') + '%':>7}  "
-                     f"{v['verdict']}{' (re-measured)' if v.get('remeasured') else ''}"
-                     f"{' vs ' + ref if ref and v['verdict'] == FAIL else ''}")
-    return "\n".join(lines)
+    from .console import verdict_table
+    return verdict_table(verdicts, _fmt)
 
 
 def failure_summary(verdicts: list[dict]) -> str:

@@ -19,6 +19,7 @@ from typing import Callable, Iterable
 
 import numpy as np
 
+from . import mdtable
 from .errors import BadInput
 from .metrics import accuracy
 from .perturb import Perturbation, standard_suite
@@ -274,26 +275,21 @@ def markdown(report: dict) -> str:
                       key=lambda c: (RUNTIME_ORDER.get(c[0], 9), PRECISION_ORDER.get(c[1], 9)))
         lines.append(f"### {arch}")
         lines.append("")
-        lines.append("| perturbation | " + " | ".join(f"{rt} {pr}" for rt, pr in cols) + " |")
-        lines.append("|---|" + "---:|" * len(cols))
-        for name in report["perturbations"]:
-            lines.append(f"| {name} | " + " | ".join(_fmt(cells[(rt, pr, name)]["accuracy"])
-                                                    if (rt, pr, name) in cells else "-"
-                                                    for rt, pr in cols) + " |")
-        lines.append("")
+        rows = [[name, *(_fmt(cells[(rt, pr, name)]["accuracy"]) if (rt, pr, name) in cells else None
+                         for rt, pr in cols)] for name in report["perturbations"]]
+        lines += [mdtable.markdown(["perturbation", *(f"{rt} {pr}" for rt, pr in cols)], rows,
+                                   align="l" + "r" * len(cols)), ""]
     if report["retention"]:
         lines += ["### Robustness retention of int8 against fp32 (same runtime)", "",
                   "accuracy ratio = int8 accuracy / fp32 accuracy under the same perturbation; "
-                  "agreement = top-1 agreement with fp32 on the same perturbed inputs", "",
-                  "| arch | runtime | precision | mean acc. ratio | min acc. ratio | worst perturbation "
-                  "| mean agreement | min agreement |",
-                  "|---|---|---|---:|---:|---|---:|---:|"]
-        for r in report["retention"]:
-            lines.append(f"| {r['arch']} | {r['runtime']} | {r['precision']} | "
-                         f"{_fmt(r['mean_accuracy_ratio'], False)} | {_fmt(r['min_accuracy_ratio'], False)} | "
-                         f"{r['worst_perturbation'] or '-'} | {_fmt(r['mean_top1_agreement_fp32'], False)} | "
-                         f"{_fmt(r['min_top1_agreement_fp32'], False)} |")
-        lines.append("")
+                  "agreement = top-1 agreement with fp32 on the same perturbed inputs", ""]
+        rows = [[r["arch"], r["runtime"], r["precision"], _fmt(r["mean_accuracy_ratio"], False),
+                 _fmt(r["min_accuracy_ratio"], False), r["worst_perturbation"],
+                 _fmt(r["mean_top1_agreement_fp32"], False), _fmt(r["min_top1_agreement_fp32"], False)]
+                for r in report["retention"]]
+        lines += [mdtable.markdown(["arch", "runtime", "precision", "mean acc. ratio", "min acc. ratio",
+                                    "worst perturbation", "mean agreement", "min agreement"], rows,
+                                   align="lllrrlrr"), ""]
     if report.get("skipped"):
         lines += ["Not evaluated: " + "; ".join(f"{s['arch']} {s['runtime']} {s['precision']} ({s['reason']})"
                                                 for s in report["skipped"]), ""]

@@ -302,43 +302,6 @@ def save_results(doc: dict, json_path=None, reports_dir="reports") -> list[Path]
     return written
 
 
-def _f(x, fmt="{:.2f}", none="-"):
-    return none if x is None else fmt.format(x)
-
-
 def format_table(doc: dict) -> str:
-    rows = doc["results"]
-    hdr = (f"{'arch':<14} {'runtime':<12} {'precision':<13} {'thr':>3} {'p50 ms':>9} {'bare ms':>9} {'p90 ms':>9} "
-           f"{'vs eager':>8} {'peak%':>6} {'cold ms':>8} {'rss MB':>7}  flags")
-    lines = [hdr, "-" * len(hdr)]
-    for r in rows:
-        flags = []
-        if r.get("noisy"):
-            flags.append(f"noisy(cv {r['cv']:.2f})")
-        if r.get("oversubscribed"):
-            flags.append("oversubscribed")
-        if r.get("status") != "ok":
-            flags.append(r.get("status"))
-        if r.get("weights") == "random-init":
-            flags.append("RANDOM-INIT")
-        if r.get("injected_delay_ms"):
-            flags.append(f"INJECTED +{r['injected_delay_ms']:g} ms")
-        if r.get("threads_in_force") not in (None, r["threads"]):
-            flags.append(f"threads in force {r['threads_in_force']}")
-        sp = r.get("speedup_vs_torch")
-        pf = r.get("peak_fraction")
-        lines.append(f"{r['arch']:<14} {r['runtime']:<12} {r['precision']:<13} {r['threads']:>3} "
-                     f"{_f(r.get('p50_ms'), '{:.3f}'):>9} {_f(r.get('bare_p50_ms'), '{:.3f}'):>9} "
-                     f"{_f(r.get('p90_ms'), '{:.3f}'):>9} "
-                     f"{_f(sp, '{:.2f}x'):>8} {_f(None if pf is None else pf * 100, '{:.1f}'):>6} "
-                     f"{_f(r.get('cold_start_ms'), '{:.0f}'):>8} {_f(r.get('peak_rss_mb'), '{:.0f}'):>7}  "
-                     f"{' '.join(flags)}")
-    h = doc["host"]
-    g = "; ".join(f"{t} thr " + ", ".join(f"{p} {pk['gflops_per_s']:.0f}" for p, pk in peaks.items())
-                  for t, peaks in h.get("gemm_peaks", {}).items())
-    lines.append(f"host: {h.get('cpu_model')} ({h.get('cores_usable', h.get('cores_logical'))} usable cores); "
-                 f"GEMM peaks GFLOP/s: {g or 'n/a'}; loadavg {h.get('loadavg_before')} -> {h.get('loadavg_after')}")
-    lines.append("p50: Classifier.predict (what deploys: input checks, copy, softmax); bare: the runtime call alone; "
-                 "vs eager: p50 speed-up over PyTorch eager fp32 at the same threads; peak%: 2*fvcore GFLOPs*batch/p50 "
-                 "as a share of the GEMM peak of the record's own precision")
-    return "\n".join(lines)
+    from ..console import bench_table
+    return bench_table(doc)
