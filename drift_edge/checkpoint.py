@@ -25,10 +25,11 @@ FORMAT_VERSION = 1
 def library_versions() -> dict:
     import numpy
     v = {"python": platform.python_version(), "torch": torch.__version__, "numpy": numpy.__version__}
-    for mod in ("onnx", "onnxruntime", "onnxscript", "fvcore", "safetensors"):
-        try:
-            v[mod] = __import__(mod).__version__
-        except Exception:  # noqa: BLE001 - optional libraries
+    from importlib.metadata import PackageNotFoundError, version
+    for mod in ("onnx", "onnxruntime", "onnxscript", "fvcore", "safetensors", "openvino", "nncf", "torchao"):
+        try:   # the installed distribution's version, without importing it (openvino/nncf are heavy)
+            v[mod] = version(mod)
+        except PackageNotFoundError:
             pass
     return v
 

@@ -52,6 +52,8 @@ def main(argv=None) -> int:
     """Run one subcommand; returns its exit code (see :mod:`drift_edge.errors`): 0 success,
     1 a check failed, 2 bad input or usage (one line on stderr), 3 an internal error (a bug:
     traceback and a line asking to report it), 130 interrupted."""
+    from .telemetry import disable_telemetry
+    disable_telemetry()   # before anything imports onnxruntime, openvino or nncf: nothing is ever sent
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

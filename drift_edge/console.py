@@ -11,6 +11,13 @@ def _f(x, fmt="{:.2f}"):
     return None if x is None else fmt.format(x)
 
 
+def _same_precision(executed: str, labelled: str) -> bool:
+    """Whether what the runtime reports it executes is what the record is labelled (f32 = fp32,
+    int8 = int8-static/dynamic); a mixed execution is not the label."""
+    e = {"f32": "fp32"}.get(executed, executed)
+    return e == labelled or (e == "int8" and labelled.startswith("int8"))
+
+
 def _flags(r: dict) -> str:
     flags = []
     if r.get("noisy"):
@@ -25,8 +32,9 @@ def _flags(r: dict) -> str:
         flags.append(f"INJECTED +{r['injected_delay_ms']:g} ms")
     if r.get("threads_in_force") not in (None, r["threads"]):
         flags.append(f"threads in force {r['threads_in_force']}")
-    if r.get("execution_precision") not in (None, r["precision"]):
-        flags.append(f"executes {r['execution_precision']}")
+    ex = r.get("execution_precision")
+    if ex is not None and _same_precision(ex, r["precision"]) is False:
+        flags.append(f"executes {ex}")
     return " ".join(flags)
 
 

@@ -16,6 +16,7 @@ import numpy as np
 
 from .artifacts import Artifact, check_external_data, load_onnx_proto
 from .errors import BadInput
+from .telemetry import disable_telemetry
 
 __all__ = ["Session", "check_threads", "open_session", "ort_session_options", "thread_limit"]
 
@@ -85,6 +86,7 @@ def ort_session_options(threads: int | None, spin: bool = True):
 
 
 def _onnxruntime(art: Artifact, threads, spin) -> Session:
+    disable_telemetry()   # ONNX Runtime's own telemetry reads it when its environment is created
     import onnxruntime as ort
     data = art.read_verified()
     rec = art.record or {}
@@ -148,4 +150,24 @@ def _torch_call(module, threads: int | None) -> Callable:
     return run
 
 
-_OPENERS = {"onnxruntime": _onnxruntime, "torchscript": _torchscript}
+# ---------------------------------------------------------------- OpenVINO
+def _openvino(art: Artifact, threads, spin) -> Session:
+    """The IR compiled for CPU with the record's precision (``fp32`` is the f32 hint, never the
+    host default; ``bf16`` records point at the same ``model.xml``), latency hint, one stream and
+    ``threads`` inference threads, read back from the compiled model. ``spin`` does not apply."""
+    disable_telemetry()
+    from .ov.compiled import compile_ir
+    try:
+        data = (art.read_verified(), art.read_companion(0)) if art.verified else None
+        c = compile_ir(art.path, threads=threads, precision=art.precision, batch=1, verify=not art.verified,
+                       data=data)
+    except BadInput:
+        raise
+    except Exception as e:  # noqa: BLE001 - OpenVINO raises its own RuntimeError types
+        raise BadInput(f"{art.path}: OpenVINO cannot compile it: {str(e).splitlines()[0][:200]}") from None
+    rec = c.record()
+    return Session(c, {"threads_in_force": c.threads_in_force, "execution_precision": c.execution_precision,
+                       "openvino": rec})
+
+
+_OPENERS = {"onnxruntime": _onnxruntime, "torchscript": _torchscript, "openvino": _openvino}

@@ -45,8 +45,12 @@ def test_roundtrip_both_formats(exported, arch):
 
     d = _dir(exported, arch)
     man = json.loads((d / "manifest.json").read_text())
-    assert [(a["path"], a["status"]) for a in man["artifacts"]] == [("model.ts", "ok"), ("model.onnx", "ok")]
-    for a in man["artifacts"]:
+    got = [(a["path"], a["runtime"], a["precision"], a["status"]) for a in man["artifacts"]]
+    assert got[:2] == [("model.ts", "torchscript", "fp32", "ok"), ("model.onnx", "onnxruntime", "fp32", "ok")]
+    # OpenVINO IR converted from the validated ONNX; bf16 compiles the same IR, skipped where the host has none
+    assert [g[:3] for g in got[2:]] == [("model.xml", "openvino", "fp32"), ("model.xml", "openvino", "bf16")]
+    assert got[2][3] == "ok" and got[3][3] in ("ok", "skipped")
+    for a in man["artifacts"][:3]:
         assert a["sha256"] == sha256_file(d / a["path"]) and a["bytes"] == (d / a["path"]).stat().st_size
         p = a["parity"]
         assert p["batches"] == [1, 2, 7] and p["top1_agreement"] == 1.0
@@ -247,9 +251,12 @@ def test_trained_checkpoint_export_with_int8(tmp_path):
     assert man["weights"] == "trained" and 0.0 <= man["eval"]["accuracy"] <= 1.0
     assert man["checkpoint"]["sha256"] == sha256_file(ck) and man["checkpoint"]["source"] == str(ck)
     by = {(a["runtime"], a["precision"]): a for a in man["artifacts"]}
-    assert set(by) == {(r, p) for r in ("torchscript", "onnxruntime") for p in ("fp32", "int8-dynamic", "int8-static")}
+    assert set(by) == ({(r, p) for r in ("torchscript", "onnxruntime") for p in ("fp32", "int8-dynamic", "int8-static")}
+                       | {("openvino", p) for p in ("fp32", "bf16", "int8-static")})
     for (r, p), a in by.items():
         f = tmp_path / "e" / "tiny" / "raw-only" / a["path"]
+        if a["status"] == "skipped":
+            continue
         assert f.is_file() and a["sha256"] == sha256_file(f), a["path"]
         if p == "fp32":
             assert a["status"] == "ok" and a["accuracy"] == man["eval"]["accuracy"] and a["accuracy_delta"] == 0.0

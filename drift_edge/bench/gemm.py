@@ -98,6 +98,8 @@ def _host_has_bf16() -> bool:
 
 
 def run(spec: dict) -> dict:
+    from ..telemetry import disable_telemetry
+    disable_telemetry()
     threads = int(spec["threads"])
     for k in THREAD_ENV:
         os.environ[k] = str(threads)

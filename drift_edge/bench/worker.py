@@ -145,6 +145,8 @@ def _torch_threads(threads: int) -> None:
 
 
 def run(spec: dict) -> dict:
+    from drift_edge.telemetry import disable_telemetry
+    disable_telemetry()   # before any runtime import: ONNX Runtime, OpenVINO and NNCF send nothing
     threads = int(spec["threads"])
     for k in THREAD_ENV:  # the parent sets these too; make sure before any runtime import
         os.environ[k] = str(threads)
@@ -161,8 +163,6 @@ def run(spec: dict) -> dict:
     elif rt == "onnxruntime":
         import onnxruntime  # noqa: F401
     elif rt == "openvino":
-        from drift_edge.telemetry import disable_telemetry
-        disable_telemetry()
         import openvino  # noqa: F401
     else:
         raise BadInput(f"unknown runtime {rt!r}")

@@ -24,7 +24,8 @@ def add_arguments(p):
     p.add_argument("--checkpoint", nargs="+", metavar="PATH", default=None,
                    help="checkpoint(s), one per architecture in --arch order")
     p.add_argument("--out", default="exports", help="output root (default: exports)")
-    p.add_argument("--formats", default="torchscript,onnx", help="torchscript,onnx (default: both)")
+    p.add_argument("--formats", default="torchscript,onnx,openvino",
+                   help="torchscript,onnx,openvino (default: all three; openvino is converted from the onnx)")
     p.add_argument("--opset", type=int, default=None,
                    help="ONNX opset (default: 20, torch 2.13's dynamo default)")
     p.add_argument("--quantize", default="dynamic,static",

@@ -23,6 +23,8 @@ ARTIFACT_NAMES = {
     ("onnxruntime", "int8-dynamic"): "model.int8-dynamic.onnx",
     ("torchscript", "int8-static"): "model.int8-static.ts",
     ("onnxruntime", "int8-static"): "model.int8-static.onnx",
+    ("openvino", "fp32"): "model.xml",            # + model.bin; the bf16 record compiles the same IR
+    ("openvino", "int8-static"): "model.int8-static.xml",
 }
 CHECKPOINT_NAME = "model.safetensors"
 

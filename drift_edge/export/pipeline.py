@@ -16,7 +16,7 @@ from ..fileio import atomic_write_json, check_output_dir, replace_dir, sha256_fi
 from .manifest import ARTIFACT_NAMES, CHECKPOINT_NAME, ONNX_METADATA_KEY, build_manifest, metadata_json, model_metadata
 from .validate import edge_cases, failure_table, tolerance_for, validate_artifact
 
-FORMATS = ("torchscript", "onnx")
+FORMATS = ("torchscript", "onnx", "openvino")
 QUANT_MODES = ("dynamic", "static")
 TRAINABLE_PRESETS = ("tiny", "edge")
 #: held-out samples used for parity and accuracy, and train samples for int8 calibration
@@ -36,6 +36,8 @@ def parse_formats(formats) -> tuple[str, ...]:
     bad = [f for f in items if f not in FORMATS]
     if bad or not items:
         raise BadInput(f"unknown format(s) {', '.join(bad) or '(none)'}; valid: {', '.join(FORMATS)}")
+    if "openvino" in items and "onnx" not in items:
+        raise BadInput("--formats openvino converts the validated fp32 ONNX: add onnx to --formats")
     return tuple(dict.fromkeys(items))
 
 
@@ -107,7 +109,9 @@ def _spread(n_total: int, n: int) -> np.ndarray:
 def load_eval_data(cfg, data: str, *, need_calib: bool, weights: str):
     """Held-out (test split) samples for parity/accuracy and train samples for calibration.
 
-    Returns ``(eval_x, eval_y, calib_x, info)``. With random-init weights and no
+    Returns ``(eval_x, eval_y, calib_x, calib_y, info)``; the calibration samples (and their labels,
+    OpenVINO's accuracy-control set) come from the training split, never the test split. With
+    random-init weights and no
     ``drift_edge.data`` module, uniform noise stands in (recorded as such in the manifest)."""
     preset = cfg.preset
     try:
@@ -117,16 +121,17 @@ def load_eval_data(cfg, data: str, *, need_calib: bool, weights: str):
             raise BadInput(f"held-out data needs drift_edge.data, which is unavailable ({e})") from None
         rng = np.random.default_rng(42)
         x = rng.uniform(0.0, 1.0, size=(16, cfg.n_bands, *cfg.input_size)).astype(np.float32)
-        return x, None, None, {"data": "uniform-noise (drift_edge.data unavailable)", "split": None,
-                               "n_samples": int(len(x))}
+        return x, None, None, None, {"data": "uniform-noise (drift_edge.data unavailable)", "split": None,
+                                     "n_samples": int(len(x))}
     x, y, info = load_split(data, cfg, "test")
     idx = _spread(len(x), N_EVAL.get(preset, 32))
     ex, ey = np.ascontiguousarray(x[idx], np.float32), np.asarray(y)[idx].astype(np.int64)
-    cx = None
+    cx = cy = None
     if need_calib:
-        tx, _, _ = load_split(data, cfg, "train")
-        cx = np.ascontiguousarray(tx[_spread(len(tx), N_CALIB.get(preset, 32))], np.float32)
-    return ex, ey, cx, {"data": str(data), "split": "test", "n_samples": int(len(ex)),
+        tx, ty, _ = load_split(data, cfg, "train")
+        pick = _spread(len(tx), N_CALIB.get(preset, 32))
+        cx, cy = np.ascontiguousarray(tx[pick], np.float32), np.asarray(ty)[pick].astype(np.int64)
+    return ex, ey, cx, cy, {"data": str(data), "split": "test", "n_samples": int(len(ex)),
                         "source": info.get("source") if isinstance(info, dict) else None}
 
 
@@ -157,7 +162,7 @@ def export_arch(arch: str, preset: str = "tiny", out="exports", *, checkpoint=No
     model, weights, source, ck_meta = resolve_weights(arch, preset, checkpoint=checkpoint, random_init=random_init,
                                                       checkpoints_root=checkpoints_root, progress=progress)
     cfg = model.config
-    ex, ey, cx, eval_info = load_eval_data(cfg, data, need_calib=bool(modes), weights=weights)
+    ex, ey, cx, cy, eval_info = load_eval_data(cfg, data, need_calib=bool(modes), weights=weights)
     cases, case_names = edge_cases(cfg.n_bands, cfg.input_size)
     vx = np.concatenate([cases, ex], axis=0)
     names = case_names + [f"test[{i}]" for i in range(len(ex))]
@@ -190,7 +195,7 @@ def export_arch(arch: str, preset: str = "tiny", out="exports", *, checkpoint=No
                           "bytes": ck_path.stat().st_size, "source": str(source) if source else None}
         example = torch.from_numpy(vx[:2].copy())
         artifacts, failures = [], []
-        for fmt in formats:
+        for fmt in (f for f in formats if f in ("torchscript", "onnx")):
             runtime = "torchscript" if fmt == "torchscript" else "onnxruntime"
             path = stage / ARTIFACT_NAMES[(runtime, "fp32")]
             _say(progress, f"  {arch}: exporting {fmt} fp32 -> {path.name}")
@@ -215,6 +220,13 @@ def export_arch(arch: str, preset: str = "tiny", out="exports", *, checkpoint=No
             artifacts.append(_order(rec))
             _say(progress, f"  {arch}: {path.name} {rec['status']}: max_abs {_fmt(par['max_abs'])}, "
                            f"max_rel {_fmt(par['max_rel'])}, top-1 {par['top1_agreement']:.3f}, {rec['bytes']:,} bytes")
+        if "openvino" in formats:
+            ov = _openvino(stage, embedded_meta, vx, ref, tol, names, len(cases), ey, cfg.num_classes, cx, cy,
+                           weights, modes, progress, arch)
+            artifacts += ov
+            failures += [{"arch": arch, "artifact": f"{r['path']} (openvino)", **f}
+                         for r in ov if r["precision"] == "fp32" and r["status"] == "failed-validation"
+                         for f in (r.get("failures") or [{"batch": "-", "sample": "-", "error": "parity failed"}])]
         if failures:
             raise CheckFailed(f"{arch} ({preset}): fp32 artifacts disagree with eager PyTorch "
                               f"(tolerance {tol}):\n" + failure_table(failures))
@@ -235,6 +247,22 @@ def export_arch(arch: str, preset: str = "tiny", out="exports", *, checkpoint=No
         raise
     _say(progress, f"  {arch}: wrote {final / 'manifest.json'}")
     return manifest
+
+
+def _openvino(stage: Path, meta, vx, ref, tol, names, n_cases, ey, num_classes, cx, cy, weights, modes,
+              progress, arch) -> list[dict]:
+    """OpenVINO IR from the validated fp32 ONNX: fp32 (f32 hint, same parity tolerance), the host's
+    bf16 and NNCF int8 on the same calibration samples; a host without OpenVINO gets skip records."""
+    from ..ov import openvino_variants
+    precs = ("fp32", "bf16") + (("int8-static",) if "static" in modes else ())
+    _say(progress, f"  {arch}: OpenVINO IR ({', '.join(precs)})")
+    records = openvino_variants(stage / "model.onnx", stage, metadata=meta, val_x=vx, val_ref=ref, tolerance=tol,
+                                val_names=names, n_cases=n_cases, eval_y=ey, num_classes=num_classes, calib_x=cx,
+                                weights=weights, precisions=precs, control_x=cx, control_y=cy)
+    for r in records:
+        _say(progress, f"  {arch}: {r['path']} openvino {r['precision']} {r.get('status')}"
+                       + (f" ({r.get('reason')})" if r.get("reason") else ""))
+    return [_order(r) for r in records]
 
 
 def _quantize(model, stage: Path, modes, cx, ex, ey, embedded_meta, weights, progress, arch,

@@ -1,0 +1,52 @@
+"""OpenVINO as a third runtime: IR export with embedded metadata, CPU compilation with honest
+precision labels and thread settings, NNCF int8 (``drift_edge.quantize.nncf_int8``), manifest records.
+
+Importing this package imports neither openvino nor nncf; every function that needs them calls
+``drift_edge.telemetry.disable_telemetry()`` first and imports them then.
+
+- ``availability``: ``openvino_available() -> (bool, reason)``, ``skip_record``, ``versions``
+- ``ir``: ``convert_to_ir``, ``save_ir``, ``read_ir_metadata`` (stdlib only), ``verify_ir_weights``
+- ``compiled``: ``compile_ir(xml, threads=, precision=)`` -> ``CompiledIR`` (callable, read-back record)
+- ``census``: int8 MAC share from the executed graph
+- ``variants``: ``openvino_variants(...)`` -> manifest records (fp32, bf16, int8-static)
+"""
+from .availability import nncf_available, openvino_available, skip_record, versions
+from .compiled import (
+           PRECISIONS,
+           CompiledIR,
+           Unsupported,
+           bf16_supported,
+           compile_ir,
+           host_precisions,
+)
+from .ir import (
+           IR_NAMES,
+           bin_path,
+           convert_to_ir,
+           read_ir_metadata,
+           read_ir_weights_info,
+           save_ir,
+           verify_ir_weights,
+)
+from .variants import openvino_variants
+
+__all__ = [
+           "IR_NAMES",
+           "PRECISIONS",
+           "CompiledIR",
+           "Unsupported",
+           "bf16_supported",
+           "bin_path",
+           "compile_ir",
+           "convert_to_ir",
+           "host_precisions",
+           "nncf_available",
+           "openvino_available",
+           "openvino_variants",
+           "read_ir_metadata",
+           "read_ir_weights_info",
+           "save_ir",
+           "skip_record",
+           "verify_ir_weights",
+           "versions",
+]

@@ -1,0 +1,263 @@
+"""``openvino_variants``: the OpenVINO artifacts of one export and their manifest records.
+
+From the validated fp32 ONNX: ``model.xml``/``.bin`` (fp32 weights), recorded twice, as
+``fp32`` (compiled with ``INFERENCE_PRECISION_HINT=f32``, held to the same parity tolerance as
+ONNX) and as ``bf16`` (the same file compiled with the hint ``bf16`` where the host has it,
+judged by accuracy retention like any reduced precision); and ``model.int8-static.xml``/``.bin``
+(NNCF post-training int8). Records have the shape of the export pipeline's and of
+``quantize.variants``' (``path``, ``runtime``, ``precision``, ``sha256``, ``bytes``, ``status``,
+``parity``, ``accuracy``, ``f1``, ``accuracy_delta``, ``top1_agreement``, ``logit_cosine``,
+``int8_mac_share``) plus ``companions`` (the ``.bin``: path, sha256, bytes), ``openvino``
+(versions, hint, the execution precision and properties read back from the compiled model) and,
+for int8, ``nncf`` (version, settings, calibration count, ignored ops, FakeQuantize count, time).
+
+Where OpenVINO cannot run, every record is ``status: "skipped"`` with ``reason``; an exception
+in one variant gives ``status: "failed"`` with ``error`` and the others go on.
+"""
+from __future__ import annotations
+
+import traceback
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import BadInput
+from ..fileio import sha256_file
+from .availability import (
+    RUNTIME,
+    nncf_available,
+    openvino_available,
+    skip_record,
+    versions,
+)
+from .compiled import PRECISIONS, Unsupported, bf16_supported, compile_ir
+from .ir import IR_NAMES, bin_path, convert_onnx, save_ir
+
+RANDOM_NOTE = "random weights: retention not meaningful"
+#: precision of an int8 IR's non-quantised layers (front end, pooling, eltwise glue). Measured on a
+#: Sapphire-Rapids-class Xeon (edge DRIFT, batch 1): bf16 is 8-14 % faster than f32 at equal accuracy
+#: and logit cosine; hosts without bf16 fall back to f32 (recorded as ``int8_float_precision``).
+INT8_FLOAT_PRECISION = "bf16"
+
+
+def _passes(delta: float | None, tolerance_pts: float) -> bool:
+    return delta is None or delta * 100.0 >= -float(tolerance_pts) - 1e-9
+
+
+def _companions(xml: Path) -> list[dict]:
+    b = bin_path(xml)
+    return [{"path": b.name, "sha256": sha256_file(b), "bytes": b.stat().st_size}]
+
+
+def _ov_block(c, ver: dict) -> dict:
+    rec = c.record()
+    return {"version": ver.get("openvino"), "telemetry_version": ver.get("openvino-telemetry"), **rec}
+
+
+def _retention(ref_eval, logits_eval, eval_y, num_classes, trained) -> dict:
+    from ..metrics import retention
+    if eval_y is None:
+        from ..metrics import logit_cosine
+        return {"accuracy": None, "f1": None, "accuracy_delta": None,
+                "top1_agreement": float((np.asarray(ref_eval).argmax(1) == np.asarray(logits_eval).argmax(1)).mean()),
+                "logit_cosine": logit_cosine(ref_eval, logits_eval)}
+    r = retention(ref_eval, logits_eval, eval_y, num_classes)
+    r.pop("n_samples", None)
+    if not trained:
+        r.update(accuracy=None, f1=None, accuracy_delta=None)
+    return r
+
+
+def _base(path: str, precision: str, weights: str, n_samples: int, tolerance_pts: float) -> dict:
+    return {"path": path, "runtime": RUNTIME, "precision": precision, "sha256": None, "bytes": None, "status": None,
+            "parity": None, "accuracy": None, "f1": None, "accuracy_delta": None, "top1_agreement": None,
+            "logit_cosine": None, "int8_mac_share": None, "companions": [], "n_samples": int(n_samples),
+            "weights": weights,
+            "tolerance": ({"max_accuracy_drop_pts": float(tolerance_pts)} if weights == "trained" else "not-applied")}
+
+
+def openvino_variants(onnx_fp32, out_dir, *, metadata: dict, val_x: np.ndarray, val_ref: np.ndarray,
+                      tolerance: dict, val_names: list[str] | None = None, n_cases: int = 0,
+                      eval_y: np.ndarray | None = None, num_classes: int | None = None,
+                      calib_x: np.ndarray | None = None, weights: str = "random-init",
+                      tolerance_pts: float = 1.0, precisions=PRECISIONS, settings=None,
+                      int8_float_precision: str = INT8_FLOAT_PRECISION, threads: int | None = None,
+                      accuracy_aware: bool = True, control_x: np.ndarray | None = None,
+                      control_y: np.ndarray | None = None) -> list[dict]:
+    """Write the OpenVINO artifacts into ``out_dir`` and return one record per precision.
+
+    ``val_x``/``val_ref``: the pipeline's validation inputs (edge cases first, ``n_cases`` of them,
+    then held-out samples) and their eager fp32 logits; ``tolerance`` the fp32 parity tolerance
+    (``validate.tolerance_for(preset)``); ``eval_y`` the held-out labels (None: agreement only).
+    ``calib_x``: calibration samples for int8 (the ones the other runtimes use). ``settings``:
+    ``NNCFSettings`` (default: float front end, CPU target). On trained weights an int8 IR that
+    loses more than ``tolerance_pts`` accuracy points is rebuilt with
+    ``nncf.quantize_with_accuracy_control`` on ``control_x``/``control_y`` (default: the held-out
+    samples, which makes its reported accuracy optimistic; pass a separate split where there is one).
+    """
+    precisions = tuple(precisions)
+    bad = [p for p in precisions if p not in PRECISIONS]
+    if bad:
+        raise BadInput(f"unknown OpenVINO precision(s) {bad}; valid: {', '.join(PRECISIONS)}")
+    out_dir = Path(out_dir)
+    val_x = np.ascontiguousarray(val_x, dtype=np.float32)
+    val_ref = np.asarray(val_ref, dtype=np.float32)
+    n_eval = len(val_x) - int(n_cases)
+    trained = weights == "trained" and eval_y is not None
+    num_classes = int(num_classes or val_ref.shape[1])
+    names = {"fp32": IR_NAMES["fp32"], "bf16": IR_NAMES["fp32"], "int8-static": IR_NAMES["int8-static"]}
+    ok, reason = openvino_available()
+    if not ok:
+        return [skip_record(names[p], p, reason) for p in precisions]
+    ver = versions()
+    ctx = dict(out_dir=out_dir, metadata=dict(metadata), val_x=val_x, val_ref=val_ref, tolerance=dict(tolerance),
+               val_names=val_names, n_cases=int(n_cases), eval_y=eval_y, num_classes=num_classes, trained=trained,
+               weights=weights, tolerance_pts=float(tolerance_pts), threads=threads, ver=ver, n_eval=n_eval)
+    records, fp32_model, fp32_xml = [], None, out_dir / IR_NAMES["fp32"]
+    try:
+        fp32_model = convert_onnx(onnx_fp32)
+        save_ir(fp32_model, fp32_xml, {**metadata, "precision": "fp32",
+                                       "openvino": {"version": ver.get("openvino"), "inference_precision": "f32"}})
+    except Exception as exc:  # noqa: BLE001
+        return [_failed(_base(names[p], p, weights, n_eval, tolerance_pts), exc) for p in precisions]
+    for p in precisions:
+        rec = _base(names[p], p, weights, n_eval, tolerance_pts)
+        try:
+            if p == "fp32":
+                rec = _fp32(rec, fp32_xml, ctx)
+            elif p == "bf16":
+                rec = _bf16(rec, fp32_xml, ctx)
+            else:
+                rec = _int8(rec, fp32_model, calib_x, settings, int8_float_precision, accuracy_aware,
+                            control_x, control_y, ctx)
+        except Unsupported as exc:
+            rec = skip_record(rec["path"], p, exc.reason)
+        except Exception as exc:  # noqa: BLE001 - one variant failing must not stop the others
+            rec = _failed(rec, exc)
+        records.append(rec)
+    if not {"fp32", "bf16"} & set(precisions):  # the float IR was only the int8 input
+        for f in (fp32_xml, bin_path(fp32_xml)):
+            f.unlink(missing_ok=True)
+    return records
+
+
+def _failed(rec: dict, exc: BaseException) -> dict:
+    rec["status"] = "failed"
+    rec["error"] = f"{type(exc).__name__}: {exc}"[:500]
+    rec["traceback"] = traceback.format_exc(limit=6)
+    return rec
+
+
+def _finish(rec: dict, xml: Path, c, ctx: dict, logits_eval) -> dict:
+    rec.update(_retention(ctx["val_ref"][ctx["n_cases"]:], logits_eval, ctx["eval_y"], ctx["num_classes"],
+                          ctx["trained"]))
+    rec["sha256"], rec["bytes"] = sha256_file(xml), xml.stat().st_size
+    rec["companions"] = _companions(xml)
+    rec["openvino"] = _ov_block(c, ctx["ver"])
+    return rec
+
+
+def _fp32(rec: dict, xml: Path, ctx: dict) -> dict:
+    from ..export.validate import validate_artifact
+    c = compile_ir(xml, threads=ctx["threads"], precision="fp32")
+    par = validate_artifact(c, ctx["val_x"], ctx["val_ref"], ctx["tolerance"], ctx["val_names"])
+    rec["parity"] = {k: par[k] for k in ("max_abs", "max_rel", "top1_agreement", "ties", "batches", "n_samples",
+                                         "tolerance", "per_batch")}
+    if par["logits"] is None:  # the runtime failed at every batch size
+        rec["sha256"], rec["bytes"], rec["companions"] = sha256_file(xml), xml.stat().st_size, _companions(xml)
+        rec["openvino"] = _ov_block(c, ctx["ver"])
+    else:
+        rec = _finish(rec, xml, c, ctx, par["logits"][ctx["n_cases"]:])
+    rec["status"] = "ok" if par["ok"] else "failed-validation"
+    if par["failures"]:
+        rec["failures"] = par["failures"][:20]
+    rec["int8_mac_share"] = 0.0
+    return rec
+
+
+def _reduced(rec: dict, xml: Path, c, ctx: dict) -> dict:
+    """Shared by bf16 and int8: parity figures for information, accuracy retention decides."""
+    from ..export.validate import compare, run_batched
+    out = run_batched(c, ctx["val_x"], 7)
+    cmp = compare(ctx["val_ref"], out, ctx["tolerance"])
+    rec["parity"] = {"max_abs": cmp["max_abs"], "max_rel": cmp["max_rel"], "top1_agreement": cmp["top1_agreement"],
+                     "ties": cmp["ties"], "batches": [7], "n_samples": len(out), "tolerance": "not-applied",
+                     "edge_case_top1_agreement": (float((out[:ctx["n_cases"]].argmax(1) ==
+                                                         ctx["val_ref"][:ctx["n_cases"]].argmax(1)).mean())
+                                                  if ctx["n_cases"] else None)}
+    rec = _finish(rec, xml, c, ctx, out[ctx["n_cases"]:])
+    if not ctx["trained"]:
+        rec["status"], rec["accuracy_note"] = "ok", RANDOM_NOTE
+    elif _passes(rec["accuracy_delta"], ctx["tolerance_pts"]):
+        rec["status"] = "ok"
+    else:
+        rec["status"] = "failed-tolerance"
+        rec["failure"] = (f"accuracy drop {-rec['accuracy_delta'] * 100:.2f} pts exceeds tolerance "
+                          f"{ctx['tolerance_pts']:g} pts")
+    return rec
+
+
+def _bf16(rec: dict, xml: Path, ctx: dict) -> dict:
+    ok, reason = bf16_supported()
+    if not ok:
+        raise Unsupported(reason)
+    c = compile_ir(xml, threads=ctx["threads"], precision="bf16")
+    rec = _reduced(rec, xml, c, ctx)
+    rec["int8_mac_share"] = 0.0
+    rec["compile_precision"] = "bf16"   # the same IR as fp32; only the compile hint differs
+    return rec
+
+
+def _int8(rec, fp32_model, calib_x, settings, float_precision, accuracy_aware, control_x, control_y, ctx) -> dict:
+    from ..hostinfo import isa_record
+    from ..quantize.nncf_int8 import (
+        NNCFSettings,
+        quantize_ir,
+        quantize_ir_accuracy_aware,
+    )
+    from .census import int8_mac_share
+    ok, reason = nncf_available()
+    if not ok:
+        raise Unsupported(reason)
+    if calib_x is None:
+        raise BadInput("int8-static needs calibration samples (calib_x)")
+    if float_precision not in ("f32", "bf16"):
+        raise BadInput(f"int8_float_precision must be f32 or bf16, got {float_precision!r}")
+    if float_precision == "bf16" and not bf16_supported()[0]:
+        float_precision = "f32"
+    settings = settings or NNCFSettings()
+    xml = ctx["out_dir"] / IR_NAMES["int8-static"]
+    attempts = []
+
+    def build(qmodel, info):
+        meta = {**ctx["metadata"], "precision": "int8-static", "host_isa": isa_record(),
+                "openvino": {"version": ctx["ver"].get("openvino"), "inference_precision": float_precision},
+                "quantization": {"precision": "int8-static", "runtime": RUNTIME, "engine": info["engine"],
+                                 "nncf_version": info["nncf_version"], "settings": info["settings"],
+                                 "n_calib": info["n_calib"], "weights": ctx["weights"],
+                                 "ignored_ops": info["ignored_ops"]}}
+        save_ir(qmodel, xml, meta)
+        c = compile_ir(xml, threads=ctx["threads"], precision="int8-static")
+        r = _reduced(dict(rec), xml, c, ctx)
+        r.update(int8_mac_share(c.compiled_model, qmodel))
+        r["nncf"] = {k: info[k] for k in ("engine", "nncf_version", "settings", "n_calib", "ignored_ops",
+                                          "fake_quantize", "seconds") if k in info}
+        for k in ("max_drop_pts", "n_validation"):
+            if k in info:
+                r["nncf"][k] = info[k]
+        r["n_calib"] = info["n_calib"]
+        r["calibration"] = "nncf (min-max activations, per-channel weights)"
+        r["int8_float_precision"] = float_precision
+        attempts.append({k: r.get(k) for k in ("status", "accuracy", "accuracy_delta", "top1_agreement",
+                                               "int8_mac_share")} | {"engine": info["engine"]})
+        return r
+
+    r = build(*quantize_ir(fp32_model, calib_x, settings))
+    if r["status"] == "failed-tolerance" and accuracy_aware:
+        cx = control_x if control_x is not None else ctx["val_x"][ctx["n_cases"]:]
+        cy = control_y if control_y is not None else ctx["eval_y"]
+        r = build(*quantize_ir_accuracy_aware(fp32_model, calib_x, cx, cy, max_drop_pts=ctx["tolerance_pts"],
+                                              settings=settings))
+        r["attempts"] = attempts
+    r.update({"host_isa": isa_record()})
+    return r
