@@ -193,6 +193,12 @@ def _train_info_problem(ti) -> str | None:
     for k, t in (("recipe", dict), ("history", list)):
         if k in ti and not isinstance(ti[k], t):
             return f"train_info.{k} must be a{'n object' if t is dict else ' list'}"
+    if "data_spec" in ti:
+        from .data import check_spec
+        try:
+            check_spec(ti["data_spec"])
+        except BadInput as e:
+            return f"train_info.{e}"
     return None
 
 

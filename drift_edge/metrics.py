@@ -43,17 +43,20 @@ def logit_cosine(a, b) -> float:
     return float(cos.mean())
 
 
-def retention(ref_logits, logits, y_true, num_classes: int) -> dict:
-    """Accuracy retention of a variant against its fp32 reference on the same samples."""
-    ref_pred = np.asarray(ref_logits).argmax(1)
-    pred = np.asarray(logits).argmax(1)
-    acc_ref = accuracy(y_true, ref_pred)
-    acc = accuracy(y_true, pred)
+def retention(ref_logits, logits, y_true, num_classes: int, *, tolerance_pts: float | None = None) -> dict:
+    """Accuracy retention of a variant against its fp32 reference on the same samples: the
+    point figures (``accuracy``, ``f1``, ``accuracy_delta`` = variant minus reference,
+    ``top1_agreement``, ``logit_cosine``, ``n_samples``) and, under ``stats``, everything of
+    :func:`drift_edge.retention.compare` (Wilson intervals, the paired table and exact McNemar
+    p-value, the drop's interval, KL divergence and, given ``tolerance_pts``, the verdict)."""
+    from .retention import compare
+    r = compare(ref_logits, logits, y_true, num_classes, tolerance_pts=tolerance_pts)
     return {
-        "accuracy": acc,
-        "f1": macro_f1(y_true, pred, num_classes),
-        "accuracy_delta": acc - acc_ref,
-        "top1_agreement": float((pred == ref_pred).mean()),
-        "logit_cosine": logit_cosine(ref_logits, logits),
-        "n_samples": int(len(pred)),
+        "stats": r.to_dict(),
+        "accuracy": r.accuracy,
+        "f1": r.f1,
+        "accuracy_delta": r.accuracy_delta,
+        "top1_agreement": r.top1_agreement,
+        "logit_cosine": r.logit_cosine,
+        "n_samples": r.n,
     }

@@ -170,4 +170,24 @@ def _openvino(art: Artifact, threads, spin) -> Session:
                        "openvino": rec})
 
 
-_OPENERS = {"onnxruntime": _onnxruntime, "torchscript": _torchscript, "openvino": _openvino}
+# ---------------------------------------------------------------- AOTInductor (.pt2)
+def _pt2(art: Artifact, threads, spin) -> Session:
+    """An AOTInductor package loaded from its verified bytes (torch only, no compiler); the thread
+    count is set around each call and restored (:mod:`drift_edge.pt2_runtime`)."""
+    from .pt2_runtime import load_pt2
+    try:
+        m = load_pt2(art.read_verified(), threads)
+    except BadInput:
+        raise
+    except Exception as e:  # noqa: BLE001 - torch raises RuntimeError on a corrupt package
+        raise BadInput(f"{art.path}: AOTInductor cannot load it: {str(e).splitlines()[0][:200]}") from None
+
+    def run(x):
+        return m(x)
+    import torch
+    return Session(run, {"threads_in_force": threads or torch.get_num_threads(),
+                         "interop_threads": torch.get_num_interop_threads(), "execution_precision": art.precision,
+                         "compiled_for_threads": m.compiled_for_threads, "cpu_isa": m.info.get("cpu_isa")})
+
+
+_OPENERS = {"onnxruntime": _onnxruntime, "torchscript": _torchscript, "openvino": _openvino, "pt2": _pt2}

@@ -30,6 +30,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from .data.augment import DEFAULT_AUGMENT, NO_AUGMENT, Augment
 from .errors import BadInput
 
 __all__ = ["BATCH_SIZE", "PRESET_LR", "RECIPE_BOUNDS", "Prepared", "Recipe", "TrainData", "batch_augmenter",
@@ -59,6 +60,10 @@ RECIPE_CHOICES = {"optimizer": ("adam", "adamw"), "schedule": ("none", "cosine")
 # raw-only 65.6 %, DRIFT 68.2 %) and reaches 81.2 % / 95.8 % at 3e-3 (seed 42, measured).
 # Everything else in the recipe is the paper's. ``--lr`` overrides.
 PRESET_LR = {"tiny": 3e-3}
+# Presets trained with augmentation (flips, 90-degree turns, per-band gain jitter 10 %): at the
+# paper's lr the edge model overfits its few hundred training scenes without it. The paper does not
+# mention augmentation; tiny keeps the paper's recipe otherwise.
+AUGMENTED_PRESETS = ("edge", "paper")
 
 
 @dataclass(frozen=True)
@@ -80,6 +85,7 @@ class Recipe:
     batch_size: int = BATCH_SIZE
     contrastive_lambda: float = 0.0   # weight of paper Eq. 7 on GAP(F_delta); DRIFT only
     margin: float = 1.0
+    augment: Augment = NO_AUGMENT     # flips, 90-degree turns, per-band gain (drift_edge.data.augment)
 
     def __post_init__(self):
         validate_recipe(self)
@@ -121,6 +127,8 @@ def validate_recipe(r: Recipe) -> Recipe:
             want = (f"an integer in {lo}..{hi}" if integer else
                     f"a finite number in {'(' if lo_open else '['}{lo:g}, {hi:g}]")
             raise BadInput(f"training setting {k} ({flag}) must be {want}, got {v!r}")
+    if not isinstance(r.augment, Augment):
+        raise BadInput(f"training setting augment must be an Augment, got {r.augment!r}")
     for k, allowed in RECIPE_CHOICES.items():
         v = getattr(r, k)
         if not any(v is a if isinstance(a, bool) else v == a for a in allowed):
@@ -140,22 +148,31 @@ def recipe_for(arch: str, preset: str | None = None, **overrides) -> Recipe:
     base = _DRIFT_RECIPE if arch == "drift" else Recipe()
     if overrides.get("lr") is None and preset in PRESET_LR:
         overrides = {**overrides, "lr": PRESET_LR[preset]}
+    if overrides.get("augment") is None and preset in AUGMENTED_PRESETS:
+        overrides = {**overrides, "augment": DEFAULT_AUGMENT}
     return base.replace(**overrides)
 
 
 @dataclass(frozen=True)
 class TrainData:
     """What a model is trained on: ``"synthetic"`` (the acquisition-model scenes of the model's
-    sensor) or a captures path; for synthetic data the dataset size before the split
-    (``None``: the preset's default, ``drift_edge.data.DEFAULT_N_SAMPLES``) and generator seed."""
+    sensor) or a captures path. For synthetic data: the training side's size ``n_samples`` and the
+    held-out side's ``n_test`` (``None``: the preset's defaults,
+    ``drift_edge.data.DEFAULT_SPLIT_SIZES``; the sides come from disjoint sessions), the
+    generator seed and the scene ``difficulty`` (``"hard"``, the default, or ``"easy"``)."""
     source: str = "synthetic"
     n_samples: int | None = None
     seed: int = 42
+    n_test: int | None = None
+    difficulty: str = "hard"
 
     def __post_init__(self):
-        from .data import check_n_samples
-        if self.n_samples is not None:
-            check_n_samples(self.n_samples, what="n_samples")
+        from .data import DIFFICULTY_NAMES, check_n_samples
+        for k in ("n_samples", "n_test"):
+            if getattr(self, k) is not None:
+                check_n_samples(getattr(self, k), what=k)
+        if self.difficulty not in DIFFICULTY_NAMES:
+            raise BadInput(f"difficulty must be one of {', '.join(DIFFICULTY_NAMES)}, got {self.difficulty!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < 2 ** 32:
             raise BadInput(f"data seed must be an integer in 0..{2 ** 32 - 1}, got {self.seed!r}")
         if self.source != "synthetic" and not Path(self.source).exists():
@@ -178,6 +195,7 @@ class Prepared:
     stats: dict = field(repr=False)   # band_mean, band_std, ratio_mean, ratio_std of the train split
     inputs: tuple = ()            # (sensor, input_size, ratio_pairs, eps, ratio_clamp) the stats are for
     data: TrainData | None = None     # None: in-memory arrays
+    spec: dict | None = None          # synthetic data: what regenerates it exactly (train_info["data_spec"])
 
 
 def _inputs_of(cfg) -> tuple:
@@ -210,10 +228,24 @@ def prepare_arrays(x: np.ndarray, y: np.ndarray, sequences: np.ndarray, class_na
 
 
 def prepare(data: TrainData, cfg) -> Prepared:
-    """Load ``data`` for the model config ``cfg`` and split it (:func:`prepare_arrays`)."""
-    from .data import load_dataset
-    x, y, seqs, names, source = load_dataset(data.source, cfg, seed=data.seed, n_total=data.n_samples)
-    return prepare_arrays(x, y, seqs, names, cfg, source=source, data=data)
+    """Load ``data`` for the model config ``cfg`` and split it. Synthetic data: the training side
+    (validation carved from it by sequence) and the whole held-out side of
+    :func:`drift_edge.data.synthetic_split`; captures: :func:`prepare_arrays` (80/20)."""
+    from .data import _align_classes, load_dataset, normalization_stats, split_indices, synthetic_split
+    if data.source != "synthetic":
+        x, y, seqs, names, source = load_dataset(data.source, cfg, seed=data.seed, n_total=data.n_samples)
+        return prepare_arrays(x, y, seqs, names, cfg, source=source, data=data)
+    sp = synthetic_split(cfg, n_train=data.n_samples, n_test=data.n_test, seed=data.seed, difficulty=data.difficulty)
+    y, names = _align_classes(np.asarray(sp.y, np.int64), list(sp.class_names), cfg)
+    tr = sp.train_idx
+    try:
+        fit_rel, val_rel = split_indices(y[tr], sp.sequences[tr], "train"), split_indices(y[tr], sp.sequences[tr], "test")
+    except ValueError as e:
+        raise BadInput(f"cannot carve a validation split from {len(np.unique(sp.sequences[tr]))} training "
+                       f"sequences ({e}); use more data (--n-samples)") from None
+    return Prepared(x=sp.x, y=y, sequences=sp.sequences, class_names=tuple(names), source=sp.source, fit=tr[fit_rel],
+                    val=tr[val_rel], test=sp.test_idx, stats=normalization_stats(sp.x[tr], cfg),
+                    inputs=_inputs_of(cfg), data=data, spec=sp.spec)
 
 
 def default_checkpoint_path(preset: str, arch: str, root="checkpoints") -> Path:
@@ -298,7 +330,12 @@ def batch_augmenter(recipe: Recipe, *, seed: int, rank: int = 0) -> Callable[[to
     :meth:`Recipe.from_dict`) and, in this function, when ``recipe.augment.enabled``, a function
     of one batch over one generator per run and rank, e.g.
     ``gen = augment.generator(seed * 1009 + rank)``; ``lambda x: augment.augment_batch(x, gen, recipe.augment)``."""
-    return None
+    if not recipe.augment.enabled:
+        return None
+    from .data import augment
+    gen = augment.generator(seed * 1009 + rank)
+    aug = recipe.augment
+    return lambda x: augment.augment_batch(x, gen, aug)
 
 
 def _optimizer(recipe: Recipe, params) -> torch.optim.Optimizer:
@@ -443,7 +480,11 @@ def train_model(arch: str, preset: str, *, recipe: Recipe | None = None, data: T
                   "n_test": int(len(d.test)), "epochs_run": fit.epochs_run, "epochs_max": recipe.epochs,
                   "seconds_per_epoch": float(np.mean(fit.seconds)), "world_size": world,
                   "recipe": recipe.to_dict(), "contrastive_applied": use_ctr, "history": fit.history,
-                  "split": "sequence-level stratified 80/20, random_state 42; val carved from train the same way"}
+                  "split": ("synthetic: train and held-out sides from disjoint sessions; val carved from train by "
+                            "sequence (stratified, random_state 42)" if d.spec else
+                            "sequence-level stratified 80/20, random_state 42; val carved from train the same way")}
+    if d.spec is not None:
+        train_info["data_spec"] = d.spec
     if data is not None:
         train_info["data_seed"] = data.seed
     meta = {"metrics": metrics, "train_info": train_info, "path": None}

@@ -24,3 +24,18 @@ def test_retention_follows_predictions():
     flipped = retention(ref, -ref, y, 2)
     assert flipped["accuracy"] == 0.0 and flipped["accuracy_delta"] == -1.0
     assert flipped["top1_agreement"] == 0.0 and logit_cosine(ref, -ref) == pytest.approx(-1.0)
+
+
+def test_retention_keeps_its_keys_and_agrees_with_the_paired_statistics():
+    from drift_edge.retention import compare
+    rng = np.random.default_rng(1)
+    ref = rng.normal(size=(200, 3))
+    var = ref + rng.normal(scale=0.3, size=ref.shape)
+    y = rng.integers(0, 3, 200)
+    r = retention(ref, var, y, 3)
+    assert set(r) == {"accuracy", "f1", "accuracy_delta", "top1_agreement", "logit_cosine", "n_samples", "stats"}
+    full = compare(ref, var, y, 3)
+    assert r["accuracy"] == pytest.approx(accuracy(y, var.argmax(1)))
+    assert r["accuracy_delta"] == pytest.approx(accuracy(y, var.argmax(1)) - accuracy(y, ref.argmax(1)))
+    assert r["accuracy_delta"] == pytest.approx((full.c - full.b) / 200)
+    assert r["f1"] == pytest.approx(macro_f1(y, var.argmax(1), 3)) and r["n_samples"] == 200

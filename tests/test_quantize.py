@@ -218,14 +218,16 @@ def test_artifacts_reload_run_and_carry_metadata(quantised, arch_name):
 
 
 # --------------------------------------------------------------------------- judgement
-def test_fallback_keeps_sensitive_parts_float_then_fails_tolerance(quantised, tmp_path):
+def test_fallback_keeps_sensitive_parts_float_then_does_not_pass(quantised, tmp_path):
     q = quantised("drift")
     recs = by_name(quantize_variants(q["model"], q["onnx"], tmp_path, calib_x=q["calib_x"], eval_x=q["eval_x"],
                                      eval_y=q["eval_y"], metadata={}, tolerance_pts=-1.0))
-    # fp32 accuracy is 1.0, so a tolerance of "gain 1 point" cannot be met
+    # a tolerance of "gain 1 point" cannot be met; with no discordant pair the miss is not
+    # significant, so the verdict is inconclusive (never ok), with the interval in the message
     for path in ("model.int8-static.ts", "model.int8-static.onnx"):
         r = recs[path]
-        assert r["status"] == "failed-tolerance" and "tolerance" in r["failure"]
+        assert r["status"] in ("failed-tolerance", "inconclusive") and "tolerance" in r["failure"]
+        assert r["retention"]["verdict"] == r["status"] and "McNemar p" in r["failure"]
         assert r["excluded"] == list(SENSITIVE_SCOPES)
         assert [a["excluded"] for a in r["attempts"]] == [[], list(SENSITIVE_SCOPES)]
         assert r["attempts"][0]["int8_mac_share"] > r["attempts"][1]["int8_mac_share"] == r["int8_mac_share"]
@@ -237,7 +239,7 @@ def test_fallback_keeps_sensitive_parts_float_then_fails_tolerance(quantised, tm
     ts_census = recs["model.int8-static.ts"]["op_census"]
     assert ts_census["fn.abs"] == 1 and ts_census["Linear"] == 2      # float nn.Linear head, float abs
     for path in ("model.int8-dynamic.ts", "model.int8-dynamic.onnx"):   # no fallback for dynamic
-        assert recs[path]["status"] == "failed-tolerance" and "attempts" not in recs[path]
+        assert recs[path]["status"] in ("failed-tolerance", "inconclusive") and "attempts" not in recs[path]
 
 
 def test_broken_variant_changes_retention(quantised, tmp_path):

@@ -35,8 +35,17 @@ def add_arguments(p):
                    help="weight of the contrastive term on GAP(F_delta), DRIFT only (default: 0)")
     p.add_argument("--margin", type=_bounded("margin"), default=None, help="contrastive margin m (default: 1.0)")
     p.add_argument("--n-samples", type=int_range(1, MAX_N_SAMPLES), default=None,
-                   help="synthetic dataset size before the split (default per preset: tiny 960, edge 480, "
+                   help="synthetic data: training-side samples (default per preset: tiny 768, edge 480, "
                         "paper 160); for captures, ignored")
+    p.add_argument("--n-test", type=int_range(1, MAX_N_SAMPLES), default=None,
+                   help="synthetic data: held-out samples, generated from other sessions than the training side "
+                        "(default per preset: tiny 2016, edge 528, paper 96)")
+    p.add_argument("--difficulty", choices=("hard", "easy"), default="hard",
+                   help="synthetic scenes: hard (default; colour nuisances that do not cancel in ratios, "
+                        "misregistration, glints, thin sheens) or easy (the old scenes, solved by one ratio)")
+    p.add_argument("--augment", choices=("preset", "on", "off"), default="preset",
+                   help="flips, 90-degree turns and per-band gain jitter on training batches (default: preset: "
+                        "on for edge and paper, off for tiny)")
     p.add_argument("--sensor", default=None,
                    help="override the preset's sensor (rededge-p: oil-on-soil, nir-10: water-on-grass)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars or epoch lines")
@@ -60,12 +69,15 @@ def run(args) -> int:
     get_preset(args.preset)
     archs = resolve_archs(args.arch)
     seeds = _seeds(args.seeds)
-    data = TrainData(args.data, args.n_samples)
+    data = TrainData(args.data, args.n_samples, n_test=args.n_test, difficulty=args.difficulty)
     overrides = {}
     if args.sensor:
         from ..bands import get_sensor
         overrides["sensor"] = get_sensor(args.sensor).name
     settings = {k: getattr(args, k) for k in ("epochs", "lr", "batch_size", "contrastive_lambda", "margin")}
+    if args.augment != "preset":
+        from ..data.augment import DEFAULT_AUGMENT, NO_AUGMENT
+        settings["augment"] = DEFAULT_AUGMENT if args.augment == "on" else NO_AUGMENT
     recipes = {a: recipe_for(a, args.preset, **settings) for a in archs}   # bad settings: exit 2 before any work
     for arch in archs:                                                       # every output writable before training
         check_output_file(default_checkpoint_path(args.preset, arch, args.out), flag="--out")

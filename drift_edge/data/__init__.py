@@ -2,6 +2,8 @@
 normalisation statistics (see docs/interfaces.md, "Data")."""
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import torch
 
@@ -9,21 +11,26 @@ from ..bands import BandRatios
 from ..errors import BadInput
 from .captures import load_captures
 from .splits import stratified_group_split
-from .synthetic import Difficulty, generate
+from .synthetic import GENERATOR_VERSION, Difficulty, difficulty_record, generate, regenerate, resolve_difficulty
 
 TEST_SIZE = 0.2
 SPLIT_RANDOM_STATE = 42
-# default synthetic dataset size (train + test, before the split) per preset: small enough that
-# `drift-edge train --preset tiny --arch all` takes minutes on two cores
-DEFAULT_N_SAMPLES = {"tiny": 960, "edge": 480, "paper": 160}
+#: default synthetic sizes per preset: (training side, held-out side), generated apart from
+#: disjoint sessions. The held-out side is far larger than 80/20 would give, so that accuracy
+#: retention can resolve a fraction of a point (README, "Data and training"); multiples of 24 keep
+#: the classes balanced on the hard scenes.
+DEFAULT_SPLIT_SIZES = {"tiny": (768, 2016), "edge": (480, 528), "paper": (160, 96)}
 # Sanity bounds of a synthetic dataset: beyond them a request is a typo or a hostile file
-# (a checkpoint's train_info.n_samples), not a dataset to generate.
+# (a checkpoint's train_info), not a dataset to generate.
 MAX_N_SAMPLES = 1_000_000
 MAX_SYNTHETIC_BYTES = 8 << 30
 
 
-def default_n_samples(cfg) -> int:
-    return DEFAULT_N_SAMPLES.get(cfg.preset, 240)
+DIFFICULTY_NAMES = ("hard", "easy")
+
+
+def default_split_sizes(cfg) -> tuple[int, int]:
+    return DEFAULT_SPLIT_SIZES.get(cfg.preset, (240, 240))
 
 
 def check_n_samples(n, cfg=None, *, what: str = "--n-samples") -> int:
@@ -40,15 +47,59 @@ def check_n_samples(n, cfg=None, *, what: str = "--n-samples") -> int:
     return int(n)
 
 
-def load_dataset(data: str, cfg, *, seed: int = 42, n_total: int | None = None):
-    """Whole dataset before the split: ``(X, y, sequences, class_names, source)``.
+_CACHE: dict[str, object] = {}
 
-    For ``"synthetic"`` ``n_total`` is the number of generated samples (default per preset)
-    and ``seed`` the generator seed; for a path it is ignored."""
+
+def synthetic_split(cfg, *, n_train: int | None = None, n_test: int | None = None, seed: int = 42,
+                    difficulty=None, spec: dict | None = None):
+    """The synthetic train and held-out sides for ``cfg`` (:func:`synthetic.generate_split`), or
+    exactly the data a ``spec`` (a checkpoint's ``train_info["data_spec"]``) describes. The last
+    split is cached, so export, robustness and evaluate in one process generate it once."""
+    if spec is None:
+        dn_train, dn_test = default_split_sizes(cfg)
+        n_train = check_n_samples(n_train, cfg, what="n_train") if n_train is not None else dn_train
+        n_test = check_n_samples(n_test, cfg, what="n_test") if n_test is not None else dn_test
+        spec = {"kind": "synthetic-split", "generator_version": GENERATOR_VERSION, "sensor": cfg.sensor,
+                "n_train": int(n_train), "n_test": int(n_test), "size": [int(v) for v in cfg.input_size],
+                "seed": int(seed), "difficulty": difficulty_record(resolve_difficulty(difficulty))}
+    check_spec(spec, cfg)
+    key = json.dumps(spec, sort_keys=True)
+    if key not in _CACHE:
+        _CACHE.clear()   # one dataset at a time: bounded memory
+        _CACHE[key] = regenerate(spec)
+    return _CACHE[key]
+
+
+def check_spec(spec, cfg=None) -> dict:
+    """A synthetic split spec with sane types and sizes (it may come from a checkpoint header)."""
+    if not isinstance(spec, dict) or spec.get("kind") != "synthetic-split":
+        raise BadInput(f"data spec must be a synthetic-split object, got {spec!r:.80}")
+    for k in ("n_train", "n_test", "seed"):
+        v = spec.get(k)
+        if isinstance(v, bool) or not isinstance(v, int) or not (0 <= v < 2 ** 32 if k == "seed" else 1 <= v):
+            raise BadInput(f"data spec {k} must be a {'seed' if k == 'seed' else 'positive integer'}, got {v!r}")
+    check_n_samples(spec["n_train"] + spec["n_test"], cfg, what="data spec n_train + n_test")
+    size = spec.get("size")
+    if not (isinstance(size, list) and len(size) == 2 and all(isinstance(v, int) and 1 <= v <= 4096 for v in size)):
+        raise BadInput(f"data spec size must be [H, W], got {size!r}")
+    if cfg is not None and (spec.get("sensor") != cfg.sensor or tuple(size) != tuple(cfg.input_size)):
+        raise BadInput(f"data spec is for {spec.get('sensor')} at {size}, the model takes {cfg.sensor} at "
+                       f"{list(cfg.input_size)}")
+    if not isinstance(spec.get("difficulty"), (str, dict)):
+        raise BadInput(f"data spec difficulty must be a name or an object, got {spec.get('difficulty')!r}")
+    return spec
+
+
+def load_dataset(data: str, cfg, *, seed: int = 42, n_total: int | None = None, difficulty=None):
+    """Whole dataset, for the 80/20 sequence split: ``(X, y, sequences, class_names, source)``.
+
+    For ``"synthetic"`` ``n_total`` generated samples (default: both default sides together) with
+    the generator seed ``seed`` and ``difficulty`` (default hard); for a path it is ignored."""
     if data == "synthetic":
-        n = check_n_samples(n_total, cfg) if n_total is not None else default_n_samples(cfg)
-        x, y, seqs, names, extras = generate(cfg.sensor, n, cfg.input_size, seed=seed)
-        return x, y, seqs, names, f"synthetic:{extras['scenario']}(n={n},seed={seed})"
+        n = check_n_samples(n_total, cfg) if n_total is not None else sum(default_split_sizes(cfg))
+        x, y, seqs, names, extras = generate(cfg.sensor, n, cfg.input_size, seed=seed, difficulty=difficulty)
+        d = extras["difficulty"] if isinstance(extras["difficulty"], str) else "custom"
+        return x, y, seqs, names, f"synthetic:{extras['scenario']}(n={n},seed={seed},difficulty={d})"
     x, y, seqs, names = load_captures(data, cfg)
     return x, y, seqs, names, str(data)
 
@@ -69,25 +120,56 @@ def split_indices(y, sequences, split: str, test_size: float = TEST_SIZE,
     return tr if split == "train" else te
 
 
-def load_split(data: str, cfg, split: str, *, seed: int = 42, n_samples: int | None = None):
-    """``(X [N, B, H, W] float32 reflectance-scaled, y int64 [N], info)`` of one side of the
-    sequence-level, stratified 80/20 split (random_state 42).
+def load_split(data: str, cfg, split: str, *, seed: int = 42, n_samples: int | None = None,
+               n_test: int | None = None, difficulty=None, spec: dict | None = None):
+    """``(X [N, B, H, W] float32 reflectance-scaled, y int64 [N], info)`` of one side.
 
-    ``n_samples``: for ``"synthetic"``, the size of the generated dataset *before* the split
-    (default per preset, ``DEFAULT_N_SAMPLES``); for captures, at most this many samples of
-    the split (a deterministic subset drawn with ``seed``). ``info`` holds ``class_names``,
-    ``sequences`` (per sample), ``source``, ``n_total``."""
+    Synthetic data: the train or held-out side of :func:`synthetic_split` (``n_samples`` the
+    training side, ``n_test`` the held-out side, default per preset; or exactly ``spec``).
+    Captures: the sequence-level, stratified 80/20 split (random_state 42), ``n_samples`` at most
+    this many samples of the side (a deterministic subset drawn with ``seed``). ``info`` holds
+    ``class_names``, ``sequences`` (per sample), ``source``, ``n_total`` and, for synthetic data,
+    the ``spec`` that regenerates it."""
+    if split not in ("train", "test"):
+        raise BadInput(f"split must be 'train' or 'test', got {split!r}")
     if n_samples is not None:
         check_n_samples(n_samples, what="n_samples")
-    synthetic = data == "synthetic"
-    x, y, seqs, names, source = load_dataset(data, cfg, seed=seed, n_total=n_samples if synthetic else None)
+    if data == "synthetic":
+        sp = synthetic_split(cfg, n_train=n_samples, n_test=n_test, seed=seed, difficulty=difficulty, spec=spec)
+        y, names = _align_classes(sp.y, sp.class_names, cfg)
+        idx = sp.train_idx if split == "train" else sp.test_idx
+        info = {"class_names": names, "sequences": sp.sequences[idx], "source": sp.source, "split": split,
+                "n_total": int(len(sp.y)), "spec": sp.spec}
+        return np.ascontiguousarray(sp.x[idx]), y[idx], info
+    x, y, seqs, names, source = load_dataset(data, cfg, seed=seed)
     y, names = _align_classes(y, names, cfg)
     idx = split_indices(y, seqs, split)
-    if not synthetic and n_samples is not None and n_samples < idx.size:
+    if n_samples is not None and n_samples < idx.size:
         idx = np.sort(np.random.default_rng(seed).choice(idx, n_samples, replace=False))
     info = {"class_names": names, "sequences": seqs[idx], "source": source, "split": split,
             "n_total": int(len(y))}
     return np.ascontiguousarray(x[idx]), y[idx], info
+
+
+def checkpoint_split(data: str, cfg, split: str, train_info: dict | None):
+    """The ``split`` side of the very dataset a checkpoint was trained on (its ``train_info``):
+    its synthetic ``data_spec``; a legacy checkpoint's easy 80/20 synthetic dataset of
+    ``n_samples`` (seed ``data_seed``); the preset's default split for untrained weights; or, for a
+    captures path, that path's split."""
+    ti = train_info or {}
+    if data != "synthetic":
+        return load_split(data, cfg, split)
+    if isinstance(ti.get("data_spec"), dict):
+        return load_split(data, cfg, split, spec=ti["data_spec"])
+    if ti.get("data") == "synthetic" and ti.get("n_samples"):   # trained before the hard scenes (v1)
+        n = check_n_samples(int(ti["n_samples"]), cfg, what="train_info.n_samples")
+        seed = int(ti.get("data_seed", 42))
+        x, y, seqs, names, source = load_dataset(data, cfg, seed=seed, n_total=n, difficulty="easy")
+        y, names = _align_classes(y, names, cfg)
+        idx = split_indices(y, seqs, split)
+        return (np.ascontiguousarray(x[idx]), y[idx],
+                {"class_names": names, "sequences": seqs[idx], "source": source, "split": split, "n_total": n})
+    return load_split(data, cfg, split)
 
 
 @torch.no_grad()
@@ -118,6 +200,6 @@ def normalization_stats(X: np.ndarray, cfg, chunk: int = 64) -> dict:
     return {"band_mean": bm, "band_std": bs, "ratio_mean": rm, "ratio_std": rs}
 
 
-__all__ = ["DEFAULT_N_SAMPLES", "MAX_N_SAMPLES", "Difficulty", "check_n_samples", "default_n_samples", "generate",
-           "load_captures", "load_dataset", "load_split", "normalization_stats", "split_indices",
-           "stratified_group_split"]
+__all__ = ["DEFAULT_SPLIT_SIZES", "MAX_N_SAMPLES", "Difficulty", "check_n_samples", "check_spec",
+           "checkpoint_split", "default_split_sizes", "generate", "load_captures", "load_dataset", "load_split",
+           "normalization_stats", "split_indices", "stratified_group_split", "synthetic_split"]

@@ -25,6 +25,8 @@ ARTIFACT_NAMES = {
     ("onnxruntime", "int8-static"): "model.int8-static.onnx",
     ("openvino", "fp32"): "model.xml",            # + model.bin; the bf16 record compiles the same IR
     ("openvino", "int8-static"): "model.int8-static.xml",
+    ("pt2", "fp32"): "model.pt2",                 # AOTInductor package, compiled for this host's ISA
+    ("pt2", "int8-static"): "model.int8-static.pt2",
 }
 CHECKPOINT_NAME = "model.safetensors"
 

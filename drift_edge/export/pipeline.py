@@ -16,7 +16,10 @@ from ..fileio import atomic_write_json, check_output_dir, replace_dir, sha256_fi
 from .manifest import ARTIFACT_NAMES, CHECKPOINT_NAME, ONNX_METADATA_KEY, build_manifest, metadata_json, model_metadata
 from .validate import edge_cases, failure_table, tolerance_for, validate_artifact
 
-FORMATS = ("torchscript", "onnx", "openvino")
+FORMATS = ("torchscript", "onnx", "openvino", "pt2")
+#: what ``drift-edge export`` writes without --formats: ``pt2`` (an AOTInductor package: a C++
+#: compile per model, tied to this CPU's ISA) is opt-in
+DEFAULT_FORMATS = ("torchscript", "onnx", "openvino")
 QUANT_MODES = ("dynamic", "static")
 TRAINABLE_PRESETS = ("tiny", "edge")
 #: held-out samples used for parity and accuracy, and train samples for int8 calibration
@@ -137,7 +140,7 @@ def load_eval_data(cfg, data: str, *, need_calib: bool, weights: str):
 
 # ---------------------------------------------------------------- one architecture
 def export_arch(arch: str, preset: str = "tiny", out="exports", *, checkpoint=None,
-                formats=FORMATS, quantize=QUANT_MODES, random_init: bool = False,
+                formats=DEFAULT_FORMATS, quantize=QUANT_MODES, random_init: bool = False,
                 opset: int | None = None, data: str = "synthetic", progress: bool = True,
                 checkpoints_root="checkpoints", force: bool = False, ort_activation: str = "auto") -> dict:
     """Export one architecture to ``<out>/<preset>/<arch>/`` and return its manifest.
@@ -157,6 +160,11 @@ def export_arch(arch: str, preset: str = "tiny", out="exports", *, checkpoint=No
     formats, modes = parse_formats(formats), parse_quantize(quantize)
     if modes and "onnx" not in formats:
         raise BadInput("int8 variants are built from the fp32 ONNX export: add onnx to --formats or pass --quantize none")
+    if "pt2" in formats:
+        from .pt2 import pt2_available
+        ok, why = pt2_available()
+        if not ok:
+            _say(True, f"  {arch}: pt2 skipped: {why}")
     final = Path(out) / preset / arch
     check_output_dir(final, force=force, flag="--out")   # before any training or export work
     model, weights, source, ck_meta = resolve_weights(arch, preset, checkpoint=checkpoint, random_init=random_init,
@@ -220,6 +228,11 @@ def export_arch(arch: str, preset: str = "tiny", out="exports", *, checkpoint=No
             artifacts.append(_order(rec))
             _say(progress, f"  {arch}: {path.name} {rec['status']}: max_abs {_fmt(par['max_abs'])}, "
                            f"max_rel {_fmt(par['max_rel'])}, top-1 {par['top1_agreement']:.3f}, {rec['bytes']:,} bytes")
+        if "pt2" in formats:
+            rec = _pt2_fp32(model, stage / ARTIFACT_NAMES[("pt2", "fp32")], example, meta_s, vx, ref, tol, names,
+                            ref_eval, len(cases), ey, cfg.num_classes, trained, progress, arch)
+            failures += [{"arch": arch, "artifact": rec["path"], **f} for f in rec.pop("_failures", [])]
+            artifacts.append(_order(rec))
         if "openvino" in formats:
             ov = _openvino(stage, embedded_meta, vx, ref, tol, names, len(cases), ey, cfg.num_classes, cx, cy,
                            weights, modes, progress, arch)
@@ -233,6 +246,13 @@ def export_arch(arch: str, preset: str = "tiny", out="exports", *, checkpoint=No
         if modes:
             artifacts += _quantize(model, stage, modes, cx, ex, ey, embedded_meta, weights, progress, arch,
                                    ort_activation)
+        if "pt2" in formats and "static" in modes:
+            from ..quantize.pt2e_int8 import pt2e_static_variant
+            _say(progress, f"  {arch}: PT2E int8 (torchao X86InductorQuantizer) + AOTInductor")
+            rec = pt2e_static_variant(model, stage, calib_x=cx, eval_x=ex, eval_y=ey, metadata=embedded_meta,
+                                      weights=weights)
+            _say(progress, f"  {arch}: {rec['path']} pt2 int8-static {rec.get('status')}")
+            artifacts.append(_order(rec))
         for rec in artifacts:
             if rec["runtime"] == "onnxruntime" and rec.get("sha256"):
                 rec["external_data"] = check_external_data(stage / rec["path"])
@@ -247,6 +267,32 @@ def export_arch(arch: str, preset: str = "tiny", out="exports", *, checkpoint=No
         raise
     _say(progress, f"  {arch}: wrote {final / 'manifest.json'}")
     return manifest
+
+
+def _pt2_fp32(model, path: Path, example, meta_s: str, vx, ref, tol, names, ref_eval, n_cases, ey, num_classes,
+              trained, progress, arch) -> dict:
+    """The AOTInductor package, validated against eager like the other formats; a host without a
+    C++ compiler gets a skip record."""
+    from .pt2 import export_pt2, load_pt2
+    _say(progress, f"  {arch}: exporting pt2 fp32 -> {path.name} (torch.export + AOTInductor compile)")
+    rec = export_pt2(model, path, example, meta_s)
+    if rec.get("status") in ("skipped", "failed"):
+        _say(progress, f"  {arch}: {path.name} {rec['status']}: {rec.get('reason') or rec.get('error')}")
+        return rec
+    fn = load_pt2(path)
+    if fn.metadata_json != meta_s:
+        raise CheckFailed(f"{arch}: {path.name} lost its embedded metadata on reload")
+    par = validate_artifact(fn, vx, ref, tol, names)
+    rec.update(_artifact_accuracy(ref_eval, par["logits"], n_cases, ey, num_classes, trained))
+    rec["status"] = "ok" if par["ok"] else "failed-validation"
+    rec["parity"] = {k: par[k] for k in ("max_abs", "max_rel", "top1_agreement", "ties", "batches",
+                                         "n_samples", "tolerance", "per_batch")}
+    rec["sha256"], rec["bytes"] = sha256_file(path), path.stat().st_size
+    rec.setdefault("int8_mac_share", 0.0)
+    rec["_failures"] = par["failures"]
+    _say(progress, f"  {arch}: {path.name} {rec['status']}: max_abs {_fmt(par['max_abs'])}, top-1 "
+                   f"{par['top1_agreement']:.3f}, compile {rec.get('compile_s', 0):.0f} s")
+    return rec
 
 
 def _openvino(stage: Path, meta, vx, ref, tol, names, n_cases, ey, num_classes, cx, cy, weights, modes,

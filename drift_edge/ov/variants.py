@@ -54,15 +54,17 @@ def _ov_block(c, ver: dict) -> dict:
     return {"version": ver.get("openvino"), "telemetry_version": ver.get("openvino-telemetry"), **rec}
 
 
-def _retention(ref_eval, logits_eval, eval_y, num_classes, trained) -> dict:
+def _retention(ref_eval, logits_eval, eval_y, num_classes, trained, tolerance_pts: float | None = None) -> dict:
     from ..metrics import retention
     if eval_y is None:
         from ..metrics import logit_cosine
         return {"accuracy": None, "f1": None, "accuracy_delta": None,
                 "top1_agreement": float((np.asarray(ref_eval).argmax(1) == np.asarray(logits_eval).argmax(1)).mean()),
                 "logit_cosine": logit_cosine(ref_eval, logits_eval)}
-    r = retention(ref_eval, logits_eval, eval_y, num_classes)
+    from ..quantize.variants import shown_stats
+    r = retention(ref_eval, logits_eval, eval_y, num_classes, tolerance_pts=tolerance_pts)
     r.pop("n_samples", None)
+    r["retention"] = shown_stats(r.pop("stats"), trained)
     if not trained:
         r.update(accuracy=None, f1=None, accuracy_delta=None)
     return r
@@ -150,7 +152,7 @@ def _failed(rec: dict, exc: BaseException) -> dict:
 
 def _finish(rec: dict, xml: Path, c, ctx: dict, logits_eval) -> dict:
     rec.update(_retention(ctx["val_ref"][ctx["n_cases"]:], logits_eval, ctx["eval_y"], ctx["num_classes"],
-                          ctx["trained"]))
+                          ctx["trained"], ctx["tolerance_pts"]))
     rec["sha256"], rec["bytes"] = sha256_file(xml), xml.stat().st_size
     rec["companions"] = _companions(xml)
     rec["openvino"] = _ov_block(c, ctx["ver"])
@@ -188,12 +190,11 @@ def _reduced(rec: dict, xml: Path, c, ctx: dict) -> dict:
     rec = _finish(rec, xml, c, ctx, out[ctx["n_cases"]:])
     if not ctx["trained"]:
         rec["status"], rec["accuracy_note"] = "ok", RANDOM_NOTE
-    elif _passes(rec["accuracy_delta"], ctx["tolerance_pts"]):
-        rec["status"] = "ok"
     else:
-        rec["status"] = "failed-tolerance"
-        rec["failure"] = (f"accuracy drop {-rec['accuracy_delta'] * 100:.2f} pts exceeds tolerance "
-                          f"{ctx['tolerance_pts']:g} pts")
+        from ..quantize.variants import tolerance_status
+        rec["status"], failure = tolerance_status(rec["retention"], ctx["tolerance_pts"])
+        if failure:
+            rec["failure"] = failure
     return rec
 
 
@@ -253,7 +254,7 @@ def _int8(rec, fp32_model, calib_x, settings, float_precision, accuracy_aware, c
         return r
 
     r = build(*quantize_ir(fp32_model, calib_x, settings))
-    if r["status"] == "failed-tolerance" and accuracy_aware:
+    if r["status"] in ("failed-tolerance", "inconclusive") and accuracy_aware:
         cx = control_x if control_x is not None else ctx["val_x"][ctx["n_cases"]:]
         cy = control_y if control_y is not None else ctx["eval_y"]
         r = build(*quantize_ir_accuracy_aware(fp32_model, calib_x, cx, cy, max_drop_pts=ctx["tolerance_pts"],

@@ -49,6 +49,33 @@ def artifact_name(mode: str, runtime: str) -> str:
     return f"model.int8-{mode}.{'ts' if runtime == 'torchscript' else 'onnx'}"
 
 
+def tolerance_status(stats: dict, tolerance_pts: float, suffix: str = "") -> tuple[str, str | None]:
+    """``(status, failure)`` from a retention verdict (drift_edge.retention): ``ok`` within
+    tolerance; ``failed-tolerance`` only when the drop is beyond it *and* significant (its 95 %
+    interval excludes the tolerance, exact McNemar p < 0.05); ``inconclusive`` otherwise, with the
+    sample count that would decide."""
+    v = stats.get("verdict")
+    if v == "ok":
+        return "ok", None
+    lo, hi = stats["drop_ci_pts"]
+    what = (f"accuracy drop {stats['drop_pts']:.2f} pts [{lo:.2f}, {hi:.2f}] vs tolerance {tolerance_pts:g} pts "
+            f"(n={stats['n']}, b={stats['b']}, c={stats['c']}, McNemar p={stats['mcnemar_p']:.3g}){suffix}")
+    if v == "failed-tolerance":
+        return "failed-tolerance", what
+    more = f"; about {stats['n_to_decide']} samples would decide" if stats.get("n_to_decide") else ""
+    return "inconclusive", f"{what}: beyond the tolerance but not significantly{more}"
+
+
+def shown_stats(stats: dict | None, judged: bool) -> dict | None:
+    """The retention statistics a record shows: all of them on trained weights; on random
+    weights only what does not need meaningful labels (agreement, KL, cosine)."""
+    if stats is None:
+        return None
+    if judged:
+        return stats
+    return {k: stats.get(k) for k in ("n", "top1_agreement", "kl_mean", "logit_cosine")}
+
+
 def passes(accuracy_delta: float, tolerance_pts: float) -> bool:
     return accuracy_delta * 100.0 >= -float(tolerance_pts) - 1e-9
 
@@ -189,12 +216,8 @@ def judge(built: Built, settings: QuantSettings) -> tuple[str, str | None]:
     """``(status, failure)``: random weights are not judged; trained ones against the tolerance."""
     if not settings.judged:
         return "ok", None
-    delta = built.retention["accuracy_delta"]
-    if passes(delta, settings.tolerance_pts):
-        return "ok", None
     kept = (" after keeping " + ", ".join(built.excluded) + " in float") if built.excluded else ""
-    return "failed-tolerance", (f"accuracy drop {-delta * 100:.2f} pts exceeds tolerance "
-                                f"{settings.tolerance_pts:g} pts{kept}")
+    return tolerance_status(built.retention["stats"], settings.tolerance_pts, kept)
 
 
 def _needs_fallback(mode: str, built: Built, job: QuantJob, settings: QuantSettings) -> bool:
@@ -219,10 +242,11 @@ def _base_record(mode: str, runtime: str, job: QuantJob, settings: QuantSettings
 
 def _shown_retention(r: dict, settings: QuantSettings) -> dict:
     """Random weights carry no accuracy (labels are meaningless); agreement and cosine stay."""
-    r = {k: r.get(k) for k in _RETENTION}
+    out = {k: r.get(k) for k in _RETENTION}
     if not settings.judged:
-        r.update(accuracy=None, f1=None, accuracy_delta=None)
-    return r
+        out.update(accuracy=None, f1=None, accuracy_delta=None)
+    out["retention"] = shown_stats(r.get("stats"), settings.judged)
+    return out
 
 
 def _fill(rec: dict, attempts: list[Built], status: str, failure: str | None, settings: QuantSettings) -> None:
@@ -298,7 +322,8 @@ def build_variant(mode: str, runtime: str, final: Path, excluded: list[str], job
     else:
         census, extra, logits = _build_onnx(mode, final, excluded, job, settings, work or _OnnxWork())
     return Built(excluded=list(excluded), census=census,
-                 retention=retention(job.ref, logits, job.eval_y, job.num_classes), extra=extra)
+                 retention=retention(job.ref, logits, job.eval_y, job.num_classes,
+                                     tolerance_pts=settings.tolerance_pts), extra=extra)
 
 
 def _build_torchscript(mode, final, excluded, job: QuantJob, settings: QuantSettings):

@@ -1,0 +1,289 @@
+"""The ``pt2`` format: torch.export + AOTInductor packages, fp32 and PT2E int8-static (tiny preset).
+
+Compiling a package takes ~25-40 s on a 2-core host, so everything that compiles is marked slow
+and shares module-scoped packages; the no-compiler and failure paths run without compiling.
+"""
+from __future__ import annotations
+
+import json
+import zipfile
+
+import numpy as np
+import pytest
+import torch
+
+from drift_edge.export import pt2
+from drift_edge.export.validate import tolerance_for, validate_artifact
+from drift_edge.models import create_model
+
+SHAPE = (6, 32, 32)
+COMPILER_OK, COMPILER_WHY = pt2.pt2_available()
+needs_compiler = pytest.mark.skipif(not COMPILER_OK, reason=f"pt2 needs a C++ compiler: {COMPILER_WHY}")
+
+
+def _model(arch="drift"):
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(0)
+        return create_model(arch, "tiny").eval()
+
+
+def _meta_json(arch="drift", precision="fp32") -> str:
+    return json.dumps({"arch": arch, "preset": "tiny", "precision": precision,
+                       "input": {"name": "bands", "shape": ["N", *SHAPE], "dtype": "float32"},
+                       "class_names": ["clean", "oil"]}, sort_keys=True)
+
+
+def _x(n, seed=1):
+    return np.random.default_rng(seed).uniform(0.0, 1.0, size=(n, *SHAPE)).astype(np.float32)
+
+
+def _eager(model, x):
+    with torch.no_grad():
+        return model(torch.from_numpy(x)).numpy()
+
+
+@pytest.fixture
+def no_compiler():
+    """inductor's compiler search list names only a compiler that does not exist (and the
+    "install g++ via conda" entry, None, which drift-edge never follows)."""
+    from torch._inductor import config
+    with config.patch({"cpp.cxx": (None, "no-such-cxx-drift-edge")}):
+        yield
+
+
+# ---------------------------------------------------------------- no compiler, no crash
+def test_pt2_unavailable_without_a_compiler_and_says_why(no_compiler):
+    ok, why = pt2.pt2_available()
+    assert ok is False
+    assert "no-such-cxx-drift-edge" in why and "C++ compiler" in why
+
+
+def test_export_without_a_compiler_is_a_skip_record_and_writes_nothing(no_compiler, monkeypatch, tmp_path):
+    called = []
+    monkeypatch.setattr(torch._inductor, "aoti_compile_and_package", lambda *a, **k: called.append(1))
+    rec = pt2.export_pt2(_model(), tmp_path / "model.pt2", torch.from_numpy(_x(2)), _meta_json())
+    assert rec["status"] == "skipped" and rec["runtime"] == "pt2" and rec["precision"] == "fp32"
+    assert "C++ compiler" in rec["reason"]
+    assert rec["sha256"] is None and not called and not (tmp_path / "model.pt2").exists()
+
+
+def test_int8_pt2e_without_a_compiler_is_a_skip_record(no_compiler, tmp_path):
+    from drift_edge.quantize.pt2e_int8 import pt2e_static_variant
+    x = _x(4)
+    rec = pt2e_static_variant(_model(), tmp_path, calib_x=x, eval_x=x, eval_y=np.zeros(4, np.int64),
+                              metadata=json.loads(_meta_json()), weights="random-init")
+    assert rec["status"] == "skipped" and rec["precision"] == "int8-static" and rec["runtime"] == "pt2"
+    assert "C++ compiler" in rec["reason"]
+    assert not list(tmp_path.glob("*.pt2"))
+
+
+@needs_compiler
+def test_failed_compile_is_a_failed_record_and_keeps_the_previous_file(monkeypatch, tmp_path):
+    path = tmp_path / "model.pt2"
+    path.write_bytes(b"previous export")
+
+    def boom(*a, **k):
+        raise RuntimeError("C++ compile error: simulated")
+    monkeypatch.setattr(torch._inductor, "aoti_compile_and_package", boom)
+    rec = pt2.export_pt2(_model(), path, torch.from_numpy(_x(2)), _meta_json())
+    assert rec["status"] == "failed" and "simulated" in rec["error"]
+    assert path.read_bytes() == b"previous export"
+    assert [p.name for p in tmp_path.iterdir()] == ["model.pt2"]      # no temporary left behind
+
+
+# ---------------------------------------------------------------- fp32 package
+@pytest.fixture(scope="module")
+def fp32_pkg(tmp_path_factory):
+    if not COMPILER_OK:
+        pytest.skip(COMPILER_WHY)
+    model = _model()
+    path = tmp_path_factory.mktemp("pt2") / "model.pt2"
+    meta = _meta_json()
+    rec = pt2.export_pt2(model, path, torch.from_numpy(_x(2)), meta)
+    assert rec.get("status") is None, rec
+    return model, path, meta, rec
+
+
+@pytest.mark.slow
+def test_fp32_package_matches_eager_at_batch_1_and_2(fp32_pkg):
+    model, path, _, rec = fp32_pkg
+    x = _x(6)
+    m = pt2.load_pt2(path)
+    par = validate_artifact(m, x, _eager(model, x), tolerance_for("tiny"), batches=(1, 2))
+    assert par["ok"], par["failures"]
+    # the default package is compiled for batch 1; a batch of 2 runs as two batch-1 calls
+    assert rec["dynamic_batch"] is False and rec["batch_range"] == [1, 1] and m.batch_range == (1, 1)
+
+
+@pytest.mark.slow
+def test_fp32_record_states_compiler_and_compile_time(fp32_pkg):
+    rec = fp32_pkg[3]
+    assert rec["runtime"] == "pt2" and rec["precision"] == "fp32" and rec["frozen"] is True
+    assert "AOTInductor" in rec["compiler"] and rec["cxx"] and rec["cxx_version"]
+    assert rec["compile_s"] > 0 and rec["export_s"] > 0
+    assert rec["cpu_isa"]
+
+
+@pytest.mark.slow
+def test_metadata_is_read_from_the_zip_without_loading_the_model(fp32_pkg, monkeypatch):
+    _, path, meta, _ = fp32_pkg
+
+    def no_load(*a, **k):
+        raise AssertionError("metadata must be readable without loading the package")
+    monkeypatch.setattr(torch._inductor, "aoti_load_package", no_load)
+    assert pt2.read_pt2_metadata(path) == meta
+    with zipfile.ZipFile(path) as z:
+        names = [n for n in z.namelist() if n.endswith("/extra/drift_edge.json")]
+        assert len(names) == 1 and z.read(names[0]).decode() == meta
+
+
+@pytest.mark.slow
+def test_loaded_package_carries_the_metadata_in_aoti_too(fp32_pkg):
+    _, path, meta, _ = fp32_pkg
+    m = pt2.load_pt2(path)
+    assert m.metadata_json == meta
+    assert m._model.get_metadata()[pt2.AOTI_METADATA_KEY] == meta
+
+
+@pytest.mark.slow
+def test_loading_from_verified_bytes_equals_loading_from_the_path(fp32_pkg):
+    _, path, _, _ = fp32_pkg
+    x = _x(3)
+    np.testing.assert_array_equal(pt2.load_pt2(path.read_bytes())(x), pt2.load_pt2(path)(x))
+
+
+@pytest.mark.slow
+def test_threads_are_set_for_the_call_and_the_callers_count_restored(fp32_pkg):
+    _, path, _, _ = fp32_pkg
+    before = torch.get_num_threads()
+    want = 2 if before != 2 else 1
+    m = pt2.load_pt2(path, threads=want)
+    m(_x(1))
+    assert m.info["threads_in_force"] == want
+    assert torch.get_num_threads() == before
+
+
+@pytest.mark.slow
+def test_package_records_the_thread_count_it_was_compiled_for(fp32_pkg):
+    _, path, _, rec = fp32_pkg
+    m = pt2.load_pt2(path)
+    assert rec["compiled_for_threads"] == m.compiled_for_threads == m.info["compiled_for_threads"] >= 1
+    m(_x(1))
+    assert m.info["threads_match_compiled"] == (torch.get_num_threads() == m.compiled_for_threads)
+
+
+@pytest.mark.slow
+def test_wrong_input_shape_is_refused_before_the_compiled_code(fp32_pkg):
+    _, path, _, _ = fp32_pkg
+    with pytest.raises(ValueError, match="expects"):
+        pt2.load_pt2(path)(np.zeros((1, 6, 16, 16), np.float32))
+
+
+@pytest.mark.slow
+def test_package_for_a_missing_cpu_isa_is_refused(fp32_pkg, monkeypatch):
+    _, path, _, _ = fp32_pkg
+    monkeypatch.setattr(pt2, "_host_isas", lambda: ["NOT-THIS-ISA"])
+    with pytest.raises(ValueError, match="re-export"):
+        pt2.load_pt2(path)
+
+
+@pytest.mark.slow
+def test_fp32_package_runs_float_convolutions(fp32_pkg):
+    _, path, _, _ = fp32_pkg
+    calls = pt2.package_op_census(path)
+    assert not any(k.startswith(("_qconv", "_qlinear")) for k in calls), calls
+    assert sum(v for k, v in calls.items() if "convolution" in k) == 25, calls
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("arch", ["raw-only", "ratio-only", "concat-fusion", "drift"])
+def test_every_architecture_exports_with_a_dynamic_batch(arch, tmp_path):
+    if not COMPILER_OK:
+        pytest.skip(COMPILER_WHY)
+    model = _model(arch)
+    rec = pt2.export_pt2(model, tmp_path / "model.pt2", torch.from_numpy(_x(2)), _meta_json(arch),
+                         dynamic_batch=True)
+    assert rec.get("status") is None and rec["dynamic_batch"] is True, rec
+    m = pt2.load_pt2(tmp_path / "model.pt2")
+    assert rec["batch_range"] == [1, pt2.MAX_BATCH] and m.batch_range == (1, pt2.MAX_BATCH)
+    x = _x(7)
+    par = validate_artifact(m, x, _eager(model, x), tolerance_for("tiny"), batches=(1, 2, 7))
+    assert par["ok"], par["failures"]
+
+
+# ---------------------------------------------------------------- int8 PT2E package
+@pytest.fixture(scope="module")
+def int8_rec(tmp_path_factory):
+    from drift_edge.quantize.pt2e_int8 import pt2e_available, pt2e_static_variant
+    ok, why = pt2e_available()
+    if not ok:
+        pytest.skip(why)
+    model = _model()
+    out = tmp_path_factory.mktemp("pt2e")
+    x, ex = _x(16, seed=2), _x(24, seed=3)
+    ey = np.random.default_rng(4).integers(0, 2, len(ex))
+    rec = pt2e_static_variant(model, out, calib_x=x, eval_x=ex, eval_y=ey, metadata=json.loads(_meta_json()),
+                              weights="random-init")
+    return model, out, rec
+
+
+@pytest.mark.slow
+def test_int8_package_runs_and_agrees_with_fp32(int8_rec):
+    model, out, rec = int8_rec
+    assert rec["status"] == "ok", rec.get("error") or rec.get("traceback")
+    assert rec["runtime"] == "pt2" and rec["precision"] == "int8-static"
+    assert rec["top1_agreement"] >= 0.9 and rec["logit_cosine"] >= 0.98
+    x = _x(5, seed=9)
+    m = pt2.load_pt2(out / rec["path"])
+    assert m.metadata["precision"] == "int8-static"
+    assert m.metadata["quantization"]["engine"].startswith("torchao PT2E")
+    q, ref = m(x), _eager(model, x)
+    assert q.shape == ref.shape and (q.argmax(1) == ref.argmax(1)).mean() >= 0.8
+
+
+@pytest.mark.slow
+def test_int8_package_lowers_every_conv_and_linear_to_onednn_int8(int8_rec):
+    _, _, rec = int8_rec
+    assert rec["int8_mac_share"] == 1.0 and rec["float_islands"] == [] and rec["batch_range"] == [1, 1]
+    assert rec["int8_compute_calls"] == 27 and rec["float_compute_calls"] == 0, rec["compiled_ops"]
+    assert "lowering_note" not in rec
+
+
+@pytest.mark.slow
+def test_int8_record_is_shaped_like_the_other_variants(int8_rec):
+    _, _, rec = int8_rec
+    for k in ("path", "runtime", "precision", "sha256", "bytes", "status", "int8_mac_share", "op_census",
+              "float_islands", "excluded", "accuracy", "f1", "accuracy_delta", "top1_agreement", "logit_cosine",
+              "n_samples", "calibration", "n_calib", "host_isa", "reduce_range", "weights", "tolerance"):
+        assert k in rec, k
+    assert rec["n_calib"] == 16 and rec["excluded"] == [] and rec["accuracy_note"]
+    assert rec["versions"]["torch"] == torch.__version__ and rec["versions"]["torchao"]
+    assert rec["compile_s"] > 0 and rec["frozen"] is True
+
+
+@pytest.mark.slow
+def test_int8_cat_shares_quantisation_parameters_and_never_warns(int8_rec):
+    from drift_edge.quantize.pt2e_int8 import CAT_WARNING
+    _, _, rec = int8_rec
+    assert rec["cat_warning"] is False
+    assert not any(CAT_WARNING in w for w in rec.get("warnings", []))
+    assert rec["cat_nodes"] and all(c["shared_qparams"] in (True, None) for c in rec["cat_nodes"])
+
+
+@pytest.mark.slow
+def test_int8_failing_its_tolerance_is_retried_with_sensitive_scopes_in_float(tmp_path):
+    from drift_edge.quantize.pt2e_int8 import pt2e_available, pt2e_static_variant
+    from drift_edge.quantize.variants import SENSITIVE_SCOPES
+    ok, why = pt2e_available()
+    if not ok:
+        pytest.skip(why)
+    x = _x(8, seed=5)
+    # a tolerance no model can meet forces the fallback (an accuracy gain of 100 points)
+    rec = pt2e_static_variant(_model(), tmp_path, calib_x=x, eval_x=x, eval_y=np.zeros(8, np.int64),
+                              metadata=json.loads(_meta_json()), weights="trained", tolerance_pts=-100.0)
+    assert rec["status"] == "failed-tolerance", rec.get("error")
+    assert [a["excluded"] for a in rec["attempts"]] == [[], list(SENSITIVE_SCOPES)]
+    assert set(rec["float_island_modules"]) == {"enc_r.stem.0", "diff.conv", "head.0", "head.3"}
+    assert 0.0 < rec["int8_mac_share"] < 1.0
+    assert "after keeping enc_r.stem.0, diff, head in float" in rec["failure"]
+    assert pt2.load_pt2(tmp_path / rec["path"]).metadata["quantization"]["excluded"] == list(SENSITIVE_SCOPES)
