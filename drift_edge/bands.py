@@ -5,7 +5,7 @@ Eq. (2): ``R_k = X_p / (X_q + eps)`` over ordered pairs ``(p, q)``, ``p != q``.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from itertools import permutations
 from typing import Sequence
 

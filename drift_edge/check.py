@@ -4,6 +4,14 @@ Every latency verdict uses the median over rounds (``round_p50_ms`` / ``round_p9
 record), so one disturbed round cannot fail a budget; a breach is re-measured (only the
 variants involved, ``measure.remeasure_rounds`` more rounds) and judged on the median over all
 rounds before it fails.
+
+Accuracy budgets are judged like the export judges its tolerance, on the paired counts the
+record carries (``retention``: both_right, b, c, both_wrong) through
+:func:`drift_edge.retention.verdict` at ``max_drop_pts``: within the budget -> pass; beyond it
+and significantly so -> FAIL (exit 1); beyond it but not significantly -> ``inconclusive``,
+printed with the drop's interval, the McNemar p and the samples that would decide, and not a
+failure (exit 0). A record without counts (an older results file) is judged on the point drop,
+and says so; random-init weights give ``n/a``.
 """
 from __future__ import annotations
 
@@ -17,6 +25,10 @@ from .errors import BadInput
 from .profiles import Budget, Profile
 
 PASS, FAIL, MISSING, NA = "pass", "FAIL", "missing", "n/a"
+#: an accuracy drop beyond the budget that the held-out set cannot establish: printed and
+#: explained, never a failed check (exit 0)
+INCONCLUSIVE = "inconclusive"
+PAIRED = ("both_right", "b", "c", "both_wrong")     # the 2x2 table of drift_edge.retention
 
 
 def _index(doc: dict) -> dict:
@@ -60,18 +72,7 @@ def evaluate(profile: Profile, doc: dict) -> list[dict]:
                     continue
                 if b.kind == "accuracy":
                     recs = [r for (a, rt, pr, _), r in idx.items() if (a, rt, pr) == (arch, *var)]
-                    r = recs[0] if recs else None
-                    delta = None if r is None else r.get("accuracy_delta")
-                    # accuracy_delta is a fraction (int8 - fp32 accuracy) everywhere; the budget is in points
-                    drop = None if delta is None else -100.0 * delta
-                    v = _verdict(b, arch, var, None, "accuracy_drop", b.max_drop_pts, drop, "pts",
-                                 status=None if r is None else r.get("status"))
-                    if r is not None and r.get("weights") == "random-init":
-                        v.update(verdict=NA, measured=None, margin=None,
-                                 note="random-init weights: accuracy retention is not meaningful")
-                    elif r is not None and delta is None:
-                        v["note"] = "the manifest records no accuracy_delta for this artifact"
-                    out.append(v)
+                    out.append(_accuracy_verdict(b, arch, var, recs[0] if recs else None))
                     continue
                 for t in b.threads:
                     r = idx.get((arch, *var, t))
@@ -99,6 +100,65 @@ def evaluate(profile: Profile, doc: dict) -> list[dict]:
                                                   reference_ms=ref_val), r)
                         out.append(v)
     return out
+
+
+def paired_counts(retention) -> tuple[int, int, int, int] | None:
+    """``(both_right, b, c, both_wrong)`` of a record's ``retention`` (drift_edge.retention), or
+    None where it has no complete table (random-init weights, an older results file)."""
+    if not isinstance(retention, dict):
+        return None
+    cells = tuple(retention.get(k) for k in PAIRED)
+    if not all(isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in cells) or sum(cells) == 0:
+        return None
+    return cells
+
+
+def _accuracy_verdict(b: Budget, arch: str, var, r: dict | None) -> dict:
+    """An accuracy budget judged like the export judges its tolerance (drift_edge.retention.verdict)
+    on the record's paired counts: within the budget -> pass; beyond it and significantly so (the
+    95 % interval of the drop above the budget and exact McNemar p < 0.05) -> FAIL; beyond it but
+    not significantly -> inconclusive (exit 0, explained). Without counts: the point drop alone."""
+    from .retention import mcnemar_exact, n_to_decide, paired_difference_ci, verdict
+    tol = float(b.max_drop_pts)
+    status = None if r is None else r.get("status")
+    if r is not None and r.get("weights") == "random-init":
+        v = _verdict(b, arch, var, None, "accuracy_drop", tol, None, "pts", status=status)
+        v.update(verdict=NA, note="random-init weights: accuracy retention is not meaningful")
+        return v
+    cells = None if r is None else paired_counts(r.get("retention"))
+    if cells is None:
+        delta = None if r is None else r.get("accuracy_delta")
+        # accuracy_delta is a fraction (int8 - fp32 accuracy) everywhere; the budget is in points
+        v = _verdict(b, arch, var, None, "accuracy_drop", tol, None if delta is None else -100.0 * delta, "pts",
+                     status=status, rule="point")
+        if r is not None and delta is None:
+            v["note"] = "the manifest records no accuracy_delta for this artifact"
+        elif r is not None:
+            v["note"] = ("no paired counts in this record (an older results file): judged on the point drop alone, "
+                         "without its uncertainty")
+        return v
+    n11, nb, nc, n00 = cells
+    n = sum(cells)
+    lo, hi = paired_difference_ci(n11, nb, nc, n00, 0.95)
+    p = mcnemar_exact(nb, nc)
+    drop = 100.0 * (nb - nc) / n
+    v = _verdict(b, arch, var, None, "accuracy_drop", tol, drop, "pts", status=status, rule="interval")
+    v.update(n=n, b=nb, c=nc, drop_ci_pts=[100.0 * lo, 100.0 * hi], mcnemar_p=p)
+    what = (f"drop {drop:.2f} pts, 95 % interval [{100 * lo:.2f}, {100 * hi:.2f}], McNemar p={p:.3g} "
+            f"(n={n}, b={nb}, c={nc})")
+    ver = verdict(n11, nb, nc, n00, tolerance=tol / 100.0)
+    if ver == "ok":
+        v["verdict"] = PASS
+    elif ver == "failed-tolerance":
+        v["verdict"] = FAIL
+        v["note"] = f"{what}: significantly beyond the {tol:g} pts budget"
+    else:
+        nd = n_to_decide(n11, nb, nc, n00, tolerance=tol / 100.0)
+        v.update(verdict=INCONCLUSIVE, n_to_decide=nd)
+        v["note"] = (f"{what}: beyond the {tol:g} pts budget but not significantly, so it does not fail the check; "
+                     + (f"about {nd} held-out samples would decide if the drop is real" if nd else
+                        "no practical sample count would decide it"))
+    return v
 
 
 def _coverage_verdicts(b: Budget, arch: str, var, idx: dict) -> list[dict]:
@@ -178,23 +238,36 @@ def merge(doc: dict, new: dict) -> dict:
 
 
 def check(profile: Profile, doc: dict, remeasure: Callable[[set], dict] | None = None, log=None) -> tuple[list, dict]:
-    """Evaluate; re-measure breaches once through ``remeasure(keys) -> results doc`` if given."""
+    """Evaluate; re-measure breaches through ``remeasure(keys) -> results doc`` if given. Every
+    variant involved in a breach is re-measured once before the breach can fail: a re-measured
+    reference can move a budget it was not breaching at first (its other ratios), so a second pass
+    re-measures the variants such a new breach involves that were not re-measured yet."""
     verdicts = evaluate(profile, doc)
-    keys = breached_keys(verdicts)
-    if keys and remeasure is not None:
+    if remeasure is None:
+        return verdicts, doc
+    failed_once: set = set()
+    done: set = set()
+    for _ in range(2):
+        keys = breached_keys(verdicts) - done
+        if not keys:
+            break
         if log:
             log(f"{len(keys)} variant(s) breached or involved in a breach; re-measuring them before failing: "
                 + ", ".join(f"{a} {rt}:{pr} @{t}" for a, rt, pr, t in sorted(keys)))
+        failed_once |= {_vkey(v) for v in verdicts if v["verdict"] == FAIL}
         doc = merge(doc, remeasure(keys))
-        before = {(v["budget"], v["arch"], v["variant"], v["threads"], v["metric"]): v["verdict"] for v in verdicts}
+        done |= keys
         verdicts = evaluate(profile, doc)
-        for v in verdicts:
-            k = (v["budget"], v["arch"], v["variant"], v["threads"], v["metric"])
-            if before.get(k) == FAIL:
-                v["remeasured"] = True
-                if v["verdict"] == PASS:
-                    v["note"] = "breached in the first rounds, held on re-measure (median over all rounds)"
+    for v in verdicts:
+        if _vkey(v) in failed_once:
+            v["remeasured"] = True
+            if v["verdict"] == PASS:
+                v["note"] = "breached in the first rounds, held on re-measure (median over all rounds)"
     return verdicts, doc
+
+
+def _vkey(v: dict) -> tuple:
+    return (v["budget"], v["arch"], v["variant"], v["threads"], v["metric"])
 
 
 def exit_code(verdicts: list[dict]) -> int:
@@ -214,8 +287,26 @@ def _fmt(v, unit):
 
 
 def format_verdicts(verdicts: list[dict]) -> str:
+    """The verdict table, then one line per accuracy verdict that needs its reason: inconclusive
+    (the interval, McNemar p, the samples that would decide), FAIL, or judged on the point drop."""
     from .console import verdict_table
-    return verdict_table(verdicts, _fmt)
+    lines = [verdict_table(verdicts, _fmt)]
+    for v in verdicts:
+        if v.get("kind") == "accuracy" and v.get("note") and (v["verdict"] in (INCONCLUSIVE, FAIL)
+                                                             or v.get("rule") == "point"):
+            lines.append(f"{v['verdict']}: {v['budget']} {v['arch']} {v['variant']}: {v['note']}")
+    return "\n".join(lines)
+
+
+def inconclusive_summary(verdicts: list[dict]) -> str | None:
+    """One line on the inconclusive accuracy verdicts (None when there is none): they do not fail
+    the check, but the held-out set is too small to say the drop is within the budget."""
+    inc = [v for v in verdicts if v["verdict"] == INCONCLUSIVE]
+    if not inc:
+        return None
+    return (f"{len(inc)} accuracy budget(s) inconclusive (drop beyond the budget, not significantly; not a "
+            "failure): " + "; ".join(f"{v['budget']} {v['arch']} {v['variant']}" for v in inc[:4])
+            + (f" (+{len(inc) - 4} more)" if len(inc) > 4 else ""))
 
 
 def failure_summary(verdicts: list[dict]) -> str:

@@ -63,15 +63,24 @@ def bench_table(doc: dict) -> str:
 
 
 def verdict_table(verdicts: list[dict], fmt) -> str:
-    """One row per verdict; ``fmt(value, unit)`` formats budget and measured values."""
+    """One row per verdict; ``fmt(value, unit)`` formats budget and measured values. An accuracy
+    drop judged on its paired counts shows its 95 % interval; one judged on the point drop alone
+    (no counts in the results) says ``(point)``."""
     rows = []
     for v in verdicts:
         ref = v.get("reference")
-        what = v["metric"] + (f"/{ref.split(':')[-1] if ref != 'gemm' else 'gemm'}" if ref else "")
+        same_rt = ref and ref != "gemm" and ref.split(":")[0] == v["variant"].split(":")[0]
+        what = v["metric"] + (f"/{ref.split(':')[-1] if same_rt else ref}" if ref else "")
         verdict = v["verdict"] + (" (re-measured)" if v.get("remeasured") else "") + \
             (f" vs {ref}" if ref and v["verdict"] == "FAIL" else "")
+        measured = fmt(v["measured"], v["unit"])
+        ci = v.get("drop_ci_pts")
+        if ci and v["measured"] is not None:        # an accuracy drop judged on its interval
+            measured += f" [{ci[0]:.2f}, {ci[1]:.2f}]"
+        elif v.get("rule") == "point" and v["measured"] is not None:
+            measured += " (point)"
         rows.append([v["budget"][:28], v["arch"], v["variant"], v["threads"] or "-", what,
-                     fmt(v["budget_value"], v["unit"]), fmt(v["measured"], v["unit"]),
+                     fmt(v["budget_value"], v["unit"]), measured,
                      None if v["margin"] is None else format(v["margin"] * 100, "+.0f") + "%", verdict])
     return mdtable.console(["budget", "arch", "variant", "thr", "metric", "budget", "measured", "margin", "verdict"],
                            rows, align="lllrlrrrl")

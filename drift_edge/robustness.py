@@ -12,6 +12,7 @@ Everything here works from predictions (logits), never from stored summary numbe
 from __future__ import annotations
 
 import hashlib
+import json
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -155,7 +156,7 @@ def retention_summary(results: list[dict]) -> list[dict]:
         by.setdefault((r["arch"], r["runtime"], r["precision"]), {})[r["perturbation"]] = r
     out = []
     for (arch, rt, prec), rows in by.items():
-        if not prec.startswith("int8"):
+        if prec == "fp32":   # every reduced precision (bf16, int8) is held to fp32 of its runtime
             continue
         ref = by.get((arch, rt, "fp32"))
         rec = {"arch": arch, "runtime": rt, "precision": prec, "mean_accuracy_ratio": None,
@@ -203,9 +204,14 @@ def run_robustness(preset: str = "tiny", exports: str | Path = "exports", archs=
     if len(specs) > 1:
         raise BadInput(f"exports of preset {preset} disagree on sensor/input size/classes ({sorted(specs)}); "
                        "run robustness on one kind at a time with --arch")
-    # the held-out split of the very dataset the models were trained and exported on; n_samples
-    # takes an evenly spread subset of it (never a different, smaller synthetic dataset)
-    x, y, _info = load_split(data, cfgs[0], "test", seed=42)
+    # the held-out side of the very dataset the models were trained and exported on (the spec the
+    # export recorded); n_samples takes an evenly spread subset of it (never a different dataset)
+    specs = {json.dumps((v.manifest.get("eval") or {}).get("data_spec"), sort_keys=True) for v in variants}
+    if data == "synthetic" and len(specs) > 1:
+        raise BadInput(f"exports of preset {preset} were evaluated on different synthetic datasets; run robustness "
+                       "on one architecture at a time with --arch")
+    spec = (variants[0].manifest.get("eval") or {}).get("data_spec") if data == "synthetic" else None
+    x, y, _info = load_split(data, cfgs[0], "test", seed=42, spec=spec)
     if n_samples is not None and n_samples < len(y):
         pick = np.unique(np.linspace(0, len(y) - 1, n_samples).round().astype(int))
         x, y = x[pick], y[pick]

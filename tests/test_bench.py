@@ -81,7 +81,8 @@ def test_real_bench_tiny_1_and_2_threads(exports, tmp_path, capsys):
         assert r["n_runs"] >= 3 and r["cv"] >= 0 and r["throughput_ips"] > 0   # the stop rule's floor
         # the thread count actually in force in the child, read back from the runtime
         assert r["threads_in_force"] == r["threads"]
-        assert r["interop_threads"] == 1
+        if r["runtime"] != "openvino":   # OpenVINO: one stream, INFERENCE_NUM_THREADS (read back above)
+            assert r["interop_threads"] == 1
         assert r["weights"] == "random-init"
         assert r["params"] > 0 and r["gflops"] > 0 and r["gflops_per_s"] > 0 and r["peak_fraction"] > 0
         assert r["cold_start_ms"] > 0 and r["peak_rss_mb"] > 0 and r["file_bytes"] > 0

@@ -196,12 +196,32 @@ def test_merge_keeps_best_gemm():
     assert d["host"]["gemm_unit_ms"]["2"] == 20.0
 
 
+E2E = """
+name = "e2e"
+preset = "tiny"
+threads = [2]
+archs = ["drift"]
+variants = ["onnxruntime:fp32", "onnxruntime:int8-static"]
+[[budgets]]
+kind = "relative"
+name = "ort int8-static/fp32"
+variant = "onnxruntime:int8-static"
+reference = "onnxruntime:fp32"
+max_ratio = 3.0
+"""
+
+
 @pytest.mark.slow
-def test_end_to_end_ci_profile_catches_injected_slowdown(tiny_exports, tmp_path, monkeypatch, capsys):
+def test_end_to_end_check_catches_injected_slowdown(tiny_exports, tmp_path, monkeypatch, capsys):
+    """Measured for real (the tiny exports of the session, a profile of its own so a change to the
+    shipped profiles cannot hide it): a 30 ms delay injected into the int8 variant breaks its
+    relative budget, is re-measured, and fails the check."""
     exports = tiny_exports
+    prof = tmp_path / "e2e.toml"
+    prof.write_text(E2E)
     monkeypatch.setenv("DRIFT_EDGE_INJECT_DELAY_MS", "drift:onnxruntime:int8-static=30")
     out = tmp_path / "check.json"
-    rc = run("check", "--profile", "ci", "--exports", exports, "--quick", "--json", out, "--reports", "",
+    rc = run("check", "--profile", prof, "--exports", exports, "--quick", "--json", out, "--reports", "",
              "--no-progress")
     captured = capsys.readouterr()
     assert rc == 1, captured.out + captured.err
@@ -257,3 +277,108 @@ def test_coverage_budget_needs_a_threshold(tmp_path):
     p.write_text(COVERAGE.replace("min_int8_mac_share = 0.95\nmax_float_convs = 0\n", ""))
     with pytest.raises(Exception, match="min_int8_mac_share"):
         load_profile(str(p))
+
+
+# ---------------------------------------------------------------- accuracy budgets on the interval
+def retention(n11, b, c, n00):
+    """A trained record's retention as the export writes it (the fields check reads: the table)."""
+    n = n11 + b + c + n00
+    return {"n": n, "both_right": n11, "b": b, "c": c, "both_wrong": n00, "accuracy": (n11 + c) / n,
+            "reference_accuracy": (n11 + b) / n, "drop_pts": 100 * (b - c) / n, "top1_agreement": 0.99,
+            "kl_mean": 1e-4, "logit_cosine": 0.999, "verdict": None, "tolerance_pts": None}
+
+
+def acc_doc(cells, **kw):
+    n11, b, c, n00 = cells
+    d = doc(delta=-(b - c) / (n11 + b + c + n00))
+    d["results"][1]["retention"] = retention(*cells)
+    d["results"][1].update(kw)
+    return d
+
+
+@pytest.mark.parametrize("cells, verdict, code", [
+    ((1900, 10, 5, 85), "pass", 0),             # drop 0.25 pts: within the 1 pt budget
+    ((1800, 100, 10, 90), "FAIL", 1),           # 4.5 pts, interval [3.5, 5.6] above 1 pt, p ~ 1e-19
+    ((180, 5, 1, 14), "inconclusive", 0),       # 2 pts on 200 samples: interval [-0.8, 5.2], p = 0.22
+    ((1950, 30, 5, 15), "inconclusive", 0),     # 1.25 pts, p ~ 2e-5, but the interval [0.68, 1.9] reaches 1 pt
+])
+def test_accuracy_budget_is_judged_on_the_paired_interval(profile, cells, verdict, code):
+    from drift_edge import retention as R
+    n11, b, c, n00 = cells
+    vs = evaluate(profile, acc_doc(cells))
+    v = by(vs, "acc")[0]
+    assert v["verdict"] == verdict and v["rule"] == "interval"
+    assert v["measured"] == pytest.approx(100 * (b - c) / sum(cells))
+    lo, hi = R.paired_difference_ci(*cells)
+    assert v["drop_ci_pts"] == pytest.approx([100 * lo, 100 * hi])
+    assert v["mcnemar_p"] == pytest.approx(R.mcnemar_exact(b, c)) and (v["n"], v["b"], v["c"]) == (sum(cells), b, c)
+    assert exit_code(vs) == code
+    if verdict == "inconclusive":
+        assert v["n_to_decide"] == R.n_to_decide(*cells, tolerance=0.01) and v["n_to_decide"] > sum(cells)
+        assert f"about {v['n_to_decide']} held-out samples would decide" in v["note"]
+        assert f"McNemar p={v['mcnemar_p']:.3g}" in v["note"] and "does not fail the check" in v["note"]
+
+
+def test_the_point_rule_would_fail_what_the_interval_calls_inconclusive(profile):
+    cells = (180, 5, 1, 14)
+    point = doc(delta=-4 / 200)                 # the same 2 pt drop without its counts (an older file)
+    v = by(evaluate(profile, point), "acc")[0]
+    assert v["verdict"] == "FAIL" and v["rule"] == "point" and "point drop alone" in v["note"]
+    assert by(evaluate(profile, acc_doc(cells)), "acc")[0]["verdict"] == "inconclusive"
+
+
+def test_accuracy_budget_without_counts_falls_back_to_the_point_rule(profile):
+    d = doc(delta=-0.005)
+    d["results"][1]["retention"] = {"n": 2000, "top1_agreement": 0.99, "kl_mean": 1e-4, "logit_cosine": 0.99}
+    v = by(evaluate(profile, d), "acc")[0]
+    assert v["verdict"] == "pass" and v["rule"] == "point" and v["measured"] == pytest.approx(0.5)
+    assert "drop_ci_pts" not in v
+
+
+def test_random_init_accuracy_budget_is_na_even_with_counts(profile):
+    vs = evaluate(profile, acc_doc((1800, 100, 10, 90), weights="random-init"))
+    v = by(vs, "acc")[0]
+    assert v["verdict"] == "n/a" and v["measured"] is None and exit_code(vs) == 0
+
+
+def test_check_results_cli_prints_and_explains_an_inconclusive_budget(profile, tmp_path, capsys):
+    res, out = tmp_path / "r.json", tmp_path / "v.json"
+    res.write_text(json.dumps(acc_doc((180, 5, 1, 14))))
+    assert run("check", "--profile", profile.path, "--results", res, "--json", out, "--reports", "") == 0
+    printed = capsys.readouterr().out
+    row = next(line for line in printed.splitlines() if line.startswith("acc "))
+    assert "inconclusive" in row and "2.00 pts [" in row
+    expl = next(line for line in printed.splitlines() if line.startswith("inconclusive: acc drift"))
+    assert "95 % interval [-0.82, 5.16]" in expl and "McNemar p=0.219" in expl and "n=200, b=5, c=1" in expl
+    v = [x for x in json.loads(out.read_text())["verdicts"] if x["budget"] == "acc"][0]
+    assert v["verdict"] == "inconclusive" and v["n_to_decide"] == 1180
+    # significant: a failed check, explained on stderr
+    res.write_text(json.dumps(acc_doc((1800, 100, 10, 90))))
+    assert run("check", "--profile", profile.path, "--results", res, "--reports", "") == 1
+    err = capsys.readouterr().err
+    assert "acc drift onnxruntime:int8-static" in err and "significantly beyond the 1 pts budget" in err
+
+
+@pytest.mark.parametrize("bad, field", [
+    ("not-an-object", "retention must be an object or null"),
+    ({"n": 10, "both_right": 5, "b": 1, "c": 1, "both_wrong": 1}, "!= n = 10"),
+    ({"n": 3, "both_right": 2, "b": -1, "c": 1, "both_wrong": 1}, "retention.b must be a non-negative integer"),
+    ({"drop_ci_pts": [2.0, 1.0]}, "retention.drop_ci_pts must be [low, high]"),
+    ({"verdict": "maybe"}, "retention.verdict 'maybe'"),
+    ({"top1_agreement": 1.5}, "retention.top1_agreement is a fraction"),
+])
+def test_results_with_a_malformed_retention_are_bad_input(profile, tmp_path, capsys, bad, field):
+    from drift_edge.bench.schema import validate_results
+    d = doc()
+    d["results"][1]["retention"] = bad
+    errs = validate_results(d, "r")
+    assert errs and field in errs[0]
+    res = tmp_path / "r.json"
+    res.write_text(json.dumps(d))
+    assert run("check", "--profile", profile.path, "--results", res, "--reports", "") == 2
+    assert field in capsys.readouterr().err
+    d["results"][1]["retention"] = retention(1900, 10, 5, 85)      # the real shape passes
+    d["results"][1]["retention"].update(accuracy_ci=[0.9, 0.97], drop_ci_pts=[-0.2, 0.7], verdict="ok",
+                                        n_to_decide=None, mcnemar_p=0.3)
+    assert validate_results(d, "r") == [] and validate_results({**d, "results": [{**d["results"][1],
+                                                                                   "retention": None}]}, "r") == []

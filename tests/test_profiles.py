@@ -23,14 +23,23 @@ def test_shipped_profiles_load(name):
     assert p.name == name and p.budgets
 
 
-def test_ci_profile_is_portable():
+def test_ci_profile_guards_int8_speed_where_it_matters_and_is_portable():
     p = load_profile(str(ROOT / "profiles" / "ci.toml"))
-    assert p.preset == "tiny" and p.threads == [2]
-    assert {b.kind for b in p.budgets} <= {"relative", "accuracy"}  # no absolute ms on CI machines
-    covered = {(a, v) for b in p.budgets if b.kind == "relative" for a in b.archs for v in b.variants}
-    for arch in ("raw-only", "ratio-only", "concat-fusion", "drift"):
-        for v in (("onnxruntime", "fp32"), ("onnxruntime", "int8-static")):
-            assert (arch, v) in covered
+    assert p.preset == "edge" and p.threads == [2] and set(p.archs) >= {"drift", "raw-only"}
+    assert {b.kind for b in p.budgets} <= {"relative", "coverage"}   # no absolute ms on CI machines
+    rel = {(a, v, b.reference) for b in p.budgets if b.kind == "relative" for a in b.archs for v in b.variants}
+    for arch in ("raw-only", "drift"):   # the fastest int8 against its own fp32, and ORT int8 too
+        assert (arch, ("openvino", "int8-static"), "openvino:fp32") in rel
+        assert (arch, ("onnxruntime", "int8-static"), "onnxruntime:fp32") in rel
+    cov = {v for b in p.budgets if b.kind == "coverage" for v in b.variants}
+    assert {("onnxruntime", "int8-static"), ("openvino", "int8-static")} <= cov
+
+
+def test_ci_tiny_profile_holds_int8_accuracy_on_trained_tiny():
+    p = load_profile(str(ROOT / "profiles" / "ci-tiny.toml"))
+    assert p.preset == "tiny" and {b.kind for b in p.budgets} <= {"accuracy", "coverage"}
+    acc = {v for b in p.budgets if b.kind == "accuracy" for v in b.variants}
+    assert {("onnxruntime", "int8-static"), ("openvino", "int8-static"), ("torchscript", "int8-static")} <= acc
 
 
 def test_i7_profile_has_the_published_reference():

@@ -182,7 +182,8 @@ def test_wrong_input_shape_is_refused_before_the_compiled_code(fp32_pkg):
 @pytest.mark.slow
 def test_package_for_a_missing_cpu_isa_is_refused(fp32_pkg, monkeypatch):
     _, path, _, _ = fp32_pkg
-    monkeypatch.setattr(pt2, "_host_isas", lambda: ["NOT-THIS-ISA"])
+    import drift_edge.pt2_runtime as pt2_runtime
+    monkeypatch.setattr(pt2_runtime, "_host_isas", lambda: ["NOT-THIS-ISA"])
     with pytest.raises(ValueError, match="re-export"):
         pt2.load_pt2(path)
 
@@ -196,8 +197,8 @@ def test_fp32_package_runs_float_convolutions(fp32_pkg):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("arch", ["raw-only", "ratio-only", "concat-fusion", "drift"])
-def test_every_architecture_exports_with_a_dynamic_batch(arch, tmp_path):
+@pytest.mark.parametrize("arch", ["drift"])   # drift holds every part the others have (both streams, diff, cat)
+def test_a_dynamic_batch_package_runs_batches_1_2_and_7(arch, tmp_path):
     if not COMPILER_OK:
         pytest.skip(COMPILER_WHY)
     model = _model(arch)
@@ -281,7 +282,8 @@ def test_int8_failing_its_tolerance_is_retried_with_sensitive_scopes_in_float(tm
     # a tolerance no model can meet forces the fallback (an accuracy gain of 100 points)
     rec = pt2e_static_variant(_model(), tmp_path, calib_x=x, eval_x=x, eval_y=np.zeros(8, np.int64),
                               metadata=json.loads(_meta_json()), weights="trained", tolerance_pts=-100.0)
-    assert rec["status"] == "failed-tolerance", rec.get("error")
+    # never ok; with no discordant pair the miss is not significant: inconclusive
+    assert rec["status"] in ("failed-tolerance", "inconclusive"), rec.get("error")
     assert [a["excluded"] for a in rec["attempts"]] == [[], list(SENSITIVE_SCOPES)]
     assert set(rec["float_island_modules"]) == {"enc_r.stem.0", "diff.conv", "head.0", "head.3"}
     assert 0.0 < rec["int8_mac_share"] < 1.0

@@ -115,8 +115,8 @@ def test_report_files_and_merged_results(bench, report):
 def test_markdown_tables_carry_measured_numbers(bench, report):
     md = (report / "report.md").read_text()
     assert "RANDOM-INIT WEIGHTS" in md
-    for arch in ARCHS:
-        assert f"**{arch} (tiny)**" in md
+    for arch in ARCHS:   # every per-architecture table of a random-init export says so in its title
+        assert f"**{arch} (tiny) — RANDOM-INIT WEIGHTS: agreement, KL and cosine only**" in md
     # every successful measurement's p50 / p90 appears in its table
     for r in bench["doc"]["results"]:
         if r["status"] == "ok":
@@ -226,7 +226,7 @@ def test_merge_two_hosts(bench, tmp_path):
     md = (d / "report.md").read_text()
     first = next(k for k in merged["hosts"] if k != "edge-box-2")
     for arch in ARCHS:
-        assert f"**{arch} (tiny) on edge-box-2**" in md and f"**{arch} (tiny) on {first}**" in md
+        assert f"**{arch} (tiny) on edge-box-2 — RANDOM-INIT" in md and f"**{arch} (tiny) on {first} — RANDOM" in md
     recs = merged["recommendations"]
     assert {r["host"] for r in recs} == {first, "edge-box-2"}
     by_host = {r["host"]: r["choice"]["p50_ms"] for r in recs}

@@ -78,9 +78,35 @@ def test_random_init_recommends_on_latency_only():
              C("tol-failed", 0.8, -0.4, status="failed-tolerance")]
     r = recommend(cands, latency_budget_ms=5.0, accuracy_tolerance_pts=1.0, accuracy_known=False)
     assert r.latency_only and r.meets
-    assert r.choice.name == "tol-failed"  # accuracy is not judged, parity failures still are
+    # accuracy is not judged (the -0.30 delta is ignored), but a status that is not ok never is chosen
+    assert r.choice.name == "lossy-fast"
     assert LATENCY_ONLY_LABEL in r.reason
     assert "accuracy drop" not in r.reason
+
+
+def test_inconclusive_and_failed_tolerance_are_shown_not_recommended():
+    why = "inconclusive: drop +1.20 pts [-0.30, +2.70], McNemar p=0.21; n ≈ 8,400 would decide"
+    cands = [Candidate("fast-inconclusive", 0.5, -0.012, status="inconclusive", note=why),
+             Candidate("faster-failed", 0.3, -0.05, status="failed-tolerance", note="failed tolerance: drop +5.00 pts"),
+             Candidate("ok-int8", 1.0, -0.002, drop_ci_pts=(-0.4, 0.8)),
+             Candidate("fp32", 3.0, 0.0)]
+    d = decide(cands, latency_budget_ms=10.0, accuracy_tolerance_pts=50.0)
+    assert d.choice.name == "ok-int8" and d.meets
+    # both excluded ones were faster: listed fastest first, with why
+    assert [c.name for c in d.excluded_faster] == ["faster-failed", "fast-inconclusive"]
+    text = explain(d)
+    assert "not recommended although faster: faster-failed at 0.300 ms (failed tolerance: drop +5.00 pts)" in text
+    assert f"fast-inconclusive at 0.500 ms ({why})" in text
+    assert "accuracy drop 0.20 pts [-0.40, +0.80] within the 50.00 pts tolerance" in text
+    # the same holds when accuracy is unknown: status decides eligibility, not the tolerance
+    d2 = decide(cands, latency_budget_ms=10.0, accuracy_tolerance_pts=1.0, accuracy_known=False)
+    assert d2.choice.name == "ok-int8" and len(d2.excluded) == 2
+    # a slower excluded variant is not "passed over"
+    d3 = decide([Candidate("slow-inc", 9.0, status="inconclusive"), Candidate("ok", 2.0)], latency_budget_ms=None)
+    assert d3.excluded_faster == () and "not recommended" not in explain(d3)
+    # nothing eligible: the excluded ones are still named
+    d4 = decide(cands[:2], latency_budget_ms=10.0)
+    assert d4.outcome == NO_CANDIDATE and "not recommended: faster-failed" in explain(d4)
 
 
 def test_p90_metric_and_bad_arguments():

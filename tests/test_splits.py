@@ -56,7 +56,7 @@ def test_split_errors():
 @pytest.mark.parametrize("sensor,n", [("rededge-p", 120), ("nir-10", 200), ("rededge-p", 333)])
 def test_synthetic_splits_are_sequence_disjoint(sensor, n):
     cfg = make_config("raw-only", "tiny", sensor=sensor)
-    _, ytr, a = load_split("synthetic", cfg, "train", n_samples=n)
-    _, yte, b = load_split("synthetic", cfg, "test", n_samples=n)
-    assert not set(a["sequences"]) & set(b["sequences"])
-    assert len(ytr) + len(yte) == n and set(np.unique(yte)) == {0, 1}
+    _, ytr, a = load_split("synthetic", cfg, "train", n_samples=n, n_test=n // 2)
+    _, yte, b = load_split("synthetic", cfg, "test", n_samples=n, n_test=n // 2)
+    assert not set(a["sequences"]) & set(b["sequences"])      # sides come from disjoint sessions
+    assert (len(ytr), len(yte)) == (n, n // 2) and set(np.unique(yte)) == {0, 1}

@@ -10,8 +10,9 @@ from dataclasses import dataclass, field
 
 from ..errors import BadInput
 
-#: per-artifact manifest fields carried into bench records
-CARRIED = ("accuracy", "accuracy_delta", "top1_agreement", "int8_mac_share")
+#: per-artifact manifest fields carried into bench records (``retention``: the export's paired
+#: comparison with fp32, drift_edge.retention, so ``check --results`` judges from the results alone)
+CARRIED = ("accuracy", "accuracy_delta", "top1_agreement", "int8_mac_share", "retention")
 
 
 def _float_convs(rec: dict) -> int | None:

@@ -12,7 +12,7 @@ from pathlib import Path
 from ..errors import BadInput
 from ..sessions import check_threads
 from . import SCHEMA_VERSION
-from .discover import Variant, discover_variants
+from .discover import CARRIED, Variant, discover_variants
 from .gemm import peak_precision
 from .schema import PRECISIONS, RUNTIMES, BenchRecord
 from .stats import NOISY_CV, StopRule, get_mode, median, percentile, summarize
@@ -236,8 +236,7 @@ def _aggregate(v: Variant, t: int, batch: int, runs: list[dict], gemm: dict | No
                       batch=batch, file_bytes=v.file_bytes, params=v.params, gflops=v.gflops,
                       weights=v.weights, artifact=v.artifact, sha256=v.sha256, status=v.status,
                       oversubscribed=t > usable, pinned=pin, spin=spin if v.runtime == "onnxruntime" else None,
-                      **{k: v.extra.get(k) for k in ("accuracy", "accuracy_delta", "top1_agreement",
-                                                     "int8_mac_share", "float_conv_unexpected")})
+                      **{k: v.extra.get(k) for k in (*CARRIED, "float_conv_unexpected")})
     ok = [r for r in runs if r.get("ok")]
     rss = [r["peak_rss_mb"] for r in runs if r.get("peak_rss_mb") is not None]
     rec.peak_rss_mb = round(max(rss), 2) if rss else None

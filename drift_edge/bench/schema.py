@@ -78,6 +78,9 @@ class BenchRecord:
     top1_agreement: float | None = None
     int8_mac_share: float | None = None
     float_conv_unexpected: int | None = None   # float Convs left in the optimised int8 graph (export census)
+    # the export's retention against fp32 (drift_edge.retention.compare(...).to_dict(); random-init
+    # weights: n, top1_agreement, kl_mean, logit_cosine only), so check judges from a results file
+    retention: dict | None = None
     injected_delay_ms: float | None = None
     error: str | None = None
 
@@ -136,6 +139,48 @@ def _is_int(v) -> bool:
     return isinstance(v, int) and not isinstance(v, bool)
 
 
+#: retention fields a verdict is computed from: the paired table (non-negative integers) and the
+#: figures shown beside it (finite numbers; fractions <= 1 where marked)
+_RET_INT = ("n", "both_right", "b", "c", "both_wrong", "n_to_decide")
+_RET_NUM = ("accuracy", "reference_accuracy", "accuracy_delta", "drop", "drop_pts", "mcnemar_p",
+            "top1_agreement", "kl_mean", "logit_cosine", "tolerance_pts")
+_RET_SIGNED = ("drop", "drop_pts", "logit_cosine", "accuracy_delta")
+_RET_FRACTION = ("accuracy", "reference_accuracy", "mcnemar_p", "top1_agreement")
+_RET_PAIRS = ("accuracy_ci", "reference_accuracy_ci", "drop_ci", "drop_ci_pts")
+RETENTION_VERDICTS = ("ok", "inconclusive", "failed-tolerance")
+
+
+def _retention_problems(ret, at: str) -> list[str]:
+    """``retention`` is an object or null; where its fields are present they have their types."""
+    if ret is None:
+        return []
+    if not isinstance(ret, dict):
+        return [f"{at} must be an object or null, got {ret!r}"]
+    errs = []
+    for k in _RET_INT:
+        if ret.get(k) is not None and not (_is_int(ret[k]) and ret[k] >= 0):
+            errs.append(f"{at}.{k} must be a non-negative integer or null, got {ret[k]!r}")
+    for k in _RET_NUM:
+        v = ret.get(k)
+        if v is None:
+            continue
+        if not _is_num(v) or (k not in _RET_SIGNED and v < 0):
+            errs.append(f"{at}.{k} must be a finite{'' if k in _RET_SIGNED else ' non-negative'} number or null, "
+                        f"got {v!r}")
+        elif k in _RET_FRACTION and v > 1:
+            errs.append(f"{at}.{k} is a fraction (0..1), got {v!r}")
+    for k in _RET_PAIRS:
+        v = ret.get(k)
+        if v is not None and not (isinstance(v, list) and len(v) == 2 and all(_is_num(x) for x in v) and v[0] <= v[1]):
+            errs.append(f"{at}.{k} must be [low, high] (finite, low <= high) or null, got {v!r}")
+    if ret.get("verdict") is not None and ret["verdict"] not in RETENTION_VERDICTS:
+        errs.append(f"{at}.verdict {ret['verdict']!r} not one of {', '.join(RETENTION_VERDICTS)} or null")
+    cells = [ret.get(k) for k in ("both_right", "b", "c", "both_wrong")]
+    if all(_is_int(x) and x >= 0 for x in cells) and _is_int(ret.get("n")) and sum(cells) != ret["n"]:
+        errs.append(f"{at}: both_right + b + c + both_wrong = {sum(cells)} != n = {ret['n']}")
+    return errs
+
+
 def _result_problems(r: dict, at: str, complete: bool) -> list[str]:
     errs = []
     need = REQUIRED_RESULT if complete else IDENTITY_RESULT
@@ -181,6 +226,7 @@ def _result_problems(r: dict, at: str, complete: bool) -> list[str]:
     for k in _SIGNED_OR_NULL:
         if r.get(k) is not None and not _is_num(r[k]):
             errs.append(f"{at}.{k} must be a finite number or null, got {r[k]!r}")
+    errs += _retention_problems(r.get("retention"), f"{at}.retention")
     return errs
 
 
@@ -218,7 +264,9 @@ def validate_results(doc, where: str = "results", *, complete: bool = True) -> l
     1..``MAX_THREADS`` / ``MAX_BATCH``; every ``*_ms`` field and every other numeric field
     finite and non-negative or null (``accuracy_delta`` and ``overhead_ms`` may be negative;
     fractions <= 1);
-    lists (``round_p50_ms``...), objects (``host.isa``...) and booleans where the schema has them.
+    lists (``round_p50_ms``...), objects (``host.isa``...) and booleans where the schema has them;
+    ``retention`` an object or null, its paired counts non-negative integers that add up to ``n``,
+    its intervals ``[low, high]`` and its verdict one of :data:`RETENTION_VERDICTS`.
     ``complete=True`` (what ``check`` judges) also requires every field of
     :data:`REQUIRED_RESULT` and :data:`REQUIRED_HOST` and a ``settings`` object;
     ``complete=False`` (what ``report`` merges: older or partial files) requires only a

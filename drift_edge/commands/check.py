@@ -111,5 +111,11 @@ def run(args) -> int:
         raise BadInput(missing_summary(verdicts))
     if code == 1:
         raise CheckFailed(failure_summary(verdicts))
-    print(f"all {len(verdicts)} budget(s) of profile {profile.name} hold")
+    from ..check import inconclusive_summary
+    note = inconclusive_summary(verdicts)
+    if note:
+        print(note)
+        print(f"the other budget(s) of profile {profile.name} hold; nothing failed")
+    else:
+        print(f"all {len(verdicts)} budget(s) of profile {profile.name} hold")
     return 0

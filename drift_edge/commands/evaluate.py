@@ -18,7 +18,7 @@ def add_arguments(p):
 
 def run(args) -> int:
     from ..checkpoint import load_checkpoint
-    from ..data import load_split
+    from ..data import checkpoint_split
     from ..fileio import atomic_write_json, check_output_file
     from ..mdtable import console
     from ..train import TrainData, evaluate_arrays
@@ -28,11 +28,8 @@ def run(args) -> int:
     TrainData(args.data)                               # a missing path: exit 2 before loading anything
     model, meta = load_checkpoint(args.checkpoint)
     cfg = model.config
-    info_t = meta.get("train_info", {})
-    kw = {"seed": int(info_t.get("data_seed", 42))}    # types and bounds checked by load_checkpoint
-    if args.data == "synthetic" and info_t.get("data") == "synthetic" and info_t.get("n_samples"):
-        kw["n_samples"] = int(info_t["n_samples"])     # the very dataset the checkpoint was trained on
-    x, y, info = load_split(args.data, cfg, args.split, **kw)
+    # the very dataset the checkpoint was trained on (its train_info, checked by load_checkpoint)
+    x, y, info = checkpoint_split(args.data, cfg, args.split, meta.get("train_info"))
     if list(info["class_names"]) != list(cfg.class_names):
         raise BadInput(f"data classes {info['class_names']} do not match the checkpoint's {cfg.class_names}")
     res = evaluate_arrays(model, x, y)

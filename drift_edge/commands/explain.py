@@ -25,7 +25,7 @@ def run(args) -> int:
     import torch
 
     from ..checkpoint import load_checkpoint
-    from ..data import load_split
+    from ..data import checkpoint_split
     from ..errors import BadInput
     from ..explain import false_colour, gradcam
     from ..fileio import check_output_dir, replace_dir, staging_dir
@@ -44,7 +44,7 @@ def run(args) -> int:
             raise BadInput(f"unknown class {args.class_name!r}; classes: {', '.join(cfg.class_names)}")
         class_idx = cfg.class_names.index(args.class_name)
     out = check_output_dir(args.out or f"reports/explain-{cfg.preset}-{cfg.arch}", force=args.force)
-    x, y, _info = load_split(args.data, cfg, "test", n_samples=None)
+    x, y, _info = checkpoint_split(args.data, cfg, "test", meta.get("train_info"))
     x, y = torch.from_numpy(x[: args.n]), y[: args.n]
     res = gradcam(model, x, class_idx)
     stage = staging_dir(out, kind="explain")

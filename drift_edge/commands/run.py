@@ -1,5 +1,6 @@
 """``drift-edge run``: the main job end to end: train (where no checkpoint exists), export
-every architecture to TorchScript and ONNX with int8 variants, benchmark, and report."""
+every architecture to TorchScript, ONNX and OpenVINO with int8 variants, benchmark, robustness,
+a latency study at deployable size (edge DRIFT, random-init, latency only), and the report."""
 from __future__ import annotations
 
 import sys
@@ -10,6 +11,7 @@ from ..errors import BadInput
 from ._common import add_arch, add_force, add_preset, int_range, non_negative_float, positive_float
 
 NAME = "run"
+STUDY_RESULTS = "latest-latency-study.json"
 HELP = "the whole pipeline: train if needed, export + int8, bench, robustness, deployment report"
 
 
@@ -32,8 +34,12 @@ def add_arguments(p):
                    help="largest accuracy drop against fp32, in points (default: 1.0)")
     p.add_argument("--random-init", action="store_true",
                    help="latency-only run on untrained weights (said loudly in every output)")
-    p.add_argument("--robustness-samples", type=int_range(1, 1_000_000), default=64,
-                   help="held-out samples for the robustness study (default: 64)")
+    p.add_argument("--robustness-samples", type=int_range(1, 1_000_000), default=512,
+                   help="held-out samples for the robustness study, evenly spread over the held-out side "
+                        "(default: 512)")
+    p.add_argument("--latency-study", default=None, metavar="PRESET:ARCH[,ARCH]|none",
+                   help="also export and bench these at deployable size with RANDOM-INIT weights, labelled "
+                        "latency-only (default: edge:drift when --preset is tiny, else none)")
     p.add_argument("--thorough", action="store_true", help="longer benchmark (default: quick)")
     add_force(p)
 
@@ -63,13 +69,14 @@ def validate(args) -> dict:
         raise BadInput(f"--robustness-samples must be >= 1, got {args.robustness_samples}")
     if args.data != "synthetic" and not Path(args.data).exists():
         raise BadInput(f"--data {args.data} does not exist (use 'synthetic' or a captures path)")
-    names = args.profiles if args.profiles is not None else ("ci" if args.preset == "tiny" else "")
+    study = _latency_study(args)
+    names = args.profiles if args.profiles is not None else ("ci,ci-tiny" if args.preset == "tiny" else "")
     profiles = [s.strip() for s in names.split(",") if s.strip()]
     target = f"run: p50 <= {args.latency_budget_ms:g} ms, drop <= {args.accuracy_tolerance:g} pts"
     profiles += [{"profile": target, "latency_budget_ms": args.latency_budget_ms,
                   "accuracy_tolerance_pts": args.accuracy_tolerance, "arch": a, "preset": args.preset}
                  for a in archs]
-    resolve_profiles(profiles, presets=[args.preset])            # every profile loads and validates
+    resolve_profiles(profiles, presets=[args.preset] + ([study[0]] if study else []))  # every profile loads
     if not args.random_init:
         from ..export.pipeline import TRAINABLE_PRESETS
         from ..train import default_checkpoint_path
@@ -83,11 +90,29 @@ def validate(args) -> dict:
             check_output_file(ck, flag="--checkpoints-root")
     for a in archs:
         check_output_dir(Path(args.exports) / args.preset / a, force=args.force, flag="--exports")
+    if study:
+        for a in study[1]:
+            check_output_dir(Path(args.exports) / study[0] / a, force=args.force, flag="--exports")
     reports = Path(args.reports)
-    for f in ("latest-bench.json", "latest-robustness.json"):
+    for f in ("latest-bench.json", "latest-robustness.json", STUDY_RESULTS):
         check_output_file(reports / f, flag="--reports")
     check_output_dir(reports / f"{args.preset}-latest", force=args.force, flag="--reports")
-    return {"archs": archs, "threads": threads, "profiles": profiles}
+    return {"archs": archs, "threads": threads, "profiles": profiles, "study": study}
+
+
+def _latency_study(args) -> tuple[str, list[str]] | None:
+    """``(preset, archs)`` of the latency study, or None."""
+    from ..models import get_preset, resolve_archs
+    text = args.latency_study if args.latency_study is not None else ("edge:drift" if args.preset == "tiny" else "none")
+    if text.strip().lower() == "none":
+        return None
+    preset, sep, archs = text.partition(":")
+    if not sep or not archs.strip():
+        raise BadInput(f"--latency-study {text!r}: give PRESET:ARCH[,ARCH] (e.g. edge:drift) or none")
+    get_preset(preset.strip())
+    if preset.strip() == args.preset:
+        raise BadInput(f"--latency-study {text!r}: the study is at another size than --preset {args.preset}")
+    return preset.strip(), resolve_archs(archs.strip())
 
 
 def run(args) -> int:
@@ -96,7 +121,7 @@ def run(args) -> int:
     from ..report import build_report
 
     v = validate(args)
-    archs, threads, profiles = v["archs"], v["threads"], v["profiles"]
+    archs, threads, profiles, study = v["archs"], v["threads"], v["profiles"], v["study"]
     t0 = time.perf_counter()
     failed = []
     for i, arch in enumerate(archs, 1):
@@ -111,16 +136,18 @@ def run(args) -> int:
                     mode="thorough" if args.thorough else "quick")
     print(format_table(doc))
     paths = save_results(doc, None, args.reports)
-    results = [p for p in paths if "latest" not in str(p)] or paths
+    results = [p for p in paths if "latest" not in str(p)][:1] or paths[:1]
     print("[run] robustness", flush=True)
     from ..fileio import atomic_write_json
     from ..robustness import run_robustness
     rob = run_robustness(args.preset, args.exports, archs, data=args.data, n_samples=args.robustness_samples,
                          progress=False)
     rob_path = atomic_write_json(f"{args.reports}/latest-robustness.json", rob)
+    if study:
+        results.append(_run_study(args, study, threads))
     print("[run] report", flush=True)
-    out = build_report([str(results[0])], args.exports, args.reports, name=f"{args.preset}-latest",
-                       profiles=profiles, robustness=rob_path, force=args.force)
+    out = build_report([str(r) for r in results[:1] + results[1:]], args.exports, args.reports,
+                       name=f"{args.preset}-latest", profiles=profiles, robustness=rob_path, force=args.force)
     if failed:
         print("variants that did not pass their check (kept, marked in the manifest and report): "
               + "; ".join(failed), file=sys.stderr)
@@ -130,3 +157,23 @@ def run(args) -> int:
     print(f"done in {time.perf_counter() - t0:.0f} s. Open the report: {out / 'index.html'} "
           f"(markdown: {out / 'report.md'})")
     return 0
+
+
+def _run_study(args, study: tuple[str, list[str]], threads) -> Path:
+    """Export the study's architectures with RANDOM-INIT weights (fp32 + int8-static, TorchScript,
+    ONNX Runtime, OpenVINO) and bench them: what int8 buys at a size where it matters. Latency
+    only: every manifest, record and the report say random-init."""
+    from ..bench.runner import format_table, run_bench, save_results
+    from ..export import export_arch
+    preset, archs = study
+    for arch in archs:
+        print(f"[run] latency study: export {arch} ({preset}, RANDOM-INIT weights, latency only)", flush=True)
+        export_arch(arch, preset, args.exports, quantize="static", random_init=True, data=args.data,
+                    formats=("torchscript", "onnx", "openvino"), force=args.force, progress=False)
+    print(f"[run] latency study: bench {preset} ({', '.join(archs)})", flush=True)
+    doc = run_bench(exports=args.exports, preset=preset, archs=archs, threads=threads, mode="quick",
+                    precisions=["fp32", "bf16", "int8-static"])
+    print(format_table(doc))
+    (path,) = save_results(doc, Path(args.reports) / STUDY_RESULTS, None)   # latest-bench.json stays the main bench
+    print(f"wrote {path}")
+    return path

@@ -22,8 +22,12 @@ FORMATS = ("torchscript", "onnx", "openvino", "pt2")
 DEFAULT_FORMATS = ("torchscript", "onnx", "openvino")
 QUANT_MODES = ("dynamic", "static")
 TRAINABLE_PRESETS = ("tiny", "edge")
-#: held-out samples used for parity and accuracy, and train samples for int8 calibration
-N_EVAL = {"tiny": 128, "edge": 64, "paper": 32}
+#: held-out samples used for parity and accuracy (None: the whole held-out side, so retention can
+#: resolve a fraction of a point: 2016 tiny, 528 edge by default), and train samples for int8
+#: calibration (never from the held-out side)
+N_EVAL = {"tiny": None, "edge": None, "paper": 32}
+#: random-init exports (latency work): parity needs far fewer samples than retention
+N_EVAL_RANDOM = 64
 N_CALIB = {"tiny": 64, "edge": 64, "paper": 32}
 RANDOM_INIT_BANNER = ("WARNING: exporting RANDOM-INIT (untrained) weights for {arch} ({preset}): "
                       "for latency work only, its predictions are meaningless; manifest weights='random-init'")
@@ -109,7 +113,7 @@ def _spread(n_total: int, n: int) -> np.ndarray:
     return np.unique(np.linspace(0, n_total - 1, n).round().astype(int))
 
 
-def load_eval_data(cfg, data: str, *, need_calib: bool, weights: str):
+def load_eval_data(cfg, data: str, *, need_calib: bool, weights: str, train_info: dict | None = None):
     """Held-out (test split) samples for parity/accuracy and train samples for calibration.
 
     Returns ``(eval_x, eval_y, calib_x, calib_y, info)``; the calibration samples (and their labels,
@@ -118,7 +122,7 @@ def load_eval_data(cfg, data: str, *, need_calib: bool, weights: str):
     ``drift_edge.data`` module, uniform noise stands in (recorded as such in the manifest)."""
     preset = cfg.preset
     try:
-        from ..data import load_split
+        from ..data import load_split  # noqa: F401 - is drift_edge.data importable?
     except ImportError as e:
         if weights != "random-init" or need_calib:
             raise BadInput(f"held-out data needs drift_edge.data, which is unavailable ({e})") from None
@@ -126,16 +130,25 @@ def load_eval_data(cfg, data: str, *, need_calib: bool, weights: str):
         x = rng.uniform(0.0, 1.0, size=(16, cfg.n_bands, *cfg.input_size)).astype(np.float32)
         return x, None, None, None, {"data": "uniform-noise (drift_edge.data unavailable)", "split": None,
                                      "n_samples": int(len(x))}
-    x, y, info = load_split(data, cfg, "test")
-    idx = _spread(len(x), N_EVAL.get(preset, 32))
+    from ..data import checkpoint_split, load_split
+    if weights == "random-init" and data == "synthetic" and not (train_info or {}).get("data_spec"):
+        def side(split):   # small sides: only parity and calibration need them
+            return load_split(data, cfg, split, n_samples=N_CALIB.get(preset, 32), n_test=N_EVAL_RANDOM)
+    else:
+        def side(split):   # the dataset the checkpoint was trained on
+            return checkpoint_split(data, cfg, split, train_info)
+    x, y, info = side("test")
+    n_eval = N_EVAL.get(preset, 32)
+    idx = np.arange(len(x)) if n_eval is None else _spread(len(x), n_eval)
     ex, ey = np.ascontiguousarray(x[idx], np.float32), np.asarray(y)[idx].astype(np.int64)
     cx = cy = None
     if need_calib:
-        tx, ty, _ = load_split(data, cfg, "train")
+        tx, ty, _ = side("train")
         pick = _spread(len(tx), N_CALIB.get(preset, 32))
         cx, cy = np.ascontiguousarray(tx[pick], np.float32), np.asarray(ty)[pick].astype(np.int64)
     return ex, ey, cx, cy, {"data": str(data), "split": "test", "n_samples": int(len(ex)),
-                        "source": info.get("source") if isinstance(info, dict) else None}
+                            "n_test_side": int(len(x)), "source": info.get("source"), "data_spec": info.get("spec"),
+                            "n_calib": None if cx is None else int(len(cx)), "calibration_split": "train"}
 
 
 # ---------------------------------------------------------------- one architecture
@@ -170,7 +183,8 @@ def export_arch(arch: str, preset: str = "tiny", out="exports", *, checkpoint=No
     model, weights, source, ck_meta = resolve_weights(arch, preset, checkpoint=checkpoint, random_init=random_init,
                                                       checkpoints_root=checkpoints_root, progress=progress)
     cfg = model.config
-    ex, ey, cx, cy, eval_info = load_eval_data(cfg, data, need_calib=bool(modes), weights=weights)
+    ex, ey, cx, cy, eval_info = load_eval_data(cfg, data, need_calib=bool(modes), weights=weights,
+                                               train_info=ck_meta.get("train_info"))
     cases, case_names = edge_cases(cfg.n_bands, cfg.input_size)
     vx = np.concatenate([cases, ex], axis=0)
     names = case_names + [f"test[{i}]" for i in range(len(ex))]

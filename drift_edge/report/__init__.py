@@ -11,6 +11,7 @@ from pathlib import Path
 
 from ..errors import BadInput
 from ..fileio import atomic_write_json, atomic_write_text, check_output_dir, replace_dir, staging_dir
+from . import accuracy as acc
 from .document import Banner, Image, ReportDoc, Section
 from .html import render_html
 from .markdown import render_markdown
@@ -19,8 +20,10 @@ from .merge import load_manifests, load_results_file, merge_results, variant_lab
 from .plots import make_plots
 from .recommend import (LATENCY_ONLY_LABEL, Candidate, Constraint, ProfileConstraint, Recommendation, profile_breaches,
                         recommend, resolve_profiles)
+from .summary import int8_summary, pytorch_advice
 from .tables import (PUBLISHED_LABEL, Table, Variant, arch_tables, collect_variants, flagged_records, fmt_ms,
-                     fmt_pts, host_table, published_table, ranking_tables, scaling_table)
+                     fmt_pts, fmt_x, host_table, index, p50_at, published_table, ranking_tables, retention_tables,
+                     scaling_table, warnings_table, warnings_of)
 
 DEFAULT_RESULTS = "reports/latest-bench.json"
 
@@ -39,7 +42,12 @@ def _check_name(name: str) -> str:
 def candidates_for(variants: list[Variant], host: str, c: Constraint,
                    breaches: dict[tuple, list[str]] | None = None) -> list[Candidate]:
     """Every (variant, thread count) measured on ``host`` that the constraint's scope admits,
-    with the budgets of its own that it breaks (``breaches``, keyed arch, runtime, precision, threads)."""
+    with the budgets of its own that it breaks (``breaches``, keyed arch, runtime, precision, threads).
+
+    A variant whose status is not ok (inconclusive, failed tolerance, failed validation...) is a
+    candidate too, with ``note`` saying why: :func:`~.recommend.decide` never picks it, and the
+    wording names it where it is faster than the choice. Oversubscribed thread counts (more
+    threads than the host has) are measured but never candidates."""
     breaches = breaches or {}
     out = []
     for v in variants:
@@ -52,22 +60,31 @@ def candidates_for(variants: list[Variant], host: str, c: Constraint,
                 continue
             if c.batch and int(r.get("batch", 1) or 1) != c.batch:
                 continue
-            if r.get("status", "ok") != "ok" or not isinstance(r.get("p50_ms"), (int, float)):
+            if r.get("status") == "failed-bench" or not isinstance(r.get("p50_ms"), (int, float)):
                 continue
             if r.get("oversubscribed"):   # more threads than the host has: measured, never recommended
                 continue
+            status = v.status if v.status != "ok" else r.get("status", "ok")
+            ci = acc.drop_ci(v)
             out.append(Candidate(name=f"{v.arch} {variant_label(v.runtime, v.precision)} @{t}t",
                                  p50_ms=float(r["p50_ms"]), p90_ms=r.get("p90_ms"),
-                                 accuracy_delta=v.accuracy_delta, status=v.status, arch=v.arch,
+                                 accuracy_delta=v.accuracy_delta, status=status, arch=v.arch,
                                  runtime=v.runtime, precision=v.precision, threads=t, host=host,
-                                 breaches=tuple(breaches.get((v.arch, v.runtime, v.precision, t), ()))))
+                                 breaches=tuple(breaches.get((v.arch, v.runtime, v.precision, t), ())),
+                                 preset=v.preset, drop_ci_pts=ci,
+                                 note=None if status == "ok" else acc.why_not(v)))
     return out
 
 
 def make_recommendations(variants: list[Variant], merged: dict, constraints: list[Constraint],
-                         *, random_init: bool) -> list[Recommendation]:
+                         *, random_init) -> list[Recommendation]:
+    """One recommendation per constraint and host. ``random_init``: the ``preset/arch`` keys with
+    untrained weights (a bool applies to all): a constraint whose candidates include one is judged
+    on latency only. Each recommendation carries its choice's speed-up over ONNX Runtime fp32
+    and PyTorch eager fp32 (same host, run and thread count)."""
     recs = []
     cache: dict[tuple, dict] = {}
+    idx = index(variants)
     for c in constraints:
         for h in merged["hosts"]:
             br = {}
@@ -77,15 +94,36 @@ def make_recommendations(variants: list[Variant], merged: dict, constraints: lis
                     doc = {"host": merged["hosts"][h], "results": [r for r in merged["results"] if r["host"] == h]}
                     cache[key] = profile_breaches(c.source, doc)
                 br = cache[key]
-            rec = recommend(candidates_for(variants, h, c, br), latency_budget_ms=c.latency_budget_ms,
-                            accuracy_tolerance_pts=c.accuracy_tolerance_pts, accuracy_known=not random_init,
+            cands = candidates_for(variants, h, c, br)
+            if isinstance(random_init, bool):
+                unknown = random_init
+            else:
+                unknown = any(f"{x.preset}/{x.arch}" in random_init for x in cands)
+            rec = recommend(cands, latency_budget_ms=c.latency_budget_ms,
+                            accuracy_tolerance_pts=c.accuracy_tolerance_pts, accuracy_known=not unknown,
                             metric=c.metric)
             rec.profile, rec.host, rec.scope = c.profile, h, c.scope_label()
+            ch = rec.choice
+            if ch is not None:
+                for attr, rt in (("speedup_vs_ort_fp32", "onnxruntime"), ("speedup_vs_eager", "torch")):
+                    ref = p50_at(idx, h, ch.preset, ch.arch, rt, "fp32", ch.threads)
+                    setattr(rec, attr, ref / ch.p50_ms if ref and ch.p50_ms else None)
             recs.append(rec)
     return recs
 
 
-def _rec_table(recs: list[Recommendation]) -> Table:
+def _choice_kept(r: Recommendation, variants_idx: dict) -> str:
+    ch = r.choice
+    if ch is None:
+        return "—"
+    if r.latency_only:
+        return "n/a (random-init)"
+    v = variants_idx.get((ch.host, ch.preset, ch.arch, ch.runtime, ch.precision))
+    return acc.kept(v) if v is not None else fmt_pts(ch.accuracy_delta)
+
+
+def _rec_table(recs: list[Recommendation], variants: list[Variant] | None = None) -> Table:
+    idx = index(variants or [])
     rows, classes = [], []
     for r in recs:
         ch = r.choice
@@ -98,13 +136,17 @@ def _rec_table(recs: list[Recommendation]) -> Table:
                else "relative budgets only")
         rows.append([r.profile or "?", r.host or "?", r.scope or "any", lat,
                      tol, ch.name if ch else "—", fmt_ms(ch.latency(r.metric)) if ch else "—",
-                     ("n/a" if r.latency_only else fmt_pts(ch.accuracy_delta)) if ch else "—", verdict, _gap(r)])
+                     fmt_x(r.speedup_vs_ort_fp32), fmt_x(r.speedup_vs_eager), _choice_kept(r, idx),
+                     verdict, _gap(r), str(len(r.excluded)) if r.excluded else "—"])
         classes.append("meets" if r.meets else "misses")
     return Table("Recommended variant per profile and host",
                  ["profile", "host", "scope", "latency budget", "accuracy tolerance", "recommended", "latency (ms)",
-                  "Δ accuracy", "verdict", "missed by"], rows, classes,
-                 "The fastest (variant, thread count) meeting both the latency budget and the accuracy tolerance; "
-                 "where none does, the closest and by how much. The reasons are listed above.")
+                  "vs ONNX Runtime fp32", "vs PyTorch eager", "accuracy kept (drop [95 % CI])", "verdict",
+                  "missed by", "not eligible (status not ok)"], rows, classes,
+                 "The fastest (variant, thread count) with status ok meeting both the latency budget and the accuracy "
+                 "tolerance; where none does, the closest and by how much. Speed-ups: p50 ratios in the same run at "
+                 "the same thread count. Inconclusive and failed variants are never recommended: the reasons above "
+                 "name the faster ones passed over and why.")
 
 
 def _gap(r: Recommendation) -> str:
@@ -118,23 +160,69 @@ def _gap(r: Recommendation) -> str:
     return ", ".join(parts) or ("—" if r.meets else "?")
 
 
+def weights_banner(variants: list[Variant], random_init: set[str]) -> Banner | None:
+    """The red banner: which presets (and architectures) have random-init weights, and which are
+    trained, so a reader of a mixed results file knows which accuracy figures mean something."""
+    if not random_init:
+        return None
+    by_preset: dict[str, list[str]] = {}
+    for key in sorted(random_init):
+        preset, _, arch = key.partition("/")
+        by_preset.setdefault(preset, []).append(arch)
+    parts = []
+    for preset, archs in by_preset.items():
+        n_all = len({v.arch for v in variants if v.preset == preset})
+        parts.append(f"preset {preset} (" + ("every architecture: " if len(archs) >= n_all > 1 else "")
+                     + ", ".join(archs) + ")")
+    presets = sorted({v.preset for v in variants})
+    trained = [p for p in presets if p not in by_preset and all(v.weights == "trained" for v in variants
+                                                                if v.preset == p)]
+    unknown = [p for p in presets if p not in by_preset and p not in trained]
+    text = (f"RANDOM-INIT WEIGHTS in {'; '.join(parts)}: exported or benchmarked with random, untrained weights. "
+            "Their latencies, sizes and MAC shares are real; their accuracy cannot be judged, their tables show "
+            "agreement with fp32 only, and their recommendations are on latency only.")
+    if trained:
+        text += (f" Trained weights: preset {', '.join(trained)} — its accuracy, retention verdicts and "
+                 "recommendations are real.")
+    if unknown:
+        text += f" Weights not recorded: preset {', '.join(unknown)}."
+    if not trained and not unknown:
+        text += " No preset in this report has trained weights."
+    return Banner("danger", text)
+
+
+def _rec_bullet(r: Recommendation, idx: dict) -> str:
+    head = f"{r.profile} on {r.host}" + (f" ({r.scope})" if r.scope else "")
+    out = f"{head}: {'USE' if r.meets else 'NONE MEETS'} — {r.reason}"
+    ch = r.choice
+    if ch is not None:
+        sp = [f"{fmt_x(x)} {what}" for x, what in ((r.speedup_vs_ort_fp32, "ONNX Runtime fp32"),
+                                                  (r.speedup_vs_eager, "PyTorch eager fp32")) if x]
+        if sp:
+            out += f". Speed: {' and '.join(sp)} (p50 ratios, same run, {ch.threads} thread(s))"
+        out += f". Keeps: {_choice_kept(r, idx)}"
+    return out
+
+
 def assemble(merged: dict, manifests: dict, variants: list[Variant], recs: list[Recommendation],
-             plots: list[tuple[str, str]], *, name: str, random_init: set[str], profile_notes: list[str]) -> ReportDoc:
+             plots: list[tuple[str, str]], *, name: str, random_init: set[str], profile_notes: list[str],
+             summaries: tuple | None = None) -> ReportDoc:
+    """The report document. ``summaries``: ``(int8_summary(...), pytorch_advice(...))`` when the
+    caller computed them already (their data also goes to results.json)."""
     hosts = merged["hosts"]
     presets = sorted({v.preset for v in variants})
     archs = []
     for v in variants:
         if v.arch not in archs:
             archs.append(v.arch)
+    idx = index(variants)
     doc = ReportDoc(title=f"drift-edge deployment report: {name}",
                     subtitle=(f"preset {', '.join(presets)}; {len(merged['results'])} measurements on "
                               f"{len(hosts)} host(s) ({', '.join(hosts)}); {len(manifests)} export manifest(s); "
                               f"generated {merged['created']}"))
-    if random_init:
-        doc.banners.append(Banner("danger", (
-            f"RANDOM-INIT WEIGHTS: {', '.join(sorted(random_init))} exported or benchmarked with random, untrained "
-            "weights. Latencies, sizes and MAC shares are real; accuracy cannot be judged, and every recommendation "
-            "below is on latency only.")))
+    wb = weights_banner(variants, random_init)
+    if wb:
+        doc.banners.append(wb)
     flagged = flagged_records(merged)
     if flagged:
         doc.banners.append(Banner("warning", (
@@ -143,17 +231,31 @@ def assemble(merged: dict, manifests: dict, variants: list[Variant], recs: list[
     if not manifests:
         doc.banners.append(Banner("warning", "No export manifests were found: status, size, int8 MAC share and "
                                              "accuracy come from the bench results alone."))
-    failed = [v for v in variants if v.status != "ok"]
+    failed = [v for v in variants if v.status not in ("ok", "inconclusive")]
     if failed:
         doc.banners.append(Banner("warning", f"{len(failed)} variant(s) failed: " + ", ".join(
             f"{v.arch} {v.label} ({v.status})" for v in failed[:8]) + (" ..." if len(failed) > 8 else "")))
+    inconclusive = [v for v in variants if v.status == "inconclusive"]
+    if inconclusive:
+        doc.banners.append(Banner("warning", (
+            f"{len(inconclusive)} variant(s) inconclusive (accuracy drop beyond the export tolerance, but not "
+            "significantly on its held-out set; shown, never recommended): " + ", ".join(
+                f"{v.arch} {v.label}" + (f" (n ≈ {acc.n_to_decide(v):,} would decide)" if acc.n_to_decide(v) else "")
+                for v in inconclusive[:6]) + (" ..." if len(inconclusive) > 6 else ""))))
+    warns = [(v, w) for v in variants for w in warnings_of(v)]
+    if warns:
+        doc.banners.append(Banner("warning", f"{len(warns)} deployment warning(s) (float convolutions left by ONNX "
+                                             "Runtime, execution precision other than the label, pt2 thread "
+                                             "mismatch): see Results per architecture."))
+
+    (int8_sec, _), (pt_sec, _) = summaries or (int8_summary(variants), pytorch_advice(variants))
+    doc.sections.append(int8_sec)
 
     summary = Section("Recommendation", anchor="recommendation")
     if recs:
         for r in recs:
-            head = f"{r.profile} on {r.host}" + (f" ({r.scope})" if r.scope else "")
-            summary.bullets.append(f"{head}: {'USE' if r.meets else 'NONE MEETS'} — {r.reason}")
-        summary.tables.append(_rec_table(recs))
+            summary.bullets.append(_rec_bullet(r, idx))
+        summary.tables.append(_rec_table(recs, variants))
     else:
         summary.paragraphs.append("No profile was given (pass --profiles ci,...): no recommendation was made. "
                                   "The fastest measured variant per host is listed below.")
@@ -161,20 +263,37 @@ def assemble(merged: dict, manifests: dict, variants: list[Variant], recs: list[
             best = _fastest(variants, h)
             if best:
                 summary.bullets.append(f"{h}: fastest measured is {best[0]} at p50 {fmt_ms(best[1])} ms")
-    if random_init:
-        summary.paragraphs.insert(0, f"Labelled: {LATENCY_ONLY_LABEL}.")
+    if any(r.latency_only for r in recs) or (not recs and random_init):
+        summary.paragraphs.insert(0, f"Labelled: {LATENCY_ONLY_LABEL} (presets with random-init weights).")
+    summary.paragraphs.append("Only a variant whose status is ok is recommended: an inconclusive accuracy "
+                              "(a drop beyond the export tolerance that its held-out samples cannot establish) or a "
+                              "failed one is shown in the tables, never chosen; oversubscribed thread counts are "
+                              "never chosen either.")
     summary.paragraphs += profile_notes
     doc.sections.append(summary)
+    doc.sections.append(pt_sec)
+
+    ret = Section("Accuracy retention", anchor="retention", tables=retention_tables(variants))
+    ret.paragraphs.append("Every bf16 and int8 variant against the fp32 PyTorch model on the same held-out samples "
+                          "of its export: accuracy with its 95 % Wilson interval, the paired drop with its 95 % "
+                          "interval, the discordant counts and exact McNemar p, top-1 agreement, KL divergence and "
+                          "logit cosine, and the tolerance verdict.")
+    if not ret.tables:
+        ret.paragraphs.append("No bf16 or int8 variant was exported or benchmarked.")
+    doc.sections.append(ret)
 
     rank = Section("All runtimes ranked", anchor="ranking", tables=ranking_tables(variants))
     rank.paragraphs.append("Every variant of every runtime at each thread count, fastest first, with what it keeps of "
-                           "the fp32 model's accuracy. Variants that failed their accuracy tolerance are listed (their "
-                           "latency is real) but never recommended.")
+                           "the fp32 model's accuracy. Variants whose status is not ok (inconclusive, failed "
+                           "tolerance) are listed (their latency is real) but never recommended.")
     doc.sections.append(rank)
-    res = Section("Results per architecture", anchor="results", tables=arch_tables(variants))
-    res.paragraphs.append("Status: ok, failed validation (fp32 parity against eager PyTorch), failed tolerance "
-                          "(int8 accuracy loss beyond the export tolerance) or failed. int8 MACs: the share of the "
-                          "model's multiply-adds that really run in int8.")
+    wt = warnings_table(variants)
+    res = Section("Results per architecture", anchor="results", tables=([wt] if wt else []) + arch_tables(variants))
+    res.paragraphs.append("Status: ok, inconclusive (int8/bf16 accuracy drop beyond the export tolerance, not "
+                          "significantly), failed validation (fp32 parity against eager PyTorch), failed tolerance "
+                          "(a significant accuracy loss beyond the tolerance) or failed. int8 MACs: the share of the "
+                          "model's multiply-adds that really run in int8. Executes: the precision the runtime reports "
+                          "it runs (OpenVINO runs bf16 by default on AMX/AVX512-BF16 hosts: that is bf16, not fp32).")
     doc.sections.append(res)
     scaling = scaling_table(variants)
     if scaling is not None:
@@ -251,12 +370,14 @@ def build_report(results_paths, exports_dir, out_dir, name=None, profiles=None, 
     ri = random_init_set(merged, manifests, variants)
     presets = sorted({v.preset for v in variants})
     constraints, notes = resolve_profiles(profiles, presets=presets)
-    recs = make_recommendations(variants, merged, constraints, random_init=bool(ri))
+    recs = make_recommendations(variants, merged, constraints, random_init=ri)
+    summaries = (int8_summary(variants), pytorch_advice(variants))
 
     stage = staging_dir(final, kind="report")
     try:
-        plots = make_plots(variants, stage, random_init=bool(ri))
-        doc = assemble(merged, manifests, variants, recs, plots, name=name, random_init=ri, profile_notes=notes)
+        plots = make_plots(variants, stage, random_init=False)   # per panel, from each preset's weights
+        doc = assemble(merged, manifests, variants, recs, plots, name=name, random_init=ri, profile_notes=notes,
+                       summaries=summaries)
         rob = load_robustness(robustness, presets) if robustness else None
         if rob is not None:
             doc.sections.insert(len(doc.sections) - 1, robustness_section(rob, str(robustness)))
@@ -264,6 +385,8 @@ def build_report(results_paths, exports_dir, out_dir, name=None, profiles=None, 
         out["report"] = {"name": name, "random_init": sorted(ri), "plots": [f for f, _ in plots]}
         out["manifests"] = {k: {kk: vv for kk, vv in m.items() if kk != "_dir"} for k, m in manifests.items()}
         out["recommendations"] = [r.to_dict() for r in recs]
+        out["int8_summary"] = summaries[0][1]
+        out["pytorch_artifact"] = summaries[1][1]
         atomic_write_json(stage / "results.json", out)
         atomic_write_text(stage / "report.md", render_markdown(doc))
         atomic_write_text(stage / "index.html", render_html(doc, stage))

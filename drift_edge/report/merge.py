@@ -135,18 +135,21 @@ def load_manifests(exports_dir: str | Path | None) -> dict[str, dict]:
 
 
 def find_artifact(manifest: dict | None, runtime: str, precision: str, artifact_path: str | None = None) -> dict | None:
-    """The manifest's artifact record for one bench result (matched on runtime and precision, or
-    on the artifact's file name)."""
+    """The manifest's artifact record for one bench result: matched on runtime, precision and the
+    artifact's file name, else on runtime and precision, else on the file name alone. (One file can
+    back two records: OpenVINO's fp32 and bf16 variants are one IR compiled with two precision hints.)"""
     if not manifest:
         return None
     arts = manifest.get("artifacts", [])
-    if artifact_path:
-        name = Path(str(artifact_path)).name
-        for a in arts:
-            if Path(str(a.get("path", ""))).name == name:
-                return a
+    name = Path(str(artifact_path)).name if artifact_path else None
+    same = [a for a in arts if a.get("runtime") == runtime and a.get("precision") == precision]
+    for a in same:
+        if name is None or Path(str(a.get("path", ""))).name == name:
+            return a
+    if same:
+        return same[0]
     for a in arts:
-        if a.get("runtime") == runtime and a.get("precision") == precision:
+        if name is not None and Path(str(a.get("path", ""))).name == name:
             return a
     return None
 

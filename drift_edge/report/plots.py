@@ -106,32 +106,40 @@ def pareto_front(points: list[tuple[float, float]]) -> list[int]:
 def plot_pareto(variants: list[Variant], path: Path, *, random_init: bool) -> Path:
     """Accuracy retention (Δ accuracy vs fp32, points; top-1 agreement with fp32 where no accuracy
     was measured, as with random-init weights) against p50 latency at each variant's fastest
-    thread count, per host; the Pareto front is drawn as a step line."""
-    hosts = sorted({v.host for v in variants})
-    use_delta = any(v.accuracy_delta is not None and not v.reference for v in variants)
-    attr = "accuracy_delta" if use_delta else "top1_agreement"
+    thread count, one panel per host and preset (latencies of two presets are not comparable);
+    the Pareto front is drawn as a step line. A panel whose preset has random-init weights (or
+    every panel, with ``random_init`` true) is titled as such. Variants that are inconclusive or
+    failed their tolerance are drawn (their latency is real), hollow."""
+    panels = sorted({(v.host, v.preset) for v in variants})
     scale = 100.0
-    fig, axes = _grid(len(hosts))
-    for ax, host in zip(axes, hosts):
-        pts, labels, cols, marks = [], [], [], []
-        for v in variants:
-            if v.host != host or v.status not in ("ok", "failed-tolerance") or getattr(v, attr) is None:
+    fig, axes = _grid(len(panels))
+    for ax, (host, preset) in zip(axes, panels):
+        mine = [v for v in variants if v.host == host and v.preset == preset]
+        rnd = random_init is True or any(v.weights == "random-init" for v in mine)
+        use_delta = not rnd and any(v.accuracy_delta is not None and not v.reference for v in mine)
+        attr = "accuracy_delta" if use_delta else "top1_agreement"
+        pts, labels, cols, marks, hollow = [], [], [], [], []
+        for v in mine:
+            if v.status not in ("ok", "failed-tolerance", "inconclusive") or getattr(v, attr) is None:
                 continue
-            b = v.best()
+            b = v.fastest_timed()
             if not b:
                 continue
             t, r = b
             pts.append((r["p50_ms"], scale * getattr(v, attr)))
-            labels.append(f"{v.arch} {v.runtime} {v.precision} @{t}t")
+            labels.append(f"{v.arch} {v.runtime} {v.precision} @{t}t" + ("" if v.status == "ok" else f" ({v.status})"))
             cols.append(_ARCH_COLORS.get(v.arch, "#333333"))
             marks.append(_MARKERS.get(v.runtime, "o"))
-        for (x, y), c, m in zip(pts, cols, marks):
-            ax.scatter([x], [y], color=c, marker=m, s=45, zorder=3)
-        front = pareto_front(pts)
+            hollow.append(v.status != "ok")
+        for (x, y), c, m, h in zip(pts, cols, marks, hollow):
+            ax.scatter([x], [y], marker=m, s=45, zorder=3, edgecolors=c, facecolors="none" if h else c)
+        front = pareto_front([p for p, h in zip(pts, hollow) if not h])
+        ok_idx = [i for i, h in enumerate(hollow) if not h]
+        front = [ok_idx[i] for i in front]
         if front:
             fx = [pts[i][0] for i in front]
             fy = [pts[i][1] for i in front]
-            ax.step(fx, fy, where="post", color="black", linewidth=1.2, zorder=2, label="Pareto front")
+            ax.step(fx, fy, where="post", color="black", linewidth=1.2, zorder=2, label="Pareto front (status ok)")
             ax.scatter(fx, fy, facecolors="none", edgecolors="black", s=140, zorder=4)
             for i in front:
                 ax.annotate(labels[i], pts[i], textcoords="offset points", xytext=(6, 4), fontsize=7)
@@ -143,11 +151,12 @@ def plot_pareto(variants: list[Variant], path: Path, *, random_init: bool) -> Pa
                 ax.scatter([], [], color="grey", marker=m, label=rt)
         ax.set_xlabel("p50 latency (ms), fastest thread count")
         ax.set_ylabel("Δ accuracy vs fp32 (pts)" if use_delta else "top-1 agreement with fp32 (%)")
-        ax.set_title(host + (" — RANDOM-INIT weights: top-1 agreement, not accuracy" if random_init else ""),
-                     fontsize=9 if random_init else 11, color="#b00020" if random_init else "black")
+        title = f"{host}, preset {preset}"
+        ax.set_title(title + (" — RANDOM-INIT weights: top-1 agreement, not accuracy" if rnd else ""),
+                     fontsize=9 if rnd else 11, color="#b00020" if rnd else "black")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
-    fig.suptitle("Accuracy retention against latency")
+    fig.suptitle("Accuracy retention against latency (hollow: inconclusive or failed tolerance, never recommended)")
     return _save(fig, path)
 
 

@@ -11,7 +11,6 @@ from dataclasses import asdict, dataclass, field
 
 from ..errors import BadInput
 
-EXCLUDED_ALWAYS = ("failed-validation", "failed")
 LATENCY_ONLY_LABEL = "latency only: random-init weights, accuracy cannot be judged"
 METRICS = ("p50_ms", "p90_ms")
 
@@ -38,6 +37,9 @@ class Candidate:
     threads: int | None = None
     host: str | None = None
     breaches: tuple[str, ...] = ()  # the candidate's own profile budgets it breaks (e.g. a relative budget)
+    preset: str | None = None
+    drop_ci_pts: tuple[float, float] | None = None  # 95 % interval of the drop (points, positive = a loss)
+    note: str | None = None         # why a candidate whose status is not ok is never recommended
 
     def latency(self, metric: str) -> float | None:
         return self.p90_ms if metric == "p90_ms" else self.p50_ms
@@ -59,6 +61,7 @@ class Decision:
     excluded: tuple[str, ...] = ()          # "name (status)" of the candidates never eligible
     n_meeting: int = 0                      # how many candidates meet every target
     faster: tuple[Candidate, ...] = ()      # usable candidates faster than a meeting choice, fastest first
+    excluded_faster: tuple[Candidate, ...] = ()  # never-eligible candidates faster than the choice, fastest first
     over_budget_ms: float | None = None     # how far the choice misses the latency budget
     over_tolerance_pts: float | None = None  # how far the choice misses the tolerance
 
@@ -83,6 +86,8 @@ class Recommendation:
     profile: str | None = None
     host: str | None = None
     scope: str | None = None
+    speedup_vs_ort_fp32: float | None = None   # the choice's p50 against ONNX Runtime fp32 (same run, threads)
+    speedup_vs_eager: float | None = None      # ... and against PyTorch eager fp32
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -114,21 +119,28 @@ def decide(candidates: list[Candidate], *, latency_budget_ms: float | None,
     latency target), that breaks none of its own budgets (``Candidate.breaches``) and whose
     accuracy drop is at most ``accuracy_tolerance_pts`` points (``None``: no accuracy limit).
 
-    Candidates with status ``failed-validation`` or ``failed`` are never chosen; ``failed-tolerance``
-    ones are excluded unless ``accuracy_known`` is false (random-init weights), in which case
-    accuracy is ignored altogether (``latency_only``). When nothing meets every target, the choice
-    is the closest candidate (``outcome`` says which target it misses) and ``over_budget_ms`` /
-    ``over_tolerance_pts`` say by how much."""
+    Only candidates with status ``ok`` are ever chosen: ``inconclusive`` (a drop beyond the
+    export's tolerance that its held-out set cannot establish), ``failed-tolerance``,
+    ``failed-validation`` and ``failed`` are excluded (listed in ``excluded``, and those faster
+    than the choice in ``excluded_faster``, so the wording can say why they were passed over).
+    With ``accuracy_known`` false (random-init weights) accuracy is ignored (``latency_only``).
+    When nothing meets every target, the choice is the closest candidate (``outcome`` says which
+    target it misses) and ``over_budget_ms`` / ``over_tolerance_pts`` say by how much."""
     _check_targets(latency_budget_ms, accuracy_tolerance_pts, metric)
     budget = float("inf") if latency_budget_ms is None else float(latency_budget_ms)
     tol = None if (accuracy_tolerance_pts is None or not accuracy_known) else float(accuracy_tolerance_pts)
-    bad = EXCLUDED_ALWAYS + (("failed-tolerance",) if accuracy_known else ())
-    excluded = tuple(f"{c.name} ({c.status})" for c in candidates if c.status in bad)
-    pool = [c for c in candidates if c.status not in bad and isinstance(c.latency(metric), (int, float))]
+    out = [c for c in candidates if c.status != "ok"]
+    excluded = tuple(f"{c.name} ({c.status})" for c in out)
+    pool = [c for c in candidates if c.status == "ok" and isinstance(c.latency(metric), (int, float))]
     base = dict(metric=metric, latency_budget_ms=latency_budget_ms, tolerance_pts=tol,
                 latency_only=not accuracy_known, considered=len(pool), excluded=excluded)
+    timed_out = sorted((c for c in out if isinstance(c.latency(metric), (int, float))),
+                       key=lambda c: (c.latency(metric), c.name))
     if not pool:
-        return Decision(NO_CANDIDATE, None, **base)
+        return Decision(NO_CANDIDATE, None, excluded_faster=tuple(timed_out), **base)
+
+    def passed_over(choice: Candidate) -> tuple:
+        return tuple(c for c in timed_out if c.latency(metric) < choice.latency(metric))
 
     def acc_ok(c: Candidate) -> bool:
         d = c.drop_pts()
@@ -151,15 +163,15 @@ def decide(candidates: list[Candidate], *, latency_budget_ms: float | None,
     if meets:
         c = meets[0]
         faster = tuple(sorted((x for x in pool if speed(x) < speed(c)), key=speed))
-        return Decision(MEETS, c, n_meeting=len(meets), faster=faster, **base)
+        return Decision(MEETS, c, n_meeting=len(meets), faster=faster, excluded_faster=passed_over(c), **base)
     accurate = sorted((c for c in pool if acc_ok(c)), key=speed)
     if accurate:
         c = accurate[0]
-        return Decision(MISSES_LATENCY, c, over_budget_ms=over_budget(c), **base)
+        return Decision(MISSES_LATENCY, c, over_budget_ms=over_budget(c), excluded_faster=passed_over(c), **base)
     fast = [c for c in pool if lat_ok(c)]  # only reached with an accuracy tolerance (tol is not None)
     if fast:
         c = min(fast, key=lambda x: (x.drop_pts() if x.drop_pts() is not None else float("inf"), speed(x)))
-        return Decision(MISSES_ACCURACY, c, over_tolerance_pts=over_tol(c), **base)
+        return Decision(MISSES_ACCURACY, c, over_tolerance_pts=over_tol(c), excluded_faster=passed_over(c), **base)
 
     def miss(x: Candidate) -> float:
         d = x.drop_pts()
@@ -169,26 +181,44 @@ def decide(candidates: list[Candidate], *, latency_budget_ms: float | None,
 
     c = min(pool, key=lambda x: (miss(x), speed(x)))
     over = max(0.0, c.latency(metric) - budget) if latency_budget_ms is not None else None
-    return Decision(MISSES_BOTH, c, over_budget_ms=over, over_tolerance_pts=over_tol(c), **base)
+    return Decision(MISSES_BOTH, c, over_budget_ms=over, over_tolerance_pts=over_tol(c),
+                    excluded_faster=passed_over(c), **base)
+
+
+def _ci(c: Candidate) -> str:
+    return f" [{c.drop_ci_pts[0]:+.2f}, {c.drop_ci_pts[1]:+.2f}]" if c.drop_ci_pts else ""
+
+
+def _passed_over(d: Decision) -> str:
+    """"; not recommended although faster: X at 0.80 ms (inconclusive: ...)" for the excluded
+    candidates faster than the choice (all excluded ones when there is no choice)."""
+    xs = d.excluded_faster
+    if not xs:
+        return ""
+    shown = "; ".join(f"{x.name} at {_ms(x.latency(d.metric))} ({x.note or x.status})" for x in xs[:3])
+    more = f" (+{len(xs) - 3} more)" if len(xs) > 3 else ""
+    head = "not recommended although faster" if d.choice is not None else "not recommended"
+    return f"; {head}: {shown}{more}"
 
 
 def explain(d: Decision) -> str:
     """One sentence for a :class:`Decision`: what was chosen, against which targets, by how much
-    it meets or misses them."""
+    it meets or misses them, and which faster variants were passed over because their status is
+    not ok (inconclusive, failed tolerance, failed validation...) and why."""
     c, tol, m = d.choice, d.tolerance_pts, d.metric
     has_budget = d.latency_budget_ms is not None
     budget = float(d.latency_budget_ms) if has_budget else float("inf")
     label = m.replace("_ms", "")
-    suffix = f" [{LATENCY_ONLY_LABEL}]" if d.latency_only else ""
+    suffix = _passed_over(d) + (f" [{LATENCY_ONLY_LABEL}]" if d.latency_only else "")
     if d.outcome == NO_CANDIDATE:
-        return "no usable variant: every candidate failed or was not measured"
+        return "no usable variant: every candidate failed or was not measured" + _passed_over(d)
     lat = c.latency(m)
     if d.outcome == MEETS:
         parts = [f"{c.name}: {label} {_ms(lat)} within the {_ms(budget)} budget ({_ms(budget - lat)} to spare)"
                  if has_budget else
                  f"{c.name}: {label} {_ms(lat)}, fastest that holds every budget of its own (no absolute latency target)"]
         if tol is not None:
-            parts.append(f"accuracy drop {_pts(c.drop_pts())} within the {_pts(tol)} tolerance")
+            parts.append(f"accuracy drop {_pts(c.drop_pts())}{_ci(c)} within the {_pts(tol)} tolerance")
         if d.faster:
             f = d.faster[0]
             parts.append(f"{len(d.faster)} faster variant(s) miss the accuracy tolerance (fastest: {f.name} "
@@ -212,13 +242,13 @@ def explain(d: Decision) -> str:
         inside = f"the {_ms(budget)} budget" if has_budget else "its latency budgets"
         return (f"none stays within the {_pts(tol)} accuracy tolerance inside {inside}; "
                 f"closest: {c.name} ({label} {_ms(lat)}) loses "
-                + (f"{_pts(drop)}, {_pts(d.over_tolerance_pts)} beyond tolerance" if drop is not None
-                   else "an unknown amount (no accuracy measured)"))
+                + (f"{_pts(drop)}{_ci(c)}, {_pts(d.over_tolerance_pts)} beyond tolerance" if drop is not None
+                   else "an unknown amount (no accuracy measured)")) + suffix
     return (f"none meets either {target} or the {_pts(tol)} tolerance; closest: {c.name} at {_ms(lat)}"
             + (f" ({_ms(d.over_budget_ms)} over budget)" if d.over_budget_ms else "")
             + (f", breaking {'; '.join(c.breaches)}" if c.breaches else "") + ", losing "
-            + (f"{_pts(drop)} ({_pts(d.over_tolerance_pts)} beyond tolerance)" if drop is not None else
-               "an unknown amount of accuracy"))
+            + (f"{_pts(drop)}{_ci(c)} ({_pts(d.over_tolerance_pts)} beyond tolerance)" if drop is not None else
+               "an unknown amount of accuracy")) + suffix
 
 
 def recommend(candidates: list[Candidate], *, latency_budget_ms: float | None,

@@ -8,6 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from ..models import PUBLISHED, list_models
+from . import accuracy as acc
 from .merge import STATUS_LABEL, find_artifact, variant_key, variant_label
 
 PUBLISHED_LABEL = f"published, {PUBLISHED.get('cpu', 'Intel i7-10700')}, not measured here"
@@ -39,6 +40,13 @@ class Variant:
     weights: str = "unknown"
     reference: bool = False
     by_threads: dict[int, dict] = field(default_factory=dict)
+    retention: dict | None = None              # drift_edge.retention of the export (bf16/int8 records)
+    execution_precision: str | None = None     # what the runtime reports it runs (OpenVINO: bf16 on AMX hosts)
+    int8_float_precision: str | None = None    # OpenVINO int8: what its float parts run in
+    float_conv_unexpected: int | None = None   # ONNX Runtime: float convolutions its optimiser kept
+    compiled_for_threads: int | None = None    # pt2: the thread count the package was compiled for
+    cpu_isa: str | None = None                 # pt2: the vector ISA the package was compiled for
+    compile_s: float | None = None             # pt2: seconds AOTInductor took
 
     @property
     def label(self) -> str:
@@ -54,6 +62,11 @@ class Variant:
         """(threads, record) with the lowest p50 among successful measurements at thread counts
         the host really has (an oversubscribed count is never the best)."""
         ok = [(t, r) for t, r in self.by_threads.items() if _measured(r) and not r.get("oversubscribed")]
+        return min(ok, key=lambda tr: (tr[1]["p50_ms"], tr[0])) if ok else None
+
+    def fastest_timed(self) -> tuple[int, dict] | None:
+        """Like :meth:`best`, also for a variant whose status is not ok (its latency is real)."""
+        ok = [(t, r) for t, r in self.by_threads.items() if _timed(r) and not r.get("oversubscribed")]
         return min(ok, key=lambda tr: (tr[1]["p50_ms"], tr[0])) if ok else None
 
 
@@ -103,6 +116,12 @@ def collect_variants(merged: dict, manifests: dict[str, dict]) -> list[Variant]:
                 setattr(v, k, float(r[k]))
         if v.bytes is None and isinstance(r.get("file_bytes"), int):
             v.bytes = r["file_bytes"]
+        if v.retention is None and isinstance(r.get("retention"), dict):
+            v.retention = dict(r["retention"])
+        if isinstance(r.get("float_conv_unexpected"), int):   # the bench carries the export's census
+            v.float_conv_unexpected = r["float_conv_unexpected"]
+        if isinstance(r.get("execution_precision"), str):     # what the runtime said while timed
+            v.execution_precision = r["execution_precision"]
         if r.get("status", "ok") != "ok" and v.status == "ok":
             v.status = r["status"]
             v.error = r.get("error")
@@ -119,7 +138,25 @@ def collect_variants(merged: dict, manifests: dict[str, dict]) -> list[Variant]:
             v.int8_mac_share = 0.0
         if v.weights == "random-init":  # an untrained model's accuracy means nothing: never show one
             v.accuracy = v.accuracy_delta = None
+            if v.retention is not None:
+                v.retention = {k: v.retention.get(k) for k in RANDOM_SAFE if k in v.retention}
     return sorted(variants.values(), key=lambda v: v.sort_key)
+
+
+#: what a retention record may show on random-init weights (drift_edge.quantize.variants.shown_stats)
+RANDOM_SAFE = ("n", "top1_agreement", "kl_mean", "logit_cosine")
+
+
+def index(variants: list[Variant]) -> dict[tuple, Variant]:
+    """``{(host, preset, arch, runtime, precision): Variant}``."""
+    return {(v.host, v.preset, v.arch, v.runtime, v.precision): v for v in variants}
+
+
+def p50_at(idx: dict, host: str, preset: str, arch: str, runtime: str, precision: str, threads: int) -> float | None:
+    """The p50 of one variant at one thread count, where it was measured successfully."""
+    v = idx.get((host, preset, arch, runtime, precision))
+    r = None if v is None else v.by_threads.get(threads)
+    return r["p50_ms"] if r is not None and _measured(r) else None
 
 
 def _guess_preset(manifests: dict, arch: str) -> str:
@@ -141,13 +178,32 @@ def _fill_from_manifest(v: Variant, manifest: dict | None, artifact_path) -> Non
     if a is None:
         return
     v.status = a.get("status", v.status)
-    v.error = a.get("error")
+    v.error = a.get("error") or a.get("failure")
     v.bytes = a.get("bytes", v.bytes)
     for k in ("int8_mac_share", "accuracy", "accuracy_delta", "top1_agreement"):
         if isinstance(a.get(k), (int, float)):
             setattr(v, k, float(a[k]))
     if v.int8_mac_share is None and v.precision == "fp32":
         v.int8_mac_share = 0.0
+    # bf16/int8 records carry ``retention``; fp32 ones their parity comparison as ``stats`` (same shape)
+    for k in ("retention", "stats"):
+        if isinstance(a.get(k), dict):
+            v.retention = dict(a[k])
+            break
+    ov = a.get("openvino")
+    if isinstance(ov, dict) and isinstance(ov.get("execution_precision"), str):
+        v.execution_precision = ov["execution_precision"]
+    if isinstance(a.get("int8_float_precision"), str):
+        v.int8_float_precision = a["int8_float_precision"]
+    census = a.get("ort_optimized_census")
+    if isinstance(census, dict) and isinstance(census.get("float_conv_unexpected"), int):
+        v.float_conv_unexpected = census["float_conv_unexpected"]
+    if isinstance(a.get("compiled_for_threads"), int):
+        v.compiled_for_threads = a["compiled_for_threads"]
+    if isinstance(a.get("cpu_isa"), str):
+        v.cpu_isa = a["cpu_isa"]
+    if isinstance(a.get("compile_s"), (int, float)):
+        v.compile_s = float(a["compile_s"])
 
 
 # ---------------------------------------------------------------- formatting helpers
@@ -194,11 +250,82 @@ def thread_counts(variants: list[Variant], host: str | None = None) -> list[int]
     return sorted({t for v in variants if host is None or v.host == host for t in v.by_threads})
 
 
+# ---------------------------------------------------------------- what runs, and what to watch
+def executes(v: Variant) -> str:
+    """The precision the runtime reports it executes (OpenVINO: its runtime precisions; bf16 on
+    AMX/AVX512-BF16 hosts is bf16, never called fp32); for the other runtimes what the artifact is."""
+    ex = v.execution_precision
+    if ex is None:
+        return "not reported" if v.runtime == "openvino" else v.precision
+    ex = {"f32": "fp32", "f16": "fp16"}.get(ex, ex)
+    if ex == "int8" and v.int8_float_precision:
+        ex += f" (float parts {v.int8_float_precision})"
+    return ex
+
+
+def precision_mismatch(v: Variant) -> str | None:
+    """What the runtime executes when it is not what the variant is labelled (bf16 under an fp32
+    label, or an int8 graph that runs in float), else None."""
+    ex = v.execution_precision
+    if ex is None:
+        return None
+    e = {"f32": "fp32"}.get(ex, ex)
+    if e == v.precision or (e == "int8" and v.precision.startswith("int8")):
+        return None
+    return f"labelled {v.precision}, executes {e}"
+
+
+def overhead(r: dict) -> str:
+    """What Classifier.predict adds to the bare runtime call (p50 - bare p50), ms and share."""
+    p50, bare = r.get("p50_ms"), r.get("bare_p50_ms")
+    oh = r.get("overhead_ms")
+    if not isinstance(oh, (int, float)) and isinstance(p50, (int, float)) and isinstance(bare, (int, float)):
+        oh = p50 - bare
+    if not isinstance(oh, (int, float)):
+        return "—"
+    share = f" ({100 * oh / p50:.0f} %)" if isinstance(p50, (int, float)) and p50 > 0 else ""
+    return f"{fmt_ms(oh)} ms{share}"
+
+
+def thread_mismatch(v: Variant) -> list[int]:
+    """pt2: the measured thread counts other than the one the package was compiled for."""
+    if v.runtime != "pt2" or v.compiled_for_threads is None:
+        return []
+    return sorted(t for t in v.by_threads if t != v.compiled_for_threads)
+
+
+def warnings_of(v: Variant) -> list[str]:
+    """Deployment warnings of one variant: ONNX Runtime float convolutions its optimiser kept,
+    a precision other than the label, a pt2 package run at a thread count it was not compiled for."""
+    out = []
+    if isinstance(v.float_conv_unexpected, int) and v.float_conv_unexpected > 0:
+        out.append(f"{v.float_conv_unexpected} convolution(s) stay float in ONNX Runtime's optimised graph "
+                   "(no fallback asked for them): int8 does not run where it should")
+    mm = precision_mismatch(v)
+    if mm:
+        out.append(mm)
+    tm = thread_mismatch(v)
+    if tm:
+        out.append(f"compiled for {v.compiled_for_threads} thread(s), measured at {', '.join(map(str, tm))}: "
+                   "oneDNN may reorder weights on every call; compile for the deploy thread count")
+    return out
+
+
+def warnings_table(variants: list[Variant]) -> Table | None:
+    rows = [[v.host, v.preset, v.arch, v.label, w] for v in variants for w in warnings_of(v)]
+    if not rows:
+        return None
+    return Table("Deployment warnings", ["host", "preset", "arch", "variant", "warning"], rows, ["fail"] * len(rows),
+                 "From the export's census (ONNX Runtime float_conv_unexpected), the runtime's reported execution "
+                 "precision and the pt2 package's compiled thread count.")
+
+
 # ---------------------------------------------------------------- tables
 def arch_tables(variants: list[Variant]) -> list[Table]:
-    """Per host and architecture: the runtime x precision matrix with status, size, int8 MAC
-    share, accuracy, delta, top-1 agreement, p50 and p90 at each thread count, throughput and
-    peak RSS (at the fastest thread count)."""
+    """Per host and architecture: the runtime x precision matrix with what it executes, status,
+    size, int8 MAC share, accuracy with its 95 % interval, the drop with its interval and McNemar
+    p, the verdict, top-1 agreement, KL and cosine, p50 and p90 at each thread count, the predict
+    overhead, throughput and peak RSS (at the fastest thread count), and warnings."""
     tables = []
     groups: dict[tuple, list[Variant]] = {}
     for v in variants:
@@ -206,19 +333,32 @@ def arch_tables(variants: list[Variant]) -> list[Table]:
     multi_host = len({v.host for v in variants}) > 1
     for (host, preset, arch), vs in groups.items():
         threads = thread_counts(vs)
-        cols = ["runtime", "precision", "status", "size", "int8 MACs", "accuracy", "Δ accuracy", "top-1 agr."]
+        rnd_all = all(acc.is_random(v) for v in vs)
+        cols = ["runtime", "precision", "executes", "status", "size", "int8 MACs", "accuracy [95 % CI]",
+                "drop vs fp32 [95 % CI], McNemar p", "verdict", "top-1 agr.", "KL", "cosine"]
         cols += [f"{t} thread{'s' if t != 1 else ''}: p50 / p90 (ms)" for t in threads]
-        cols += ["throughput (img/s)", "peak RSS (MB)"]
+        cols += ["predict overhead", "throughput (img/s)", "peak RSS (MB)", "notes"]
         rows, classes = [], []
         for v in vs:
             status = status_label(v.status)
-            if v.error:
+            if v.error and v.status not in ("inconclusive", "failed-tolerance"):
                 status += f" ({str(v.error).splitlines()[0][:80]})"
-            rnd = v.weights == "random-init"
-            row = [variant_label(v.runtime, "").strip(), v.precision, status, fmt_bytes(v.bytes),
-                   fmt_share(v.int8_mac_share), "n/a (random)" if rnd else fmt_pct(v.accuracy),
-                   "reference" if v.reference else "n/a" if rnd else fmt_pts(v.accuracy_delta),
-                   "reference" if v.reference else fmt_pct(v.top1_agreement)]
+            rnd = acc.is_random(v)
+            ret = v.retention or {}
+            agr = ret.get("top1_agreement", v.top1_agreement)
+            if v.reference:
+                accuracy = "n/a (random)" if rnd else fmt_pct(v.accuracy, 2)
+                drop = verdict = agr_s = "reference"
+                kl = cos = "—"
+            else:
+                accuracy = "n/a (random)" if rnd else (acc.fmt_pct_ci(ret.get("accuracy", v.accuracy),
+                                                                      ret.get("accuracy_ci")) if acc.judged(v)
+                                                       else fmt_pct(v.accuracy, 2))
+                drop = "n/a" if rnd else acc.fmt_drop(v, with_p=True)
+                verdict = acc.verdict_label(v)
+                agr_s, kl, cos = fmt_pct(agr, 2), acc.fmt_kl(ret.get("kl_mean")), acc.fmt_cos(ret.get("logit_cosine"))
+            row = [variant_label(v.runtime, "").strip(), v.precision, executes(v), status, fmt_bytes(v.bytes),
+                   fmt_share(v.int8_mac_share), accuracy, drop, verdict, agr_s, kl, cos]
             noisy = False
             for t in threads:
                 r = v.by_threads.get(t)
@@ -228,22 +368,89 @@ def arch_tables(variants: list[Variant]) -> list[Table]:
                 flag = " ~" if (r.get("noisy") or r.get("oversubscribed")) else ""
                 noisy = noisy or bool(flag)
                 row.append(f"{fmt_ms(r['p50_ms'])} / {fmt_ms(r.get('p90_ms'))}{flag}")
-            b = v.best()
+            b = v.fastest_timed()
             if b:
                 t, r = b
-                row += [f"{fmt_num(r.get('throughput_ips'))} @{t}t", fmt_num(r.get("peak_rss_mb"))]
+                oh, thr = overhead(r), fmt_num(r.get("throughput_ips"))
+                row += [oh if oh == "—" else f"{oh} @{t}t", thr if thr == "—" else f"{thr} @{t}t",
+                        fmt_num(r.get("peak_rss_mb"))]
             else:
-                row += ["—", "—"]
+                row += ["—", "—", "—"]
+            notes = warnings_of(v)
+            if v.runtime == "pt2" and v.compiled_for_threads is not None and not thread_mismatch(v):
+                notes.append(f"compiled for {v.compiled_for_threads} thread(s)")
+            row.append("; ".join(n.split(":")[0] for n in notes) or "—")
             rows.append(row)
             classes.append("ok" if v.status == "ok" else "fail")
             if noisy and classes[-1] == "ok":
                 classes[-1] = "noisy"
-        title = f"{arch} ({preset})" + (f" on {host}" if multi_host else "")
-        note = ("Δ accuracy and top-1 agreement are against the fp32 PyTorch model on the same held-out "
-                "samples. '~' marks a noisy or oversubscribed measurement. Throughput and peak RSS are at "
-                "the fastest thread count.")
+        title = f"{arch} ({preset})" + (f" on {host}" if multi_host else "") + \
+            (" — RANDOM-INIT WEIGHTS: agreement, KL and cosine only" if rnd_all else "")
+        note = ("Accuracy and its 95 % Wilson interval on the export's held-out samples; drop = fp32 PyTorch "
+                "accuracy minus the variant's on the same samples, in points (positive = a loss), with its paired "
+                "95 % interval and the exact McNemar p; verdict against the export's tolerance: ok, inconclusive "
+                "(beyond it but not significantly; n ≈ the samples that would decide) or failed tolerance. "
+                "Executes: what the runtime reports it runs. '~' marks a noisy or oversubscribed measurement. "
+                "Predict overhead = p50 of Classifier.predict minus the bare runtime call; it, throughput and peak "
+                "RSS are at the fastest thread count.")
+        if rnd_all:
+            note = f"{acc.RANDOM_LABEL.capitalize()}. " + note
         tables.append(Table(title, cols, rows, classes, note))
     return tables
+
+
+def retention_tables(variants: list[Variant]) -> list[Table]:
+    """The "Accuracy retention" section: per preset one table of every bf16/int8 variant (one row
+    per arch, runtime, precision; retention is measured at export, not per host). Trained: n,
+    accuracy [CI], fp32 accuracy, drop [CI], b/c, McNemar p, agreement, KL, cosine, verdict.
+    Random-init: n, agreement, KL and cosine only, labelled."""
+    seen: dict[tuple, Variant] = {}
+    for v in variants:
+        if v.precision in acc.REDUCED and (v.preset, v.arch, v.runtime, v.precision) not in seen:
+            seen[(v.preset, v.arch, v.runtime, v.precision)] = v
+    by_preset: dict[tuple, list[Variant]] = {}
+    for (preset, *_), v in seen.items():
+        by_preset.setdefault((preset, acc.is_random(v)), []).append(v)
+    out = []
+    for (preset, rnd), vs in sorted(by_preset.items(), key=lambda kv: (kv[0][1], kv[0][0])):
+        rows, classes = [], []
+        for v in vs:
+            ret = v.retention or {}
+            agr = ret.get("top1_agreement", v.top1_agreement)
+            n = ret.get("n")
+            common = [v.arch, variant_label(v.runtime, "").strip(), v.precision, str(n) if n is not None else "—"]
+            if rnd:
+                rows.append(common + [fmt_pct(agr, 2), acc.fmt_kl(ret.get("kl_mean")),
+                                      acc.fmt_cos(ret.get("logit_cosine")), status_label(v.status)])
+                classes.append("ok" if v.status == "ok" else "fail")
+                continue
+            counts = acc.judged(v)
+            rows.append(common + [
+                acc.fmt_pct_ci(ret.get("accuracy", v.accuracy), ret.get("accuracy_ci")),
+                fmt_pct(ret.get("reference_accuracy"), 2) if counts else "—",
+                acc.fmt_drop(v), f"{ret['b']} / {ret['c']}" if counts else "—",
+                acc.fmt_p(ret.get("mcnemar_p")) if counts else "—", fmt_pct(agr, 2), acc.fmt_kl(ret.get("kl_mean")),
+                acc.fmt_cos(ret.get("logit_cosine")), acc.verdict_label(v)])
+            classes.append("ok" if acc.verdict(v) in ("ok", None) and v.status == "ok" else "fail")
+        if rnd:
+            out.append(Table(f"Accuracy retention: preset {preset} — {acc.RANDOM_LABEL.upper()}",
+                             ["arch", "runtime", "precision", "n", "top-1 agreement", "KL(fp32 ‖ variant)",
+                              "logit cosine", "status"], rows, classes,
+                             "Random-init weights: the labels mean nothing, so no accuracy, drop or verdict is "
+                             "shown; agreement with the fp32 model's top-1, mean KL divergence of the softmax "
+                             "outputs and mean logit cosine say how closely the reduced precision follows fp32."))
+        else:
+            out.append(Table(f"Accuracy retention: preset {preset} (trained weights)",
+                             ["arch", "runtime", "precision", "n", "accuracy [95 % CI]", "fp32 accuracy",
+                              "drop pts [95 % CI]", "b / c", "McNemar p", "agreement", "KL", "cosine", "verdict"],
+                             rows, classes,
+                             "Both models on the same n held-out samples. b: fp32 right and the variant wrong; c: the "
+                             "reverse. Drop = (b - c) / n in points (positive = a loss), 95 % interval by Newcombe's "
+                             "paired method; McNemar: exact two-sided test of no change. Verdict at the export's "
+                             "tolerance: ok (drop within it), failed tolerance (beyond it, significantly: the "
+                             "interval above the tolerance and p < 0.05), inconclusive (beyond it, not "
+                             "significantly; n ≈ the held-out samples at which the observed rates would decide)."))
+    return out
 
 
 def ranking_tables(variants: list[Variant]) -> list[Table]:
@@ -268,20 +475,20 @@ def ranking_tables(variants: list[Variant]) -> list[Table]:
             timed.sort(key=lambda vr: vr[1]["p50_ms"])
             for rank, (v, r) in enumerate(timed, 1):
                 ort, eager = ref.get((v.arch, "onnxruntime")), ref.get((v.arch, "torch"))
-                rnd = v.weights == "random-init"
-                keeps = ("reference" if v.reference else "n/a (random)" if rnd
-                         else f"{fmt_pts(v.accuracy_delta)}, agr. {fmt_pct(v.top1_agreement)}")
-                rows.append([str(rank), v.arch, v.label, f"{fmt_ms(r['p50_ms'])}{' ~' if r.get('noisy') else ''}",
+                rows.append([str(rank), v.arch, v.label, executes(v),
+                             f"{fmt_ms(r['p50_ms'])}{' ~' if r.get('noisy') else ''}",
                              fmt_x(ort / r["p50_ms"]) if ort else "—", fmt_x(eager / r["p50_ms"]) if eager else "—",
-                             keeps, status_label(v.status)])
+                             acc.kept(v), status_label(v.status)])
                 classes.append("ok" if v.status == "ok" else "fail")
             over = any(r.get("oversubscribed") for _, r in timed)
             title = (f"Ranking at {t} thread{'s' if t != 1 else ''} ({preset})" + (f" on {host}" if multi_host else "")
                      + (" — OVERSUBSCRIBED: more threads than usable cores" if over else ""))
-            out.append(Table(title, ["#", "arch", "variant", "p50 (ms)", "vs ONNX Runtime fp32", "vs PyTorch eager",
-                                     "accuracy kept (Δ vs fp32, top-1 agreement)", "status"], rows, classes,
+            out.append(Table(title, ["#", "arch", "variant", "executes", "p50 (ms)", "vs ONNX Runtime fp32",
+                                     "vs PyTorch eager", "accuracy kept (drop vs fp32 [95 % CI], verdict, top-1 "
+                                     "agreement)", "status"], rows, classes,
                              "Speed-ups are p50 ratios against the same architecture measured in the same run at the "
-                             "same thread count (above 1 is faster). Latency is Classifier.predict, what deploys."))
+                             "same thread count (above 1 is faster). Latency is Classifier.predict, what deploys. "
+                             "Only status ok is ever recommended."))
     return out
 
 
