@@ -111,3 +111,13 @@ def test_tampered_artifact_refused(exports, tmp_path, capsys):
              "--threads", "1", "--quick", "--reports", "", "--no-progress")
     err = capsys.readouterr().err
     assert rc == 2 and ("sha256" in err or "modified or truncated" in err)
+
+
+@pytest.mark.slow
+def test_bench_exits_non_zero_when_no_variant_could_be_measured(exports, tmp_path, monkeypatch, capsys):
+    # a malformed test hook makes every worker fail after discovery (nothing is refused up front)
+    monkeypatch.setenv("DRIFT_EDGE_INJECT_DELAY_MS", "not-a-spec")
+    rc = run("bench", "--exports", exports, "--arch", "raw-only", "--runtime", "onnxruntime", "--precision", "fp32",
+             "--threads", "1", "--quick", "--reports", "", "--no-progress")
+    assert rc == 3
+    assert "no variant could be measured" in capsys.readouterr().err

@@ -63,4 +63,11 @@ def run(args) -> int:
         print(f"skipped {s['arch']} {s['runtime']}:{s['precision']} ({s['status']}: {s['reason']})", file=sys.stderr)
     for path in save_results(doc, args.json, args.reports or None):
         print(f"wrote {path}")
+    failed = [r for r in doc["results"] if r.get("status") == "failed-bench"]
+    if failed and len(failed) == len(doc["results"]):
+        # nothing could be measured: not a failed check (1), not the user's input (2, refused before)
+        print(f"drift-edge bench: no variant could be measured ({len(failed)} failed); first error: "
+              f"{failed[0]['arch']} {failed[0]['runtime']}:{failed[0]['precision']}: {failed[0].get('error')}",
+              file=sys.stderr)
+        return 3
     return 0
