@@ -133,13 +133,24 @@ class Classifier:
 
     def predict(self, x) -> Prediction:
         x, single = self.check_input(x)
-        logits = self._logits(x)
+        return self._prediction(self._logits(x), single)
+
+    def _prediction(self, logits: np.ndarray, single: bool) -> Prediction:
         probs = softmax(logits)
         idx = probs.argmax(1)
         labels = [self.class_names[i] for i in idx]
         if single:
             return Prediction(self.class_names, probs[0], logits[0], idx[:1], labels[0])
         return Prediction(self.class_names, probs, logits, idx, labels)
+
+    def wrapper_only(self, x, logits: np.ndarray) -> Prediction:
+        """Everything :meth:`predict` does around the runtime call (input checks and copy, the
+        output check, softmax, arg-max, labels) on given ``logits``: what the benchmark times as
+        the wrapper's own cost, apart from the runtime's noise."""
+        x, single = self.check_input(x)
+        if not np.isfinite(logits).all():
+            raise BadInput("the model's output overflows float32 (not finite)")
+        return self._prediction(logits, single)
 
     __call__ = predict
 

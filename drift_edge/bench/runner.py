@@ -266,7 +266,9 @@ def _aggregate(v: Variant, t: int, batch: int, runs: list[dict], gemm: dict | No
     if bare:
         rec.bare_p50_ms = round(median(bare), 6)
         rec.bare_p90_ms = round(percentile(bare, 90), 6)
-        rec.overhead_ms = round(rec.p50_ms - rec.bare_p50_ms, 6)
+    wrap = [s for r in ok for s in r.get("wrapper_samples_ms") or []]
+    if wrap:   # timed on its own (the wrapper's checks and softmax), so not the difference of two noisy p50s
+        rec.overhead_ms = round(median(wrap), 6)
     rec.injected_delay_ms = ok[-1].get("injected_delay_ms")
     if rec.gflops and rec.p50_ms:
         rec.gflops_per_s = round(2 * rec.gflops * batch / (rec.p50_ms / 1e3), 4)

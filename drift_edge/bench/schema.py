@@ -42,7 +42,7 @@ class BenchRecord:
     # the bare runtime call (``session.run``, no input checks, softmax or arg-max), same worker
     bare_p50_ms: float | None = None
     bare_p90_ms: float | None = None
-    overhead_ms: float | None = None     # p50_ms - bare_p50_ms: what Classifier.predict adds
+    overhead_ms: float | None = None     # p50 of what Classifier.predict adds around the runtime call, timed alone
     # process
     peak_rss_mb: float | None = None
     cold_start_ms: float | None = None

@@ -151,6 +151,8 @@ def run(spec: dict) -> dict:
     for k in THREAD_ENV:  # the parent sets these too; make sure before any runtime import
         os.environ[k] = str(threads)
     affinity = pin_to(threads) if spec.get("pin") else None
+    import numpy as np
+
     from drift_edge.bench.stats import StopRule, measure
 
     rule = StopRule(**spec["rule"])
@@ -190,7 +192,9 @@ def run(spec: dict) -> dict:
         return out
 
     m = measure(predict, rule)        # the headline: what deploys
-    mb = measure(call, rule)          # the bare runtime call: the wrapper's overhead is the difference
+    mb = measure(call, rule)          # the bare runtime call
+    out = np.asarray(bare(x), np.float32)
+    mw = measure(lambda: clf.wrapper_only(x, out), rule.with_overrides(warmup_s=0.0, min_s=0.05, max_s=0.5))
     try:
         aff_now = sorted(os.sched_getaffinity(0))
     except AttributeError:
@@ -205,6 +209,7 @@ def run(spec: dict) -> dict:
         "cold_start_ms": (load_s + first_s) * 1e3,
         "samples_ms": [s * 1e3 for s in m["samples_s"]], "warmup_runs": m["warmup_runs"],
         "bare_samples_ms": [s * 1e3 for s in mb["samples_s"]],
+        "wrapper_samples_ms": [s * 1e3 for s in mw["samples_s"]],
         "stopped_by": m["stopped_by"], "peak_rss_mb": peak_rss_mb(), "injected_delay_ms": delay_ms or None,
         "pid": os.getpid(),
     }
