@@ -15,6 +15,11 @@ from ..errors import BadInput
 CARRIED = ("accuracy", "accuracy_delta", "top1_agreement", "int8_mac_share", "retention")
 
 
+def artifact_bytes(rec: dict) -> int:
+    """What an artifact weighs on disk: its file plus its companions (OpenVINO's ``.bin``)."""
+    return int(rec["bytes"]) + sum(int(c.get("bytes") or 0) for c in rec.get("companions") or [])
+
+
 def _float_convs(rec: dict) -> int | None:
     """Float convolutions the optimised graph keeps that no fallback asked for (ONNX Runtime census;
     OpenVINO census), None when the export recorded no census."""
@@ -78,7 +83,7 @@ def discover_variants(exports, preset: str, archs: list[str], runtimes: list[str
                 continue
             art = e.verify(rec)
             variants.append(Variant(runtime=rt, precision=prec, artifact=str(art.path), status=status,
-                                    sha256=rec["sha256"], file_bytes=rec["bytes"],
+                                    sha256=rec["sha256"], file_bytes=artifact_bytes(rec),
                                     extra={**{k: rec.get(k) for k in CARRIED},
                                            "float_conv_unexpected": _float_convs(rec)}, **common))
     if not variants:

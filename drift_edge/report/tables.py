@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from ..bench.discover import artifact_bytes
 from ..models import PUBLISHED, list_models
 from . import accuracy as acc
 from .merge import STATUS_LABEL, find_artifact, variant_key, variant_label
@@ -179,7 +180,7 @@ def _fill_from_manifest(v: Variant, manifest: dict | None, artifact_path) -> Non
         return
     v.status = a.get("status", v.status)
     v.error = a.get("error") or a.get("failure")
-    v.bytes = a.get("bytes", v.bytes)
+    v.bytes = artifact_bytes(a) if a.get("bytes") is not None else v.bytes
     for k in ("int8_mac_share", "accuracy", "accuracy_delta", "top1_agreement"):
         if isinstance(a.get(k), (int, float)):
             setattr(v, k, float(a[k]))
