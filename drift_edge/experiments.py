@@ -355,7 +355,7 @@ def _published_pair(v) -> list | None:
 def paper_protocol(preset: str = "tiny", *, data: str = "synthetic", seeds=PAPER_SEEDS,
                    epochs: int | None = None, archs: list[str] | None = None,
                    n_samples: int | None = None, latency_runs: int = 7, progress: bool = True,
-                   train_fn: TrainFn | None = None) -> dict:
+                   train_fn: TrainFn | None = None, difficulty: str = "hard") -> dict:
     """Train every architecture with every seed (:func:`seed_sweep`, the paper's recipe per
     architecture), report test accuracy and macro F1 per run and mean +- std (sample std, ddof=1)
     per architecture; params, GFLOPs (fvcore) and measured eager fp32 latency at 1 thread of the
@@ -367,7 +367,8 @@ def paper_protocol(preset: str = "tiny", *, data: str = "synthetic", seeds=PAPER
     archs = list(archs or list_models())
     seeds = check_seeds(seeds)
     sweep = seed_sweep(preset, archs=archs, seeds=seeds, recipes={a: recipe_for(a, preset, epochs=epochs) for a in archs},
-                       data=TrainData(data, n_samples), progress=progress, train_fn=train_fn)
+                       data=TrainData(data, n_samples, difficulty=difficulty), progress=progress,
+                       train_fn=train_fn)
     table1, compute = [], []
     for s in sweep.summaries():
         table1.append({"arch": s.arch, "seeds": list(s.seeds), "accuracy_mean": s.accuracy_mean,
@@ -387,7 +388,7 @@ def paper_protocol(preset: str = "tiny", *, data: str = "synthetic", seeds=PAPER
     runs = [{k: v for k, v in r.to_dict().items() if k != "checkpoint"} for r in sweep.runs]
     return {"schema_version": SCHEMA_VERSION, "experiment": "paper protocol (Table I + computational aspects)",
             "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-            "preset": preset, "data": data, "seeds": seeds, "epochs": epochs, "n_samples": n_samples,
+            "preset": preset, "data": data, "difficulty": difficulty, "seeds": seeds, "epochs": epochs, "n_samples": n_samples,
             "std": "sample standard deviation over seeds (ddof=1); 0 with one seed",
             "host_cpu": cpu_model(), "runs": runs, "table1": table1, "computational": compute,
             "published": {"label": PUBLISHED_LABEL, "cpu": PUBLISHED["cpu"],

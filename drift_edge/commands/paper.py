@@ -21,6 +21,8 @@ def add_arguments(p):
     p.add_argument("--n-samples", type=int_range(1, MAX_N_SAMPLES), default=None,
                    help="synthetic dataset size before the split (default per preset)")
     add_arch(p)
+    p.add_argument("--difficulty", choices=("hard", "easy"), default="hard",
+                   help="synthetic scenes: hard (default) or easy (the old scenes, solved by one band ratio)")
     p.add_argument("--latency-runs", type=int_range(1, 10_000), default=7,
                    help="timed forward passes per architecture, median reported (default: 7)")
     add_json(p)
@@ -36,11 +38,11 @@ def run(args) -> int:
     get_preset(args.preset)
     seeds = _seeds(args.seeds)
     archs = resolve_archs(args.arch)
-    TrainData(args.data, args.n_samples)                 # a missing path: exit 2 before any work
+    TrainData(args.data, args.n_samples, difficulty=args.difficulty)   # a missing path: exit 2 before any work
     out = args.out or f"reports/paper-{args.preset}"
     check_study_outputs(out, "paper", args.json)
     report = paper_protocol(args.preset, data=args.data, seeds=seeds, epochs=args.epochs,
-                            archs=archs, n_samples=args.n_samples,
+                            archs=archs, n_samples=args.n_samples, difficulty=args.difficulty,
                             latency_runs=args.latency_runs)
     write_study(out, "paper", report, paper_markdown(report), args.json)
     return 0
