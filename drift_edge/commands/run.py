@@ -27,16 +27,16 @@ def add_arguments(p):
     p.add_argument("--data", default="synthetic", help="synthetic or a captures path (default: synthetic)")
     p.add_argument("--quantize", default="dynamic,static", help="int8 modes, or none (default: dynamic,static)")
     p.add_argument("--profiles", default=None,
-                   help="profiles the report also recommends for (default: ci for the tiny preset)")
+                   help="profiles the report also recommends for (default: ci-tiny for the tiny preset)")
     p.add_argument("--latency-budget-ms", type=positive_float, default=100.0,
                    help="p50 target of the report's recommendation (default: 100 ms, 10 images/s)")
     p.add_argument("--accuracy-tolerance", type=non_negative_float, default=1.0,
                    help="largest accuracy drop against fp32, in points (default: 1.0)")
     p.add_argument("--random-init", action="store_true",
                    help="latency-only run on untrained weights (said loudly in every output)")
-    p.add_argument("--robustness-samples", type=int_range(1, 1_000_000), default=512,
+    p.add_argument("--robustness-samples", type=int_range(1, 1_000_000), default=256,
                    help="held-out samples for the robustness study, evenly spread over the held-out side "
-                        "(default: 512)")
+                        "(default: 256; `drift-edge robustness` alone uses the whole side)")
     p.add_argument("--latency-study", default=None, metavar="PRESET:ARCH[,ARCH]|none",
                    help="also export and bench these at deployable size with RANDOM-INIT weights, labelled "
                         "latency-only (default: edge:drift when --preset is tiny, else none)")
@@ -70,7 +70,7 @@ def validate(args) -> dict:
     if args.data != "synthetic" and not Path(args.data).exists():
         raise BadInput(f"--data {args.data} does not exist (use 'synthetic' or a captures path)")
     study = _latency_study(args)
-    names = args.profiles if args.profiles is not None else ("ci,ci-tiny" if args.preset == "tiny" else "")
+    names = args.profiles if args.profiles is not None else ("ci-tiny" if args.preset == "tiny" else "")
     profiles = [s.strip() for s in names.split(",") if s.strip()]
     target = f"run: p50 <= {args.latency_budget_ms:g} ms, drop <= {args.accuracy_tolerance:g} pts"
     profiles += [{"profile": target, "latency_budget_ms": args.latency_budget_ms,
