@@ -264,3 +264,12 @@ def test_trained_checkpoint_export_with_int8(tmp_path):
             assert a["status"] in ("ok", "failed-tolerance", "failed")
     from drift_edge.fileio import MARKER
     assert not [p for p in (tmp_path / "e" / "tiny" / "raw-only").iterdir() if p.name.startswith(".") and p.name != MARKER]
+
+
+def test_formats_without_torchscript_write_no_torchscript_int8(tmp_path):
+    # CI exports onnx,openvino only: the FX int8 build (and its calibration) must not run behind its back
+    man = export_arch("raw-only", "tiny", tmp_path, formats="onnx", random_init=True, quantize="static",
+                      progress=False)
+    runtimes = {(a["runtime"], a["precision"]) for a in man["artifacts"]}
+    assert runtimes == {("onnxruntime", "fp32"), ("onnxruntime", "int8-static")}
+    assert not list((tmp_path / "tiny" / "raw-only").glob("*.ts"))

@@ -259,7 +259,7 @@ def export_arch(arch: str, preset: str = "tiny", out="exports", *, checkpoint=No
                               f"(tolerance {tol}):\n" + failure_table(failures))
         if modes:
             artifacts += _quantize(model, stage, modes, cx, ex, ey, embedded_meta, weights, progress, arch,
-                                   ort_activation)
+                                   ort_activation, formats)
         if "pt2" in formats and "static" in modes:
             from ..quantize.pt2e_int8 import pt2e_static_variant
             _say(progress, f"  {arch}: PT2E int8 (torchao X86InductorQuantizer) + AOTInductor")
@@ -326,7 +326,7 @@ def _openvino(stage: Path, meta, vx, ref, tol, names, n_cases, ey, num_classes, 
 
 
 def _quantize(model, stage: Path, modes, cx, ex, ey, embedded_meta, weights, progress, arch,
-              ort_activation: str = "auto") -> list[dict]:
+              ort_activation: str = "auto", formats=DEFAULT_FORMATS) -> list[dict]:
     try:
         from ..quantize import quantize_variants
     except ImportError as e:
@@ -334,8 +334,9 @@ def _quantize(model, stage: Path, modes, cx, ex, ey, embedded_meta, weights, pro
                        "pass --quantize none") from None
     _say(progress, f"  {arch}: quantising ({', '.join(modes)}) with {len(cx)} calibration samples")
     records = quantize_variants(model, stage / "model.onnx", stage, modes=modes, calib_x=cx, eval_x=ex,
-                                ort_activation=ort_activation,
-                                eval_y=ey, metadata=embedded_meta, weights=weights)
+                                ort_activation=ort_activation, eval_y=ey, metadata=embedded_meta, weights=weights,
+                                runtimes=[rt for rt, fmt in (("torchscript", "torchscript"), ("onnxruntime", "onnx"))
+                                          if fmt in formats])
     out = []
     for r in records:
         r = dict(r)

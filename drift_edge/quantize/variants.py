@@ -169,8 +169,9 @@ def quantize_variants(model, onnx_fp32: Path, out_dir: Path, *, modes=MODES, cal
                       eval_x: np.ndarray, eval_y: np.ndarray, metadata: dict[str, str],
                       tolerance_pts: float = 1.0, calibration: str = "minmax", weights: str = "trained",
                       n_calib: int | None = None, ort_activation: str = "auto",
-                      settings: QuantSettings | None = None) -> list[dict]:
-    """Write ``model.int8-{dynamic,static}.{ts,onnx}`` into ``out_dir``; one record per artifact.
+                      settings: QuantSettings | None = None, runtimes=RUNTIMES) -> list[dict]:
+    """Write ``model.int8-{dynamic,static}.{ts,onnx}`` into ``out_dir``; one record per artifact
+    (``runtimes``: a subset of ``RUNTIMES``, the formats the export asked for).
 
     Each artifact is evaluated from the saved file on ``eval_x``/``eval_y`` against the fp32
     PyTorch ``model`` on the same samples. A static variant that loses more than
@@ -184,6 +185,9 @@ def quantize_variants(model, onnx_fp32: Path, out_dir: Path, *, modes=MODES, cal
     if settings is None:
         settings = QuantSettings.create(modes=modes, calibration=calibration, tolerance_pts=tolerance_pts,
                                         weights=weights, n_calib=n_calib, ort_activation=ort_activation)
+    runtimes = tuple(runtimes)
+    if not runtimes or set(runtimes) - set(RUNTIMES):
+        raise BadInput(f"int8 runtimes must be a non-empty subset of {', '.join(RUNTIMES)}, got {list(runtimes)}")
     onnx_fp32, out_dir = Path(onnx_fp32), Path(out_dir)
     if not onnx_fp32.is_file():
         raise FileNotFoundError(f"fp32 ONNX model not found: {onnx_fp32}")
@@ -206,7 +210,8 @@ def quantize_variants(model, onnx_fp32: Path, out_dir: Path, *, modes=MODES, cal
                    sensitive=tuple(s for s in settings.sensitive_scopes if s in present), host_isa=isa_record())
     work = _OnnxWork()
     try:
-        return [_variant(mode, runtime, job, settings, work) for mode in settings.modes for runtime in RUNTIMES]
+        return [_variant(mode, runtime, job, settings, work) for mode in settings.modes
+                for runtime in RUNTIMES if runtime in runtimes]
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
