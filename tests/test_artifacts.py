@@ -14,15 +14,8 @@ import numpy as np
 import pytest
 
 from drift_edge import artifacts, runtime
-from drift_edge.cli import main
 from drift_edge.errors import BadInput
-
-
-def run(*argv):
-    try:
-        return main([str(a) for a in argv])
-    except SystemExit as e:
-        return e.code
+from cli_run import run
 
 
 @pytest.fixture

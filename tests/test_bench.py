@@ -4,17 +4,10 @@ import pytest
 
 from drift_edge.bench.runner import parse_threads, plan_rounds
 from drift_edge.bench.schema import validate_results
-from drift_edge.cli import main
 from drift_edge.errors import BadInput
+from cli_run import run
 
 ARCHS = ["raw-only", "ratio-only", "concat-fusion", "drift"]
-
-
-def run(*argv):
-    try:
-        return main([str(a) for a in argv])
-    except SystemExit as e:
-        return e.code
 
 
 @pytest.fixture(scope="module")

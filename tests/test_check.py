@@ -5,8 +5,8 @@ import tomllib
 import pytest
 
 from drift_edge.check import calibrate, check, evaluate, exit_code, merge
-from drift_edge.cli import main
-from drift_edge.profiles import load_profile, parse_profile
+from drift_edge.profiles import load_profile
+from cli_run import run
 
 
 PROFILE = """
@@ -38,13 +38,6 @@ name = "acc"
 variant = "onnxruntime:int8-static"
 max_drop_pts = 1.0
 """
-
-
-def run(*argv):
-    try:
-        return main([str(a) for a in argv])
-    except SystemExit as e:
-        return e.code
 
 
 def rec(runtime, precision, rounds50, rounds90=None, arch="drift", threads=2, **kw):

@@ -1,15 +1,7 @@
 import json
 
 import pytest
-
-from drift_edge.cli import main
-
-
-def run(*argv):
-    try:
-        return main(list(argv))
-    except SystemExit as e:
-        return e.code
+from cli_run import run
 
 
 def test_models_json(tmp_path, capsys):

@@ -18,20 +18,13 @@ from safetensors.torch import save as st_save
 from drift_edge import fileio
 from drift_edge.bench.schema import require_valid_results, validate_results
 from drift_edge.checkpoint import load_checkpoint, save_checkpoint
-from drift_edge.cli import main
 from drift_edge.commands._common import float_range, int_range, non_negative_float, positive_int
 from drift_edge.errors import BadInput, CheckFailed
 from drift_edge.fileio import MARKER, check_output_dir, replace_dir, staging_dir
 from drift_edge.models import create_model
+from cli_run import run
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def run(*argv):
-    try:
-        return main([str(a) for a in argv])
-    except SystemExit as e:
-        return e.code
 
 
 def one_error_line(capsys) -> str:

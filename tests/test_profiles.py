@@ -3,18 +3,11 @@ from pathlib import Path
 
 import pytest
 
-from drift_edge.cli import main
 from drift_edge.errors import BadInput
 from drift_edge.profiles import load_profile, parse_profile
+from cli_run import run
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def run(*argv):
-    try:
-        return main([str(a) for a in argv])
-    except SystemExit as e:
-        return e.code
 
 
 @pytest.mark.parametrize("name", ["ci", "i7-10700", "example-raspberry-pi-5", "example-jetson-orin-nano-cpu"])

@@ -76,6 +76,7 @@ __all__ = [
     "skipped_record",
 ]
 
+from ..warninglines import warning_lines
 from ..pt2_runtime import (  # noqa: F401 - the deploy side reads what this side writes
     AOTI_BATCH_KEY,
     AOTI_METADATA_KEY,
@@ -232,7 +233,7 @@ def compile_package(ep, path, metadata_json: str, *, freezing: bool = True, thre
     return {"compiler": COMPILER, "cxx": cxx, "cxx_version": cxx_version, "compile_s": round(compile_s, 3),
             "frozen": bool(freezing), "dynamic_threads": True, "cpu_isa": aoti_meta.get("AOTI_CPU_ISA"),
             "batch_range": batch_range, "compiled_for_threads": compiled_threads,
-            "warnings": _warning_lines(caught)}
+            "warnings": warning_lines(caught)}
 
 
 def _add_extra_file(pt2: Path, name: str, text: str) -> None:
@@ -242,16 +243,6 @@ def _add_extra_file(pt2: Path, name: str, text: str) -> None:
         if len(roots) != 1:
             raise RuntimeError(f"{pt2.name}: expected one archive root folder, found {sorted(roots)}")
         z.writestr(f"{roots.pop()}/{EXTRA_DIR}{name}", text.encode("utf-8"), compress_type=zipfile.ZIP_STORED)
-
-
-def _warning_lines(caught) -> list[str]:
-    seen: list[str] = []
-    for w in caught:
-        msg = str(w.message).strip()
-        line = f"{w.category.__name__}: {msg.splitlines()[0][:200] if msg else ''}"
-        if line not in seen:
-            seen.append(line)
-    return seen[:10]
 
 
 def export_pt2(model: torch.nn.Module, path, example: torch.Tensor, metadata_json: str, *,
@@ -293,5 +284,3 @@ def package_op_census(path) -> dict[str, int]:
         text = "".join(z.read(n).decode("utf-8", "replace") for n in z.namelist() if n.endswith(".wrapper.cpp"))
     calls = Counter(re.findall(r"\baoti_torch_cpu_([A-Za-z0-9_]+)\s*\(", text))
     return dict(sorted(calls.items()))
-
-

@@ -41,6 +41,7 @@ from ..errors import BadInput
 from ..fileio import sha256_file
 from ..hostinfo import has_vnni, isa_record
 from ..metrics import retention
+from ..warninglines import warning_lines
 from . import torch_int8
 from .calibration import batches, check_method, select_calibration
 from .census import float_module_macs
@@ -336,19 +337,9 @@ def pt2e_static_variant(model, out_dir, *, calib_x: np.ndarray, eval_x: np.ndarr
             if final.exists():
                 rec["sha256"], rec["bytes"] = sha256_file(final), final.stat().st_size
     rec["total_s"] = round(time.perf_counter() - t0, 3)
-    lines = _warning_lines(caught)
+    lines = warning_lines(caught)
     if any(CAT_WARNING in str(w.message) for w in caught):
         rec["cat_warning"] = True
     if lines:
         rec["warnings"] = lines
     return rec
-
-
-def _warning_lines(caught) -> list[str]:
-    seen: list[str] = []
-    for w in caught:
-        msg = str(w.message).strip()
-        line = f"{w.category.__name__}: {msg.splitlines()[0][:200] if msg else ''}"
-        if line not in seen:
-            seen.append(line)
-    return seen[:10]

@@ -23,6 +23,7 @@ from ..errors import BadInput
 from ..fileio import sha256_file
 from ..hostinfo import has_vnni, isa_record
 from ..metrics import retention
+from ..warninglines import warning_lines
 from . import onnx_int8, torch_int8
 from .activation import ACTIVATION_DTYPES, ACTIVATIONS, TimingPlan, check_activation, choose_activation
 from .calibration import check_method, select_calibration
@@ -271,15 +272,6 @@ def _fill(rec: dict, attempts: list[Built], status: str, failure: str | None, se
         rec["accuracy_note"] = RANDOM_NOTE
 
 
-def _warning_lines(caught) -> list[str]:
-    seen: list[str] = []
-    for w in caught:
-        line = f"{w.category.__name__}: {str(w.message).strip().splitlines()[0][:200]}"
-        if line not in seen:
-            seen.append(line)
-    return seen[:10]
-
-
 def _variant(mode: str, runtime: str, job: QuantJob, settings: QuantSettings, work: _OnnxWork) -> dict:
     rec = _base_record(mode, runtime, job, settings)
     final = job.out_dir / rec["path"]
@@ -301,7 +293,7 @@ def _variant(mode: str, runtime: str, job: QuantJob, settings: QuantSettings, wo
             if final.exists():
                 rec["sha256"], rec["bytes"] = sha256_file(final), final.stat().st_size
     rec["build_seconds"] = round(time.perf_counter() - t0, 2)   # quantise + census + evaluation, all attempts
-    lines = _warning_lines(caught)
+    lines = warning_lines(caught)
     if lines:
         rec["warnings"] = lines
     return rec
