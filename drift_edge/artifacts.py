@@ -41,6 +41,7 @@ __all__ = [
     "ContainmentError",
     "Export",
     "IntegrityError",
+    "artifact_bytes",
     "check_external_data",
     "find_exports",
     "open_export",
@@ -81,6 +82,12 @@ def sha256_file(path: str | os.PathLike) -> str:
         for block in iter(lambda: f.read(_CHUNK), b""):
             h.update(block)
     return h.hexdigest()
+
+
+def artifact_bytes(rec: dict) -> int:
+    """What a manifest's artifact record weighs on disk: its file plus its companions (OpenVINO's
+    ``.bin``, which holds the weights of the ``.xml``)."""
+    return int(rec["bytes"]) + sum(int(c.get("bytes") or 0) for c in rec.get("companions") or [])
 
 
 def runtime_of(path: str | os.PathLike) -> str:

@@ -8,16 +8,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from ..artifacts import artifact_bytes
 from ..errors import BadInput
 
 #: per-artifact manifest fields carried into bench records (``retention``: the export's paired
 #: comparison with fp32, drift_edge.retention, so ``check --results`` judges from the results alone)
 CARRIED = ("accuracy", "accuracy_delta", "top1_agreement", "int8_mac_share", "retention")
-
-
-def artifact_bytes(rec: dict) -> int:
-    """What an artifact weighs on disk: its file plus its companions (OpenVINO's ``.bin``)."""
-    return int(rec["bytes"]) + sum(int(c.get("bytes") or 0) for c in rec.get("companions") or [])
 
 
 def _float_convs(rec: dict) -> int | None:

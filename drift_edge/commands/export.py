@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import sys
 
+from ..artifacts import artifact_bytes
 from ..errors import BadInput, CheckFailed
 from ..models import get_preset, resolve_archs
 from ._common import add_arch, add_force, add_preset
@@ -114,7 +115,7 @@ def _summary(manifests) -> None:
             if r.get("opset"):
                 exp += f" opset {r['opset']}"
             print(f"{m['arch']:<14} {r['path']:<24} {r['runtime']:<12} {r['precision']:<13} {r.get('status')!s:<18} "
-                  f"{r.get('bytes') or 0:>10,} {_g(par.get('max_abs')):>9} {_g(par.get('max_rel')):>9} "
+                  f"{artifact_bytes(r) if r.get('bytes') else 0:>10,} {_g(par.get('max_abs')):>9} {_g(par.get('max_rel')):>9} "
                   f"{'-' if top1 is None else f'{top1:.3f}':>6} {'-' if acc is None else f'{acc:.3f}':>6}  {exp}")
     for m in manifests:
         e = m["eval"]

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from ..bench.discover import artifact_bytes
+from ..artifacts import artifact_bytes
 from ..models import PUBLISHED, list_models
 from . import accuracy as acc
 from .merge import STATUS_LABEL, find_artifact, variant_key, variant_label
