@@ -19,9 +19,11 @@ def arch(request):
 @pytest.fixture(scope="session")
 def tiny_exports(tmp_path_factory):
     """Random-init tiny exports (fp32 + int8-static) of the four architectures, built once per
-    test session through the real exporter; read-only for tests (copy before changing)."""
+    test session through the real exporter; read-only for tests (copy before changing). ONNX
+    Runtime int8 with uint8 activations, the x86 choice, so no test depends on the timing that
+    ``auto`` runs (tests/test_quantize_ort.py tests ``auto`` itself)."""
     from drift_edge.export import export_arch
     root = tmp_path_factory.mktemp("tiny-exports")
     for a in ARCHS:
-        export_arch(a, "tiny", root, random_init=True, quantize="static", progress=False)
+        export_arch(a, "tiny", root, random_init=True, quantize="static", progress=False, ort_activation="uint8")
     return root

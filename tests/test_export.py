@@ -21,10 +21,10 @@ ARCHS = list_models()
 
 
 @pytest.fixture(scope="module")
-def exported(tmp_path_factory):
-    out = tmp_path_factory.mktemp("exports")
-    manifests = {a: export_arch(a, "tiny", out, random_init=True, quantize="none", progress=False) for a in ARCHS}
-    return out, manifests
+def exported(tiny_exports):
+    """The session's random-init tiny exports (fp32 + int8-static); read-only."""
+    manifests = {a: json.loads((tiny_exports / "tiny" / a / "manifest.json").read_text()) for a in ARCHS}
+    return tiny_exports, manifests
 
 
 def _dir(exported, arch):
@@ -48,7 +48,7 @@ def test_roundtrip_both_formats(exported, arch):
     got = [(a["path"], a["runtime"], a["precision"], a["status"]) for a in man["artifacts"]]
     assert got[:2] == [("model.ts", "torchscript", "fp32", "ok"), ("model.onnx", "onnxruntime", "fp32", "ok")]
     # OpenVINO IR converted from the validated ONNX; bf16 compiles the same IR, skipped where the host has none
-    assert [g[:3] for g in got[2:]] == [("model.xml", "openvino", "fp32"), ("model.xml", "openvino", "bf16")]
+    assert [g[:3] for g in got[2:4]] == [("model.xml", "openvino", "fp32"), ("model.xml", "openvino", "bf16")]
     assert got[2][3] == "ok" and got[3][3] in ("ok", "skipped")
     for a in man["artifacts"][:3]:
         assert a["sha256"] == sha256_file(d / a["path"]) and a["bytes"] == (d / a["path"]).stat().st_size
@@ -240,6 +240,7 @@ def test_cli_corrupt_checkpoint_exits_2(tmp_path, capsys):
     assert rc == 2 and "corrupt" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_trained_checkpoint_export_with_int8(tmp_path):
     pytest.importorskip("drift_edge.train")
     pytest.importorskip("drift_edge.quantize")

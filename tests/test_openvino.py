@@ -472,6 +472,7 @@ def _probe(mode: str, onnx_path: Path, home: Path) -> dict:
     return json.loads(line[2:])
 
 
+@pytest.mark.slow
 def test_no_network_and_no_home_files_with_telemetry_disabled(tiny, tmp_path):
     """A fresh interpreter (NNCF stubs its telemetry under pytest, so not this one): with the
     opt-out, converting and quantising attempts no connection, queues no telemetry message and

@@ -28,6 +28,9 @@ from drift_edge.quantize.onnx_int8 import preprocess, quantize_onnx_static, run_
 from drift_edge.quantize.torch_int8 import load_torchscript, run_torch
 
 ARCHS = list_models()
+#: the single-stream and the two-stream + differential architectures in the fast set; the other
+#: two (the same building blocks) in the slow one
+ARCH_PARAMS = [pytest.param(a, marks=() if a in ("raw-only", "drift") else pytest.mark.slow) for a in ARCHS]
 
 FILES = {"model.int8-dynamic.ts", "model.int8-dynamic.onnx", "model.int8-static.ts", "model.int8-static.onnx"}
 
@@ -136,7 +139,7 @@ def assert_op_counts(census: dict, **expected: int) -> None:
     assert not wrong, "op counts (got, expected): " + ", ".join(f"{k}={g} vs {e}" for k, (g, e) in wrong.items())
 
 
-@pytest.mark.parametrize("arch_name", ARCHS)
+@pytest.mark.parametrize("arch_name", ARCH_PARAMS)
 def test_every_variant_is_written_recorded_and_no_temp_file_is_left(quantised, arch_name):
     q = quantised(arch_name)
     recs, d = q["recs"], q["dir"]
@@ -149,14 +152,14 @@ def test_every_variant_is_written_recorded_and_no_temp_file_is_left(quantised, a
         assert set(r["host_isa"]) >= {"avx2", "avx512_vnni", "amx"}
 
 
-@pytest.mark.parametrize("arch_name", ARCHS)
+@pytest.mark.parametrize("arch_name", ARCH_PARAMS)
 def test_torch_hooks_and_onnx_shapes_count_the_same_macs(quantised, arch_name):
     q = quantised(arch_name)
     total = onnx_census(q["onnx"])["macs_total"]
     assert {p: r["macs_total"] for p, r in q["recs"].items()} == {p: total for p in FILES}
 
 
-@pytest.mark.parametrize("arch_name", ARCHS)
+@pytest.mark.parametrize("arch_name", ARCH_PARAMS)
 def test_onnx_dynamic_graph_uses_convinteger_for_every_conv(quantised, arch_name):
     q = quantised(arch_name)
     n_conv = onnx_census(q["onnx"])["op_census"]["Conv"]
@@ -165,7 +168,7 @@ def test_onnx_dynamic_graph_uses_convinteger_for_every_conv(quantised, arch_name
     assert census["DynamicQuantizeLinear"] > 0
 
 
-@pytest.mark.parametrize("arch_name", ARCHS)
+@pytest.mark.parametrize("arch_name", ARCH_PARAMS)
 def test_onnx_static_graph_wraps_every_conv_in_qdq(quantised, arch_name):
     q = quantised(arch_name)
     n_conv = onnx_census(q["onnx"])["op_census"]["Conv"]
@@ -176,12 +179,12 @@ def test_onnx_static_graph_wraps_every_conv_in_qdq(quantised, arch_name):
     assert sta["calibration"] == "minmax" and sta["n_calib"] == len(q["calib_x"])
 
 
-@pytest.mark.parametrize("arch_name", ARCHS)
+@pytest.mark.parametrize("arch_name", ARCH_PARAMS)
 def test_torchscript_static_runs_the_convolutions_in_int8(quantised, arch_name):
     assert quantised(arch_name)["recs"]["model.int8-static.ts"]["int8_mac_share"] > 0.9
 
 
-@pytest.mark.parametrize("arch_name", ARCHS)
+@pytest.mark.parametrize("arch_name", ARCH_PARAMS)
 def test_torch_dynamic_quantises_exactly_the_head(quantised, arch_name):
     q = quantised(arch_name)
     head = [m for n, m in q["model"].named_modules() if n.startswith("head.") and isinstance(m, torch.nn.Linear)]

@@ -39,6 +39,7 @@ def exported(tmp_path_factory):
     return {"root": root, "exports": exports, "report": json.loads(out.read_text()), "json": out}
 
 
+@pytest.mark.slow   # trains and exports a model first (the module fixture)
 def test_report_schema_and_int8_rows(exported):
     rep = exported["report"]
     assert rep["schema_version"] == 1 and rep["preset"] == "tiny" and rep["data"] == "synthetic"
@@ -65,6 +66,7 @@ def test_report_schema_and_int8_rows(exported):
     assert (exported["root"] / "rob.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.slow   # trains and exports a model first (the module fixture)
 def test_accuracy_and_agreement_come_from_the_artifacts_predictions(exported):
     """Recompute, independently of the command, accuracy and fp32 agreement of the int8-static
     ONNX variant under a few perturbations from the artifact's own predictions."""
@@ -101,6 +103,7 @@ def test_accuracy_and_agreement_come_from_the_artifacts_predictions(exported):
     assert ratios[ret["worst_perturbation"]] == pytest.approx(min(ratios.values()))
 
 
+@pytest.mark.slow   # trains and exports a model first (the module fixture)
 def test_same_perturbed_inputs_for_every_variant(exported):
     x = np.random.default_rng(0).uniform(0.05, 0.8, (8, 6, 16, 16)).astype(np.float32)
     suite = standard_suite(["b1", "b2", "b3", "b4", "b5", "b6"])
@@ -137,6 +140,7 @@ def test_retention_and_agreement_arithmetic():
     assert "no fp32 torchscript" in ret[("torchscript", "int8-dynamic")]["note"]
 
 
+@pytest.mark.slow   # trains and exports a model first (the module fixture)
 def test_random_init_is_said_loudly(exported):
     rep = dict(exported["report"], weights="random-init", weights_by_arch={"raw-only": "random-init"})
     warn = random_init_warning(rep)
@@ -145,6 +149,7 @@ def test_random_init_is_said_loudly(exported):
     assert random_init_warning(exported["report"]) is None
 
 
+@pytest.mark.slow   # trains and exports a model first (the module fixture)
 def test_failed_artifacts_are_skipped_and_a_missing_listed_file_is_refused(exported, tmp_path):
     src = exported["exports"] / "tiny/raw-only"
     dst = tmp_path / "exports/tiny/raw-only"
@@ -165,6 +170,7 @@ def test_failed_artifacts_are_skipped_and_a_missing_listed_file_is_refused(expor
     assert main(["robustness", "--exports", str(tmp_path / "nowhere"), "--json", str(tmp_path / "r.json")]) == 2
 
 
+@pytest.mark.slow   # trains and exports a model first (the module fixture)
 def test_report_section_carries_the_measured_robustness(exported):
     from drift_edge.report.studies import load_robustness, robustness_section
 

@@ -18,11 +18,9 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
-def export_dir(tmp_path_factory):
-    from drift_edge.export import export_arch
-    out = tmp_path_factory.mktemp("rt")
-    export_arch("drift", "tiny", out, random_init=True, quantize="none", progress=False)
-    return out / "tiny" / "drift"
+def export_dir(tiny_exports):
+    """The session's random-init tiny DRIFT export (read-only: tests copy it before changing it)."""
+    return tiny_exports / "tiny" / "drift"
 
 
 def _copy(export_dir, tmp_path) -> Path:
