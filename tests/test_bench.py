@@ -114,3 +114,17 @@ def test_bench_exits_non_zero_when_no_variant_could_be_measured(exports, tmp_pat
              "--threads", "1", "--quick", "--reports", "", "--no-progress")
     assert rc == 3
     assert "no variant could be measured" in capsys.readouterr().err
+
+
+def test_a_peak_is_never_below_the_peak_at_fewer_threads():
+    from drift_edge.bench.runner import _best_peaks
+
+    def res(fp32, int8):
+        return [{"ok": True, "peaks": {"fp32": {"gflops_per_s": fp32, "kernel": "k", "n": 2048},
+                                       "int8": {"gflops_per_s": int8, "kernel": "k", "n": 2048}}}]
+    # the 2-thread calibration ran while the other core was busy: its int8 peak came out below 1 thread's
+    peaks = _best_peaks({1: res(160.0, 1600.0), 2: res(330.0, 1400.0)}, log=lambda m: None)
+    assert peaks[2]["fp32"]["gflops_per_s"] == 330.0 and "from_threads" not in peaks[2]["fp32"]
+    assert peaks[2]["int8"]["gflops_per_s"] == 1600.0
+    assert peaks[2]["int8"]["from_threads"] == 1 and peaks[2]["int8"]["measured_gflops_per_s"] == 1400.0
+    assert peaks[1]["int8"]["gflops_per_s"] == 1600.0

@@ -214,7 +214,10 @@ def run_bench(*, exports="exports", preset: str = "tiny", archs="all", runtimes=
 
 
 def _best_peaks(gemm_res: dict[int, list[dict]], log) -> dict[int, dict[str, dict]]:
-    """Per thread count and precision, the best peak over every round."""
+    """Per thread count and precision, the best peak over every round, and never below the peak
+    measured at fewer threads (t threads can always do what fewer did: a calibration slowed by a
+    busy neighbour core must not put records above 100 % of their peak); such a peak says
+    ``from_threads``."""
     out: dict[int, dict[str, dict]] = {}
     for t, rs in gemm_res.items():
         ok = [g for g in rs if g.get("ok")]
@@ -227,6 +230,12 @@ def _best_peaks(gemm_res: dict[int, list[dict]], log) -> dict[int, dict[str, dic
                 if prec not in best or pk["gflops_per_s"] > best[prec]["gflops_per_s"]:
                     best[prec] = pk
         out[t] = best
+    for t in sorted(out):
+        for prec, pk in out[t].items():
+            lower = [(out[u][prec]["gflops_per_s"], u) for u in sorted(out) if u < t and prec in out[u]]
+            if lower and max(lower)[0] > pk["gflops_per_s"]:
+                g, u = max(lower)
+                out[t][prec] = {**out[u][prec], "from_threads": u, "measured_gflops_per_s": pk["gflops_per_s"]}
     return out
 
 
