@@ -32,6 +32,17 @@ def select_calibration(calib_x: np.ndarray, n_calib: int | None = None) -> np.nd
     return x
 
 
+def labelled_samples(x, y, what: str = "eval") -> tuple[np.ndarray, np.ndarray]:
+    """``x`` as contiguous float32 ``[N, B, H, W]`` and ``y`` as N int64 labels; BadInput naming
+    ``what`` (eval, validation) when they are empty, of another rank or of different lengths."""
+    x = np.ascontiguousarray(np.asarray(x, dtype=np.float32))
+    y = np.asarray(y, dtype=np.int64)
+    if x.ndim != 4 or len(x) == 0 or len(x) != len(y):
+        raise BadInput(f"{what} data must be non-empty [N, B, H, W] with N labels, got {list(x.shape)} "
+                       f"and {len(y)} labels")
+    return x, y
+
+
 def batches(x: np.ndarray, batch_size: int):
     for i in range(0, len(x), batch_size):
         yield x[i: i + batch_size]

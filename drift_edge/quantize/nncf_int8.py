@@ -145,9 +145,8 @@ def quiet(verbose: bool = False):
 
 def _dataset(calib_x: np.ndarray):
     import nncf
-    x = np.ascontiguousarray(np.asarray(calib_x, dtype=np.float32))
-    if x.ndim != 4 or len(x) == 0:
-        raise BadInput(f"calibration data must be a non-empty [N, B, H, W] array, got shape {list(x.shape)}")
+    from .calibration import select_calibration   # imports onnxruntime: after disable_telemetry()
+    x = select_calibration(calib_x)
     return nncf.Dataset([x[i:i + 1] for i in range(len(x))]), len(x)
 
 
@@ -204,11 +203,8 @@ def quantize_ir_accuracy_aware(ov_model, calib_x: np.ndarray, val_x: np.ndarray,
     from nncf.quantization.advanced_parameters import AdvancedAccuracyRestorerParameters
     settings = NNCFSettings(**{**(settings or NNCFSettings()).to_dict(), **overrides}).check()
     dataset, n = _dataset(calib_x)
-    vx = np.ascontiguousarray(np.asarray(val_x, dtype=np.float32))
-    vy = np.asarray(val_y, dtype=np.int64)
-    if vx.ndim != 4 or len(vx) == 0 or len(vx) != len(vy):
-        raise BadInput(f"validation data must be non-empty [N, B, H, W] with N labels, got {list(vx.shape)} "
-                       f"and {len(vy)} labels")
+    from .calibration import labelled_samples
+    vx, vy = labelled_samples(val_x, val_y, "validation")
     if max_drop_pts < 0:
         raise BadInput(f"max_drop_pts must be >= 0, got {max_drop_pts}")
     val = nncf.Dataset([(vx[i:i + 1], int(vy[i])) for i in range(len(vx))])

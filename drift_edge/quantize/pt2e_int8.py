@@ -43,7 +43,7 @@ from ..hostinfo import has_vnni, isa_record
 from ..metrics import retention
 from ..warninglines import warning_lines
 from . import torch_int8
-from .calibration import batches, check_method, select_calibration
+from .calibration import batches, check_method, labelled_samples, select_calibration
 from .census import float_module_macs
 
 __all__ = ["ARTIFACT_NAME", "CAT_WARNING", "ENGINE", "graph_census", "pt2e_available", "pt2e_quantizer",
@@ -278,11 +278,7 @@ def pt2e_static_variant(model, out_dir, *, calib_x: np.ndarray, eval_x: np.ndarr
     calibration = check_method(calibration)
     if weights not in WEIGHTS:
         raise BadInput(f"weights must be one of {', '.join(WEIGHTS)}, got {weights!r}")
-    eval_x = np.ascontiguousarray(np.asarray(eval_x, dtype=np.float32))
-    eval_y = np.asarray(eval_y, dtype=np.int64)
-    if eval_x.ndim != 4 or len(eval_x) == 0 or len(eval_x) != len(eval_y):
-        raise BadInput(f"eval data must be non-empty [N, B, H, W] with N labels, got {list(eval_x.shape)} "
-                       f"and {len(eval_y)} labels")
+    eval_x, eval_y = labelled_samples(eval_x, eval_y)
     calib = select_calibration(calib_x, n_calib)
     reduce_range = (not has_vnni()) if reduce_range is None else bool(reduce_range)
     out_dir = Path(out_dir)

@@ -26,7 +26,7 @@ from ..metrics import retention
 from ..warninglines import warning_lines
 from . import onnx_int8, torch_int8
 from .activation import ACTIVATION_DTYPES, ACTIVATIONS, TimingPlan, check_activation, choose_activation
-from .calibration import check_method, select_calibration
+from .calibration import check_method, labelled_samples, select_calibration
 from .census import float_module_macs, nodes_in_scopes, onnx_census, torch_census
 from .ort_census import ort_optimized_census
 
@@ -192,11 +192,7 @@ def quantize_variants(model, onnx_fp32: Path, out_dir: Path, *, modes=MODES, cal
     onnx_fp32, out_dir = Path(onnx_fp32), Path(out_dir)
     if not onnx_fp32.is_file():
         raise FileNotFoundError(f"fp32 ONNX model not found: {onnx_fp32}")
-    eval_x = np.ascontiguousarray(np.asarray(eval_x, dtype=np.float32))
-    eval_y = np.asarray(eval_y, dtype=np.int64)
-    if eval_x.ndim != 4 or len(eval_x) == 0 or len(eval_x) != len(eval_y):
-        raise BadInput(f"eval data must be non-empty [N, B, H, W] with N labels, got {list(eval_x.shape)} "
-                       f"and {len(eval_y)} labels")
+    eval_x, eval_y = labelled_samples(eval_x, eval_y)
     calib = select_calibration(calib_x, settings.n_calib)
     out_dir.mkdir(parents=True, exist_ok=True)
 
