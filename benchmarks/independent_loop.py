@@ -76,10 +76,25 @@ def main(argv=None) -> int:
     from drift_edge.telemetry import disable_telemetry
     disable_telemetry()
     manifest = os.path.join(a.exports, a.preset, a.arch, "manifest.json")
+    variants = [v.strip().split(":") for v in a.variants.split(",") if v.strip()]
+    try:
+        threads = [int(s) for s in a.threads.split(",")]
+    except ValueError:
+        threads = []
+    problems = [f"no manifest at {manifest} (export it first: drift-edge export --preset {a.preset})"
+                if not os.path.isfile(manifest) else None,
+                "--variants must be runtime:precision[,...]" if not variants or any(len(v) != 2 for v in variants)
+                else None,
+                "--threads must be positive integers, e.g. 1,2" if not threads or min(threads) < 1 else None,
+                "--pairs, --runs and --warmup must be >= 1" if min(a.pairs, a.runs, a.warmup) < 1 else None]
+    problems = [x for x in problems if x]
+    if problems:   # bad input: one line, exit 2, before any measurement
+        print(f"independent_loop: error: {problems[0]}", file=sys.stderr)
+        return 2
     rows = []
-    for v in a.variants.split(","):
-        runtime, precision = v.split(":")
-        for t in (int(s) for s in a.threads.split(",")):
+    for runtime, precision in variants:
+        v = f"{runtime}:{precision}"
+        for t in threads:
             b, lp = [], []
             for _ in range(a.pairs):
                 b.append(bench_p50(a.exports, a.preset, a.arch, runtime, precision, t))
@@ -98,4 +113,9 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from drift_edge.errors import BadInput
+    try:
+        sys.exit(main())
+    except BadInput as e:   # e.g. a variant the export does not have: one line, exit 2
+        print(f"independent_loop: error: {e}", file=sys.stderr)
+        sys.exit(2)
