@@ -234,12 +234,20 @@ def test_int8_package_runs_and_agrees_with_fp32(int8_rec):
     assert rec["status"] == "ok", rec.get("error") or rec.get("traceback")
     assert rec["runtime"] == "pt2" and rec["precision"] == "int8-static"
     assert rec["top1_agreement"] >= 0.9 and rec["logit_cosine"] >= 0.98
-    x = _x(5, seed=9)
+    x = _x(256, seed=9)
     m = pt2.load_pt2(out / rec["path"])
     assert m.metadata["precision"] == "int8-static"
     assert m.metadata["quantization"]["engine"].startswith("torchao PT2E")
     q, ref = m(x), _eager(model, x)
-    assert q.shape == ref.shape and (q.argmax(1) == ref.argmax(1)).mean() >= 0.8
+    assert q.shape == ref.shape and np.isfinite(q).all()
+    # random weights give near-tied logits, so a top-1 share on a few samples decides nothing: judge
+    # the logits, and top-1 only where fp32 is clear (margin above a tenth of the logit scale)
+    cos = (q * ref).sum(1) / (np.linalg.norm(q, axis=1) * np.linalg.norm(ref, axis=1))
+    assert cos.mean() >= 0.98
+    top2 = np.sort(ref, 1)[:, -2:]
+    clear = (top2[:, 1] - top2[:, 0]) > 0.1 * np.abs(ref).mean()
+    assert clear.sum() >= 50, "too few clear samples to judge top-1 agreement"
+    assert (q.argmax(1) == ref.argmax(1))[clear].mean() >= 0.95
 
 
 @pytest.mark.slow

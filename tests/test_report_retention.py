@@ -57,10 +57,26 @@ def _file(folder: Path, name: str, payload: bytes) -> dict:
     return {"path": name, "sha256": hashlib.sha256(payload).hexdigest(), "bytes": len(payload)}
 
 
+def as_bf16_host(m: dict) -> None:
+    """Give a manifest the OpenVINO bf16 record an AVX512-BF16/AMX host writes (the fp32 IR
+    compiled with the bf16 hint), whatever host made the session's exports: a host without bf16
+    writes a skipped record instead, which has no file to verify."""
+    arts = m["artifacts"]
+    fp32 = next(a for a in arts if (a["runtime"], a["precision"]) == ("openvino", "fp32"))
+    bf16 = {**json.loads(json.dumps(fp32)), "precision": "bf16"}
+    m["artifacts"] = [bf16 if (a["runtime"], a["precision"]) == ("openvino", "bf16") else a for a in arts]
+    if bf16 not in m["artifacts"]:
+        m["artifacts"].append(bf16)
+    for a in m["artifacts"]:      # and the float parts of its NNCF int8 IR run in bf16 there
+        if (a["runtime"], a["precision"]) == ("openvino", "int8-static"):
+            a["int8_float_precision"] = "bf16"
+
+
 def _trained_tiny(src: Path, dst: Path, arch: str) -> None:
     shutil.copytree(src, dst)
     mp = dst / "manifest.json"
     m = json.loads(mp.read_text())
+    as_bf16_host(m)
     m["weights"] = "trained"
     m["eval"] = {"accuracy": 0.95}
     for a in m["artifacts"]:
@@ -303,3 +319,27 @@ def test_report_json_is_finite_and_records_the_summaries(setup):
     html = (setup["dir"] / "index.html").read_text()
     assert html.index("What int8 buys") < html.index("Recommendation") < html.index("Accuracy retention")
     assert fmt_ms(2.0) in html
+
+
+def test_a_variant_the_host_cannot_run_is_reported_skipped_with_its_reason_not_failed(tiny_exports, tmp_path):
+    """What a host without AVX512-BF16/AMX writes for OpenVINO bf16 (constructed, so this runs on
+    every host): the report's first screen says skipped and why, and does not count it as failed."""
+    from drift_edge.records import skipped_artifact
+    exports = tmp_path / "exports"
+    shutil.copytree(tiny_exports / "tiny" / "raw-only", exports / "tiny" / "raw-only")
+    mp = exports / "tiny" / "raw-only" / "manifest.json"
+    m = json.loads(mp.read_text())
+    reason = "this CPU has neither AVX512-BF16 nor AMX-bf16"
+    m["artifacts"] = [a for a in m["artifacts"] if (a["runtime"], a["precision"]) != ("openvino", "bf16")]
+    m["artifacts"].append(skipped_artifact("model.xml", "openvino", "bf16", reason))
+    mp.write_text(json.dumps(m))
+    results = [r for r in _records(exports, "tiny", "raw-only", "random-init") if r["precision"] != "bf16"]
+    host = {"hostname": "box", "cpu_model": "Test CPU", "cores_logical": 2, "cores_physical": 2, "cores_usable": 2,
+            "isa": {"avx2": True}, "versions": {}, "loadavg_before": [0, 0, 0], "loadavg_after": [0, 0, 0]}
+    path = tmp_path / "bench.json"
+    path.write_text(json.dumps({"schema_version": 1, "host": host, "settings": {"mode": "quick"}, "results": results}))
+    out = build_report([path], exports, tmp_path / "reports", "skip")
+    head = (out / "report.md").read_text().split("\n## ", 1)[0]
+    skipped = next(line for line in head.splitlines() if "skipped, not failed" in line)
+    assert "raw-only OpenVINO bf16" in skipped and reason in skipped
+    assert not any("variant(s) failed" in line for line in head.splitlines())

@@ -47,9 +47,12 @@ def test_report_schema_and_int8_rows(exported):
     names = [p.name for p in standard_suite(["blue", "green", "red", "red_edge", "nir", "panchromatic"])]
     assert rep["perturbations"] == names
     man = json.loads((exported["exports"] / "tiny/raw-only/manifest.json").read_text())
-    runnable = {(a["runtime"], a["precision"]) for a in man["artifacts"] if a["status"] != "failed"}
+    runnable = {(a["runtime"], a["precision"]) for a in man["artifacts"] if a["status"] not in ("failed", "skipped")}
     got = {(r["runtime"], r["precision"]) for r in rep["results"]}
     assert got == runnable
+    # a variant this host cannot run (OpenVINO bf16 without AVX512-BF16/AMX) is listed with its reason
+    not_run = {(a["runtime"], a["precision"]): a["reason"] for a in man["artifacts"] if a["status"] == "skipped"}
+    assert {(s["runtime"], s["precision"]): s["reason"] for s in rep["skipped"]} == not_run
     for rt in ("torchscript", "onnxruntime"):
         for prec in ("int8-dynamic", "int8-static"):
             rows = [r for r in rep["results"] if (r["runtime"], r["precision"]) == (rt, prec)]

@@ -123,14 +123,16 @@ def run(args) -> int:
     v = validate(args)
     archs, threads, profiles, study = v["archs"], v["threads"], v["profiles"], v["study"]
     t0 = time.perf_counter()
-    failed = []
+    failed, skipped = [], []
     for i, arch in enumerate(archs, 1):
         print(f"[run {i}/{len(archs)}] export {arch} ({args.preset})", flush=True)
         manifest = export_arch(arch, args.preset, args.exports, quantize=args.quantize,
                                random_init=args.random_init, data=args.data,
                                checkpoints_root=args.checkpoints_root, force=args.force)
         failed += [f"{arch} {a['runtime']}:{a['precision']} ({a['status']})"
-                   for a in manifest["artifacts"] if a.get("status") != "ok"]
+                   for a in manifest["artifacts"] if a.get("status") not in ("ok", "skipped")]
+        skipped += [f"{arch} {a['runtime']}:{a['precision']} ({a.get('reason') or 'skipped'})"
+                    for a in manifest["artifacts"] if a.get("status") == "skipped"]
     print("[run] bench", flush=True)
     doc = run_bench(exports=args.exports, preset=args.preset, archs=archs, threads=threads,
                     mode="thorough" if args.thorough else "quick")
@@ -148,6 +150,9 @@ def run(args) -> int:
     print("[run] report", flush=True)
     out = build_report([str(r) for r in results[:1] + results[1:]], args.exports, args.reports,
                        name=f"{args.preset}-latest", profiles=profiles, robustness=rob_path, force=args.force)
+    if skipped:
+        print("variants this host cannot build or run (skipped, with the reason): " + "; ".join(skipped),
+              file=sys.stderr)
     if failed:
         print("variants that did not pass their check (kept, marked in the manifest and report): "
               + "; ".join(failed), file=sys.stderr)

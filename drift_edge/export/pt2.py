@@ -132,8 +132,8 @@ def pt2_available() -> tuple[bool, str]:
 
 
 def skipped_record(path, precision: str, reason: str) -> dict:
-    return {"path": Path(path).name, "runtime": "pt2", "precision": precision, "sha256": None, "bytes": None,
-            "status": "skipped", "reason": reason, "int8_mac_share": None}
+    from ..records import skipped_artifact
+    return skipped_artifact(Path(path).name, "pt2", precision, reason)
 
 
 # ---------------------------------------------------------------- export and compile

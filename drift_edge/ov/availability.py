@@ -71,8 +71,8 @@ def versions() -> dict:
 
 def skip_record(path: str, precision: str, reason: str, **extra) -> dict:
     """The manifest/bench record of an OpenVINO artifact that could not be built or run here."""
-    return {"path": path, "runtime": RUNTIME, "precision": precision, "sha256": None, "bytes": None,
-            "status": "skipped", "reason": reason, **extra}
+    from ..records import skipped_artifact
+    return skipped_artifact(path, RUNTIME, precision, reason, **extra)
 
 
 def _first_line(e: BaseException) -> str:

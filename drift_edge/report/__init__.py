@@ -231,7 +231,13 @@ def assemble(merged: dict, manifests: dict, variants: list[Variant], recs: list[
     if not manifests:
         doc.banners.append(Banner("warning", "No export manifests were found: status, size, int8 MAC share and "
                                              "accuracy come from the bench results alone."))
-    failed = [v for v in variants if v.status not in ("ok", "inconclusive")]
+    failed = [v for v in variants if v.status not in ("ok", "inconclusive", "skipped")]
+    skipped = [v for v in variants if v.status == "skipped"]
+    if skipped:
+        doc.banners.append(Banner("info", f"{len(skipped)} variant(s) skipped, not failed: this host cannot build or "
+                                          "run them: " + "; ".join(
+            f"{v.arch} {v.label}" + (f" ({v.error})" if v.error else "") for v in skipped[:6])
+            + (" ..." if len(skipped) > 6 else "")))
     if failed:
         doc.banners.append(Banner("warning", f"{len(failed)} variant(s) failed: " + ", ".join(
             f"{v.arch} {v.label} ({v.status})" for v in failed[:8]) + (" ..." if len(failed) > 8 else "")))

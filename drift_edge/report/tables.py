@@ -179,7 +179,7 @@ def _fill_from_manifest(v: Variant, manifest: dict | None, artifact_path) -> Non
     if a is None:
         return
     v.status = a.get("status", v.status)
-    v.error = a.get("error") or a.get("failure")
+    v.error = a.get("error") or a.get("failure") or (a.get("reason") if v.status == "skipped" else None)
     v.bytes = artifact_bytes(a) if a.get("bytes") is not None else v.bytes
     for k in ("int8_mac_share", "accuracy", "accuracy_delta", "top1_agreement"):
         if isinstance(a.get(k), (int, float)):
