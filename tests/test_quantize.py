@@ -17,7 +17,7 @@ import torch
 from onnx import TensorProto, helper, numpy_helper
 
 from drift_edge.fileio import sha256_file
-from drift_edge.hostinfo import has_vnni
+from drift_edge.hostinfo import int8_saturates
 from drift_edge.metrics import retention
 from drift_edge.models import create_model, list_models
 from drift_edge.quantize import (SENSITIVE_SCOPES, nodes_in_scopes, onnx_census, qdq_unwrapped_convs,
@@ -26,6 +26,7 @@ from drift_edge.quantize.calibration import NumpyCalibrationReader, select_calib
 from drift_edge.quantize.census import float_module_macs
 from drift_edge.quantize.onnx_int8 import preprocess, quantize_onnx_static, run_onnx
 from drift_edge.quantize.torch_int8 import load_torchscript, run_torch
+from drift_edge.quantize.variants import QuantSettings
 
 ARCHS = list_models()
 #: the single-stream and the two-stream + differential architectures in the fast set; the other
@@ -148,7 +149,7 @@ def test_every_variant_is_written_recorded_and_no_temp_file_is_left(quantised, a
     for path, r in recs.items():
         assert r["status"] == "ok", r
         assert r["sha256"] == sha256_file(d / path) and r["bytes"] == (d / path).stat().st_size
-        assert r["reduce_range"] == (not has_vnni())
+        assert r["reduce_range"] == int8_saturates()
         assert set(r["host_isa"]) >= {"avx2", "avx512_vnni", "amx"}
 
 
@@ -221,28 +222,44 @@ def test_artifacts_reload_run_and_carry_metadata(quantised, arch_name):
 
 
 # --------------------------------------------------------------------------- judgement
-def test_fallback_keeps_sensitive_parts_float_then_does_not_pass(quantised, tmp_path):
+def test_fallback_that_cannot_pass_keeps_the_smallest_drop_and_records_every_attempt(quantised, tmp_path):
     q = quantised("drift")
+    named_only = QuantSettings.create(tolerance_pts=-1.0, fallback=("named-scopes",))
     recs = by_name(quantize_variants(q["model"], q["onnx"], tmp_path, calib_x=q["calib_x"], eval_x=q["eval_x"],
-                                     eval_y=q["eval_y"], metadata={}, tolerance_pts=-1.0))
+                                     eval_y=q["eval_y"], metadata={}, settings=named_only))
     # a tolerance of "gain 1 point" cannot be met; with no discordant pair the miss is not
     # significant, so the verdict is inconclusive (never ok), with the interval in the message
     for path in ("model.int8-static.ts", "model.int8-static.onnx"):
         r = recs[path]
         assert r["status"] in ("failed-tolerance", "inconclusive") and "tolerance" in r["failure"]
         assert r["retention"]["verdict"] == r["status"] and "McNemar p" in r["failure"]
-        assert r["excluded"] == list(SENSITIVE_SCOPES)
         assert [a["excluded"] for a in r["attempts"]] == [[], list(SENSITIVE_SCOPES)]
-        assert r["attempts"][0]["int8_mac_share"] > r["attempts"][1]["int8_mac_share"] == r["int8_mac_share"]
-        assert sorted(r["float_island_modules"]) == ["diff.conv", "enc_r.stem.0", "head.0", "head.3"]
-        assert r["sha256"] == sha256_file(tmp_path / path)     # the failing file is kept and named
+        assert [a["stage"] for a in r["attempts"]] == ["default", "named-scopes"]
+        first, second = r["attempts"]
+        assert first["int8_mac_share"] > second["int8_mac_share"]
+        assert second["int8_mac_share_cost"] == pytest.approx(first["int8_mac_share"] - second["int8_mac_share"], abs=1e-6)
+        assert second["bought_back_pts"] == pytest.approx(first["drop_pts"] - second["drop_pts"], abs=1e-3)
+        kept = first if first["drop_pts"] <= second["drop_pts"] else second     # the earlier on a tie
+        assert r["excluded"] == kept["excluded"] and r["fallback"]["chosen"] == kept["label"]
+        assert "no attempt within the tolerance" in r["fallback"]["why"]
+        assert r["sha256"] == sha256_file(tmp_path / path)     # the kept file is the one named
+    for path in ("model.int8-dynamic.ts", "model.int8-dynamic.onnx"):   # no fallback for dynamic
+        assert recs[path]["status"] in ("failed-tolerance", "inconclusive") and "attempts" not in recs[path]
+
+
+def test_named_scopes_kept_in_float_leave_their_ops_float(quantised, tmp_path):
+    q = quantised("drift")
+    s = QuantSettings.create(modes=("static",), tolerance_pts=100.0, float_scopes=SENSITIVE_SCOPES)
+    recs = by_name(quantize_variants(q["model"], q["onnx"], tmp_path, calib_x=q["calib_x"], eval_x=q["eval_x"],
+                                     eval_y=q["eval_y"], metadata={}, settings=s))
+    for path in ("model.int8-static.ts", "model.int8-static.onnx"):
+        assert recs[path]["excluded"] == list(SENSITIVE_SCOPES) and "attempts" not in recs[path]
+        assert sorted(recs[path]["float_island_modules"]) == ["diff.conv", "enc_r.stem.0", "head.0", "head.3"]
     ops = {n.name: n.op_type for n in onnx.load(str(tmp_path / "model.int8-static.onnx")).graph.node}
     excluded_ops = sorted(ops[n] for n in recs["model.int8-static.onnx"]["excluded_nodes"])
     assert {"Abs", "Sub", "Conv", "Gemm"} <= set(excluded_ops) and excluded_ops.count("Gemm") == 2
     ts_census = recs["model.int8-static.ts"]["op_census"]
     assert ts_census["fn.abs"] == 1 and ts_census["Linear"] == 2      # float nn.Linear head, float abs
-    for path in ("model.int8-dynamic.ts", "model.int8-dynamic.onnx"):   # no fallback for dynamic
-        assert recs[path]["status"] in ("failed-tolerance", "inconclusive") and "attempts" not in recs[path]
 
 
 def test_broken_variant_changes_retention(quantised, tmp_path):
@@ -253,8 +270,9 @@ def test_broken_variant_changes_retention(quantised, tmp_path):
     with torch.no_grad():
         broken.head[-1].bias[1] += 1e4
     wrong = export_onnx(broken, tmp_path / "wrong.onnx", broken.config.input_shape)
-    recs = by_name(quantize_variants(q["model"], wrong, tmp_path, modes=("static",), calib_x=q["calib_x"],
-                                     eval_x=q["eval_x"], eval_y=q["eval_y"], metadata={}, tolerance_pts=10.0))
+    named_only = QuantSettings.create(modes=("static",), tolerance_pts=10.0, fallback=("named-scopes",))
+    recs = by_name(quantize_variants(q["model"], wrong, tmp_path, calib_x=q["calib_x"], eval_x=q["eval_x"],
+                                     eval_y=q["eval_y"], metadata={}, settings=named_only))
     share_1 = float(q["eval_y"].mean())
     ort_ = recs["model.int8-static.onnx"]
     assert ort_["accuracy"] == pytest.approx(share_1) and ort_["top1_agreement"] == pytest.approx(share_1)

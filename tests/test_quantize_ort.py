@@ -19,7 +19,7 @@ import torch
 from onnxruntime.quantization import QuantType
 
 from drift_edge.errors import BadInput
-from drift_edge.hostinfo import has_vnni
+from drift_edge.hostinfo import int8_saturates
 from drift_edge.models import create_model
 from drift_edge.quantize import QuantSettings, TimingPlan, ort_optimized_census, pick_activation, quantize_variants
 from drift_edge.quantize.census import in_scopes, module_path
@@ -196,9 +196,10 @@ def test_forced_int8_activations_make_float_convs_visible(tiny, tmp_path):
 
 def test_fallback_float_convs_are_expected_not_unexpected(tiny, tmp_path):
     q = tiny("drift")
-    r = by_name(quantize_variants(q["model"], q["onnx"], tmp_path, modes=("static",), calib_x=q["calib_x"],
-                                  eval_x=q["eval_x"], eval_y=q["eval_y"], metadata={}, tolerance_pts=-1.0,
-                                  ort_activation="uint8"))["model.int8-static.onnx"]
+    named = QuantSettings.create(modes=("static",), tolerance_pts=100.0, ort_activation="uint8",
+                                 float_scopes=("enc_r.stem.0", "diff", "head"))
+    r = by_name(quantize_variants(q["model"], q["onnx"], tmp_path, calib_x=q["calib_x"], eval_x=q["eval_x"],
+                                  eval_y=q["eval_y"], metadata={}, settings=named))["model.int8-static.onnx"]
     c = r["ort_optimized_census"]
     assert r["excluded"] == ["enc_r.stem.0", "diff", "head"]
     assert c["float_conv"] == 2 and c["float_conv_unexpected"] == 0        # enc_r.stem.0, diff.conv
@@ -249,7 +250,7 @@ def test_explicit_uint8_matches_the_quant_type(tiny, tmp_path):
 # --------------------------------------------------------------------------- settings and records
 def test_settings_are_frozen_and_validated():
     s = QuantSettings.create()
-    assert s.ort_activation == "auto" and s.reduce_range == (not has_vnni()) and s.judged
+    assert s.ort_activation == "auto" and s.reduce_range == int8_saturates() and s.judged
     assert isinstance(s.timing, TimingPlan)
     with pytest.raises(dataclasses.FrozenInstanceError):
         s.calibration = "entropy"

@@ -8,7 +8,9 @@ activations (U8S8) every convolution becomes ``QLinearConv`` and every residual 
 ``QLinearAdd``. Which is faster is a property of the host's kernels (x86 VNNI/AMX: U8S8; ARM
 kernels often prefer S8S8), so ``"auto"`` quantises once per activation type from one shared
 calibration, times the two optimised sessions in one process with interleaved rounds, and keeps
-the faster file. The measurement is recorded with the artifact.
+the faster file **among those within the accuracy tolerance** (trained weights: each candidate
+is evaluated on the held-out samples; a faster type that loses more than the tolerance is not
+chosen). The measurement is recorded with the artifact.
 """
 from __future__ import annotations
 
@@ -101,9 +103,30 @@ def time_interleaved(paths: Mapping[str, Path], x: np.ndarray, plan: TimingPlan,
 
 
 def pick_activation(p50_ms: Mapping[str, float], float_convs: Mapping[str, int], *,
-                    tie_margin: float, default: str) -> tuple[str, str]:
-    """The faster candidate and why. Within ``tie_margin`` of each other: fewer float
-    convolutions after ORT optimisation, then ``default``."""
+                    tie_margin: float, default: str, drops: Mapping[str, float] | None = None,
+                    tolerance_pts: float | None = None) -> tuple[str, str]:
+    """The candidate to keep and why. With ``drops`` (accuracy drop in points per candidate, on
+    trained weights) only candidates within ``tolerance_pts`` compete: a faster type that loses
+    more is never chosen; where none is within it, speed decides and the record says so (the
+    accuracy fallback follows). Among the candidates: the faster; within ``tie_margin`` of each
+    other, fewer float convolutions after ORT optimisation, then ``default``."""
+    if drops is not None and tolerance_pts is not None:
+        within = [k for k in p50_ms if drops[k] <= tolerance_pts + 1e-9]
+        lost = ", ".join(f"{k} drop {drops[k]:.2f} pts" for k in p50_ms if k not in within)
+        if within and len(within) < len(p50_ms):
+            keep = within[0] if len(within) == 1 else None
+            if keep is not None:
+                others = ", ".join(f"{k} {p50_ms[k] / p50_ms[keep]:.2f}x" for k in p50_ms if k != keep)
+                return keep, (f"within the {tolerance_pts:g} pt tolerance (drop {drops[keep]:.2f} pts); not chosen: "
+                              f"{lost} (p50 {others} of {keep})")
+            p50_ms = {k: p50_ms[k] for k in within}
+            float_convs = {k: float_convs[k] for k in within}
+        elif not within:
+            chosen, why = pick_activation(p50_ms, float_convs, tie_margin=tie_margin, default=default)
+            return chosen, f"no type within the {tolerance_pts:g} pt tolerance ({lost}): {why}; the fallback follows"
+        else:
+            chosen, why = pick_activation(p50_ms, float_convs, tie_margin=tie_margin, default=default)
+            return chosen, f"{why}; every type within the {tolerance_pts:g} pt tolerance (drop {drops[chosen]:.2f} pts)"
     fast = min(p50_ms, key=p50_ms.get)
     slow = max(p50_ms, key=p50_ms.get)
     ratio = p50_ms[fast] / p50_ms[slow] if p50_ms[slow] > 0 else 1.0
@@ -118,10 +141,13 @@ def pick_activation(p50_ms: Mapping[str, float], float_convs: Mapping[str, int],
 
 
 def choose_activation(build: Callable[[str, Path], None], workdir: Path, x: np.ndarray,
-                      plan: TimingPlan = TimingPlan()) -> tuple[str, Path, dict]:
+                      plan: TimingPlan = TimingPlan(), *, drop_of: Callable[[Path], float] | None = None,
+                      tolerance_pts: float | None = None) -> tuple[str, Path, dict]:
     """Quantise with each activation type via ``build(activation, dst)``, time the two
     optimised sessions (interleaved) on ``x`` (batch 1) and return
-    ``(chosen, path_of_chosen_model, activation_choice_record)``."""
+    ``(chosen, path_of_chosen_model, activation_choice_record)``. ``drop_of(path)`` (trained
+    weights) gives a candidate's accuracy drop in points on the held-out samples; a candidate
+    beyond ``tolerance_pts`` is then not chosen while another is within it."""
     t0 = time.perf_counter()
     paths = {}
     for act in ACTIVATIONS:
@@ -136,10 +162,14 @@ def choose_activation(build: Callable[[str, Path], None], workdir: Path, x: np.n
 
     rounds = time_interleaved(paths, x[:1], plan, on_graph=keep)
     p50 = {k: statistics.median(v) for k, v in rounds.items()}
+    drops = {k: float(drop_of(p)) for k, p in paths.items()} if drop_of is not None else None
     chosen, why = pick_activation(p50, {k: g["float_conv"] for k, g in graphs.items()},
-                                  tie_margin=plan.tie_margin, default=host_default())
+                                  tie_margin=plan.tie_margin, default=host_default(), drops=drops,
+                                  tolerance_pts=tolerance_pts)
     record = {"chosen": chosen, "how": why,
               "p50_ms": {k: round(v, 3) for k, v in p50.items()},
+              "accuracy_drop_pts": None if drops is None else {k: round(v, 3) for k, v in drops.items()},
+              "judged_on": "speed alone (random weights)" if drops is None else "speed among those within tolerance",
               "round_p50_ms": {k: [round(t, 3) for t in v] for k, v in rounds.items()},
               "optimized_graph": graphs,
               "method": ("one calibration, quantised once per activation type; both ORT_ENABLE_ALL sessions "

@@ -74,6 +74,18 @@ def nodes_in_scopes(model: onnx.ModelProto, scopes) -> list[str]:
     return [n.name for n in model.graph.node if n.name and in_scopes(module_path(n), scopes)]
 
 
+def compute_scopes(model: onnx.ModelProto, skip_scopes=()) -> list[str]:
+    """Module paths of the float graph's compute layers (Conv, MatMul, Gemm), in graph order,
+    outside ``skip_scopes``: the candidates of a per-layer sensitivity ranking."""
+    out = []
+    for n in model.graph.node:
+        if n.op_type in ("Conv", "MatMul", "Gemm"):
+            path = module_path(n)
+            if path and not in_scopes(path, skip_scopes) and path not in out:
+                out.append(path)
+    return out
+
+
 def _pin_batch(model: onnx.ModelProto) -> onnx.ModelProto:
     m = onnx.ModelProto()
     m.CopyFrom(model)

@@ -59,13 +59,17 @@ def quantize_onnx_dynamic(pre: Path, dst: Path, *, reduce_range: bool) -> Path:
 def quantize_onnx_static(pre: Path, dst: Path, calib_x: np.ndarray, *, calibration: str = "minmax",
                          reduce_range: bool = False, exclude_scopes=(), batch_size: int = 16,
                          activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
-                         calibration_cache: Path | None = None) -> list[str]:
+                         calibration_cache: Path | None = None, per_channel: bool = True,
+                         percentile: float | None = None, moving_average: bool = False) -> list[str]:
     """QDQ, per-channel, U8S8 by default. Returns the node names kept in float
     (``nodes_to_exclude``), found from module scopes in the pre-processed graph.
+    ``percentile`` (with ``calibration="percentile"``): ORT's ``CalibPercentile`` (default
+    99.999); ``moving_average``: ``CalibMovingAverage`` (MinMax averaged over batches).
 
     With ``calibration_cache`` (a path), the first call calibrates and saves the tensor ranges
     and later calls (another activation type, more scopes kept in float) reuse them: the ranges
-    do not depend on either."""
+    do not depend on either. They do depend on the calibration settings: give one cache path per
+    calibration (``fallback.Attempt.calibration_key``)."""
     method = CALIBRATION_METHODS[check_method(calibration)]
     model = onnx.load(str(pre))
     exclude = nodes_in_scopes(model, exclude_scopes) if exclude_scopes else []
@@ -73,10 +77,15 @@ def quantize_onnx_static(pre: Path, dst: Path, calib_x: np.ndarray, *, calibrati
     kw = {}
     if calibration_cache is not None and HAS_CALIBRATION_CACHE:
         kw["calibration_cache_path"] = str(calibration_cache)
+    extra = {}
+    if percentile is not None:
+        extra["CalibPercentile"] = float(percentile)
+    if moving_average:
+        extra["CalibMovingAverage"] = True
     with contextlib.redirect_stdout(sys.stderr):   # the histogram calibrators print progress
-        quantize_static(str(pre), str(dst), reader, quant_format=QuantFormat.QDQ, per_channel=True,
+        quantize_static(str(pre), str(dst), reader, quant_format=QuantFormat.QDQ, per_channel=per_channel,
                         reduce_range=reduce_range, activation_type=activation_type, weight_type=weight_type,
-                        nodes_to_exclude=exclude or None, calibrate_method=method, **kw)
+                        nodes_to_exclude=exclude or None, calibrate_method=method, extra_options=extra, **kw)
     return exclude
 
 

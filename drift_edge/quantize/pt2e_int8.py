@@ -39,7 +39,7 @@ import torch
 
 from ..errors import BadInput
 from ..fileio import sha256_file
-from ..hostinfo import has_vnni, isa_record
+from ..hostinfo import int8_saturates, isa_record
 from ..metrics import retention
 from ..warninglines import warning_lines
 from . import torch_int8
@@ -280,7 +280,7 @@ def pt2e_static_variant(model, out_dir, *, calib_x: np.ndarray, eval_x: np.ndarr
         raise BadInput(f"weights must be one of {', '.join(WEIGHTS)}, got {weights!r}")
     eval_x, eval_y = labelled_samples(eval_x, eval_y)
     calib = select_calibration(calib_x, n_calib)
-    reduce_range = (not has_vnni()) if reduce_range is None else bool(reduce_range)
+    reduce_range = int8_saturates() if reduce_range is None else bool(reduce_range)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     final = out_dir / ARTIFACT_NAME

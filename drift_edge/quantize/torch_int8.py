@@ -57,13 +57,17 @@ def torch_dynamic(model: nn.Module) -> nn.Module:
     return quantize_dynamic(copy.deepcopy(model).eval(), {nn.Linear}, dtype=torch.qint8)
 
 
-def static_qconfig(calibration: str, reduce_range: bool):
+def static_qconfig(calibration: str, reduce_range: bool, moving_average: bool = False):
     """x86 backend: quint8 activations (per-tensor), qint8 per-channel symmetric weights.
-    minmax -> MinMaxObserver; percentile/entropy -> HistogramObserver (its L2 range search,
-    the x86 default; torch.ao has no percentile/entropy observer)."""
+    minmax -> MinMaxObserver (MovingAverageMinMaxObserver with ``moving_average``);
+    percentile/entropy -> HistogramObserver (its L2 range search, the x86 default; torch.ao has no
+    percentile/entropy observer)."""
     from torch.ao.quantization import QConfig, default_per_channel_weight_observer
-    from torch.ao.quantization.observer import HistogramObserver, MinMaxObserver
-    obs = MinMaxObserver if check_method(calibration) == "minmax" else HistogramObserver
+    from torch.ao.quantization.observer import HistogramObserver, MinMaxObserver, MovingAverageMinMaxObserver
+    if check_method(calibration) == "minmax":
+        obs = MovingAverageMinMaxObserver if moving_average else MinMaxObserver
+    else:
+        obs = HistogramObserver
     return QConfig(activation=obs.with_args(reduce_range=reduce_range), weight=default_per_channel_weight_observer), obs.__name__
 
 
@@ -97,13 +101,14 @@ def float_cat_inputs(gm: torch.fx.GraphModule) -> int:
 
 
 def torch_static(model: nn.Module, calib_x: np.ndarray, *, calibration: str = "minmax",
-                 reduce_range: bool = False, exclude_modules=(), batch_size: int = 16) -> tuple[nn.Module, str]:
+                 reduce_range: bool = False, exclude_modules=(), batch_size: int = 16,
+                 moving_average: bool = False) -> tuple[nn.Module, str]:
     """FX graph mode: prepare_fx (fuses Conv+BN(+ReLU)), calibrate, convert_fx.
     ``exclude_modules``, the float front-end and the consumers of a concatenation (module
     docstring) are kept in float via ``qconfig_mapping.set_module_name(name, None)``."""
     from torch.ao.quantization import get_default_qconfig_mapping
     from torch.ao.quantization.quantize_fx import convert_fx, prepare_fx
-    qconfig, observer = static_qconfig(calibration, reduce_range)
+    qconfig, observer = static_qconfig(calibration, reduce_range, moving_average)
     mapping = get_default_qconfig_mapping("x86").set_global(qconfig)
     names = dict(model.named_modules())
     m = fx_traceable(model)
