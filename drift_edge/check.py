@@ -25,6 +25,8 @@ from .errors import BadInput
 from .profiles import Budget, Profile
 
 PASS, FAIL, MISSING, NA = "pass", "FAIL", "missing", "n/a"
+#: a budget stated for other host classes only: measured and shown, never judged (exit 0)
+NO_BUDGET = "no budget for host class"
 #: an accuracy drop beyond the budget that the held-out set cannot establish: printed and
 #: explained, never a failed check (exit 0)
 INCONCLUSIVE = "inconclusive"
@@ -36,7 +38,11 @@ def _index(doc: dict) -> dict:
 
 
 def round_metric(rec: dict, metric: str) -> float | None:
-    """Median over rounds of p50 or p90 (falls back to the pooled value)."""
+    """Median over rounds of p50 or p90 (falls back to the pooled value); ``best``: the lowest
+    round p50 (profiles.RELATIVE_METRICS)."""
+    if metric == "best":
+        rounds = rec.get("round_p50_ms") or []
+        return min(rounds) if rounds else rec.get("p50_ms")
     rounds = rec.get(f"round_{metric}_ms") or []
     if rounds:
         return median(rounds)
@@ -60,45 +66,72 @@ def _verdict(b: Budget, arch, variant, threads, metric, limit, measured, unit, *
 
 
 def evaluate(profile: Profile, doc: dict) -> list[dict]:
-    """One verdict per (budget, arch, variant, threads) the profile asks for."""
+    """One verdict per (budget, arch, variant, threads) the profile asks for, on the host class of
+    the results (``doc["host"]``). A budget that names host classes holds only for those; where
+    every budget of one name is stated for other classes, the measurement is still shown, as
+    :data:`NO_BUDGET` (not judged by another class's numbers, never a failure)."""
+    from .hostinfo import host_class_of
+    cls = host_class_of(doc.get("host"))
+    out = []
+    groups: dict[str, list[Budget]] = {}
+    for b in profile.budgets:
+        groups.setdefault(b.label, []).append(b)
+    for b in profile.budgets:
+        if b.holds_for(cls):
+            out += _budget_verdicts(b, doc)
+        elif groups[b.label][0] is b and not any(o.holds_for(cls) for o in groups[b.label]):
+            stated = sorted({c for o in groups[b.label] for c in (o.host_classes or ())})
+            for v in _budget_verdicts(b, doc):
+                v.update(verdict=NO_BUDGET, budget_value=None, margin=None, host_class=cls,
+                         note=f"no budget for host class {cls}: stated for {', '.join(stated)} only; "
+                              "measured, not judged")
+                out.append(v)
+    for v in out:
+        v.setdefault("host_class", cls)
+    return out
+
+
+def _budget_verdicts(b: Budget, doc: dict) -> list[dict]:
     idx = _index(doc)
     host = doc.get("host", {})
     out = []
-    for b in profile.budgets:
-        for arch in b.archs:
-            for var in b.variants:
-                if b.kind == "coverage":
-                    out += _coverage_verdicts(b, arch, var, idx)
-                    continue
-                if b.kind == "accuracy":
-                    recs = [r for (a, rt, pr, _), r in idx.items() if (a, rt, pr) == (arch, *var)]
-                    out.append(_accuracy_verdict(b, arch, var, recs[0] if recs else None))
-                    continue
-                for t in b.threads:
-                    r = idx.get((arch, *var, t))
-                    if b.kind == "absolute":
-                        for metric in ("p50", "p90"):
-                            limit = getattr(b, f"{metric}_ms")
-                            if limit is None:
-                                continue
-                            out.append(_with_status(_verdict(b, arch, var, t, metric, limit,
-                                                             None if r is None else round_metric(r, metric),
-                                                             "ms"), r))
-                    else:
-                        ratio, ref_val, meas = None, None, None
-                        if r is not None:
-                            meas = round_metric(r, b.metric)
-                            if b.reference == "gemm":
-                                ref_val = (host.get("gemm_unit_ms") or {}).get(str(t))
-                            else:
-                                rr = idx.get((arch, *b.reference.split(":"), t))
-                                ref_val = None if rr is None else round_metric(rr, b.metric)
-                            if meas is not None and ref_val:
-                                ratio = meas / ref_val
-                        v = _with_status(_verdict(b, arch, var, t, b.metric, b.max_ratio, ratio, "x",
-                                                  reference=b.reference, measured_ms=meas,
-                                                  reference_ms=ref_val), r)
-                        out.append(v)
+    for arch in b.archs:
+        for var in b.variants:
+            if b.kind == "coverage":
+                out += _coverage_verdicts(b, arch, var, idx)
+                continue
+            if b.kind == "accuracy":
+                recs = [r for (a, rt, pr, _), r in idx.items() if (a, rt, pr) == (arch, *var)]
+                out.append(_accuracy_verdict(b, arch, var, recs[0] if recs else None))
+                continue
+            for t in b.threads:
+                r = idx.get((arch, *var, t))
+                if b.kind == "absolute":
+                    for metric in ("p50", "p90"):
+                        limit = getattr(b, f"{metric}_ms")
+                        if limit is None:
+                            continue
+                        out.append(_with_status(_verdict(b, arch, var, t, metric, limit,
+                                                         None if r is None else round_metric(r, metric),
+                                                         "ms"), r))
+                else:
+                    ratio, ref_val, meas = None, None, None
+                    if r is not None:
+                        meas = round_metric(r, b.metric)
+                        if b.reference == "gemm":
+                            ref_val = (host.get("gemm_unit_ms") or {}).get(str(t))
+                        else:
+                            rr = idx.get((arch, *b.reference.split(":"), t))
+                            ref_val = None if rr is None else round_metric(rr, b.metric)
+                        if meas is not None and ref_val:
+                            ratio = meas / ref_val
+                    v = _with_status(_verdict(b, arch, var, t, b.metric, b.max_ratio, ratio, "x",
+                                              reference=b.reference, measured_ms=meas,
+                                              reference_ms=ref_val), r)
+                    out.append(v)
+    if b.host_classes is not None:
+        for v in out:
+            v["host_classes"] = list(b.host_classes)
     return out
 
 
@@ -307,6 +340,22 @@ def inconclusive_summary(verdicts: list[dict]) -> str | None:
     return (f"{len(inc)} accuracy budget(s) inconclusive (drop beyond the budget, not significantly; not a "
             "failure): " + "; ".join(f"{v['budget']} {v['arch']} {v['variant']}" for v in inc[:4])
             + (f" (+{len(inc) - 4} more)" if len(inc) > 4 else ""))
+
+
+def host_class_notes(profile: Profile, doc: dict, verdicts: list[dict]) -> list[str]:
+    """What the reader must know about the host class: the class that measured, a profile whose
+    target class differs from it, and the budgets stated for other classes only (not judged)."""
+    from .hostinfo import HOST_CLASS_INFO, host_class_of
+    cls = host_class_of(doc.get("host"))
+    lines = [f"host class {cls}: {HOST_CLASS_INFO.get(cls, 'fits no class (no class-specific budget applies)')}"]
+    if profile.host_class and profile.host_class != cls:
+        lines.append(f"WARNING: profile {profile.name} targets host class {profile.host_class}, but these results "
+                     f"were measured on a {cls} host; its budgets describe another CPU class")
+    nob = sorted({v["budget"] for v in verdicts if v["verdict"] == NO_BUDGET})
+    if nob:
+        lines.append(f"{len(nob)} budget(s) have no value for host class {cls} (measured and shown, not judged): "
+                     + "; ".join(nob[:6]) + (f" (+{len(nob) - 6} more)" if len(nob) > 6 else ""))
+    return lines
 
 
 def failure_summary(verdicts: list[dict]) -> str:

@@ -30,8 +30,12 @@ MEASURE_INT_MAX = {"rounds": 1000, "remeasure_rounds": 1000, "gemm_n": 16384, "w
                    "min_runs": 10 ** 7}
 MEASURE_S_MAX = 24 * 3600.0
 KINDS = ("absolute", "relative", "accuracy", "coverage")
+#: what a relative budget compares: the median over rounds of the round p50 or p90, or ``best``,
+#: the lowest round p50 (each round a fresh process; noise only adds time, so on a noisy machine
+#: the best of the rounds is the least disturbed estimate of a variant)
+RELATIVE_METRICS = ("p50", "p90", "best")
 TOP_KEYS = {"name", "description", "preset", "threads", "batch", "archs", "variants", "measure", "budgets",
-            "calibrate_on_device", "hardware", "calibration"}
+            "calibrate_on_device", "hardware", "calibration", "host_class"}
 MEASURE_KEYS = {"mode", "rounds", "remeasure_rounds", "spin", "pin", "gemm_n", "noisy_cv",
                 "warmup_runs", "warmup_s", "max_warmup_s", "min_runs", "min_s", "max_s"}
 BUDGET_KEYS = {
@@ -41,6 +45,8 @@ BUDGET_KEYS = {
     # what of the graph really runs in int8, from the export (no timing): catches a fall-back to float kernels
     "coverage": {"kind", "name", "arch", "variant", "min_int8_mac_share", "max_float_convs", "note"},
 }
+for _keys in BUDGET_KEYS.values():   # every budget may say which host classes it holds for
+    _keys.add("host_class")
 
 
 @dataclass
@@ -61,10 +67,15 @@ class Budget:
     max_float_convs: int | None = None
     source: str | None = None
     note: str | None = None
+    #: the host classes (drift_edge.hostinfo.HOST_CLASSES) this budget holds for; None = every class
+    host_classes: tuple[str, ...] | None = None
 
     @property
     def label(self) -> str:
         return self.name or f"budgets[{self.index}]"
+
+    def holds_for(self, host_class: str) -> bool:
+        return self.host_classes is None or host_class in self.host_classes
 
 
 @dataclass
@@ -81,6 +92,8 @@ class Profile:
     description: str = ""
     calibrate_on_device: bool = False
     raw: dict = field(default_factory=dict)
+    #: the host class the profile targets (a device profile's CPU); None when it names none
+    host_class: str | None = None
 
     @property
     def runtimes(self) -> list[str]:
@@ -143,6 +156,17 @@ def _threads(v, path, f) -> list[int]:
         if isinstance(t, bool) or not isinstance(t, int) or not 1 <= t <= MAX_THREADS:
             raise _err(path, f, f"must be positive integers up to {MAX_THREADS}, got {t!r}")
     return list(dict.fromkeys(items))
+
+
+def _host_classes(v, path, f) -> tuple[str, ...]:
+    from .hostinfo import HOST_CLASSES
+    items = v if isinstance(v, list) else [v]
+    if not items:
+        raise _err(path, f, f"must name at least one host class ({', '.join(HOST_CLASSES)})")
+    for c in items:
+        if not isinstance(c, str) or c not in HOST_CLASSES:
+            raise _err(path, f, f"{c!r} is not a host class; known: {', '.join(HOST_CLASSES)}")
+    return tuple(dict.fromkeys(items))
 
 
 def _variant(v, path, f) -> tuple[str, str]:
@@ -220,9 +244,14 @@ def parse_profile(raw: dict, path="<profile>") -> Profile:
     cal = raw.get("calibrate_on_device", False)
     if not isinstance(cal, bool):
         raise _err(path, "calibrate_on_device", f"must be true or false, got {cal!r}")
+    target = None
+    if "host_class" in raw:
+        if not isinstance(raw["host_class"], str):
+            raise _err(path, "host_class", f"must be one host class (a string), got {raw['host_class']!r}")
+        target = _host_classes(raw["host_class"], path, "host_class")[0]
     return Profile(name=name, path=Path(str(path)), preset=preset, threads=threads, batch=batch, archs=archs,
                    variants=variants, budgets=budgets, measure=measure, description=description or "",
-                   calibrate_on_device=cal, raw=raw)
+                   calibrate_on_device=cal, raw=raw, host_class=target)
 
 
 def _budget(i, b, path, archs, threads, variants) -> Budget:
@@ -256,7 +285,8 @@ def _budget(i, b, path, archs, threads, variants) -> Budget:
     for k in ("name", "source", "note"):
         _text(b.get(k), path, f"{f}.{k}")
     out = Budget(index=i, kind=kind, variants=bv, archs=list(ba), threads=list(bt), name=b.get("name") or "",
-                 source=b.get("source"), note=b.get("note"))
+                 source=b.get("source"), note=b.get("note"),
+                 host_classes=_host_classes(b["host_class"], path, f"{f}.host_class") if "host_class" in b else None)
     if kind == "absolute":
         if "p50_ms" not in b and "p90_ms" not in b:
             raise _err(path, f"{f}.p50_ms", "is missing (an absolute budget needs p50_ms and/or p90_ms)")
@@ -271,8 +301,8 @@ def _budget(i, b, path, archs, threads, variants) -> Budget:
                 raise _err(path, f"{f}.{k}", "is missing")
         out.max_ratio = _posnum(b["max_ratio"], path, f"{f}.max_ratio")
         out.metric = b.get("metric", "p50")
-        if out.metric not in ("p50", "p90"):
-            raise _err(path, f"{f}.metric", f"must be p50 or p90, got {out.metric!r}")
+        if out.metric not in RELATIVE_METRICS:
+            raise _err(path, f"{f}.metric", f"must be one of {', '.join(RELATIVE_METRICS)}, got {out.metric!r}")
         ref = b["reference"]
         if ref != "gemm":
             rv = _variant(ref, path, f"{f}.reference")

@@ -13,12 +13,16 @@ from ..errors import BadInput
 from ..sessions import check_threads
 from . import SCHEMA_VERSION
 from .discover import CARRIED, Variant, discover_variants
+from .gemm import PRECISIONS as GEMM_PRECISIONS
 from .gemm import peak_precision
 from .schema import PRECISIONS, RUNTIMES, BenchRecord
 from .stats import NOISY_CV, StopRule, get_mode, median, percentile, summarize
 from .worker import MARK, THREAD_ENV
 
 GEMM_N = 1024
+#: GEMM peaks measured in this process, by (threads, pin, sizes): one calibration per run, so the
+#: two benches of ``drift-edge run`` and a check's re-measurement reuse the first one's peaks
+_GEMM_CACHE: dict[tuple, dict] = {}
 
 
 def _log(msg: str) -> None:
@@ -144,9 +148,7 @@ def run_bench(*, exports="exports", preset: str = "tiny", archs="all", runtimes=
     if not jobs:
         raise BadInput("nothing to benchmark for the given selection")
     gemm_threads = sorted({t for _, t in jobs}) if gemm else []
-    peak_precs = sorted({peak_precision(v.precision) for v, _ in jobs} | {"fp32"})
-    all_jobs = [("gemm", t) for t in gemm_threads] + jobs
-    plan = plan_rounds(all_jobs, rounds)
+    plan = plan_rounds(jobs, rounds)
     if any(v.weights == "random-init" for v, _ in jobs):
         log("!" * 72 + "\n!! RANDOM-INIT WEIGHTS: some variants are untrained; their latencies are real,\n"
             "!! but no accuracy claim can be made. Records carry weights='random-init'.\n" + "!" * 72)
@@ -159,24 +161,32 @@ def run_bench(*, exports="exports", preset: str = "tiny", archs="all", runtimes=
     gemm_res: dict[int, list[dict]] = {}
     started = _dt.datetime.now(_dt.timezone.utc)
     from tqdm import tqdm
-    bar = tqdm(total=sum(len(r) for r in plan), desc=f"bench {preset}", unit="run", file=sys.stderr,
-               disable=not progress, leave=False)
+    sizes = sorted({gemm_n, 2 * gemm_n})
+    to_calibrate = [t for t in gemm_threads if (t, pin, tuple(sizes)) not in _GEMM_CACHE]
+    bar = tqdm(total=len(to_calibrate) + sum(len(r) for r in plan), desc=f"bench {preset}", unit="run",
+               file=sys.stderr, disable=not progress, leave=False)
     try:
+        for t in gemm_threads:     # once per thread count and process, at most gemm.BUDGET_S each
+            key = (t, pin, tuple(sizes))
+            if key not in _GEMM_CACHE:
+                bar.set_postfix_str(f"GEMM peaks @{t}")
+                spec = {"threads": t, "pin": pin, "sizes": sizes, "precisions": list(GEMM_PRECISIONS),
+                        "repeats": max(5, rule.min_runs // 2)}
+                res = run_child("drift_edge.bench.gemm", spec, t, timeout)
+                if res.get("ok"):
+                    _GEMM_CACHE[key] = res
+                gemm_res[t] = [res]
+                bar.update(1)
+            else:
+                gemm_res[t] = [_GEMM_CACHE[key]]
         for r, order in enumerate(plan):
             for v, t in order:
-                if v == "gemm":
-                    bar.set_postfix_str(f"round {r + 1}/{rounds} gemm @{t}")
-                    spec = {"threads": t, "pin": pin, "sizes": sorted({gemm_n, 2 * gemm_n}), "precisions": peak_precs,
-                            "repeats": max(5, rule.min_runs // 2),
-                            "max_s": max(1.0, rule.max_s)}
-                    gemm_res.setdefault(t, []).append(run_child("drift_edge.bench.gemm", spec, t, timeout))
-                else:
-                    bar.set_postfix_str(f"round {r + 1}/{rounds} {v.name} @{t}")
-                    spec = {"runtime": v.runtime, "precision": v.precision, "arch": v.arch, "preset": v.preset,
-                            "manifest": v.manifest, "random_init": v.manifest is None, "threads": t,
-                            "batch": batch, "input_shape": [batch, *v.input_shape], "rule": rule.to_dict(),
-                            "pin": pin, "spin": spin, "seed": 0}
-                    results.setdefault((v.key, t), []).append(run_child("drift_edge.bench.worker", spec, t, timeout))
+                bar.set_postfix_str(f"round {r + 1}/{rounds} {v.name} @{t}")
+                spec = {"runtime": v.runtime, "precision": v.precision, "arch": v.arch, "preset": v.preset,
+                        "manifest": v.manifest, "random_init": v.manifest is None, "threads": t,
+                        "batch": batch, "input_shape": [batch, *v.input_shape], "rule": rule.to_dict(),
+                        "pin": pin, "spin": spin, "seed": 0}
+                results.setdefault((v.key, t), []).append(run_child("drift_edge.bench.worker", spec, t, timeout))
                 bar.update(1)
     finally:
         bar.close()
@@ -190,12 +200,17 @@ def run_bench(*, exports="exports", preset: str = "tiny", archs="all", runtimes=
                             for t, g in gemm_best.items()}
     host["gemm_threads_in_force"] = {str(t): r.get("threads_in_force") for t, rs in gemm_res.items()
                                      for r in rs[-1:] if r.get("ok")}
-    host["gemm_peaks"] = {str(t): {p: {k: (round(v, 3) if isinstance(v, float) else v) for k, v in pk.items()}
-                                   for p, pk in g.items()} for t, g in gemm_best.items()}
+    host["gemm_calibration_s"] = {str(t): r.get("seconds") for t, rs in gemm_res.items() for r in rs[-1:]
+                                  if r.get("ok")}
+    host["gemm_dropped"] = {str(t): r.get("errors") for t, rs in gemm_res.items() for r in rs[-1:]
+                            if r.get("ok") and r.get("errors")}
 
     records = []
     for v, t in jobs:
         records.append(_aggregate(v, t, batch, results[(v.key, t)], gemm_best.get(t), usable, pin, spin, noisy_cv))
+    hold_peaks(records, gemm_best, log)
+    host["gemm_peaks"] = {str(t): {p: {k: (round(v, 3) if isinstance(v, float) else v) for k, v in pk.items()}
+                                   for p, pk in g.items()} for t, g in gemm_best.items()}
     _speedups(records)
     settings = {
         "mode": mode, "rule": rule.to_dict(), "rounds": rounds, "threads": thr, "batch": batch,
@@ -237,6 +252,27 @@ def _best_peaks(gemm_res: dict[int, list[dict]], log) -> dict[int, dict[str, dic
                 g, u = max(lower)
                 out[t][prec] = {**out[u][prec], "from_threads": u, "measured_gflops_per_s": pk["gflops_per_s"]}
     return out
+
+
+def hold_peaks(records: list[BenchRecord], peaks: dict[int, dict[str, dict]], log=_log) -> None:
+    """A peak is at least what the host was seen to do: where a record's achieved FLOP/s exceeds
+    the calibrated peak of its precision at its thread count, the calibration missed the host's
+    best kernel, so that peak is raised to the record's rate (``kernel`` names the record,
+    ``measured_gflops_per_s`` keeps the calibration's) and the fractions of that precision and
+    thread count are recomputed. No ``peak_fraction`` is ever above 1."""
+    for r in records:
+        peak = (peaks.get(r.threads) or {}).get(r.peak_precision or "")
+        if peak and r.gflops_per_s and r.gflops_per_s > peak["gflops_per_s"]:
+            log(f"note: {r.arch} {r.runtime}:{r.precision} @{r.threads} reached {r.gflops_per_s:.0f} GFLOP/s, above "
+                f"the calibrated {r.peak_precision} peak {peak['gflops_per_s']:.0f}; that peak is raised to it")
+            peaks[r.threads][r.peak_precision] = {
+                "gflops_per_s": r.gflops_per_s, "kernel": f"model {r.arch} {r.runtime}:{r.precision} (above calibration)",
+                "n": None, "best_ms": r.p50_ms,
+                "measured_gflops_per_s": peak.get("measured_gflops_per_s", peak["gflops_per_s"])}
+    for r in records:
+        peak = (peaks.get(r.threads) or {}).get(r.peak_precision or "")
+        if peak and r.gflops_per_s:
+            r.peak_fraction = round(min(1.0, r.gflops_per_s / peak["gflops_per_s"]), 5)
 
 
 def _aggregate(v: Variant, t: int, batch: int, runs: list[dict], gemm: dict | None, usable: int,

@@ -45,6 +45,7 @@ def run(args) -> int:
         exit_code,
         failure_summary,
         format_verdicts,
+        host_class_notes,
         measure_profile,
         missing_summary,
         write_profile,
@@ -98,6 +99,8 @@ def run(args) -> int:
     if any(r.get("weights") == "random-init" for r in doc["results"]):
         _log("NOTE: RANDOM-INIT weights in the measured exports: latency budgets hold, accuracy ones say nothing")
     print(format_verdicts(verdicts))
+    for line in host_class_notes(profile, doc, verdicts):
+        (_log if line.startswith("WARNING") else print)(line)
     doc["verdicts"] = verdicts
     doc["profile"] = {"name": profile.name, "path": str(profile.path)}
     code = exit_code(verdicts)

@@ -85,8 +85,12 @@ def run(args) -> int:
     if any(r.get("runtime") == "torchscript" for m in manifests for r in m["artifacts"]):
         print("note: torch.jit.trace/freeze/save are deprecated in torch 2.13 but supported; the warnings are "
               "recorded in each manifest (artifacts[].deprecations)")
-    weak = [f"{m['arch']}/{r['path']} ({r.get('status')})" for m in manifests for r in m["artifacts"]
-            if r.get("status") != "ok"]
+    weak = [f"{m['arch']}/{r['path']} {r['precision']} ({r.get('status')})" for m in manifests for r in m["artifacts"]
+            if r.get("status") not in ("ok", "skipped")]
+    skipped = [f"{m['arch']} {r['runtime']}:{r['precision']} ({r.get('reason') or 'skipped'})" for m in manifests
+               for r in m["artifacts"] if r.get("status") == "skipped"]
+    if skipped:
+        print(f"note: {len(skipped)} variant(s) skipped: this host cannot build or run them: {'; '.join(skipped)}")
     if weak:
         print(f"note: {len(weak)} int8 variant(s) did not pass (kept, marked in the manifest, not loaded by "
               f"drift_edge.runtime by default): {', '.join(weak)}")
