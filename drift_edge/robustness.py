@@ -186,12 +186,38 @@ def _weights_label(variants: list[Variant]) -> str:
     return ws[0] if len(ws) == 1 else "mixed"
 
 
+def _predict_all(variants, xs, batch, loader, jobs, progress, what) -> dict[tuple, list[np.ndarray]]:
+    from concurrent.futures import ThreadPoolExecutor
+
+    from .hostinfo import core_counts
+    cores = core_counts()["cores_usable"]
+    jobs = max(1, min(len(variants), jobs if jobs is not None else cores))
+    threads = max(1, cores // jobs) if jobs > 1 else None
+
+    def one(item):
+        n, v = item
+        if progress:
+            print(f"[{n}/{len(variants)}] {v.label} ({v.status}): {what}", file=sys.stderr, flush=True)
+        fn = load_predictor(v, threads) if loader is load_predictor else loader(v)
+        return v.key, [_batched(fn, xp, batch).argmax(1) for xp in xs]
+
+    if jobs == 1:
+        return dict(map(one, enumerate(variants, 1)))
+    with ThreadPoolExecutor(max_workers=jobs) as pool:
+        return dict(pool.map(one, enumerate(variants, 1)))
+
+
 def run_robustness(preset: str = "tiny", exports: str | Path = "exports", archs=None, *,
                    data: str = "synthetic", n_samples: int | None = None, seed: int = 42,
                    batch: int = 32, progress: bool = True,
-                   loader: Callable[[Variant], Predictor] = load_predictor) -> dict:
+                   loader: Callable[[Variant], Predictor] = load_predictor, jobs: int | None = None) -> dict:
     """Evaluate every runnable artifact of the preset's exports under the standard suite and
-    return the report dict (schema in the README, "`drift-edge robustness`")."""
+    return the report dict (schema in the README, "`drift-edge robustness`").
+
+    ``jobs`` variants are evaluated at a time (default: one per usable core), each session with
+    the usable cores shared among them: the runtimes release the GIL while they compute, so two
+    one-thread sessions keep two cores busy where one two-thread session of a small model does
+    not. Nothing here is timed; the predictions do not depend on it."""
     from .data import load_split
     from .models.config import ModelConfig
 
@@ -217,13 +243,7 @@ def run_robustness(preset: str = "tiny", exports: str | Path = "exports", archs=
         x, y = x[pick], y[pick]
     suite = standard_suite(list(cfgs[0].band_names))
     xs = perturb_all(x, suite, seed)   # computed once: identical inputs for every variant
-    preds: dict[tuple, list[np.ndarray]] = {}
-    for n, v in enumerate(variants, 1):
-        if progress:
-            print(f"[{n}/{len(variants)}] {v.label} ({v.status}): {len(suite)} perturbations x {len(y)} samples",
-                  file=sys.stderr, flush=True)
-        fn = loader(v)
-        preds[v.key] = [_batched(fn, xp, batch).argmax(1) for xp in xs]
+    preds = _predict_all(variants, xs, batch, loader, jobs, progress, f"{len(suite)} perturbations x {len(y)} samples")
     results = evaluate_predictions(preds, y, suite)
     wl = _weights_label(variants)
     return {

@@ -206,7 +206,8 @@ def calibrate(precisions, sizes, threads: int, repeats: int, budget_s: float = B
                                      f"n={n} (> {max_first_s:g} s): not a fast kernel on this host")
                     errors[key] = dropped[name]
                     continue
-            t = _time_kernel(make(), repeats, clock() + left / (len(jobs) - i), max_first_s, clock)
+            reps = repeats if n == min(sizes) else max(3, repeats // 3)     # a larger size: fewer, longer calls
+            t = _time_kernel(make(), reps, clock() + left / (len(jobs) - i), max_first_s, clock)
         except SlowKernel as e:
             dropped[name] = str(e)
             errors[key] = dropped[name]

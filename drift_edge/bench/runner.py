@@ -208,6 +208,7 @@ def run_bench(*, exports="exports", preset: str = "tiny", archs="all", runtimes=
     records = []
     for v, t in jobs:
         records.append(_aggregate(v, t, batch, results[(v.key, t)], gemm_best.get(t), usable, pin, spin, noisy_cv))
+        records[-1].host_class = host["host_class"]
     hold_peaks(records, gemm_best, log)
     host["gemm_peaks"] = {str(t): {p: {k: (round(v, 3) if isinstance(v, float) else v) for k, v in pk.items()}
                                    for p, pk in g.items()} for t, g in gemm_best.items()}

@@ -123,6 +123,10 @@ def run(args) -> int:
     v = validate(args)
     archs, threads, profiles, study = v["archs"], v["threads"], v["profiles"], v["study"]
     t0 = time.perf_counter()
+    if not args.random_init:      # validate() made sure every missing checkpoint can be trained
+        from ..pretrain import ensure_checkpoints
+        print(f"[run] checkpoints ({args.preset})", flush=True)
+        ensure_checkpoints(args.preset, archs, root=args.checkpoints_root, data=args.data)
     failed, skipped = [], []
     for i, arch in enumerate(archs, 1):
         print(f"[run {i}/{len(archs)}] export {arch} ({args.preset})", flush=True)

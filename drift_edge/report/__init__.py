@@ -19,7 +19,7 @@ from .studies import load_robustness, robustness_section
 from .merge import load_manifests, load_results_file, merge_results, variant_label, weights_of
 from .plots import make_plots
 from .recommend import (LATENCY_ONLY_LABEL, Candidate, Constraint, ProfileConstraint, Recommendation, profile_breaches,
-                        recommend, resolve_profiles)
+                        host_class_warnings, recommend, resolve_profiles)
 from .summary import int8_summary, pytorch_advice
 from .tables import (PUBLISHED_LABEL, Table, Variant, arch_tables, collect_variants, flagged_records, fmt_ms,
                      fmt_pts, fmt_x, host_table, index, p50_at, published_table, ranking_tables, retention_tables,
@@ -206,7 +206,7 @@ def _rec_bullet(r: Recommendation, idx: dict) -> str:
 
 def assemble(merged: dict, manifests: dict, variants: list[Variant], recs: list[Recommendation],
              plots: list[tuple[str, str]], *, name: str, random_init: set[str], profile_notes: list[str],
-             summaries: tuple | None = None) -> ReportDoc:
+             summaries: tuple | None = None, host_warnings: list[str] = ()) -> ReportDoc:
     """The report document. ``summaries``: ``(int8_summary(...), pytorch_advice(...))`` when the
     caller computed them already (their data also goes to results.json)."""
     hosts = merged["hosts"]
@@ -223,6 +223,8 @@ def assemble(merged: dict, manifests: dict, variants: list[Variant], recs: list[
     wb = weights_banner(variants, random_init)
     if wb:
         doc.banners.append(wb)
+    for w in host_warnings:
+        doc.banners.append(Banner("warning", w))
     flagged = flagged_records(merged)
     if flagged:
         doc.banners.append(Banner("warning", (
@@ -383,7 +385,7 @@ def build_report(results_paths, exports_dir, out_dir, name=None, profiles=None, 
     try:
         plots = make_plots(variants, stage, random_init=False)   # per panel, from each preset's weights
         doc = assemble(merged, manifests, variants, recs, plots, name=name, random_init=ri, profile_notes=notes,
-                       summaries=summaries)
+                       summaries=summaries, host_warnings=host_class_warnings(constraints, merged["hosts"]))
         rob = load_robustness(robustness, presets) if robustness else None
         if rob is not None:
             doc.sections.insert(len(doc.sections) - 1, robustness_section(rob, str(robustness)))

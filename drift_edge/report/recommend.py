@@ -377,6 +377,23 @@ class ProfileConstraint(Constraint):
         return super().scope_label() + (f" (target: budget {self.budget_name})" if self.budget_name else "")
 
 
+def host_class_warnings(constraints, hosts: dict) -> list[str]:
+    """One warning per profile whose target host class (``host_class``) differs from the class of
+    a host that measured the results: its budgets describe another kind of CPU."""
+    from ..hostinfo import host_class_of
+    out, seen = [], set()
+    for prof in (getattr(c, "source", None) for c in constraints):
+        target = getattr(prof, "host_class", None)
+        if not target or id(prof) in seen:
+            continue
+        seen.add(id(prof))
+        other = sorted({f"{k} ({host_class_of(h)})" for k, h in hosts.items() if host_class_of(h) != target})
+        if other:
+            out.append(f"profile {prof.name} targets host class {target}, but these results were measured on "
+                       f"{', '.join(other)}: its budgets and recommendation describe another CPU class")
+    return out
+
+
 def profile_breaches(profile, host_doc: dict) -> dict[tuple, list[str]]:
     """``{(arch, runtime, precision, threads): ["budget: measured > limit", ...]}`` for the
     relative budgets of ``profile`` that fail on one host's results (``drift_edge.check.evaluate``)."""

@@ -550,6 +550,7 @@ def published_table(manifests: dict[str, dict], archs: list[str]) -> Table:
 
 
 def host_table(hosts: dict[str, dict]) -> Table:
+    from ..hostinfo import host_class_of
     rows = []
     for key, h in hosts.items():
         isa = h.get("isa") or {}
@@ -566,10 +567,10 @@ def host_table(hosts: dict[str, dict]) -> Table:
                            for t, pp in peaks.items())
         if not gemm_s:
             gemm_s = ", ".join(f"{t}t fp32 {fmt_num(g)}" for t, g in (h.get("gemm_gflops") or {}).items()) or "—"
-        rows.append([key, str(h.get("cpu_model", "?")), cores, flags + (f" (absent: {missing})" if missing else ""),
-                     vers or "—", load, gemm_s])
-    return Table("Hosts", ["host", "CPU", "cores", "ISA flags", "library versions", "load avg before → after",
-                           "GEMM peaks (GFLOP/s, best kernel per precision)"], rows)
+        rows.append([key, str(h.get("cpu_model", "?")), host_class_of(h), cores,
+                     flags + (f" (absent: {missing})" if missing else ""), vers or "—", load, gemm_s])
+    return Table("Hosts", ["host", "CPU", "host class", "cores", "ISA flags", "library versions",
+                           "load avg before → after", "GEMM peaks (GFLOP/s, best kernel per precision)"], rows)
 
 
 def _load(x) -> str:
