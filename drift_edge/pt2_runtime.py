@@ -2,7 +2,15 @@
 compiler, no drift-edge model or export code). Written by :mod:`drift_edge.export.pt2`.
 
 A ``.pt2`` is compiled for one CPU vector ISA and one batch range; a package compiled for an ISA
-this CPU lacks is refused instead of crashing on an illegal instruction. The compiled code runs in
+this CPU lacks is refused instead of crashing on an illegal instruction.
+
+A ``.pt2`` is a zip that torch's loader extracts (miniz, in C++) before it ``dlopen``s the shared
+library inside. Before torch sees the file, :func:`check_pt2_zip` checks every member: a plain
+relative name (no ``..``, no absolute path, no backslash or NUL), a regular file or folder (no
+symlink, device or FIFO), no duplicate, no encryption, and sizes that cannot fill the disk
+(``MAX_MEMBER_BYTES`` each, in all at most ``MAX_INFLATION`` x the archive or ``MAX_TOTAL_BYTES``).
+The package is then copied into a private folder (mode 0700) that the loader owns, torch's
+extraction is pointed there (``TMPDIR``), and the folder is removed once the model is loaded. The compiled code runs in
 the calling thread and follows ``torch.set_num_threads`` (``OMP_NUM_THREADS`` is read once, at
 ``import torch``), so :class:`Pt2Model` sets the count for each call and restores the caller's.
 """
@@ -26,6 +34,48 @@ AOTI_BATCH_KEY = "drift_edge.batch_range"  # "lo,hi": the batch sizes the packag
 AOTI_THREADS_KEY = "drift_edge.compiled_for_threads"  # torch thread count while compiling
 EXTRA_DIR = "extra/"
 MAX_BATCH = 1024
+#: zip limits of a package (the largest one this toolkit writes, paper DRIFT fp32, is ~0.2 GB, stored)
+MAX_MEMBERS = 10_000
+MAX_MEMBER_BYTES = 4 << 30
+MAX_TOTAL_BYTES = 8 << 30
+MAX_INFLATION = 20          # uncompressed / archive bytes (the toolkit's packages are stored: ~1)
+MIN_TOTAL_CAP = 64 << 20    # any package may inflate to this much
+_LOAD_LOCK = __import__("threading").Lock()    # TMPDIR is process-wide: one package load at a time
+
+
+def check_pt2_zip(z: zipfile.ZipFile, archive_bytes: int, label: str) -> None:
+    """Refuse (BadInput) a package whose members could write outside the extraction folder, are
+    not plain files, repeat, are encrypted, or would inflate beyond the limits (module docstring)."""
+    import stat
+    infos = z.infolist()
+    if len(infos) > MAX_MEMBERS:
+        raise BadInput(f"{label}: {len(infos)} zip members (more than {MAX_MEMBERS}); not a drift-edge package")
+    seen: set[str] = set()
+    total = 0
+    cap = min(MAX_TOTAL_BYTES, max(MIN_TOTAL_CAP, MAX_INFLATION * int(archive_bytes)))
+    for i in infos:
+        name = i.orig_filename          # as stored: zipfile's filename stops at a NUL, miniz's may not
+        parts = name.split("/")
+        if (not name or "\\" in name or "\x00" in name or name.startswith("/") or ":" in parts[0]
+                or any(p in ("..", ".") for p in parts)):
+            raise BadInput(f"{label}: zip member {name!r} is not a plain relative path (it could be written "
+                           "outside the extraction folder); refusing the package")
+        if name in seen:
+            raise BadInput(f"{label}: zip member {name!r} appears twice; refusing the package")
+        seen.add(name)
+        kind = stat.S_IFMT(i.external_attr >> 16)     # 0: no type recorded (a plain file)
+        if kind and kind not in (stat.S_IFREG, stat.S_IFDIR):
+            raise BadInput(f"{label}: zip member {name!r} is not a regular file or folder (a symlink or "
+                           "special file); refusing the package")
+        if i.flag_bits & 0x1:
+            raise BadInput(f"{label}: zip member {name!r} is encrypted; refusing the package")
+        if i.file_size > MAX_MEMBER_BYTES:
+            raise BadInput(f"{label}: zip member {name!r} inflates to {i.file_size:,} bytes (more than "
+                           f"{MAX_MEMBER_BYTES:,}); refusing the package")
+        total += i.file_size
+        if total > cap:
+            raise BadInput(f"{label}: the package inflates to more than {cap:,} bytes from {archive_bytes:,} "
+                           "(a zip bomb?); refusing it")
 
 
 def _member(path: Path, suffix: str) -> bytes:
@@ -128,27 +178,62 @@ class Pt2Model:
         return out.numpy()
 
 
+def _load_privately(data: bytes):
+    """``aoti_load_package`` on ``data`` copied into a private folder, with torch's extraction
+    pointed into it; the folder is removed once the model is loaded (the shared library stays
+    mapped). Python's own temporary folder is used as the base (it skips a TMPDIR that does not
+    exist), so a missing or unwritable TMPDIR does not break loading."""
+    import os
+    import shutil
+    import tempfile
+    private = Path(tempfile.mkdtemp(prefix="drift-edge-pt2-"))      # mode 0700
+    try:
+        pkg = private / "model.pt2"
+        pkg.write_bytes(data)
+        with _LOAD_LOCK:
+            before = os.environ.get("TMPDIR")
+            os.environ["TMPDIR"] = str(private)
+            try:
+                with warnings.catch_warnings():
+                    # torch's own pytree deprecation noise on every load; nothing of ours
+                    warnings.filterwarnings("ignore", message=r".*LeafSpec.*", category=FutureWarning)
+                    return torch._inductor.aoti_load_package(str(pkg))
+            finally:
+                if before is None:
+                    os.environ.pop("TMPDIR", None)
+                else:
+                    os.environ["TMPDIR"] = before
+    finally:
+        shutil.rmtree(private, ignore_errors=True)
+
+
 def load_pt2(source, threads: int | None = None) -> Pt2Model:
     """Load a ``.pt2`` (a path, or its verified bytes) with ``torch._inductor.aoti_load_package``
     only (no compiler, no drift-edge model code). Refuses a package compiled for a vector ISA
     this CPU lacks (``ValueError``)."""
     if isinstance(source, (bytes, bytearray, memoryview)):
-        buf = io.BytesIO(bytes(source))
-        with zipfile.ZipFile(buf) as z:
-            meta_names = [n for n in z.namelist() if n.endswith(f"/{EXTRA_DIR}{PT2_METADATA_FILE}")]
-            wrap = [n for n in z.namelist() if n.endswith("wrapper_metadata.json")]
+        data, label = bytes(source), "<bytes>"
+    else:
+        label = str(source)
+        try:
+            data = Path(source).read_bytes()
+        except OSError as e:
+            raise BadInput(f"{label}: cannot be read ({e.strerror or type(e).__name__})") from None
+    try:
+        with zipfile.ZipFile(io.BytesIO(data)) as z:
+            check_pt2_zip(z, len(data), label)
+            names = z.namelist()
+            meta_names = [n for n in names if n.endswith(f"/{EXTRA_DIR}{PT2_METADATA_FILE}")]
+            wrap = [n for n in names if n.endswith("wrapper_metadata.json")]
             meta_json = z.read(meta_names[0]).decode("utf-8") if meta_names else None
             import json
             aoti_meta = json.loads(z.read(wrap[0])) if wrap else {}
-        buf.seek(0)
-        target, label = buf, "<bytes>"
-    else:
-        p = Path(source)
-        try:
-            meta_json = read_pt2_metadata(p)
-        except (ValueError, KeyError):
-            meta_json = None
-        aoti_meta, target, label = _aoti_metadata(p), str(p), str(p)
+    except (zipfile.BadZipFile, EOFError, UnicodeDecodeError, ValueError) as e:
+        if isinstance(e, BadInput):
+            raise
+        raise BadInput(f"{label}: corrupt or not a .pt2 package ({type(e).__name__})") from None
+    if meta_json is None and AOTI_METADATA_KEY in aoti_meta:
+        meta_json = aoti_meta[AOTI_METADATA_KEY]
     isa = aoti_meta.get("AOTI_CPU_ISA")
     if isa:
         host = _host_isas()
@@ -156,8 +241,5 @@ def load_pt2(source, threads: int | None = None) -> Pt2Model:
             raise BadInput(f"{label}: compiled for CPU ISA {isa!r}; this CPU supports "
                              f"{', '.join(host) or 'no vector ISA known to inductor'}; "
                              "re-export the .pt2 on the target")
-    with warnings.catch_warnings():
-        # torch's own pytree deprecation noise on every load; nothing of ours
-        warnings.filterwarnings("ignore", message=r".*LeafSpec.*", category=FutureWarning)
-        loaded = torch._inductor.aoti_load_package(target)
+    loaded = _load_privately(data)
     return Pt2Model(loaded, meta_json, aoti_meta, threads)

@@ -128,3 +128,18 @@ def test_a_peak_is_never_below_the_peak_at_fewer_threads():
     assert peaks[2]["int8"]["gflops_per_s"] == 1600.0
     assert peaks[2]["int8"]["from_threads"] == 1 and peaks[2]["int8"]["measured_gflops_per_s"] == 1400.0
     assert peaks[1]["int8"]["gflops_per_s"] == 1600.0
+
+
+@pytest.mark.parametrize("shadow", ["json.py", "drift_edge/__init__.py"])
+def test_children_import_nothing_from_the_working_directory(shadow, tmp_path, monkeypatch):
+    """A module in the folder the user's shell is in (a stray json.py, a drift_edge/ checkout of
+    another version) must not run in a bench child: `python -m` would put that folder first."""
+    from drift_edge.bench.runner import run_child
+    marker = tmp_path / "ran"
+    f = tmp_path / shadow
+    f.parent.mkdir(parents=True, exist_ok=True)
+    f.write_text(f"open({str(marker)!r}, 'w').write('imported from the working directory')\n")
+    monkeypatch.chdir(tmp_path)
+    res = run_child("drift_edge.bench.worker", {"runtime": "no-such-runtime"}, 1, timeout=120)
+    assert not marker.exists()
+    assert res.get("ok") is False and "peak_rss_mb" in res      # the real worker answered (a bad spec)

@@ -297,3 +297,19 @@ def test_int8_failing_its_tolerance_is_retried_with_sensitive_scopes_in_float(tm
     assert 0.0 < rec["int8_mac_share"] < 1.0
     assert "after keeping enc_r.stem.0, diff, head in float" in rec["failure"]
     assert pt2.load_pt2(tmp_path / rec["path"]).metadata["quantization"]["excluded"] == list(SENSITIVE_SCOPES)
+
+
+@pytest.mark.slow
+def test_a_package_loads_from_a_private_folder_that_is_removed_even_with_a_missing_tmpdir(int8_rec, monkeypatch,
+                                                                                          tmp_path):
+    import os
+    import tempfile
+    _, out, rec = int8_rec
+    base = tmp_path / "base"
+    base.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(base))
+    monkeypatch.setenv("TMPDIR", str(tmp_path / "does-not-exist"))
+    m = pt2.load_pt2(out / rec["path"])
+    assert m(_x(2, seed=1)).shape == (2, 2)
+    assert list(base.iterdir()) == []                                    # the private folder is gone
+    assert os.environ["TMPDIR"] == str(tmp_path / "does-not-exist")     # and the caller's TMPDIR is back

@@ -82,17 +82,32 @@ def plan_rounds(jobs: list, rounds: int) -> list[list]:
     return out
 
 
+#: the package's parent folder: site-packages when installed, the source tree otherwise
+PKG_ROOT = str(Path(__file__).resolve().parents[2])
+#: how a child starts: ``python -c`` puts the working directory first on sys.path, so it is removed
+#: before anything is imported (only the built-in ``sys`` is), the package's own root goes first
+#: instead, then the module runs as ``__main__``. ``python -m`` would import a ``numpy.py`` or
+#: ``onnxruntime.py`` from the folder the user's shell is in.
+_SAFE_MAIN = ("import sys; del sys.path[0]; root = {root!r}; "
+              "root in sys.path or sys.path.insert(0, root); "
+              "import runpy; runpy.run_module({module!r}, run_name='__main__', alter_sys=True)")
+
+
+def child_command(module: str, *args: str) -> list[str]:
+    """The command line of a drift-edge child process (bench worker, GEMM calibration) that
+    imports nothing from the working directory."""
+    return [sys.executable, "-c", _SAFE_MAIN.format(root=PKG_ROOT, module=module), *args]
+
+
 def _child_env(threads: int) -> dict:
     env = dict(os.environ)
     for k in THREAD_ENV:
         env[k] = str(threads)
-    pkg_root = str(Path(__file__).resolve().parents[2])
-    env["PYTHONPATH"] = pkg_root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     return env
 
 
 def run_child(module: str, spec: dict, threads: int, timeout: float) -> dict:
-    cmd = [sys.executable, "-m", module, "--spec", json.dumps(spec)]
+    cmd = child_command(module, "--spec", json.dumps(spec))
     try:
         cp = subprocess.run(cmd, env=_child_env(threads), capture_output=True, text=True, timeout=timeout)
     except subprocess.TimeoutExpired:
