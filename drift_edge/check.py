@@ -5,13 +5,15 @@ record), so one disturbed round cannot fail a budget; a breach is re-measured (o
 variants involved, ``measure.remeasure_rounds`` more rounds) and judged on the median over all
 rounds before it fails.
 
-Accuracy budgets are judged like the export judges its tolerance, on the paired counts the
-record carries (``retention``: both_right, b, c, both_wrong) through
-:func:`drift_edge.retention.verdict` at ``max_drop_pts``: within the budget -> pass; beyond it
-and significantly so -> FAIL (exit 1); beyond it but not significantly -> ``inconclusive``,
-printed with the drop's interval, the McNemar p and the samples that would decide, and not a
-failure (exit 0). A record without counts (an older results file) is judged on the point drop,
-and says so; random-init weights give ``n/a``.
+Accuracy budgets are judged on what ``check`` measured itself (:func:`measure_accuracy`: the
+variant through the deploy session on the export's held-out samples, against fp32 PyTorch,
+stored as ``retention_measured``), never on the figure the manifest claims (``retention``, shown
+beside it): through :func:`drift_edge.retention.verdict` at ``max_drop_pts`` on the paired counts
+(both_right, b, c, both_wrong): within the budget -> pass; beyond it and significantly so ->
+FAIL (exit 1); beyond it but not significantly -> ``inconclusive``, printed with the drop's
+interval, the McNemar p and the samples that would decide, and not a failure (exit 0). With no
+measurement (the export is not at hand) the budget is ``missing`` (exit 2); random-init weights
+give ``n/a``.
 """
 from __future__ import annotations
 
@@ -148,9 +150,10 @@ def paired_counts(retention) -> tuple[int, int, int, int] | None:
 
 def _accuracy_verdict(b: Budget, arch: str, var, r: dict | None) -> dict:
     """An accuracy budget judged like the export judges its tolerance (drift_edge.retention.verdict)
-    on the record's paired counts: within the budget -> pass; beyond it and significantly so (the
-    95 % interval of the drop above the budget and exact McNemar p < 0.05) -> FAIL; beyond it but
-    not significantly -> inconclusive (exit 0, explained). Without counts: the point drop alone."""
+    on the paired counts check measured (``retention_measured``): within the budget -> pass;
+    beyond it and significantly so (the 95 % interval of the drop above the budget and exact
+    McNemar p < 0.05) -> FAIL; beyond it but not significantly -> inconclusive (exit 0,
+    explained). Not measured: missing (exit 2), with the manifest's claim in the note."""
     from .retention import mcnemar_exact, n_to_decide, paired_difference_ci, verdict
     tol = float(b.max_drop_pts)
     status = None if r is None else r.get("status")
@@ -158,17 +161,15 @@ def _accuracy_verdict(b: Budget, arch: str, var, r: dict | None) -> dict:
         v = _verdict(b, arch, var, None, "accuracy_drop", tol, None, "pts", status=status)
         v.update(verdict=NA, note="random-init weights: accuracy retention is not meaningful")
         return v
-    cells = None if r is None else paired_counts(r.get("retention"))
+    cells = None if r is None else paired_counts(r.get("retention_measured"))
+    claimed = None if r is None else paired_counts(r.get("retention"))
     if cells is None:
-        delta = None if r is None else r.get("accuracy_delta")
-        # accuracy_delta is a fraction (int8 - fp32 accuracy) everywhere; the budget is in points
-        v = _verdict(b, arch, var, None, "accuracy_drop", tol, None if delta is None else -100.0 * delta, "pts",
-                     status=status, rule="point")
-        if r is not None and delta is None:
-            v["note"] = "the manifest records no accuracy_delta for this artifact"
-        elif r is not None:
-            v["note"] = ("no paired counts in this record (an older results file): judged on the point drop alone, "
-                         "without its uncertainty")
+        v = _verdict(b, arch, var, None, "accuracy_drop", tol, None, "pts", status=status, rule="measured")
+        if r is not None:
+            v["note"] = ("not measured by check: accuracy budgets are judged on the variant's own predictions on the "
+                         "export's held-out samples (give --exports DIR with this export), never on the manifest's "
+                         "claim" + (f" (which says {100.0 * (claimed[1] - claimed[2]) / sum(claimed):.2f} pts)"
+                                    if claimed else ""))
         return v
     n11, nb, nc, n00 = cells
     n = sum(cells)
@@ -176,7 +177,9 @@ def _accuracy_verdict(b: Budget, arch: str, var, r: dict | None) -> dict:
     p = mcnemar_exact(nb, nc)
     drop = 100.0 * (nb - nc) / n
     v = _verdict(b, arch, var, None, "accuracy_drop", tol, drop, "pts", status=status, rule="interval")
-    v.update(n=n, b=nb, c=nc, drop_ci_pts=[100.0 * lo, 100.0 * hi], mcnemar_p=p)
+    v.update(n=n, b=nb, c=nc, drop_ci_pts=[100.0 * lo, 100.0 * hi], mcnemar_p=p, source="measured by check")
+    if claimed is not None:
+        v["claimed_drop_pts"] = 100.0 * (claimed[1] - claimed[2]) / sum(claimed)
     what = (f"drop {drop:.2f} pts, 95 % interval [{100 * lo:.2f}, {100 * hi:.2f}], McNemar p={p:.3g} "
             f"(n={n}, b={nb}, c={nc})")
     ver = verdict(n11, nb, nc, n00, tolerance=tol / 100.0)
@@ -321,12 +324,11 @@ def _fmt(v, unit):
 
 def format_verdicts(verdicts: list[dict]) -> str:
     """The verdict table, then one line per accuracy verdict that needs its reason: inconclusive
-    (the interval, McNemar p, the samples that would decide), FAIL, or judged on the point drop."""
+    (the interval, McNemar p, the samples that would decide) or FAIL."""
     from .console import verdict_table
     lines = [verdict_table(verdicts, _fmt)]
     for v in verdicts:
-        if v.get("kind") == "accuracy" and v.get("note") and (v["verdict"] in (INCONCLUSIVE, FAIL)
-                                                             or v.get("rule") == "point"):
+        if v.get("kind") == "accuracy" and v.get("note") and v["verdict"] in (INCONCLUSIVE, FAIL):
             lines.append(f"{v['verdict']}: {v['budget']} {v['arch']} {v['variant']}: {v['note']}")
     return "\n".join(lines)
 
@@ -419,6 +421,48 @@ def measure_profile(profile: Profile, *, exports="exports", quick: bool = False,
         return run_bench(rounds=max(1, m.get("remeasure_rounds", 3)), select=keys, **kw)
 
     return doc, remeasure
+
+
+def measure_accuracy(profile: Profile, doc: dict, exports="exports", *, log=None) -> dict:
+    """For every (arch, variant) an accuracy budget of ``profile`` names on this host class,
+    measure the retention through the deploy session on the export's held-out samples
+    (:func:`drift_edge.heldout.measure_retention`; the fp32 reference and the samples once per
+    export) and store it as ``retention_measured`` on the records of that variant. A variant
+    whose export is not under ``exports`` is left unmeasured (its budget is then missing)."""
+    from pathlib import Path
+
+    from .heldout import _logits, heldout_samples, measure_retention
+    from .hostinfo import host_class_of
+    cls = host_class_of(doc.get("host"))
+    wanted: dict[str, list] = {}
+    for b in profile.budgets:
+        if b.kind == "accuracy" and b.holds_for(cls):
+            for a in b.archs:
+                wanted.setdefault(a, [])
+                wanted[a] += [v for v in b.variants if v not in wanted[a]]
+    for arch, variants in wanted.items():
+        recs = {v: [r for r in doc.get("results", []) if (r["arch"], r["runtime"], r["precision"]) == (arch, *v)]
+                for v in variants}
+        path = Path(exports) / profile.preset / arch / "manifest.json"
+        if not path.is_file() or not any(recs.values()):
+            continue
+        from .artifacts import open_export
+        from .bench.worker import eager_classifier
+        export = open_export(path)
+        if export.manifest.get("weights") == "random-init":
+            continue
+        if log:
+            log(f"measuring the held-out accuracy of {arch} ({', '.join(':'.join(v) for v in variants)}) through "
+                "the deploy session")
+        samples = heldout_samples(export.manifest)
+        ref = _logits(eager_classifier(path, None), samples[0])
+        for v, rs in recs.items():
+            if not rs:
+                continue
+            m = measure_retention(path, *v, samples=samples, reference=ref)
+            for r in rs:
+                r["retention_measured"] = m
+    return doc
 
 
 # ---------------------------------------------------------------- calibration

@@ -64,8 +64,7 @@ def bench_table(doc: dict) -> str:
 
 def verdict_table(verdicts: list[dict], fmt) -> str:
     """One row per verdict; ``fmt(value, unit)`` formats budget and measured values. An accuracy
-    drop judged on its paired counts shows its 95 % interval; one judged on the point drop alone
-    (no counts in the results) says ``(point)``."""
+    drop (measured by check) shows its 95 % interval."""
     rows = []
     for v in verdicts:
         ref = v.get("reference")
@@ -77,8 +76,6 @@ def verdict_table(verdicts: list[dict], fmt) -> str:
         ci = v.get("drop_ci_pts")
         if ci and v["measured"] is not None:        # an accuracy drop judged on its interval
             measured += f" [{ci[0]:.2f}, {ci[1]:.2f}]"
-        elif v.get("rule") == "point" and v["measured"] is not None:
-            measured += " (point)"
         rows.append([v["budget"][:28], v["arch"], v["variant"], v["threads"] or "-", what,
                      fmt(v["budget_value"], v["unit"]), measured,
                      None if v["margin"] is None else format(v["margin"] * 100, "+.0f") + "%", verdict])

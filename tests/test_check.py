@@ -54,13 +54,22 @@ def rec(runtime, precision, rounds50, rounds90=None, arch="drift", threads=2, **
     return r
 
 
+def measured(delta, n=2000):
+    """What check measures for an int8 variant whose accuracy moved by ``delta`` (a fraction):
+    the paired table on n held-out samples (b - c = the samples lost)."""
+    lost = round(-delta * n)
+    b, c = max(lost, 0), max(-lost, 0)
+    return retention(n - 100 - b - c, b, c, 100)
+
+
 def doc(fp32=(4.0, 4.0, 4.0), int8=(1.6, 1.6, 1.6), gemm_ms=25.0, delta=-0.005):
     return {"schema_version": 1, "host": {"cpu_model": "test", "cores_logical": 2, "cores_physical": 2, "isa": {},
                                           "versions": {}, "loadavg_before": [0, 0, 0], "loadavg_after": [0, 0, 0],
                                           "gemm_gflops": {"2": 80.0}, "gemm_unit_ms": {"2": gemm_ms}},
             "settings": {"preset": "tiny"},
             "results": [rec("onnxruntime", "fp32", fp32),
-                        rec("onnxruntime", "int8-static", int8, accuracy_delta=delta)]}
+                        rec("onnxruntime", "int8-static", int8, accuracy_delta=delta,
+                            retention_measured=None if delta is None else measured(delta))]}
 
 
 @pytest.fixture
@@ -281,10 +290,12 @@ def retention(n11, b, c, n00):
             "kl_mean": 1e-4, "logit_cosine": 0.999, "verdict": None, "tolerance_pts": None}
 
 
-def acc_doc(cells, **kw):
+def acc_doc(cells, claimed=None, **kw):
+    """A record with what check measured (``retention_measured``) and what the manifest claims."""
     n11, b, c, n00 = cells
     d = doc(delta=-(b - c) / (n11 + b + c + n00))
-    d["results"][1]["retention"] = retention(*cells)
+    d["results"][1]["retention_measured"] = retention(*cells)
+    d["results"][1]["retention"] = retention(*(claimed or cells))
     d["results"][1].update(kw)
     return d
 
@@ -312,20 +323,18 @@ def test_accuracy_budget_is_judged_on_the_paired_interval(profile, cells, verdic
         assert f"McNemar p={v['mcnemar_p']:.3g}" in v["note"] and "does not fail the check" in v["note"]
 
 
-def test_the_point_rule_would_fail_what_the_interval_calls_inconclusive(profile):
-    cells = (180, 5, 1, 14)
-    point = doc(delta=-4 / 200)                 # the same 2 pt drop without its counts (an older file)
-    v = by(evaluate(profile, point), "acc")[0]
-    assert v["verdict"] == "FAIL" and v["rule"] == "point" and "point drop alone" in v["note"]
-    assert by(evaluate(profile, acc_doc(cells)), "acc")[0]["verdict"] == "inconclusive"
-
-
-def test_accuracy_budget_without_counts_falls_back_to_the_point_rule(profile):
-    d = doc(delta=-0.005)
-    d["results"][1]["retention"] = {"n": 2000, "top1_agreement": 0.99, "kl_mean": 1e-4, "logit_cosine": 0.99}
-    v = by(evaluate(profile, d), "acc")[0]
-    assert v["verdict"] == "pass" and v["rule"] == "point" and v["measured"] == pytest.approx(0.5)
-    assert "drop_ci_pts" not in v
+def test_an_accuracy_budget_is_never_judged_on_the_manifest_claim(profile):
+    """An int8 file that answers one class for everything carried a manifest claiming no drop:
+    the claim alone is no measurement (missing, exit 2, the claim in the note); the measurement
+    decides, whatever the claim says."""
+    d = doc(delta=None)                                            # nothing measured
+    d["results"][1]["retention"] = retention(1900, 5, 5, 90)       # claims 0.00 pts
+    vs = evaluate(profile, d)
+    v = by(vs, "acc")[0]
+    assert v["verdict"] == "missing" and v["measured"] is None and exit_code(vs) == 2
+    assert "not measured by check" in v["note"] and "which says 0.00 pts" in v["note"]
+    v = by(evaluate(profile, acc_doc((1000, 500, 10, 490), claimed=(1900, 5, 5, 90))), "acc")[0]
+    assert v["verdict"] == "FAIL" and v["source"] == "measured by check" and v["claimed_drop_pts"] == 0.0
 
 
 def test_random_init_accuracy_budget_is_na_even_with_counts(profile):

@@ -82,6 +82,9 @@ class BenchRecord:
     # the export's retention against fp32 (drift_edge.retention.compare(...).to_dict(); random-init
     # weights: n, top1_agreement, kl_mean, logit_cosine only), so check judges from a results file
     retention: dict | None = None
+    # what ``drift-edge check`` measured itself through the deploy session on the held-out samples
+    # (drift_edge.heldout): the figure an accuracy budget is judged on; ``retention`` is the claim
+    retention_measured: dict | None = None
     injected_delay_ms: float | None = None
     error: str | None = None
 
@@ -228,6 +231,7 @@ def _result_problems(r: dict, at: str, complete: bool) -> list[str]:
         if r.get(k) is not None and not _is_num(r[k]):
             errs.append(f"{at}.{k} must be a finite number or null, got {r[k]!r}")
     errs += _retention_problems(r.get("retention"), f"{at}.retention")
+    errs += _retention_problems(r.get("retention_measured"), f"{at}.retention_measured")
     return errs
 
 

@@ -125,6 +125,11 @@ def _eager(spec, threads: int):
     return Classifier(art, session, meta)
 
 
+def eager_classifier(manifest, threads: int | None):
+    """Eager PyTorch fp32 of an export behind ``Classifier`` (its verified checkpoint)."""
+    return _eager({"manifest": str(manifest), "random_init": False}, threads)
+
+
 def _load(spec: dict, threads: int):
     """What a robot runs: ``runtime.load`` (manifest lookup, containment, sha256 of the bytes that
     are loaded, session options of :mod:`drift_edge.sessions`)."""

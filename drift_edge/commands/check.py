@@ -91,6 +91,8 @@ def run(args) -> int:
         print(f"wrote calibrated profile {out} ({sum(1 for b in raw['budgets'] if b.get('source') == 'calibrated')} "
               f"absolute budgets, margin {args.margin:g})")
 
+    from ..check import measure_accuracy
+    measure_accuracy(profile, doc, args.exports, log=_log)
     verdicts, doc = check(profile, doc, remeasure=remeasure, log=_log)
     print(f"profile {profile.name} ({profile.path}): preset {profile.preset}, threads "
           f"{','.join(map(str, profile.threads))}, {doc['host'].get('cpu_model')}")
