@@ -433,6 +433,8 @@ def measure_accuracy(profile: Profile, doc: dict, exports="exports", *, log=None
 
     from .heldout import _logits, heldout_samples, measure_retention
     from .hostinfo import host_class_of
+    for r in doc.get("results", []):
+        r.pop("retention_measured", None)
     cls = host_class_of(doc.get("host"))
     wanted: dict[str, list] = {}
     for b in profile.budgets:

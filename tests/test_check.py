@@ -79,6 +79,22 @@ def profile(tmp_path):
     return load_profile(str(p))
 
 
+@pytest.fixture
+def measured_as(monkeypatch):
+    """Stands in for check's own accuracy measurement in CLI tests (tests/test_check_measured.py
+    runs the real one): the int8 record is measured as the table given."""
+    box = {}
+
+    def fake(profile, doc, exports="exports", log=None):
+        for r in doc["results"]:
+            r.pop("retention_measured", None)
+            if r["precision"] == "int8-static" and "table" in box:
+                r["retention_measured"] = box["table"]
+        return doc
+    monkeypatch.setattr("drift_edge.check.measure_accuracy", fake)
+    return lambda table: box.update(table=table)
+
+
 def by(verdicts, budget, metric=None):
     return [v for v in verdicts if v["budget"] == budget and (metric is None or v["metric"] == metric)]
 
@@ -157,7 +173,8 @@ def test_missing_measurement_is_bad_input(profile, tmp_path, capsys):
     assert "no measurement" in capsys.readouterr().err
 
 
-def test_check_results_cli_exit_codes_and_json(profile, tmp_path, capsys):
+def test_check_results_cli_exit_codes_and_json(profile, tmp_path, capsys, measured_as):
+    measured_as(measured(-0.005))
     res, out = tmp_path / "r.json", tmp_path / "v.json"
     res.write_text(json.dumps(doc()))
     assert run("check", "--profile", profile.path, "--results", res, "--json", out, "--reports", "") == 0
@@ -323,6 +340,14 @@ def test_accuracy_budget_is_judged_on_the_paired_interval(profile, cells, verdic
         assert f"McNemar p={v['mcnemar_p']:.3g}" in v["note"] and "does not fail the check" in v["note"]
 
 
+def test_a_measurement_that_comes_with_the_results_is_not_taken(profile, tmp_path):
+    from drift_edge.check import measure_accuracy
+    d = acc_doc((1900, 10, 5, 85))                                  # a results file "measured" elsewhere
+    measure_accuracy(profile, d, tmp_path / "no-exports")
+    assert "retention_measured" not in d["results"][1]
+    assert by(evaluate(profile, d), "acc")[0]["verdict"] == "missing"
+
+
 def test_an_accuracy_budget_is_never_judged_on_the_manifest_claim(profile):
     """An int8 file that answers one class for everything carried a manifest claiming no drop:
     the claim alone is no measurement (missing, exit 2, the claim in the note); the measurement
@@ -343,9 +368,10 @@ def test_random_init_accuracy_budget_is_na_even_with_counts(profile):
     assert v["verdict"] == "n/a" and v["measured"] is None and exit_code(vs) == 0
 
 
-def test_check_results_cli_prints_and_explains_an_inconclusive_budget(profile, tmp_path, capsys):
+def test_check_results_cli_prints_and_explains_an_inconclusive_budget(profile, tmp_path, capsys, measured_as):
     res, out = tmp_path / "r.json", tmp_path / "v.json"
     res.write_text(json.dumps(acc_doc((180, 5, 1, 14))))
+    measured_as(retention(180, 5, 1, 14))
     assert run("check", "--profile", profile.path, "--results", res, "--json", out, "--reports", "") == 0
     printed = capsys.readouterr().out
     row = next(line for line in printed.splitlines() if line.startswith("acc "))
@@ -356,6 +382,7 @@ def test_check_results_cli_prints_and_explains_an_inconclusive_budget(profile, t
     assert v["verdict"] == "inconclusive" and v["n_to_decide"] == 1180
     # significant: a failed check, explained on stderr
     res.write_text(json.dumps(acc_doc((1800, 100, 10, 90))))
+    measured_as(retention(1800, 100, 10, 90))
     assert run("check", "--profile", profile.path, "--results", res, "--reports", "") == 1
     err = capsys.readouterr().err
     assert "acc drift onnxruntime:int8-static" in err and "significantly beyond the 1 pts budget" in err
