@@ -23,7 +23,8 @@ import sys
 from statistics import median
 
 LOOP = r"""
-import json, os, sys, time
+import sys; del sys.path[0]          # nothing from the working directory (python -c puts it first)
+import json, os, time
 import numpy as np
 from drift_edge.runtime import load
 manifest, runtime, precision, threads, n, warm = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), int(sys.argv[5]), int(sys.argv[6])

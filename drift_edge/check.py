@@ -394,7 +394,8 @@ def profile_rule(profile: Profile, quick: bool = False) -> tuple[str, StopRule, 
 
 
 def measure_profile(profile: Profile, *, exports="exports", quick: bool = False, progress: bool = True,
-                    pin: bool | None = None, spin: bool | None = None, rounds: int | None = None):
+                    pin: bool | None = None, spin: bool | None = None, rounds: int | None = None,
+                    allow_code: bool = False):
     """Run what the profile asks through run_bench; returns ``(doc, remeasure)``."""
     from .bench.discover import discover_variants
     from .bench.runner import run_bench
@@ -402,14 +403,14 @@ def measure_profile(profile: Profile, *, exports="exports", quick: bool = False,
     if rounds:
         n_rounds = rounds
     variants, skipped = discover_variants(exports, profile.preset, profile.archs, profile.runtimes,
-                                          profile.precisions)
+                                          profile.precisions, allow_code=allow_code)
     variants = [v for v in variants if (v.runtime, v.precision) in profile.variants]
     m = profile.measure
     kw = dict(exports=exports, preset=profile.preset, archs=profile.archs, runtimes=profile.runtimes,
               precisions=profile.precisions, threads=profile.threads, batch=profile.batch, mode=mode, rule=rule,
               pin=m.get("pin", False) if pin is None else pin,
               spin=(m.get("spin", "on") == "on") if spin is None else spin, progress=progress,
-              gemm_n=m.get("gemm_n", 1024), variants=variants)
+              gemm_n=m.get("gemm_n", 1024), variants=variants, allow_code=allow_code)
     if "noisy_cv" in m:
         kw["noisy_cv"] = m["noisy_cv"]
     doc = run_bench(rounds=n_rounds, **kw)
@@ -423,7 +424,7 @@ def measure_profile(profile: Profile, *, exports="exports", quick: bool = False,
     return doc, remeasure
 
 
-def measure_accuracy(profile: Profile, doc: dict, exports="exports", *, log=None) -> dict:
+def measure_accuracy(profile: Profile, doc: dict, exports="exports", *, log=None, allow_code: bool = False) -> dict:
     """For every (arch, variant) an accuracy budget of ``profile`` names on this host class,
     measure the retention through the deploy session on the export's held-out samples
     (:func:`drift_edge.heldout.measure_retention`; the fp32 reference and the samples once per
@@ -461,7 +462,7 @@ def measure_accuracy(profile: Profile, doc: dict, exports="exports", *, log=None
         for v, rs in recs.items():
             if not rs:
                 continue
-            m = measure_retention(path, *v, samples=samples, reference=ref)
+            m = measure_retention(path, *v, samples=samples, reference=ref, allow_code=allow_code)
             for r in rs:
                 r["retention_measured"] = m
     return doc

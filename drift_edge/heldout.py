@@ -42,7 +42,7 @@ def _logits(clf, x: np.ndarray) -> np.ndarray:
 
 
 def measure_retention(manifest_path, runtime: str, precision: str, *, tolerance_pts: float | None = None,
-                      threads: int | None = None, samples=None, reference=None) -> dict:
+                      threads: int | None = None, samples=None, reference=None, allow_code: bool = False) -> dict:
     """The retention of one deployed variant against fp32 PyTorch on the held-out samples, as
     ``drift_edge.retention.compare(...).to_dict()`` plus ``measured_by``. ``samples`` /
     ``reference`` (``(x, y)`` and the fp32 logits on them) are reused across the variants of one
@@ -56,7 +56,8 @@ def measure_retention(manifest_path, runtime: str, precision: str, *, tolerance_
         raise BadInput(f"{export.manifest_path}: random-init weights have no accuracy to measure")
     x, y = samples if samples is not None else heldout_samples(export.manifest)
     ref = reference if reference is not None else _logits(eager_classifier(export.manifest_path, threads), x)
-    clf = load(export.manifest_path, runtime=runtime, precision=precision, threads=threads, allow_failed=True)
+    clf = load(export.manifest_path, runtime=runtime, precision=precision, threads=threads, allow_failed=True,
+               allow_code=allow_code)
     out = compare(ref, _logits(clf, x), y, len(export.manifest["class_names"]), tolerance_pts=tolerance_pts).to_dict()
     out["measured_by"] = "drift-edge check: the deploy session on the export's held-out samples"
     out["artifact_sha256"] = (clf.artifact.record or {}).get("sha256")

@@ -68,16 +68,18 @@ def _sort_key(v: Variant):
             RUNTIME_ORDER.get(v.runtime, 9), PRECISION_ORDER.get(v.precision, 9))
 
 
-def find_variants(exports: str | Path, preset: str, archs: Iterable[str] | None = None
-                  ) -> tuple[list[Variant], list[dict]]:
+def find_variants(exports: str | Path, preset: str, archs: Iterable[str] | None = None, *,
+                  allow_code: bool = False) -> tuple[list[Variant], list[dict]]:
     """Artifacts of ``<exports>/<preset>/<arch>/manifest.json``, through
     :mod:`drift_edge.artifacts` (schema, containment, sha256: a record that leaves its folder or
     does not match its hash is refused, not skipped).
 
     Returns ``(variants, skipped)``: variants with a status and a verified file to load, and one
     ``{arch, runtime, precision, path, status, reason}`` per listed artifact that cannot be run.
+    TorchScript and .pt2 not made here are refused unless ``allow_code`` (drift_edge.trust).
     """
     from .artifacts import find_exports
+    from .trust import require_trusted
     variants, skipped = [], []
     for e in find_exports(exports, preset, None if archs is None else list(archs)):
         for rec in e.records:
@@ -89,6 +91,7 @@ def find_variants(exports: str | Path, preset: str, archs: Iterable[str] | None 
             elif rec.get("sha256") is None:
                 skipped.append({**row, "reason": "artifact file not written"})
             else:
+                require_trusted(rec["runtime"], rec, str(e.folder / rec["path"]), allow_code)
                 art = e.verify(rec)
                 variants.append(Variant(e.arch, rec["runtime"], rec["precision"], art.path, e.manifest_path, status,
                                         e.weights, e.manifest, rec))
@@ -96,13 +99,13 @@ def find_variants(exports: str | Path, preset: str, archs: Iterable[str] | None 
     return variants, skipped
 
 
-def load_predictor(variant: Variant, threads: int | None = None) -> Predictor:
+def load_predictor(variant: Variant, threads: int | None = None, allow_code: bool = False) -> Predictor:
     """A numpy ``[N, B, H, W] -> logits [N, C]`` callable for the artifact, loaded by the
     deploy-side loader (:func:`drift_edge.runtime.load` on the manifest: contained and
     sha256-verified)."""
     from . import runtime
     clf = runtime.load(variant.manifest_path, runtime=variant.runtime, precision=variant.precision,
-                       threads=threads, allow_failed=True)
+                       threads=threads, allow_failed=True, allow_code=allow_code)
     return clf.logits
 
 
@@ -186,7 +189,8 @@ def _weights_label(variants: list[Variant]) -> str:
     return ws[0] if len(ws) == 1 else "mixed"
 
 
-def _predict_all(variants, xs, batch, loader, jobs, progress, what) -> dict[tuple, list[np.ndarray]]:
+def _predict_all(variants, xs, batch, loader, jobs, progress, what, allow_code: bool = False
+                 ) -> dict[tuple, list[np.ndarray]]:
     from concurrent.futures import ThreadPoolExecutor
 
     from .hostinfo import core_counts
@@ -198,7 +202,7 @@ def _predict_all(variants, xs, batch, loader, jobs, progress, what) -> dict[tupl
         n, v = item
         if progress:
             print(f"[{n}/{len(variants)}] {v.label} ({v.status}): {what}", file=sys.stderr, flush=True)
-        fn = load_predictor(v, threads) if loader is load_predictor else loader(v)
+        fn = load_predictor(v, threads, allow_code) if loader is load_predictor else loader(v)
         return v.key, [_batched(fn, xp, batch).argmax(1) for xp in xs]
 
     if jobs == 1:
@@ -210,7 +214,8 @@ def _predict_all(variants, xs, batch, loader, jobs, progress, what) -> dict[tupl
 def run_robustness(preset: str = "tiny", exports: str | Path = "exports", archs=None, *,
                    data: str = "synthetic", n_samples: int | None = None, seed: int = 42,
                    batch: int = 32, progress: bool = True,
-                   loader: Callable[[Variant], Predictor] = load_predictor, jobs: int | None = None) -> dict:
+                   loader: Callable[[Variant], Predictor] = load_predictor, jobs: int | None = None,
+                   allow_code: bool = False) -> dict:
     """Evaluate every runnable artifact of the preset's exports under the standard suite and
     return the report dict (schema in the README, "`drift-edge robustness`").
 
@@ -221,7 +226,7 @@ def run_robustness(preset: str = "tiny", exports: str | Path = "exports", archs=
     from .data import load_split
     from .models.config import ModelConfig
 
-    variants, skipped = find_variants(exports, preset, archs)
+    variants, skipped = find_variants(exports, preset, archs, allow_code=allow_code)
     if not variants:
         raise BadInput(f"no runnable artifacts in {Path(exports) / preset}/ "
                        f"({len(skipped)} listed, none with a loadable file)")
@@ -243,7 +248,8 @@ def run_robustness(preset: str = "tiny", exports: str | Path = "exports", archs=
         x, y = x[pick], y[pick]
     suite = standard_suite(list(cfgs[0].band_names))
     xs = perturb_all(x, suite, seed)   # computed once: identical inputs for every variant
-    preds = _predict_all(variants, xs, batch, loader, jobs, progress, f"{len(suite)} perturbations x {len(y)} samples")
+    preds = _predict_all(variants, xs, batch, loader, jobs, progress, f"{len(suite)} perturbations x {len(y)} samples",
+                         allow_code)
     results = evaluate_predictions(preds, y, suite)
     wl = _weights_label(variants)
     return {

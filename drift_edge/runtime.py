@@ -167,15 +167,19 @@ def _metadata(art: Artifact) -> dict:
 
 def load(path: str | os.PathLike, *, runtime: str | None = None, precision: str | None = None,
          threads: int | None = None, verify: bool = True, allow_failed: bool = False,
-         spin: bool = True) -> Classifier:
+         spin: bool = True, allow_code: bool = False) -> Classifier:
     """Load a manifest (file or export folder) or an artifact; see the module docstring.
 
     From a manifest, only artifacts with status ``ok`` are chosen unless ``allow_failed`` (e.g.
     timing an int8 variant that failed its accuracy tolerance); integrity is checked either way.
-    ``threads``: intra-op threads (the runtime's default when None), 1..``sessions.thread_limit()``."""
+    ``threads``: intra-op threads (the runtime's default when None), 1..``sessions.thread_limit()``.
+    TorchScript and ``.pt2`` run code when loaded: they load only when made by this installation
+    (drift_edge.trust: the record's signature) or with ``allow_code=True``."""
     from .sessions import check_threads
+    from .trust import require_trusted
     threads = check_threads(threads)
     art = resolve(path, runtime=runtime, precision=precision, allow_failed=allow_failed, verify=verify)
+    require_trusted(art.runtime, art.record, str(art.path), allow_code)
     meta = _metadata(art)
     return Classifier(art, open_session(art, threads=threads, spin=spin), meta)
 

@@ -1,10 +1,14 @@
 import os
+import tempfile
 
 import pytest
 import torch
 
 torch.set_num_threads(1)
 os.environ.setdefault("OMP_NUM_THREADS", "1")
+# the tests' own signing key (drift_edge.trust), never the user's ~/.config/drift-edge/export.key;
+# child processes inherit it, so what a test exports loads in its bench workers
+os.environ["DRIFT_EDGE_KEY_FILE"] = os.path.join(tempfile.mkdtemp(prefix="drift-edge-test-key-"), "export.key")
 
 from drift_edge.models import list_models  # noqa: E402
 

@@ -85,7 +85,7 @@ def measured_as(monkeypatch):
     runs the real one): the int8 record is measured as the table given."""
     box = {}
 
-    def fake(profile, doc, exports="exports", log=None):
+    def fake(profile, doc, exports="exports", log=None, allow_code=False):
         for r in doc["results"]:
             r.pop("retention_measured", None)
             if r["precision"] == "int8-static" and "table" in box:

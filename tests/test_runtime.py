@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from drift_edge import runtime
+from drift_edge.errors import BadInput
 from drift_edge.runtime import IntegrityError
 
 REPO = Path(__file__).resolve().parents[1]
@@ -86,7 +87,11 @@ def test_embedded_metadata_readable_without_runtime(export_dir):
 def test_bare_artifact_loads_unverified(export_dir, tmp_path):
     for name in ("model.onnx", "model.ts"):
         shutil.copyfile(export_dir / name, tmp_path / name)
-        clf = runtime.load(tmp_path / name)
+        code = name.endswith(".ts")             # TorchScript is code: a bare file has no signature
+        if code:
+            with pytest.raises(BadInput, match="not made by this installation"):
+                runtime.load(tmp_path / name)
+        clf = runtime.load(tmp_path / name, allow_code=code)
         assert not clf.verified and clf.n_bands == 6
         assert clf.predict(_x(2)).probabilities.shape == (2, 2)
 

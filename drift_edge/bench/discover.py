@@ -53,10 +53,13 @@ class Variant:
 
 
 def discover_variants(exports, preset: str, archs: list[str], runtimes: list[str], precisions: list[str],
-                      *, random_init: bool = False) -> tuple[list[Variant], list[dict]]:
+                      *, random_init: bool = False, allow_code: bool = False) -> tuple[list[Variant], list[dict]]:
     """Variants to time and the listed artifacts that cannot be (no file written). Without
-    exports and with ``random_init``: eager torch only, untrained."""
+    exports and with ``random_init``: eager torch only, untrained. A TorchScript or .pt2
+    artifact not made by this installation is refused (BadInput) unless ``allow_code``
+    (drift_edge.trust): before any work, not in a worker."""
     from ..artifacts import find_exports
+    from ..trust import require_trusted
     if random_init:  # explicit: eager torch with untrained weights, exports are not read
         return _random_init_variants(preset, archs, runtimes, precisions), []
     variants, skipped = [], []
@@ -77,6 +80,7 @@ def discover_variants(exports, preset: str, archs: list[str], runtimes: list[str
                 skipped.append({"arch": e.arch, "runtime": rt, "precision": prec, "status": status,
                                 "reason": rec.get("reason") or "artifact file not written", "error": rec.get("error")})
                 continue
+            require_trusted(rt, rec, str(e.folder / rec["path"]), allow_code)
             art = e.verify(rec)
             variants.append(Variant(runtime=rt, precision=prec, artifact=str(art.path), status=status,
                                     sha256=rec["sha256"], file_bytes=artifact_bytes(rec),

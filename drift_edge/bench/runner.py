@@ -130,7 +130,8 @@ def run_bench(*, exports="exports", preset: str = "tiny", archs="all", runtimes=
               threads=None, batch: int = 1, mode: str = "default", rule: StopRule | None = None,
               rounds: int | None = None, pin: bool = False, spin: bool = True, random_init: bool = False,
               progress: bool = True, select=None, gemm: bool = True, gemm_n: int = GEMM_N,
-              noisy_cv: float = NOISY_CV, variants: list[Variant] | None = None, log=_log) -> dict:
+              noisy_cv: float = NOISY_CV, variants: list[Variant] | None = None, log=_log,
+              allow_code: bool = False) -> dict:
     """Benchmark and return the results document (schema in docs/interfaces.md).
 
     ``select``: optional set of ``(arch, runtime, precision, threads)`` to measure only those
@@ -152,7 +153,8 @@ def run_bench(*, exports="exports", preset: str = "tiny", archs="all", runtimes=
         raise BadInput(f"rounds must be >= 1, got {rounds}")
     skipped = []
     if variants is None:
-        variants, skipped = discover_variants(exports, preset, arch_list, rt_list, pr_list, random_init=random_init)
+        variants, skipped = discover_variants(exports, preset, arch_list, rt_list, pr_list, random_init=random_init,
+                                              allow_code=allow_code)
     usable = core_counts()["cores_usable"]
     over = [t for t in thr if t > usable]
     if over:
@@ -200,7 +202,7 @@ def run_bench(*, exports="exports", preset: str = "tiny", archs="all", runtimes=
                 spec = {"runtime": v.runtime, "precision": v.precision, "arch": v.arch, "preset": v.preset,
                         "manifest": v.manifest, "random_init": v.manifest is None, "threads": t,
                         "batch": batch, "input_shape": [batch, *v.input_shape], "rule": rule.to_dict(),
-                        "pin": pin, "spin": spin, "seed": 0}
+                        "pin": pin, "spin": spin, "seed": 0, "allow_code": allow_code}
                 results.setdefault((v.key, t), []).append(run_child("drift_edge.bench.worker", spec, t, timeout))
                 bar.update(1)
     finally:

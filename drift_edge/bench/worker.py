@@ -137,7 +137,7 @@ def _load(spec: dict, threads: int):
         return _eager(spec, threads)
     from drift_edge.runtime import load
     return load(spec["manifest"], runtime=spec["runtime"], precision=spec["precision"], threads=threads,
-                allow_failed=True, spin=spec.get("spin", True))
+                allow_failed=True, spin=spec.get("spin", True), allow_code=bool(spec.get("allow_code")))
 
 
 def _torch_threads(threads: int) -> None:

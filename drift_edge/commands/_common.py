@@ -92,6 +92,13 @@ def add_force(p: argparse.ArgumentParser) -> None:
                         "deleted); a plain file in the way is never deleted, even with --force")
 
 
+def add_trust_code(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--trust-code", action="store_true",
+                   help="also load TorchScript and .pt2 artifacts this installation did not make: they are code "
+                        "(TorchScript can read and write files, a .pt2 runs a shared library at load); README, "
+                        "Security")
+
+
 def add_json(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", metavar="PATH", default=None, help="also write machine-readable JSON here")
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from ._common import add_arch, add_json, add_preset, int_range, positive_int
+from ._common import add_arch, add_json, add_preset, add_trust_code, int_range, positive_int
 
 NAME = "bench"
 HELP = "time exported variants (torch eager, TorchScript, ONNX Runtime; fp32/int8) across thread counts"
@@ -45,6 +45,7 @@ def add_arguments(p):
                         "(default: reports; '' to skip)")
     add_common_measure_args(p)
     p.set_defaults(mode="default")
+    add_trust_code(p)
     add_json(p)
 
 
@@ -54,7 +55,7 @@ def run(args) -> int:
     doc = run_bench(exports=args.exports, preset=args.preset, archs=args.arch, runtimes=args.runtime,
                     precisions=args.precision, threads=threads, batch=args.batch, mode=args.mode,
                     rounds=args.rounds, pin=args.pin, spin=args.spin == "on", random_init=args.random_init,
-                    progress=not args.no_progress)
+                    progress=not args.no_progress, allow_code=args.trust_code)
     print(format_table(doc))
     if any(r["weights"] == "random-init" for r in doc["results"]):
         print("NOTE: RANDOM-INIT weights in some records (weights='random-init'): latencies only, "

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from ..errors import BadInput
-from ._common import add_json, non_negative_float
+from ._common import add_json, add_trust_code, non_negative_float
 
 NAME = "check"
 HELP = "hold measured latency and accuracy to a profile's budgets (exit 1 naming a broken one)"
@@ -30,6 +30,7 @@ def add_arguments(p):
     p.add_argument("--reports", metavar="DIR", default="reports",
                    help="also write latest-check.json here (default: reports; '' to skip)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    add_trust_code(p)
     add_json(p)
 
 
@@ -78,7 +79,7 @@ def run(args) -> int:
             raise BadInput(f"results {args.results} are for preset {', '.join(sorted(map(str, got)))}, "
                            f"profile {profile.name} asks for {profile.preset}")
     else:
-        doc, remeasure = measure_profile(profile, exports=args.exports, quick=args.quick,
+        doc, remeasure = measure_profile(profile, exports=args.exports, quick=args.quick, allow_code=args.trust_code,
                                          progress=not args.no_progress)
 
     if args.calibrate:
@@ -92,7 +93,7 @@ def run(args) -> int:
               f"absolute budgets, margin {args.margin:g})")
 
     from ..check import measure_accuracy
-    measure_accuracy(profile, doc, args.exports, log=_log)
+    measure_accuracy(profile, doc, args.exports, log=_log, allow_code=args.trust_code)
     verdicts, doc = check(profile, doc, remeasure=remeasure, log=_log)
     print(f"profile {profile.name} ({profile.path}): preset {profile.preset}, threads "
           f"{','.join(map(str, profile.threads))}, {doc['host'].get('cpu_model')}")

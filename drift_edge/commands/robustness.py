@@ -5,7 +5,7 @@ import sys
 from pathlib import Path
 
 from ..data import MAX_N_SAMPLES
-from ._common import add_arch, add_preset, int_range
+from ._common import add_arch, add_preset, add_trust_code, int_range
 
 NAME = "robustness"
 HELP = "accuracy of every exported variant (fp32, int8; TorchScript, ONNX Runtime) under perturbations"
@@ -32,6 +32,7 @@ def add_arguments(p):
                         "table is written next to it)")
     p.add_argument("--plot", metavar="PATH", default=None,
                    help="PNG plot (default: next to the JSON, same name with .png)")
+    add_trust_code(p)
 
 
 def run(args) -> int:
@@ -50,7 +51,7 @@ def run(args) -> int:
         raise BadInput(f"--n-samples must be >= 1, got {args.n_samples}")
     archs = None if args.arch == "all" else resolve_archs(args.arch)
     report = run_robustness(args.preset, args.exports, archs, data=args.data, n_samples=args.n_samples,
-                            seed=args.seed)
+                            seed=args.seed, allow_code=args.trust_code)
     warn = random_init_warning(report)
     if warn:
         print(f"\n{'!' * 78}\n{warn}\n{'!' * 78}\n", file=sys.stderr)

@@ -139,7 +139,7 @@ def run(args) -> int:
                     for a in manifest["artifacts"] if a.get("status") == "skipped"]
     print("[run] bench", flush=True)
     doc = run_bench(exports=args.exports, preset=args.preset, archs=archs, threads=threads,
-                    mode="thorough" if args.thorough else "quick")
+                    mode="thorough" if args.thorough else "quick", allow_code=True)   # made by this run
     print(format_table(doc))
     paths = save_results(doc, None, args.reports)
     results = [p for p in paths if "latest" not in str(p)][:1] or paths[:1]
@@ -147,7 +147,7 @@ def run(args) -> int:
     from ..fileio import atomic_write_json
     from ..robustness import run_robustness
     rob = run_robustness(args.preset, args.exports, archs, data=args.data, n_samples=args.robustness_samples,
-                         progress=False)
+                         progress=False, allow_code=True)   # the exports this run just made (signed or not)
     rob_path = atomic_write_json(f"{args.reports}/latest-robustness.json", rob)
     if study:
         results.append(_run_study(args, study, threads))
@@ -181,7 +181,7 @@ def _run_study(args, study: tuple[str, list[str]], threads) -> Path:
                     formats=("torchscript", "onnx", "openvino"), force=args.force, progress=False)
     print(f"[run] latency study: bench {preset} ({', '.join(archs)})", flush=True)
     doc = run_bench(exports=args.exports, preset=preset, archs=archs, threads=threads, mode="quick",
-                    precisions=["fp32", "bf16", "int8-static"])
+                    precisions=["fp32", "bf16", "int8-static"], allow_code=True)   # made by this run
     print(format_table(doc))
     (path,) = save_results(doc, Path(args.reports) / STUDY_RESULTS, None)   # latest-bench.json stays the main bench
     print(f"wrote {path}")

@@ -270,6 +270,7 @@ def export_arch(arch: str, preset: str = "tiny", out="exports", *, checkpoint=No
         for rec in artifacts:
             if rec["runtime"] == "onnxruntime" and rec.get("sha256"):
                 rec["external_data"] = check_external_data(stage / rec["path"])
+        _sign_code(artifacts, progress)
         manifest = build_manifest(meta, checkpoint=checkpoint_rec, eval_info=eval_info, artifacts=artifacts,
                                   host_isa=isa_record(), exported_with=library_versions())
         atomic_write_json(stage / "manifest.json", manifest)
@@ -352,6 +353,23 @@ def _quantize(model, stage: Path, modes, cx, ex, ey, embedded_meta, weights, pro
         out.append(r)
         _say(progress, f"  {arch}: {r['path']} {r.get('status')}")
     return out
+
+
+def _sign_code(artifacts: list[dict], progress: bool) -> None:
+    """Sign every TorchScript and .pt2 record with this installation's key (drift_edge.trust), so
+    they load without --trust-code here and nowhere else."""
+    from ..trust import CODE_RUNTIMES, key_path, sign
+    unsigned = []
+    for rec in artifacts:
+        if rec["runtime"] in CODE_RUNTIMES and rec.get("sha256"):
+            sig = sign(rec)
+            if sig is None:
+                unsigned.append(rec["path"])
+            else:
+                rec["signature"] = sig
+    if unsigned:
+        _say(True, f"note: the signing key {key_path()} cannot be written; {', '.join(unsigned)} are unsigned "
+                   "and load only with --trust-code (drift_edge.trust)")
 
 
 def _reopen(stage: Path) -> None:
