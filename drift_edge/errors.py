@@ -56,6 +56,50 @@ _PATH_HINTS = {
 }
 
 
+#: errors of the storage itself (full, failing or read-only disk): never a variant's failure, never a
+#: reason to try another exporter; the work stops, naming the path and the errno
+STORAGE_ERRNOS = frozenset(getattr(errno, n) for n in ("ENOSPC", "EDQUOT", "EIO", "EROFS", "EFBIG")
+                           if hasattr(errno, n))
+_STORAGE_TEXT = {"No space left on device": "ENOSPC", "Disk quota exceeded": "EDQUOT", "Input/output error": "EIO",
+                 "Read-only file system": "EROFS", "File too large": "EFBIG"}
+
+
+class StorageError(BadInput):
+    """The disk failed under a write (full, read-only, I/O error): exit 2 naming the path and the
+    errno. Raised in place of whatever exception a library wrapped it in."""
+
+
+def storage_error(e: BaseException) -> OSError | None:
+    """The storage failure behind ``e`` (itself, its cause or context chain, or a library's
+    message that carries the OS error text, as torch's and onnx's do), or None."""
+    seen = set()
+    while e is not None and id(e) not in seen:
+        seen.add(id(e))
+        if isinstance(e, OSError) and e.errno in STORAGE_ERRNOS:
+            return e
+        text = str(e)
+        for msg, name in _STORAGE_TEXT.items():
+            if msg in text:
+                return OSError(getattr(errno, name), msg)
+        e = e.__cause__ or e.__context__
+    return None
+
+
+def storage_message(e: OSError, final, staging=None) -> str:
+    """One line: the output the user asked for (``final``; a file written in its ``staging``
+    folder is named by its own name inside ``final``, never by a temporary path), the OS error and
+    its errno name, and what to do."""
+    import os
+    name = errno.errorcode.get(e.errno, str(e.errno))
+    where = str(final)
+    if e.filename:
+        f = str(e.filename)
+        inside = staging is not None and os.path.abspath(f).startswith(os.path.abspath(str(staging)) + os.sep)
+        where = os.path.join(str(final), os.path.basename(f)) if inside else f
+    return (f"cannot write {where}: {e.strerror or e} ({name}); free space or choose another location; "
+            "nothing that existed before was replaced")
+
+
 def is_path_error(e: BaseException) -> bool:
     return isinstance(e, PATH_ERRORS) or (isinstance(e, OSError) and e.errno in PATH_ERRNOS)
 

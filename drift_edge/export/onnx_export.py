@@ -11,6 +11,8 @@ TorchScript-based exporter only as a recorded fallback.
 """
 from __future__ import annotations
 
+from ..errors import storage_error
+
 import copy
 import logging
 import warnings
@@ -122,6 +124,8 @@ def export_onnx(model: nn.Module, path: Path, example: torch.Tensor, metadata: s
             try:
                 _export_dynamo(m, example, path, opset)
             except Exception as e:  # noqa: BLE001 - any dynamo failure falls back, with the reason kept
+                if storage_error(e) is not None:   # a full or failing disk stops the export
+                    raise
                 reason = f"dynamo exporter failed: {_first_line(e)}"
         if reason is not None:
             exporter = "legacy"

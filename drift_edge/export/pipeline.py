@@ -2,6 +2,7 @@
 built in a staging directory and swapped in atomically."""
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import sys
@@ -11,7 +12,7 @@ import numpy as np
 import torch
 
 from ..artifacts import check_external_data
-from ..errors import BadInput, CheckFailed
+from ..errors import BadInput, CheckFailed, InternalError, StorageError, storage_error, storage_message
 from ..fileio import atomic_write_json, check_output_dir, replace_dir, sha256_file, staging_dir
 from .manifest import ARTIFACT_NAMES, CHECKPOINT_NAME, ONNX_METADATA_KEY, build_manifest, metadata_json, model_metadata
 from .validate import edge_cases, failure_table, tolerance_for, validate_artifact
@@ -276,9 +277,13 @@ def export_arch(arch: str, preset: str = "tiny", out="exports", *, checkpoint=No
         atomic_write_json(stage / "manifest.json", manifest)
         _reopen(stage)
         _publishable(stage)
+        _keep_what_the_old_export_has(final, manifest)
         replace_dir(stage, final, force=force)
-    except BaseException:
+    except BaseException as e:
         shutil.rmtree(stage, ignore_errors=True)
+        se = storage_error(e)
+        if se is not None and not isinstance(e, StorageError):
+            raise StorageError(storage_message(se, final, stage)) from e
         raise
     _say(progress, f"  {arch}: wrote {final / 'manifest.json'}")
     return manifest
@@ -353,6 +358,26 @@ def _quantize(model, stage: Path, modes, cx, ex, ey, embedded_meta, weights, pro
         out.append(r)
         _say(progress, f"  {arch}: {r['path']} {r.get('status')}")
     return out
+
+
+def _keep_what_the_old_export_has(final: Path, manifest: dict) -> None:
+    """An export missing a variant that was asked for never replaces one that has it: where a
+    variant of the new export failed to build (no file) and the export in place has that variant
+    with a file, the old one stays and the export stops (exit 3, the variant's error named)."""
+    old_path = final / "manifest.json"
+    if not old_path.is_file():
+        return
+    try:
+        old = json.loads(old_path.read_text(encoding="utf-8"))
+        have = {(a.get("runtime"), a.get("precision")) for a in old.get("artifacts", []) if a.get("sha256")}
+    except (OSError, ValueError, AttributeError, TypeError):
+        return                                  # not readable: nothing it has can be lost
+    lost = [a for a in manifest["artifacts"] if a.get("status") == "failed" and not a.get("sha256")
+            and (a["runtime"], a["precision"]) in have]
+    if lost:
+        raise InternalError(f"{final}: not replaced: the new export could not build "
+                            + "; ".join(f"{a['runtime']}:{a['precision']} ({a.get('error') or 'failed'})" for a in lost)
+                            + ", which the export in place has; it is left as it was")
 
 
 def _sign_code(artifacts: list[dict], progress: bool) -> None:

@@ -47,6 +47,8 @@
 """
 from __future__ import annotations
 
+from ..errors import storage_error
+
 import copy
 import os
 import shutil
@@ -263,6 +265,8 @@ def export_pt2(model: torch.nn.Module, path, example: torch.Tensor, metadata_jso
         ep, info = export_program(model, example, dynamic_batch=dynamic_batch)
         comp = compile_package(ep, path, metadata_json, freezing=freezing, threads=threads)
     except Exception as e:  # noqa: BLE001 - a compiler failure is a record, not a crash
+        if storage_error(e) is not None:   # a full or failing disk stops the export
+            raise
         msg = str(e).strip()
         rec = skipped_record(path, precision, "")
         rec.pop("reason")

@@ -10,6 +10,8 @@ tolerance) and is counted in ``ties``, not as a disagreement.
 """
 from __future__ import annotations
 
+from ..errors import storage_error
+
 from typing import Callable
 
 import numpy as np
@@ -96,6 +98,8 @@ def validate_artifact(fn: Callable[[np.ndarray], np.ndarray], x: np.ndarray, ref
         try:
             out = run_batched(fn, x[:n], b)
         except Exception as e:  # noqa: BLE001 - any runtime error is a validation failure
+            if storage_error(e) is not None:   # a full or failing disk stops the export
+                raise
             per_batch[b] = {"ok": False, "error": f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"}
             failures.append({"batch": b, "sample": "-", "error": per_batch[b]["error"]})
             continue

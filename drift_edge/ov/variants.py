@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import BadInput
+from ..errors import BadInput, storage_error
 from ..fileio import sha256_file
 from .availability import (
     RUNTIME,
@@ -121,6 +121,8 @@ def openvino_variants(onnx_fp32, out_dir, *, metadata: dict, val_x: np.ndarray, 
         save_ir(fp32_model, fp32_xml, {**metadata, "precision": "fp32",
                                        "openvino": {"version": ver.get("openvino"), "inference_precision": "f32"}})
     except Exception as exc:  # noqa: BLE001
+        if storage_error(exc) is not None:   # a full or failing disk stops the export
+            raise
         return [_failed(_base(names[p], p, weights, n_eval, tolerance_pts), exc) for p in precisions]
     for p in precisions:
         rec = _base(names[p], p, weights, n_eval, tolerance_pts)
@@ -135,6 +137,8 @@ def openvino_variants(onnx_fp32, out_dir, *, metadata: dict, val_x: np.ndarray, 
         except Unsupported as exc:
             rec = skip_record(rec["path"], p, exc.reason)
         except Exception as exc:  # noqa: BLE001 - one variant failing must not stop the others
+            if storage_error(exc) is not None:   # a full or failing disk stops the export
+                raise
             rec = _failed(rec, exc)
         records.append(rec)
     if not {"fp32", "bf16"} & set(precisions):  # the float IR was only the int8 input

@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..errors import BadInput
+from ..errors import BadInput, storage_error
 from ..fileio import sha256_file
 from ..hostinfo import int8_saturates, isa_record
 from ..metrics import retention
@@ -327,6 +327,8 @@ def pt2e_static_variant(model, out_dir, *, calib_x: np.ndarray, eval_x: np.ndarr
                     rec["failure"] = failure
             rec["sha256"], rec["bytes"] = sha256_file(final), final.stat().st_size
         except Exception as exc:  # noqa: BLE001 - one variant failing must not stop the others
+            if storage_error(exc) is not None:   # a full or failing disk stops the export
+                raise
             rec["status"] = "failed"
             rec["error"] = f"{type(exc).__name__}: {str(exc).strip().splitlines()[0][:300] if str(exc).strip() else ''}"
             rec["traceback"] = traceback.format_exc(limit=6)

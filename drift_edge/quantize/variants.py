@@ -20,7 +20,7 @@ import onnx
 import torch
 from onnxruntime.quantization import QuantType
 
-from ..errors import BadInput
+from ..errors import BadInput, storage_error
 from ..fileio import sha256_file
 from ..hostinfo import int8_saturates, isa_record
 from ..metrics import retention
@@ -334,8 +334,9 @@ def _variant(mode: str, runtime: str, job: QuantJob, settings: QuantSettings, wo
         warnings.simplefilter("always")
         try:
             def build(att: Attempt) -> Built:
-                return build_variant(mode, runtime, job.tmp / f"{final.stem}.{_next(work)}{final.suffix}",
-                                     att, job, settings, work)
+                dst = job.tmp / f"attempt-{_next(work)}" / final.name    # the artifact's own name
+                dst.parent.mkdir()
+                return build_variant(mode, runtime, dst, att, job, settings, work)
             first = build(settings.first_attempt)
             chosen, attempts, fallback = first, [first], None
             if _needs_fallback(mode, first, settings):
@@ -351,6 +352,8 @@ def _variant(mode: str, runtime: str, job: QuantJob, settings: QuantSettings, wo
             rec["sha256"] = sha256_file(final)
             rec["bytes"] = final.stat().st_size
         except Exception as exc:  # noqa: BLE001 - one variant failing must not stop the others
+            if storage_error(exc) is not None:   # a full or failing disk stops the export
+                raise
             rec["status"] = "failed"
             rec["error"] = f"{type(exc).__name__}: {exc}"
             rec["traceback"] = traceback.format_exc(limit=6)
@@ -508,7 +511,7 @@ def _resolve_activation(attempt: Attempt, job: QuantJob, settings: QuantSettings
 
 def _build_onnx(mode, dst, attempt: Attempt, job: QuantJob, settings: QuantSettings, work: _OnnxWork):
     _prepare_onnx(job, work)
-    tmp_out = job.tmp / f"{dst.stem}.unlabelled.onnx"
+    tmp_out = dst.parent / f"{dst.stem}.unlabelled.onnx"
     extra: dict = {}
     if mode == "dynamic":
         onnx_int8.quantize_onnx_dynamic(work.pre, tmp_out, reduce_range=attempt.reduce_range)
