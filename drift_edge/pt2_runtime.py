@@ -242,4 +242,19 @@ def load_pt2(source, threads: int | None = None) -> Pt2Model:
                              f"{', '.join(host) or 'no vector ISA known to inductor'}; "
                              "re-export the .pt2 on the target")
     loaded = _load_privately(data)
-    return Pt2Model(loaded, meta_json, aoti_meta, threads)
+    # what the compiled library itself carries (AOTI metadata is compiled into the .so): the zip's
+    # copies are plain files anyone can edit, so they must agree with it, and the library's rule
+    try:
+        compiled = dict(loaded.get_metadata())
+    except Exception:  # noqa: BLE001 - an older torch without get_metadata: the zip's copy stands
+        compiled = {}
+    for key in (AOTI_METADATA_KEY, AOTI_BATCH_KEY):
+        if key in compiled and key in aoti_meta and compiled[key] != aoti_meta[key]:
+            raise BadInput(f"{label}: its {key} metadata differs from the one compiled into its library; "
+                           "the package was edited: refusing it")
+    if compiled.get(AOTI_METADATA_KEY) is not None:
+        if meta_json is not None and meta_json != compiled[AOTI_METADATA_KEY]:
+            raise BadInput(f"{label}: its drift-edge metadata file differs from the one compiled into its library; "
+                           "the package was edited: refusing it")
+        meta_json = compiled[AOTI_METADATA_KEY]
+    return Pt2Model(loaded, meta_json, {**aoti_meta, **compiled}, threads)

@@ -121,6 +121,10 @@ class Classifier:
 
     def _logits(self, x: np.ndarray) -> np.ndarray:
         out = np.asarray(self.session.run(x), np.float32)
+        if out.ndim != 2 or out.shape != (len(x), len(self.class_names)):
+            raise BadInput(f"{self.path}: the model returned logits of shape {list(out.shape)} for {len(x)} input(s); "
+                           f"expected [{len(x)}, {len(self.class_names)}] (one row per input, one column per class): "
+                           "the artifact does not match its metadata; re-export it")
         if not np.isfinite(out).all():
             raise BadInput(f"the model's output overflows float32 (not finite) for this input (max |x| "
                            f"{float(np.abs(x).max()):.3g}); expected reflectance (DN / 65535, about 0..1)")
@@ -181,7 +185,35 @@ def load(path: str | os.PathLike, *, runtime: str | None = None, precision: str 
     art = resolve(path, runtime=runtime, precision=precision, allow_failed=allow_failed, verify=verify)
     require_trusted(art.runtime, art.record, str(art.path), allow_code)
     meta = _metadata(art)
-    return Classifier(art, open_session(art, threads=threads, spin=spin), meta)
+    session = open_session(art, threads=threads, spin=spin)
+    check_signature(art, meta, session.info)
+    return Classifier(art, session, meta)
+
+
+def check_signature(art: Artifact, meta: dict, info: dict) -> None:
+    """The metadata ``predict`` goes by (the manifest's, for a verified artifact) must agree with
+    the artifact's own: the input shape its graph declares (ONNX, OpenVINO) and the input spec and
+    class names embedded in it (ONNX, TorchScript, the library of a .pt2). A manifest that claims
+    another input size or class list would have ``predict`` hand the runtime an input it was not
+    made for (a ``.pt2`` does not check shapes) or label its outputs wrongly."""
+    import json
+    want = [int(v) for v in meta["input"]["shape"][1:4]]
+    got = info.get("input_shape") or []
+    if len(got) == 4 and any(isinstance(g, int) and g != w for g, w in zip(got[1:], want)):
+        raise BadInput(f"{art.path}: the artifact's graph takes input {got}, its metadata says "
+                       f"[N, {', '.join(map(str, want))}]; the manifest or the file was changed: re-export it")
+    raw = info.get("embedded_metadata")
+    if not raw or art.manifest is None:
+        return
+    try:
+        emb = json.loads(raw)
+    except (TypeError, ValueError):
+        raise BadInput(f"{art.path}: its embedded metadata is not valid JSON; re-export it") from None
+    shape = ((emb.get("input") or {}).get("shape") or [None])[1:4] if isinstance(emb, dict) else None
+    if shape != want or emb.get("class_names") != list(meta["class_names"]):
+        raise BadInput(f"{art.path}: its embedded metadata (input {shape}, classes {emb.get('class_names')}) "
+                       f"differs from its manifest's (input {want}, classes {list(meta['class_names'])}); "
+                       "the manifest or the file was changed: re-export it")
 
 
 def classify(path: str | os.PathLike, x, **kw) -> Prediction:

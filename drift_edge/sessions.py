@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .artifacts import Artifact, check_external_data, load_onnx_proto
+from .artifacts import ONNX_METADATA_KEY, TS_EXTRA_FILE, Artifact, check_external_data, load_onnx_proto
 from .errors import BadInput
 from .telemetry import disable_telemetry
 
@@ -109,7 +109,9 @@ def _onnxruntime(art: Artifact, threads, spin) -> Session:
     opts = sess.get_session_options()
     info = {"threads_in_force": opts.intra_op_num_threads or None, "interop_threads": opts.inter_op_num_threads,
             "spinning": opts.get_session_config_entry("session.intra_op.allow_spinning") == "1",
-            "providers": sess.get_providers(), "execution_precision": art.precision}
+            "providers": sess.get_providers(), "execution_precision": art.precision,
+            "input_shape": list(inputs[0].shape),
+            "embedded_metadata": sess.get_modelmeta().custom_metadata_map.get(ONNX_METADATA_KEY)}
 
     def run(x):
         return sess.run([out], {name: x})[0]
@@ -120,15 +122,23 @@ def _onnxruntime(art: Artifact, threads, spin) -> Session:
 def _torchscript(art: Artifact, threads, spin) -> Session:
     import torch
     data = art.read_verified()
+    extra = {TS_EXTRA_FILE: ""}
     try:
-        module = torch.jit.load(io.BytesIO(data), map_location="cpu")
+        module = torch.jit.load(io.BytesIO(data), map_location="cpu", _extra_files=extra)
     except Exception as e:  # noqa: BLE001 - RuntimeError on corrupt archives
         raise BadInput(f"{art.path}: TorchScript cannot load it: {str(e).splitlines()[0][:200]}") from None
     del data
     module.eval()
     run = _torch_call(module, threads)
     return Session(run, {"threads_in_force": threads or torch.get_num_threads(),
-                         "interop_threads": torch.get_num_interop_threads(), "execution_precision": art.precision})
+                         "interop_threads": torch.get_num_interop_threads(), "execution_precision": art.precision,
+                         "embedded_metadata": _text(extra[TS_EXTRA_FILE])})
+
+
+def _text(raw) -> str | None:
+    if isinstance(raw, (bytes, bytearray)):
+        raw = bytes(raw).decode("utf-8", errors="replace")
+    return raw or None
 
 
 def _torch_call(module, threads: int | None) -> Callable:
@@ -167,7 +177,7 @@ def _openvino(art: Artifact, threads, spin) -> Session:
         raise BadInput(f"{art.path}: OpenVINO cannot compile it: {str(e).splitlines()[0][:200]}") from None
     rec = c.record()
     return Session(c, {"threads_in_force": c.threads_in_force, "execution_precision": c.execution_precision,
-                       "openvino": rec})
+                       "openvino": rec, "input_shape": c.input_shape()})
 
 
 # ---------------------------------------------------------------- AOTInductor (.pt2)
@@ -187,7 +197,8 @@ def _pt2(art: Artifact, threads, spin) -> Session:
     import torch
     return Session(run, {"threads_in_force": threads or torch.get_num_threads(),
                          "interop_threads": torch.get_num_interop_threads(), "execution_precision": art.precision,
-                         "compiled_for_threads": m.compiled_for_threads, "cpu_isa": m.info.get("cpu_isa")})
+                         "compiled_for_threads": m.compiled_for_threads, "cpu_isa": m.info.get("cpu_isa"),
+                         "embedded_metadata": m.metadata_json})
 
 
 _OPENERS = {"onnxruntime": _onnxruntime, "torchscript": _torchscript, "openvino": _openvino, "pt2": _pt2}

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import torch
 
+from drift_edge.errors import BadInput
 from drift_edge.export import pt2
 from drift_edge.export.validate import tolerance_for, validate_artifact
 from drift_edge.models import create_model
@@ -313,3 +314,30 @@ def test_a_package_loads_from_a_private_folder_that_is_removed_even_with_a_missi
     assert m(_x(2, seed=1)).shape == (2, 2)
     assert list(base.iterdir()) == []                                    # the private folder is gone
     assert os.environ["TMPDIR"] == str(tmp_path / "does-not-exist")     # and the caller's TMPDIR is back
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("member, edit", [
+    ("extra/drift_edge.json", lambda raw: raw.replace(b"32, 32", b"64, 64").replace(b"32,32", b"64,64")),
+    ("wrapper_metadata.json", lambda raw: raw.replace(b'"drift_edge.batch_range": "1,1"',
+                                                      b'"drift_edge.batch_range": "1,8"')),
+])
+def test_a_package_whose_metadata_files_disagree_with_its_library_is_refused(int8_rec, tmp_path, member, edit):
+    """The metadata compiled into the .so is the package's own; the zip's copies are plain files:
+    an edited input size or batch range would have predict feed the library what it was not
+    compiled for (it does not check shapes)."""
+    _, out, rec = int8_rec
+    src = out / rec["path"]
+    dst = tmp_path / "edited.pt2"
+    changed = 0
+    with zipfile.ZipFile(src) as zi, zipfile.ZipFile(dst, "w", compression=zipfile.ZIP_STORED) as zo:
+        for info in zi.infolist():
+            raw = zi.read(info.filename)
+            if info.filename.endswith(member):
+                new = edit(raw)
+                changed += new != raw
+                raw = new
+            zo.writestr(info, raw)
+    assert changed
+    with pytest.raises(BadInput, match="compiled into its library"):
+        pt2.load_pt2(dst)

@@ -231,6 +231,11 @@ class CompiledIR:
         req.infer({0: x})
         return np.array(req.get_output_tensor(0).data, dtype=np.float32, copy=True)
 
+    def input_shape(self) -> list:
+        """The IR's own input shape (a dynamic dimension as its text, e.g. ``"?"``)."""
+        dims = list(self._model.input(0).get_partial_shape()) if self._model is not None else []
+        return [d.get_length() if d.is_static else str(d) for d in dims]
+
     def record(self) -> dict:
         """What the manifest/bench records about this compilation."""
         return {"inference_precision_hint": self.hint, "properties": self.properties,
