@@ -169,10 +169,11 @@ def validate_manifest(m, where: str = "manifest") -> list[str]:
 
 
 def _read_manifest(path: Path) -> dict:
+    from .fileio import read_json_file
     try:
-        m = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise BadInput(f"{path}: not a readable manifest ({type(e).__name__}); re-run `drift-edge export`") from None
+        m = read_json_file(path, "manifest")
+    except BadInput as e:
+        raise BadInput(f"{e}; re-run `drift-edge export`") from None
     errs = validate_manifest(m, str(path))
     if errs:
         more = f" (+{len(errs) - 1} more problems)" if len(errs) > 1 else ""

@@ -9,6 +9,88 @@ import tempfile
 from pathlib import Path
 
 
+#: the largest JSON or TOML document drift-edge reads (a paper export's manifest is ~100 kB, a
+#: thread sweep's results a few MB)
+MAX_DOC_BYTES = 64 << 20
+#: deeper nesting than any document drift-edge writes (a manifest is ~6 deep)
+MAX_DOC_DEPTH = 32
+
+
+def read_text_file(path: str | os.PathLike, what: str, *, max_bytes: int = MAX_DOC_BYTES) -> str:
+    """The UTF-8 text of a file the user gave, at most ``max_bytes`` read (``/dev/zero`` or a huge
+    file is refused, not read to the end); BadInput naming ``what`` and the path otherwise."""
+    from .errors import BadInput
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            raw = f.read(max_bytes + 1)
+    except FileNotFoundError:
+        raise BadInput(f"{what} {path} not found") from None
+    except IsADirectoryError:
+        raise BadInput(f"{what} {path} is a folder, expected a file") from None
+    except OSError as e:
+        raise BadInput(f"{what} {path} cannot be read ({e.strerror or type(e).__name__})") from None
+    if len(raw) > max_bytes:
+        raise BadInput(f"{what} {path} is larger than {max_bytes >> 20} MB; not a file drift-edge wrote")
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise BadInput(f"{what} {path} is not UTF-8 text (byte {e.start}); not a file drift-edge wrote") from None
+
+
+def _no_duplicates(pairs):
+    out = {}
+    for k, v in pairs:
+        if k in out:
+            raise _Duplicate(k)
+        out[k] = v
+    return out
+
+
+class _Duplicate(ValueError):
+    pass
+
+
+def check_depth(obj, what: str, max_depth: int = MAX_DOC_DEPTH) -> None:
+    """BadInput when ``obj`` nests deeper than ``max_depth`` (checked without recursion)."""
+    from .errors import BadInput
+    stack = [(obj, 1)]
+    while stack:
+        o, d = stack.pop()
+        if d > max_depth:
+            raise BadInput(f"{what} nests deeper than {max_depth} levels; not a file drift-edge wrote")
+        if isinstance(o, dict):
+            stack += [(v, d + 1) for v in o.values()]
+        elif isinstance(o, list):
+            stack += [(v, d + 1) for v in o]
+
+
+def parse_json(text: str, what: str):
+    """JSON text as drift-edge accepts it: no duplicate keys, no NaN/Infinity, bounded nesting;
+    BadInput in one line otherwise."""
+    from .errors import BadInput
+
+    def no_constants(name):
+        raise ValueError(f"{name} is not a number JSON allows")
+    try:
+        doc = json.loads(text, object_pairs_hook=_no_duplicates, parse_constant=no_constants)
+    except _Duplicate as e:
+        raise BadInput(f"{what} has the key {e.args[0]!r} twice in one object; not a file drift-edge wrote") from None
+    except RecursionError:
+        raise BadInput(f"{what} nests too deeply to read; not a file drift-edge wrote") from None
+    except json.JSONDecodeError as e:
+        raise BadInput(f"{what} is not valid JSON: {e.msg} at line {e.lineno}") from None
+    except ValueError as e:
+        raise BadInput(f"{what} is not valid JSON: {e}") from None
+    check_depth(doc, what)
+    return doc
+
+
+def read_json_file(path: str | os.PathLike, what: str, *, max_bytes: int = MAX_DOC_BYTES):
+    """:func:`read_text_file` then :func:`parse_json`."""
+    return parse_json(read_text_file(path, what, max_bytes=max_bytes), f"{what} {path}")
+
+
 def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:
@@ -48,7 +130,24 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
 
 
 def atomic_write_json(path: str | os.PathLike, obj) -> Path:
-    return atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=False, default=_default) + "\n")
+    """Standard JSON (no NaN or Infinity, which the readers refuse: a non-finite number is written
+    as null, so a measurement that failed never reads as a number)."""
+    try:
+        text = json.dumps(obj, indent=2, sort_keys=False, default=_default, allow_nan=False)
+    except ValueError:
+        text = json.dumps(_finite(json.loads(json.dumps(obj, default=_default))), indent=2, allow_nan=False)
+    return atomic_write_text(path, text + "\n")
+
+
+def _finite(o):
+    import math
+    if isinstance(o, float):
+        return o if math.isfinite(o) else None
+    if isinstance(o, dict):
+        return {k: _finite(v) for k, v in o.items()}
+    if isinstance(o, list):
+        return [_finite(v) for v in o]
+    return o
 
 
 def _default(o):
@@ -279,9 +378,11 @@ def staging_dir(final: Path, *, kind: str = "output") -> Path:
     return stage
 
 
-def check_output_file(path: str | os.PathLike, *, flag: str = "--json") -> Path:
-    """Refuse (BadInput) a file path the tool could not write atomically, before any work: an
-    existing folder at ``path``, an ancestor that is a file, or a non-writable folder."""
+def check_output_file(path: str | os.PathLike, *, flag: str = "--json", force: bool = False) -> Path:
+    """Refuse (BadInput) a file path the tool must not or could not write, before any work: an
+    existing folder at ``path``, an ancestor that is a file, a non-writable folder, a path inside
+    an export folder (a folder holding a ``manifest.json``: only ``drift-edge export`` writes
+    there), and, without ``force``, an existing ``.json`` or ``.toml`` file drift-edge did not write."""
     from .errors import BadInput
 
     path = Path(path)
@@ -294,4 +395,29 @@ def check_output_file(path: str | os.PathLike, *, flag: str = "--json") -> Path:
             if not os.access(parent, os.W_OK | os.X_OK):
                 raise BadInput(f"{flag} {path}: {parent} is not writable; choose another path")
             break
+    real = Path(os.path.realpath(path))
+    for folder in (real.parent, *real.parent.parents):
+        if (folder / "manifest.json").is_file():
+            raise BadInput(f"{flag} {path} is inside the export folder {folder}; only `drift-edge export` writes "
+                           "there: choose a path outside it")
+    if path.exists() and not force and path.suffix in (".json", ".toml") and not _ours(path):
+        raise BadInput(f"{flag} {path} exists and was not written by drift-edge; choose another path (or remove it)")
     return path
+
+
+def _ours(path: Path) -> bool:
+    """Whether an existing JSON or TOML file looks like one drift-edge writes (its results,
+    reports and profiles), read without trusting it."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(1 << 20)
+    except OSError:
+        return False
+    text = head.decode("utf-8", errors="replace")
+    if path.suffix == ".toml":
+        return text.startswith("# drift-edge") or ("[[budgets]]" in text and "preset" in text)
+    try:
+        doc = json.loads(text)
+    except ValueError:
+        return False
+    return isinstance(doc, dict) and ("schema_version" in doc or doc.get("tool") == "drift-edge")

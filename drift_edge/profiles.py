@@ -119,13 +119,16 @@ def resolve_profile_path(name_or_path: str) -> Path:
 
 
 def load_profile(name_or_path: str) -> Profile:
+    from .fileio import check_depth, read_text_file
     path = resolve_profile_path(name_or_path)
+    text = read_text_file(path, "profile", max_bytes=1 << 20)
     try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+        raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise BadInput(f"profile {path}: not valid TOML ({e})") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise BadInput(f"profile {path}: cannot be read ({type(e).__name__})") from None
+    except RecursionError:
+        raise BadInput(f"profile {path}: nests too deeply to read; not a drift-edge profile") from None
+    check_depth(raw, f"profile {path}")
     return parse_profile(raw, path)
 
 

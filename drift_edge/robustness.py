@@ -149,6 +149,50 @@ def evaluate_predictions(preds: dict[tuple[str, str, str], list[np.ndarray]], y:
     return rows
 
 
+def validate_robustness(doc) -> list[str]:
+    """Problems with a robustness results document (what ``report --robustness`` reads), each one
+    line naming the field; empty when it has the shape :func:`run_robustness` writes."""
+    import math
+
+    def num(v, lo=0.0, hi=None, null=False):
+        if v is None:
+            return null
+        return (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= lo
+                and (hi is None or v <= hi))
+    if not isinstance(doc, dict):
+        return ["must be a JSON object"]
+    errs = []
+    if doc.get("schema_version") != SCHEMA_VERSION:
+        errs.append(f"schema_version must be {SCHEMA_VERSION}, got {doc.get('schema_version')!r}")
+    for k in ("preset", "weights"):
+        if not isinstance(doc.get(k), str):
+            errs.append(f"{k} must be a string, got {doc.get(k)!r}")
+    if "perturbations" in doc and not (isinstance(doc["perturbations"], list)
+                                       and all(isinstance(p, str) for p in doc["perturbations"])):
+        errs.append("perturbations must be a list of names")
+    for key, fields in (("results", {"accuracy": (0.0, 1.0, False), "top1_agreement_fp32": (0.0, 1.0, True),
+                                      "n_samples": (0.0, None, False)}),
+                        ("retention", {"mean_accuracy_ratio": (0.0, None, True), "min_accuracy_ratio": (0.0, None, True)})):
+        rows = doc.get(key)
+        if not isinstance(rows, list):
+            errs.append(f"{key} must be a list")
+            continue
+        for i, r in enumerate(rows):
+            if not isinstance(r, dict):
+                errs.append(f"{key}[{i}] must be an object")
+                continue
+            for f in ("arch", "runtime", "precision") + (("perturbation",) if key == "results" else ()):
+                if not isinstance(r.get(f), str):
+                    errs.append(f"{key}[{i}].{f} must be a string, got {r.get(f)!r}")
+            for f, (lo, hi, null) in fields.items():
+                if not num(r.get(f), lo, hi, null):
+                    errs.append(f"{key}[{i}].{f} must be a finite number in [{lo:g}, {hi if hi is not None else 'inf'}]"
+                                f"{' or null' if null else ''}, got {r.get(f)!r}")
+            if len(errs) > 20:
+                return errs
+    return errs
+
+
 def retention_summary(results: list[dict]) -> list[dict]:
     """Per int8 variant: accuracy under each perturbation / fp32's (same arch, runtime) under the
     same perturbation; mean, min and the perturbation where the ratio is lowest.

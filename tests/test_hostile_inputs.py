@@ -271,7 +271,11 @@ def test_check_refuses_a_results_document_with_wrong_types_or_values(profile, tm
     reports = tmp_path / "reports"
     assert run("check", "--profile", profile, "--results", res, "--reports", reports) == 2
     line = one_error_line(capsys)
-    assert f"results[0].{field}" in line and "r.json" in line
+    non_finite = any(isinstance(v, float) and v != v or v in (float("inf"), float("-inf")) for v in change.values())
+    if non_finite:       # refused by the reader: standard JSON has no NaN or Infinity
+        assert "is not a number JSON allows" in line and "r.json" in line
+    else:
+        assert f"results[0].{field}" in line and "r.json" in line
     assert not reports.exists()
 
 

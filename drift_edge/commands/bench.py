@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 from ._common import add_arch, add_json, add_preset, add_trust_code, int_range, positive_int
 
@@ -51,7 +52,12 @@ def add_arguments(p):
 
 def run(args) -> int:
     from ..bench.runner import format_table, parse_threads, run_bench, save_results
+    from ..fileio import check_output_file
     threads = parse_threads(args.threads) if args.threads is not None else None
+    if args.json:                      # every output path is acceptable before the first measurement
+        check_output_file(args.json)
+    if args.reports:
+        check_output_file(Path(args.reports) / "latest-bench.json", flag="--reports")
     doc = run_bench(exports=args.exports, preset=args.preset, archs=args.arch, runtimes=args.runtime,
                     precisions=args.precision, threads=threads, batch=args.batch, mode=args.mode,
                     rounds=args.rounds, pin=args.pin, spin=args.spin == "on", random_init=args.random_init,

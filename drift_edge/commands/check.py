@@ -55,22 +55,28 @@ def run(args) -> int:
     from ..fileio import atomic_write_json
     from ..profiles import load_profile
 
+    from ..fileio import check_output_file
     profile = load_profile(args.profile)
     out = None
+    if not 0 <= args.margin < 10:
+        raise BadInput(f"--margin must be in [0, 10), got {args.margin}")
     if args.calibrate:
         if args.results:
             raise BadInput("--calibrate measures on this device; it does not take --results")
         out = Path(args.out) if args.out else (profile.path if profile.calibrate_on_device else None)
         if out is None:
             raise BadInput(f"profile {profile.path} is not marked calibrate_on_device; give --out PATH")
+        check_output_file(out, flag="--out")       # before any measurement: never into an export
+    elif args.out:
+        raise BadInput("--out is where --calibrate writes a profile; give --calibrate or leave --out out")
+    if args.json:
+        check_output_file(args.json)
+    if args.reports:
+        check_output_file(Path(args.reports) / "latest-check.json", flag="--reports")
     remeasure = None
     if args.results:
-        try:
-            doc = json.loads(Path(args.results).read_text())
-        except FileNotFoundError:
-            raise BadInput(f"results {args.results} do not exist") from None
-        except (OSError, json.JSONDecodeError) as e:
-            raise BadInput(f"results {args.results} cannot be read as JSON ({type(e).__name__})") from None
+        from ..fileio import read_json_file
+        doc = read_json_file(args.results, "results")
         errs = validate_results(doc, args.results)
         if errs:
             raise BadInput(f"{errs[0]}" + (f" (+{len(errs) - 1} more problems)" if len(errs) > 1 else ""))

@@ -37,15 +37,11 @@ def _check_results(paths) -> None:
 
     from ..bench.schema import require_valid_results
     from ..errors import BadInput
+    from ..fileio import read_json_file
     for p in paths:
-        try:
-            doc = json.loads(Path(p).read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise BadInput(f"bench results {p} not found; run `drift-edge bench` or give --results") from None
-        except IsADirectoryError:
-            raise BadInput(f"bench results {p} is a folder, expected a JSON file") from None
-        except (OSError, UnicodeDecodeError, ValueError, RecursionError) as e:
-            raise BadInput(f"bench results {p} cannot be read as JSON ({type(e).__name__})") from None
+        if not Path(p).exists():
+            raise BadInput(f"bench results {p} not found; run `drift-edge bench` or give --results")
+        doc = read_json_file(p, "bench results")
         require_valid_results(doc, f"bench results {p}", complete=False)
 
 

@@ -378,6 +378,7 @@ def build_report(results_paths, exports_dir, out_dir, name=None, profiles=None, 
     ri = random_init_set(merged, manifests, variants)
     presets = sorted({v.preset for v in variants})
     constraints, notes = resolve_profiles(profiles, presets=presets)
+    rob = load_robustness(robustness, presets) if robustness else None    # validated before any work
     recs = make_recommendations(variants, merged, constraints, random_init=ri)
     summaries = (int8_summary(variants), pytorch_advice(variants))
 
@@ -386,7 +387,6 @@ def build_report(results_paths, exports_dir, out_dir, name=None, profiles=None, 
         plots = make_plots(variants, stage, random_init=False)   # per panel, from each preset's weights
         doc = assemble(merged, manifests, variants, recs, plots, name=name, random_init=ri, profile_notes=notes,
                        summaries=summaries, host_warnings=host_class_warnings(constraints, merged["hosts"]))
-        rob = load_robustness(robustness, presets) if robustness else None
         if rob is not None:
             doc.sections.insert(len(doc.sections) - 1, robustness_section(rob, str(robustness)))
         out = dict(merged)

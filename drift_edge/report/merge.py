@@ -32,16 +32,8 @@ def variant_label(runtime: str, precision: str) -> str:
 
 
 def _read_json(path: Path, what: str) -> dict:
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise BadInput(f"{what} {path} not found") from None
-    except IsADirectoryError:
-        raise BadInput(f"{what} {path} is a directory, expected a JSON file") from None
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise BadInput(f"{what} {path} is not valid JSON: {e.msg} at line {e.lineno}") from None
+    from ..fileio import read_json_file
+    doc = read_json_file(path, what)    # size, UTF-8, duplicate keys, NaN, nesting: one line each
     if not isinstance(doc, dict):
         raise BadInput(f"{what} {path} must hold a JSON object")
     return doc

@@ -12,14 +12,17 @@ from .tables import Table
 def load_robustness(path, presets: list[str]) -> dict | None:
     """The robustness JSON at ``path`` when it is for one of ``presets``; None otherwise."""
     p = Path(path)
-    if not p.is_file():
+    if not p.exists():          # the default (reports/latest-robustness.json) is optional
         return None
-    try:
-        doc = json.loads(p.read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise BadInput(f"robustness results {p} are unreadable ({type(e).__name__}); re-run drift-edge robustness") from None
-    if not isinstance(doc, dict) or "results" not in doc or "retention" not in doc:
-        raise BadInput(f"robustness results {p} lack results/retention; re-run drift-edge robustness")
+    if not p.is_file():
+        raise BadInput(f"robustness results {p} is not a regular file; give the JSON drift-edge robustness wrote")
+    from ..fileio import read_json_file
+    from ..robustness import validate_robustness
+    doc = read_json_file(p, "robustness results")
+    errs = validate_robustness(doc)
+    if errs:
+        raise BadInput(f"robustness results {p}: {errs[0]}" + (f" (+{len(errs) - 1} more)" if len(errs) > 1 else "")
+                       + "; re-run drift-edge robustness")
     return doc if doc.get("preset") in presets else None
 
 
@@ -41,8 +44,10 @@ def robustness_section(doc: dict, source: str) -> Section:
         body = [[p] + [f"{rows[p][c]['accuracy'] * 100:.1f}" if c in rows[p] else "—" for c in cols]
                 for p in doc.get("perturbations") or rows]
         sec.tables.append(Table(f"{arch}: accuracy (%) under perturbation", ["perturbation"] + cols, body))
-    ret = [[r["arch"], r["runtime"], r["precision"], f"{r['mean_accuracy_ratio']:.3f}",
-            f"{r['min_accuracy_ratio']:.3f}", str(r.get("worst_perturbation", "—"))] for r in doc["retention"]]
+    def ratio(v):
+        return "—" if v is None else f"{v:.3f}"
+    ret = [[r["arch"], r["runtime"], r["precision"], ratio(r.get("mean_accuracy_ratio")),
+            ratio(r.get("min_accuracy_ratio")), str(r.get("worst_perturbation") or "—")] for r in doc["retention"]]
     if ret:
         sec.tables.append(Table("int8 robustness retention against fp32",
                                 ["arch", "runtime", "precision", "mean acc. ratio", "min acc. ratio",

@@ -1,0 +1,136 @@
+"""Every file a user hands drift-edge (results, robustness results, profiles, manifests) is read
+the same guarded way (drift_edge.fileio): a file nested 100,000 deep, one that is not UTF-8,
+/dev/zero, duplicate keys or NaN give exit 2 in one line, before any work, never a traceback."""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+
+import pytest
+
+from cli_run import run
+
+DEEP_JSON = "[" * 100_000 + "]" * 100_000
+DEEP_TOML = "a = " + "[" * 100_000 + "]" * 100_000 + "\n"
+BAD = {
+    "deeply nested": DEEP_JSON.encode(),
+    "not UTF-8": b'{"schema_version": 1, "name": "\xff\xfe"}',
+    "duplicate key": b'{"schema_version": 1, "schema_version": 2, "results": []}',
+    "NaN": b'{"schema_version": 1, "results": [{"p50_ms": NaN}]}',
+}
+
+
+def results_doc(tiny_exports):
+    from test_check import doc
+    return doc()
+
+
+def place(tmp_path, case):
+    if case == "/dev/zero":
+        if not os.path.exists("/dev/zero"):
+            pytest.skip("no /dev/zero here")
+        return "/dev/zero"
+    p = tmp_path / "file.json"
+    p.write_bytes(BAD[case])
+    return p
+
+
+def one_line_exit_2(rc, capsys):
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "Traceback" not in err[0], err
+    return err[0]
+
+
+CASES = [*BAD, "/dev/zero"]
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_check_results(case, tmp_path, capsys):
+    from drift_edge.profiles import PROFILE_DIR
+    bad = place(tmp_path, case)
+    one_line_exit_2(run("check", "--profile", PROFILE_DIR / "ci-tiny.toml", "--results", bad, "--reports", ""), capsys)
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_report_results(case, tmp_path, capsys):
+    bad = place(tmp_path, case)
+    one_line_exit_2(run("report", "--results", bad, "--out", tmp_path / "reports"), capsys)
+    assert not (tmp_path / "reports").exists()
+
+
+@pytest.mark.parametrize("case", [*CASES, "malformed"])
+def test_report_robustness(case, tiny_exports, tmp_path, capsys):
+    from test_check import doc
+    res = tmp_path / "bench.json"
+    d = doc()
+    for r in d["results"]:
+        r["preset"] = "tiny"
+    res.write_text(json.dumps(d))
+    if case == "malformed":      # valid JSON, the wrong shape: it was never validated
+        bad = tmp_path / "rob.json"
+        bad.write_text(json.dumps({"schema_version": 1, "preset": "tiny", "weights": "trained",
+                                   "results": [{"arch": "drift", "accuracy": "high"}], "retention": []}))
+    else:
+        bad = place(tmp_path, case)
+    msg = one_line_exit_2(run("report", "--results", res, "--robustness", bad, "--out", tmp_path / "reports"),
+                          capsys)
+    assert "robustness" in msg
+    assert not (tmp_path / "reports").exists()
+
+
+@pytest.mark.parametrize("content", [DEEP_TOML.encode(), b'name = "\xff"\n', "deep nesting via tables"])
+def test_profiles(content, tmp_path, capsys):
+    p = tmp_path / "p.toml"
+    if content == "deep nesting via tables":
+        content = ("preset = \"tiny\"\nthreads = [1]\nvariants = [\"onnxruntime:fp32\"]\nx = " + "{a = " * 40
+                   + "1" + "}" * 40 + "\n").encode()
+    p.write_bytes(content)
+    one_line_exit_2(run("check", "--profile", p, "--results", p), capsys)
+
+
+@pytest.mark.parametrize("case", [*BAD, "deep manifest"])
+def test_manifests(case, tiny_exports, tmp_path, capsys):
+    d = tmp_path / "exports" / "tiny" / "raw-only"
+    shutil.copytree(tiny_exports / "tiny" / "raw-only", d)
+    if case == "deep manifest":
+        m = json.loads((d / "manifest.json").read_text())
+        deep = 1
+        for _ in range(60):
+            deep = {"x": deep}
+        m["config"]["extra"] = deep
+        (d / "manifest.json").write_text(json.dumps(m))
+    else:
+        (d / "manifest.json").write_bytes(BAD[case])
+    one_line_exit_2(run("bench", "--preset", "tiny", "--exports", tmp_path / "exports", "--quick", "--reports", ""),
+                    capsys)
+
+
+# --------------------------------------------------------------------------- outputs
+def test_no_output_goes_into_an_export_folder_or_over_a_file_drift_edge_did_not_write(tiny_exports, tmp_path,
+                                                                                       capsys):
+    """`check --calibrate --out <export>/manifest.json` once replaced a manifest with TOML (exit 0);
+    every output path is now checked before any measurement."""
+    d = tmp_path / "exports" / "tiny" / "raw-only"
+    shutil.copytree(tiny_exports / "tiny" / "raw-only", d)
+    before = (d / "manifest.json").read_bytes()
+    from drift_edge.profiles import PROFILE_DIR
+    msg = one_line_exit_2(run("check", "--profile", PROFILE_DIR / "ci-tiny.toml", "--exports", tmp_path / "exports",
+                              "--calibrate", "--out", d / "manifest.json", "--reports", ""), capsys)
+    assert "inside the export folder" in msg
+    msg = one_line_exit_2(run("bench", "--preset", "tiny", "--exports", tmp_path / "exports", "--quick",
+                              "--json", d / "bench.json", "--reports", ""), capsys)
+    assert "inside the export folder" in msg
+    mine = tmp_path / "notes.json"
+    mine.write_text('{"my": "notes"}')
+    msg = one_line_exit_2(run("bench", "--preset", "tiny", "--exports", tmp_path / "exports", "--quick",
+                              "--json", mine, "--reports", ""), capsys)
+    assert "was not written by drift-edge" in msg and mine.read_text() == '{"my": "notes"}'
+    assert (d / "manifest.json").read_bytes() == before
+
+
+def test_a_bad_margin_is_refused_before_any_measurement(tmp_path, capsys):
+    from drift_edge.profiles import PROFILE_DIR
+    msg = one_line_exit_2(run("check", "--profile", PROFILE_DIR / "example-raspberry-pi-5.toml", "--calibrate",
+                              "--margin", "50", "--out", tmp_path / "p.toml", "--exports", tmp_path / "none"), capsys)
+    assert "--margin" in msg
