@@ -424,6 +424,36 @@ def measure_profile(profile: Profile, *, exports="exports", quick: bool = False,
     return doc, remeasure
 
 
+def stale_records(doc: dict, exports="exports") -> list[str]:
+    """One line per record whose sha256 is not the one the export under ``exports`` now lists for
+    that variant (the export changed after the measurement). Records of exports that are not at
+    hand are not judged here."""
+    from pathlib import Path
+
+    from .fileio import read_json_file
+    out, manifests = [], {}
+    for r in doc.get("results", []):
+        key = (r.get("preset"), r.get("arch"))
+        if key not in manifests:
+            path = Path(exports) / str(key[0]) / str(key[1]) / "manifest.json"
+            try:
+                manifests[key] = read_json_file(path, "manifest") if path.is_file() else None
+            except BadInput:
+                manifests[key] = None
+        m = manifests[key]
+        if not isinstance(m, dict) or not r.get("sha256"):
+            continue
+        if r["runtime"] == "torch":
+            now = (m.get("checkpoint") or {}).get("sha256")
+        else:
+            now = next((a.get("sha256") for a in m.get("artifacts", [])
+                        if (a.get("runtime"), a.get("precision")) == (r["runtime"], r["precision"])), None)
+        if now and now != r["sha256"]:
+            out.append(f"{r['arch']} {r['runtime']}:{r['precision']} @{r['threads']} was timed on sha256 "
+                       f"{r['sha256'][:12]}..., the export now holds {now[:12]}...")
+    return out
+
+
 def measure_accuracy(profile: Profile, doc: dict, exports="exports", *, log=None, allow_code: bool = False) -> dict:
     """For every (arch, variant) an accuracy budget of ``profile`` names on this host class,
     measure the retention through the deploy session on the export's held-out samples

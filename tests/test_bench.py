@@ -143,3 +143,28 @@ def test_children_import_nothing_from_the_working_directory(shadow, tmp_path, mo
     res = run_child("drift_edge.bench.worker", {"runtime": "no-such-runtime"}, 1, timeout=120)
     assert not marker.exists()
     assert res.get("ok") is False and "peak_rss_mb" in res      # the real worker answered (a bad spec)
+
+
+def test_a_round_that_timed_another_file_than_the_one_discovered_is_refused(tiny_exports, tmp_path):
+    """An export that replaces the folder while the bench runs: the worker reports the sha256 of
+    the bytes it loaded, and the round of the new file is not kept as the old variant's."""
+    import hashlib
+
+    from drift_edge.bench.discover import discover_variants
+    from drift_edge.bench.runner import run_bench
+    d = tmp_path / "exports" / "tiny" / "raw-only"
+    shutil.copytree(tiny_exports / "tiny" / "raw-only", d)
+    variants, _ = discover_variants(tmp_path / "exports", "tiny", ["raw-only"], ["onnxruntime"], ["fp32"])
+    shutil.copyfile(d / "model.int8-static.onnx", d / "model.onnx")          # the "new export"
+    man = json.loads((d / "manifest.json").read_text())
+    new = (d / "model.onnx").read_bytes()
+    for a in man["artifacts"]:
+        if a["path"] == "model.onnx":
+            a.update(sha256=hashlib.sha256(new).hexdigest(), bytes=len(new))
+    (d / "manifest.json").write_text(json.dumps(man))
+    doc = run_bench(exports=tmp_path / "exports", preset="tiny", archs=["raw-only"], runtimes=["onnxruntime"],
+                    precisions=["fp32"], threads=[1], mode="quick", progress=False, gemm=False, variants=variants,
+                    log=lambda *a: None)
+    (r,) = doc["results"]
+    assert r["status"] == "failed-bench" and "the artifact changed during the bench" in r["error"]
+    assert r["p50_ms"] is None

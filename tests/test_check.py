@@ -411,3 +411,19 @@ def test_results_with_a_malformed_retention_are_bad_input(profile, tmp_path, cap
                                         n_to_decide=None, mcnemar_p=0.3)
     assert validate_results(d, "r") == [] and validate_results({**d, "results": [{**d["results"][1],
                                                                                    "retention": None}]}, "r") == []
+
+
+def test_results_timed_on_files_the_export_no_longer_holds_are_refused(profile, tiny_exports, tmp_path, capsys):
+    import shutil
+    exports = tmp_path / "exports"
+    shutil.copytree(tiny_exports / "tiny" / "drift", exports / "tiny" / "drift")
+    man = json.loads((exports / "tiny" / "drift" / "manifest.json").read_text())
+    sha = {(a["runtime"], a["precision"]): a["sha256"] for a in man["artifacts"] if a.get("sha256")}
+    d = doc()
+    d["results"][0]["sha256"] = sha[("onnxruntime", "fp32")]          # the file the export holds
+    d["results"][1]["sha256"] = "0" * 64                              # another file
+    res = tmp_path / "r.json"
+    res.write_text(json.dumps(d))
+    assert run("check", "--profile", profile.path, "--results", res, "--exports", exports, "--reports", "") == 2
+    err = capsys.readouterr().err
+    assert "drift onnxruntime:int8-static @2 was timed on sha256 000000000000" in err and "re-measure" in err

@@ -343,3 +343,19 @@ def test_a_variant_the_host_cannot_run_is_reported_skipped_with_its_reason_not_f
     skipped = next(line for line in head.splitlines() if "skipped, not failed" in line)
     assert "raw-only OpenVINO bf16" in skipped and reason in skipped
     assert not any("variant(s) failed" in line for line in head.splitlines())
+
+
+def test_measurements_of_files_the_export_no_longer_holds_are_flagged_on_the_first_screen(tiny_exports, tmp_path):
+    exports = tmp_path / "exports"
+    shutil.copytree(tiny_exports / "tiny" / "raw-only", exports / "tiny" / "raw-only")
+    results = _records(exports, "tiny", "raw-only", "random-init")
+    for r in results:
+        if (r["runtime"], r["precision"]) == ("onnxruntime", "int8-static"):
+            r["sha256"] = "f" * 64
+    host = {"hostname": "box", "cpu_model": "Test CPU", "cores_logical": 2, "cores_physical": 2, "cores_usable": 2,
+            "isa": {"avx2": True}, "versions": {}, "loadavg_before": [0, 0, 0], "loadavg_after": [0, 0, 0]}
+    path = tmp_path / "bench.json"
+    path.write_text(json.dumps({"schema_version": 1, "host": host, "settings": {"mode": "quick"}, "results": results}))
+    head = (build_report([path], exports, tmp_path / "reports", "stale") / "report.md").read_text().split("\n## ", 1)[0]
+    line = next(x for x in head.splitlines() if "no longer holds" in x)
+    assert "raw-only onnxruntime:int8-static" in line

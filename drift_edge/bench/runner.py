@@ -240,10 +240,31 @@ def run_bench(*, exports="exports", preset: str = "tiny", archs="all", runtimes=
         "order": "interleaved rounds, order rotated by r*len/rounds; one subprocess per (artifact, threads, round)",
     }
     doc = {"schema_version": SCHEMA_VERSION, "tool": "drift-edge", "host": host, "settings": settings,
-           "results": [r.to_dict() for r in records]}
+           "provenance": provenance(variants), "results": [r.to_dict() for r in records]}
     if skipped:
         doc["skipped"] = skipped
     return doc
+
+
+def provenance(variants) -> dict:
+    """Where a results file comes from: the command, the tool's version, the host, and the sha256
+    of every manifest its variants were discovered in (the artifacts' own are on each record)."""
+    import shlex
+
+    from .. import __version__
+    from ..fileio import sha256_file
+    from ..hostinfo import host_class
+    manifests = {}
+    for v in variants:
+        if v.manifest and f"{v.preset}/{v.arch}" not in manifests:
+            try:
+                manifests[f"{v.preset}/{v.arch}"] = sha256_file(v.manifest)
+            except OSError:
+                manifests[f"{v.preset}/{v.arch}"] = None
+    import platform
+    return {"command": shlex.join(sys.argv), "tool": f"drift-edge {__version__}", "hostname": platform.node(),
+            "host_class": host_class(), "manifests": manifests,
+            "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
 
 
 def _best_peaks(gemm_res: dict[int, list[dict]], log) -> dict[int, dict[str, dict]]:
@@ -300,6 +321,11 @@ def _aggregate(v: Variant, t: int, batch: int, runs: list[dict], gemm: dict | No
                       weights=v.weights, artifact=v.artifact, sha256=v.sha256, status=v.status,
                       oversubscribed=t > usable, pinned=pin, spin=spin if v.runtime == "onnxruntime" else None,
                       **{k: v.extra.get(k) for k in (*CARRIED, "float_conv_unexpected")})
+    for r in runs:     # a round that timed another file than the one discovered is not this variant's
+        if r.get("ok") and v.sha256 and r.get("sha256") != v.sha256:
+            r.update(ok=False, error=f"the artifact changed during the bench: this round loaded sha256 "
+                                     f"{str(r.get('sha256'))[:12]}..., the bench started on {v.sha256[:12]}... "
+                                     "(an export replaced the folder?); its timing is not kept")
     ok = [r for r in runs if r.get("ok")]
     rss = [r["peak_rss_mb"] for r in runs if r.get("peak_rss_mb") is not None]
     rec.peak_rss_mb = round(max(rss), 2) if rss else None

@@ -118,7 +118,8 @@ def _eager(spec, threads: int):
         model, _ = load_checkpoint(ck)
         m = export.manifest
         meta = {"input": m["input"], "class_names": m["class_names"], "normalization": m.get("normalization")}
-        art = Artifact(path=ck, runtime="torch", precision="fp32", verified=True, export=export)
+        art = Artifact(path=ck, runtime="torch", precision="fp32", verified=True, export=export,
+                       record={"sha256": m["checkpoint"]["sha256"], "path": m["checkpoint"]["path"]})
     session = Session(_torch_call(model.eval(), threads),
                       {"threads_in_force": torch.get_num_threads(), "interop_threads": torch.get_num_interop_threads(),
                        "execution_precision": "fp32"})
@@ -204,11 +205,15 @@ def run(spec: dict) -> dict:
         aff_now = sorted(os.sched_getaffinity(0))
     except AttributeError:
         aff_now = None
-    info = {k: v for k, v in clf.session.info.items() if k != "runtime"}
+    info = {k: v for k, v in clf.session.info.items() if k not in ("runtime", "embedded_metadata")}
     return {
         "ok": True, "runtime": rt, "precision": spec["precision"], "arch": spec["arch"],
         "threads_requested": threads, **info, "affinity": aff_now, "pinned": affinity is not None,
         "verified": clf.verified, "artifact": str(clf.path),
+        # the bytes this process loaded (verified against the manifest it read): the parent refuses a
+        # round whose file is not the one it discovered (an export replaced during the bench)
+        "sha256": (clf.artifact.record or {}).get("sha256"),
+        "weights": (clf.manifest or {}).get("weights"),
         "env": {k: os.environ.get(k) for k in THREAD_ENV},
         "import_ms": import_s * 1e3, "load_ms": load_s * 1e3, "first_ms": first_s * 1e3,
         "cold_start_ms": (load_s + first_s) * 1e3,

@@ -80,6 +80,11 @@ def run(args) -> int:
         errs = validate_results(doc, args.results)
         if errs:
             raise BadInput(f"{errs[0]}" + (f" (+{len(errs) - 1} more problems)" if len(errs) > 1 else ""))
+        from ..check import stale_records
+        stale = stale_records(doc, args.exports)
+        if stale:
+            raise BadInput(f"results {args.results}: {stale[0]}" + (f" (+{len(stale) - 1} more)" if len(stale) > 1 else "")
+                           + "; these numbers describe other files: re-measure with `drift-edge check` (no --results)")
         got = {r.get("preset") for r in doc["results"]}
         if got - {profile.preset}:
             raise BadInput(f"results {args.results} are for preset {', '.join(sorted(map(str, got)))}, "

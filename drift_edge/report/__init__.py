@@ -16,7 +16,8 @@ from .document import Banner, Image, ReportDoc, Section
 from .html import render_html
 from .markdown import render_markdown
 from .studies import load_robustness, robustness_section
-from .merge import load_manifests, load_results_file, merge_results, variant_label, weights_of
+from .merge import (load_manifests, load_results_file, merge_results, stale_measurements, variant_label,
+                    weights_of)
 from .plots import make_plots
 from .recommend import (LATENCY_ONLY_LABEL, Candidate, Constraint, ProfileConstraint, Recommendation, profile_breaches,
                         host_class_warnings, recommend, resolve_profiles)
@@ -225,6 +226,12 @@ def assemble(merged: dict, manifests: dict, variants: list[Variant], recs: list[
         doc.banners.append(wb)
     for w in host_warnings:
         doc.banners.append(Banner("warning", w))
+    stale = stale_measurements(merged, manifests)
+    if stale:
+        doc.banners.append(Banner("danger", (
+            f"{len(stale)} variant(s) were measured on files their export no longer holds (the sha256 in the "
+            "results differs from the manifest's; the export changed after the bench): " + ", ".join(stale[:6])
+            + (" ..." if len(stale) > 6 else "") + ". Their latencies describe other files: re-run the bench.")))
     flagged = flagged_records(merged)
     if flagged:
         doc.banners.append(Banner("warning", (

@@ -146,6 +146,25 @@ def find_artifact(manifest: dict | None, runtime: str, precision: str, artifact_
     return None
 
 
+def stale_measurements(merged: dict, manifests: dict[str, dict]) -> list[str]:
+    """``"arch runtime:precision"`` of every measurement whose sha256 is not the one its export's
+    manifest now lists: the numbers describe a file the export no longer holds."""
+    out = []
+    for r in merged["results"]:
+        m = manifests.get(f"{r.get('preset')}/{r.get('arch')}")
+        if not m or not r.get("sha256"):
+            continue
+        if r.get("runtime") == "torch":
+            now = (m.get("checkpoint") or {}).get("sha256")
+        else:
+            a = find_artifact(m, r["runtime"], r["precision"], r.get("artifact"))
+            now = (a or {}).get("sha256")
+        label = f"{r['arch']} {r['runtime']}:{r['precision']}"
+        if now and now != r["sha256"] and label not in out:
+            out.append(label)
+    return out
+
+
 def weights_of(merged: dict, manifests: dict[str, dict]) -> dict[str, set]:
     """``{"random-init": {"tiny/drift", ...}, "trained": {...}}`` from manifests and results."""
     out: dict[str, set] = {}
