@@ -120,6 +120,12 @@ def _file_problems(rec, where: str, *, need_file: bool) -> list[str]:
     return errs
 
 
+#: an export writes one record per (runtime, precision): 5 runtimes x 4 precisions at the most
+MAX_ARTIFACTS = 32
+#: record fields that are fractions (a share, an agreement, an accuracy)
+SHARES = ("int8_mac_share", "top1_agreement", "accuracy", "f1")
+
+
 def validate_manifest(m, where: str = "manifest") -> list[str]:
     """Problems with a manifest document (empty when it follows the schema)."""
     if not isinstance(m, dict):
@@ -144,11 +150,23 @@ def validate_manifest(m, where: str = "manifest") -> list[str]:
     arts = m.get("artifacts")
     if not isinstance(arts, list):
         return errs + [f"{where}: artifacts must be a list"]
+    if len(arts) > MAX_ARTIFACTS:
+        return errs + [f"{where}: {len(arts)} artifact records (an export writes at most {MAX_ARTIFACTS}); "
+                       "not a manifest drift-edge wrote"]
+    seen: set = set()
     for i, a in enumerate(arts):
         w = f"{where}: artifacts[{i}]"
         if not isinstance(a, dict):
             errs.append(f"{w} is not an object")
             continue
+        key = (a.get("runtime"), a.get("precision"))
+        if key in seen:
+            errs.append(f"{w}: a second record of {key[0]}:{key[1]} (each runtime and precision is exported once)")
+        seen.add(key)
+        for f in SHARES:
+            v = a.get(f)
+            if v is not None and not (isinstance(v, (int, float)) and not isinstance(v, bool) and 0.0 <= v <= 1.0):
+                errs.append(f"{w}.{f} must be a fraction in [0, 1] or null, got {v!r}")
         if a.get("runtime") not in RUNTIMES:
             errs.append(f"{w}.runtime {a.get('runtime')!r} is not one of {', '.join(RUNTIMES)}")
         if a.get("precision") not in PRECISIONS:

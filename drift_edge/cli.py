@@ -44,8 +44,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _one_line(e: BaseException) -> str:
+    from .mdtable import printable
     text = str(e).strip()
-    return text.splitlines()[0] if text else type(e).__name__
+    return printable(text.splitlines()[0]) if text else type(e).__name__
+
+
+class Terminated(BaseException):
+    """SIGTERM, raised in the main thread so that every ``with`` block and ``subprocess.run``
+    unwinds: a bench's worker is killed with it, and staging folders are removed. A
+    BaseException, like KeyboardInterrupt: no per-variant ``except Exception`` records it."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated()
 
 
 def main(argv=None) -> int:
@@ -60,10 +71,18 @@ def main(argv=None) -> int:
     except SystemExit as e:               # --help, --version (0) and usage errors (2): a code, like the rest
         return e.code if isinstance(e.code, int) else (0 if e.code is None else BadInput.exit_code)
     cmd = f"drift-edge {args.command}"
+    import signal
+    import threading
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         return int(args._run(args) or 0)
+    except Terminated:
+        print(f"{cmd}: terminated (SIGTERM); its worker processes were stopped and nothing half-written "
+              "was kept", file=sys.stderr)
+        return 128 + signal.SIGTERM
     except CheckFailed as e:
-        print(f"{cmd}: FAILED: {e}", file=sys.stderr)
+        print(f"{cmd}: FAILED: {_printable(e)}", file=sys.stderr)
         return CheckFailed.exit_code
     except BadInput as e:
         print(f"{cmd}: error: {_one_line(e)}", file=sys.stderr)
@@ -71,13 +90,18 @@ def main(argv=None) -> int:
     except OSError as e:
         if not is_path_error(e):
             return _internal(cmd, e)
-        print(f"{cmd}: error: {path_error_message(e)}", file=sys.stderr)
+        print(f"{cmd}: error: {_printable(path_error_message(e))}", file=sys.stderr)
         return BadInput.exit_code
     except KeyboardInterrupt:
         print(f"{cmd}: interrupted; nothing half-written was kept", file=sys.stderr)
         return EXIT_INTERRUPTED
     except Exception as e:  # noqa: BLE001 - everything else is a bug, never a failed check
         return _internal(cmd, e)
+
+
+def _printable(e) -> str:
+    from .mdtable import printable
+    return printable(str(e))
 
 
 def _internal(cmd: str, e: BaseException) -> int:

@@ -100,6 +100,21 @@ def storage_message(e: OSError, final, staging=None) -> str:
             "nothing that existed before was replaced")
 
 
+#: lines of a runtime's message that say where, not what: OpenVINO's "Exception from
+#: src/inference/src/cpp/core.cpp:105:" and "Check '...' failed at ...", empty lines
+_LOCATION = __import__("re").compile(r"^\s*(Exception from \S+:\d+:?\s*$|Check '.*' failed at \S+|$)")
+
+
+def reason_line(e: BaseException, limit: int = 300) -> str:
+    """The line of an exception's message that gives the reason: the first one that is not a
+    source location (OpenVINO puts ``core.cpp:105:`` first), cut at ``limit`` characters."""
+    lines = str(e).strip().splitlines()
+    for line in lines:
+        if not _LOCATION.match(line):
+            return line.strip()[:limit]
+    return (lines[0].strip() if lines else type(e).__name__)[:limit]
+
+
 def is_path_error(e: BaseException) -> bool:
     return isinstance(e, PATH_ERRORS) or (isinstance(e, OSError) and e.errno in PATH_ERRNOS)
 

@@ -22,15 +22,25 @@ from __future__ import annotations
 import re
 from collections.abc import Iterable, Sequence
 
-__all__ = ["ALIGNMENTS", "console", "markdown", "resolve_align"]
+__all__ = ["ALIGNMENTS", "console", "markdown", "printable", "resolve_align"]
 
 ALIGNMENTS = ("l", "r", "c")
 _NUMBER = re.compile(r"^[-+~<>≤≥]?\s?\d[\d,_]*(\.\d+)?([eE][-+]?\d+)?"
                      r"(\s?(%|x|ms|s|B|kB|MB|GB|k|M|G|pts|GFLOP/s))?$")
 
 
+#: control characters (terminal escape sequences start with ESC, \x1b): never printed as they are
+_CONTROL = re.compile(r"[\x00-\x08\x0b-\x1f\x7f-\x9f]")
+
+
+def printable(text: str) -> str:
+    r"""``text`` with every control character shown as ``\xNN``: a name or message from a results
+    file or manifest cannot move the cursor, recolour or retitle the terminal."""
+    return _CONTROL.sub(lambda m: f"\\x{ord(m.group()):02x}", text)
+
+
 def _text(cell, missing: str) -> str:
-    return missing if cell is None else str(cell)
+    return missing if cell is None else printable(str(cell))
 
 
 def _is_number(text: str) -> bool:
@@ -65,6 +75,9 @@ def _cells(columns: Sequence, rows: Iterable[Sequence], missing: str) -> tuple[l
 
 
 def _md_cell(text: str) -> str:
+    """A markdown cell that stays text: ``|`` escaped, newlines flattened, and ``&``, ``<``, ``>``
+    as entities, so raw HTML from a results file or manifest is shown, never rendered."""
+    text = text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
     return text.replace("|", "\\|").replace("\r", " ").replace("\n", " ")
 
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .artifacts import ONNX_METADATA_KEY, TS_EXTRA_FILE, Artifact, check_external_data, load_onnx_proto
-from .errors import BadInput
+from .errors import BadInput, reason_line
 from .telemetry import disable_telemetry
 
 __all__ = ["Session", "check_threads", "open_session", "ort_session_options", "thread_limit"]
@@ -100,7 +100,7 @@ def _onnxruntime(art: Artifact, threads, spin) -> Session:
         sess = ort.InferenceSession(data, sess_options=ort_session_options(threads, spin),
                                     providers=["CPUExecutionProvider"])
     except Exception as e:  # noqa: BLE001 - ORT raises its own Fail/InvalidGraph types
-        raise BadInput(f"{art.path}: ONNX Runtime cannot load it: {str(e).splitlines()[0][:200]}") from None
+        raise BadInput(f"{art.path}: ONNX Runtime cannot load it: {reason_line(e)}") from None
     del data
     inputs = sess.get_inputs()
     if len(inputs) != 1:
@@ -126,7 +126,7 @@ def _torchscript(art: Artifact, threads, spin) -> Session:
     try:
         module = torch.jit.load(io.BytesIO(data), map_location="cpu", _extra_files=extra)
     except Exception as e:  # noqa: BLE001 - RuntimeError on corrupt archives
-        raise BadInput(f"{art.path}: TorchScript cannot load it: {str(e).splitlines()[0][:200]}") from None
+        raise BadInput(f"{art.path}: TorchScript cannot load it: {reason_line(e)}") from None
     del data
     module.eval()
     run = _torch_call(module, threads)
@@ -174,7 +174,7 @@ def _openvino(art: Artifact, threads, spin) -> Session:
     except BadInput:
         raise
     except Exception as e:  # noqa: BLE001 - OpenVINO raises its own RuntimeError types
-        raise BadInput(f"{art.path}: OpenVINO cannot compile it: {str(e).splitlines()[0][:200]}") from None
+        raise BadInput(f"{art.path}: OpenVINO cannot compile it: {reason_line(e)}") from None
     rec = c.record()
     return Session(c, {"threads_in_force": c.threads_in_force, "execution_precision": c.execution_precision,
                        "openvino": rec, "input_shape": c.input_shape()})
@@ -190,7 +190,7 @@ def _pt2(art: Artifact, threads, spin) -> Session:
     except BadInput:
         raise
     except Exception as e:  # noqa: BLE001 - torch raises RuntimeError on a corrupt package
-        raise BadInput(f"{art.path}: AOTInductor cannot load it: {str(e).splitlines()[0][:200]}") from None
+        raise BadInput(f"{art.path}: AOTInductor cannot load it: {reason_line(e)}") from None
 
     def run(x):
         return m(x)

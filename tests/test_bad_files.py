@@ -49,13 +49,16 @@ CASES = [*BAD, "/dev/zero"]
 def test_check_results(case, tmp_path, capsys):
     from drift_edge.profiles import PROFILE_DIR
     bad = place(tmp_path, case)
-    one_line_exit_2(run("check", "--profile", PROFILE_DIR / "ci-tiny.toml", "--results", bad, "--reports", ""), capsys)
+    msg = one_line_exit_2(run("check", "--profile", PROFILE_DIR / "ci-tiny.toml", "--results", bad, "--reports", ""),
+                          capsys)
+    assert f"results {bad}" in msg
 
 
 @pytest.mark.parametrize("case", CASES)
 def test_report_results(case, tmp_path, capsys):
     bad = place(tmp_path, case)
-    one_line_exit_2(run("report", "--results", bad, "--out", tmp_path / "reports"), capsys)
+    msg = one_line_exit_2(run("report", "--results", bad, "--out", tmp_path / "reports"), capsys)
+    assert f"bench results {bad}" in msg
     assert not (tmp_path / "reports").exists()
 
 
@@ -86,7 +89,8 @@ def test_profiles(content, tmp_path, capsys):
         content = ("preset = \"tiny\"\nthreads = [1]\nvariants = [\"onnxruntime:fp32\"]\nx = " + "{a = " * 40
                    + "1" + "}" * 40 + "\n").encode()
     p.write_bytes(content)
-    one_line_exit_2(run("check", "--profile", p, "--results", p), capsys)
+    msg = one_line_exit_2(run("check", "--profile", p, "--results", p), capsys)
+    assert f"profile {p}" in msg
 
 
 @pytest.mark.parametrize("case", [*BAD, "deep manifest"])
@@ -102,8 +106,9 @@ def test_manifests(case, tiny_exports, tmp_path, capsys):
         (d / "manifest.json").write_text(json.dumps(m))
     else:
         (d / "manifest.json").write_bytes(BAD[case])
-    one_line_exit_2(run("bench", "--preset", "tiny", "--exports", tmp_path / "exports", "--quick", "--reports", ""),
-                    capsys)
+    msg = one_line_exit_2(run("bench", "--preset", "tiny", "--exports", tmp_path / "exports", "--arch", "raw-only",
+                              "--quick", "--reports", ""), capsys)
+    assert "manifest" in msg and "no export for" not in msg
 
 
 # --------------------------------------------------------------------------- outputs
@@ -118,13 +123,13 @@ def test_no_output_goes_into_an_export_folder_or_over_a_file_drift_edge_did_not_
     msg = one_line_exit_2(run("check", "--profile", PROFILE_DIR / "ci-tiny.toml", "--exports", tmp_path / "exports",
                               "--calibrate", "--out", d / "manifest.json", "--reports", ""), capsys)
     assert "inside the export folder" in msg
-    msg = one_line_exit_2(run("bench", "--preset", "tiny", "--exports", tmp_path / "exports", "--quick",
-                              "--json", d / "bench.json", "--reports", ""), capsys)
+    msg = one_line_exit_2(run("bench", "--preset", "tiny", "--exports", tmp_path / "exports", "--arch", "raw-only",
+                              "--quick", "--json", d / "bench.json", "--reports", ""), capsys)
     assert "inside the export folder" in msg
     mine = tmp_path / "notes.json"
     mine.write_text('{"my": "notes"}')
-    msg = one_line_exit_2(run("bench", "--preset", "tiny", "--exports", tmp_path / "exports", "--quick",
-                              "--json", mine, "--reports", ""), capsys)
+    msg = one_line_exit_2(run("bench", "--preset", "tiny", "--exports", tmp_path / "exports", "--arch", "raw-only",
+                              "--quick", "--json", mine, "--reports", ""), capsys)
     assert "was not written by drift-edge" in msg and mine.read_text() == '{"my": "notes"}'
     assert (d / "manifest.json").read_bytes() == before
 
@@ -134,3 +139,50 @@ def test_a_bad_margin_is_refused_before_any_measurement(tmp_path, capsys):
     msg = one_line_exit_2(run("check", "--profile", PROFILE_DIR / "example-raspberry-pi-5.toml", "--calibrate",
                               "--margin", "50", "--out", tmp_path / "p.toml", "--exports", tmp_path / "none"), capsys)
     assert "--margin" in msg
+
+
+@pytest.mark.parametrize("edit, says", [
+    (lambda m: m["artifacts"].extend([dict(m["artifacts"][0]) for _ in range(10_000)]), "artifact records"),
+    (lambda m: m["artifacts"].append(dict(m["artifacts"][0])), "a second record of"),
+    (lambda m: m["artifacts"][1].update(int8_mac_share=7.5), "must be a fraction in [0, 1]"),
+])
+def test_manifest_sanity_bounds(edit, says, tiny_exports, tmp_path, capsys):
+    """10,000 duplicate records once planned a 7-hour bench; a 750 % int8 share was shown."""
+    d = tmp_path / "exports" / "tiny" / "raw-only"
+    shutil.copytree(tiny_exports / "tiny" / "raw-only", d)
+    m = json.loads((d / "manifest.json").read_text())
+    edit(m)
+    (d / "manifest.json").write_text(json.dumps(m))
+    msg = one_line_exit_2(run("bench", "--preset", "tiny", "--exports", tmp_path / "exports", "--arch", "raw-only",
+                              "--quick", "--reports", ""), capsys)
+    assert says in msg
+
+
+def test_a_runtime_error_message_carries_its_reason_not_its_source_location(tiny_exports, tmp_path, capsys):
+    """OpenVINO's messages start with "Exception from src/inference/src/cpp/core.cpp:105:"; the
+    line shown is the one that says what is wrong."""
+    import hashlib
+    d = tmp_path / "exports" / "tiny" / "raw-only"
+    shutil.copytree(tiny_exports / "tiny" / "raw-only", d)
+    xml = (d / "model.xml").read_bytes().replace(b"<layers>", b"<layers><layer id=\"x\" type=\"NoSuchOp\"/>", 1)
+    (d / "model.xml").write_bytes(xml)
+    m = json.loads((d / "manifest.json").read_text())
+    for a in m["artifacts"]:
+        if a["path"] == "model.xml":
+            a.update(sha256=hashlib.sha256(xml).hexdigest(), bytes=len(xml))
+    (d / "manifest.json").write_text(json.dumps(m))
+    from drift_edge import runtime
+    from drift_edge.errors import BadInput
+    with pytest.raises(BadInput) as e:
+        runtime.load(d, runtime="openvino", precision="fp32")
+    msg = str(e.value)
+    assert "OpenVINO cannot" in msg and not msg.rstrip().endswith(".cpp:105:") and "core.cpp:" not in msg
+
+
+def test_console_and_markdown_never_pass_escape_codes_or_raw_html_through():
+    from drift_edge.mdtable import console, markdown
+    from drift_edge.report.markdown import text
+    evil = "drift\x1b]0;owned\x07<img src=x onerror=alert(1)>"
+    assert "\x1b" not in console(["arch"], [[evil]]) and "\\x1b" in console(["arch"], [[evil]])
+    assert "<img" not in markdown(["arch"], [[evil]]) and "&lt;img" in markdown(["arch"], [[evil]])
+    assert "<img" not in text(evil) and "\x07" not in text(evil)

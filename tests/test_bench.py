@@ -168,3 +168,54 @@ def test_a_round_that_timed_another_file_than_the_one_discovered_is_refused(tiny
     (r,) = doc["results"]
     assert r["status"] == "failed-bench" and "the artifact changed during the bench" in r["error"]
     assert r["p50_ms"] is None
+
+
+@pytest.mark.slow   # starts a bench in a subprocess
+def test_sigterm_to_bench_stops_its_workers(tiny_exports, tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    if not os.path.isdir("/proc"):
+        pytest.skip("reads child processes from /proc")
+    cmd = [sys.executable, "-m", "drift_edge.cli", "bench", "--preset", "tiny", "--exports", str(tiny_exports),
+           "--thorough", "--threads", "1", "--reports", "", "--no-progress"]
+    parent = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+    def workers():     # children of the bench process running a bench module (read from /proc, untruncated)
+        found = []
+        for d in os.listdir("/proc"):
+            try:
+                ppid = int(open(f"/proc/{d}/stat").read().rsplit(")", 1)[1].split()[1])
+                args = open(f"/proc/{d}/cmdline").read().replace("\0", " ")
+            except (OSError, ValueError, IndexError):
+                continue
+            if ppid == parent.pid and "drift_edge.bench" in args:
+                found.append(f"{d} {args}")
+        return found
+    deadline = time.time() + 120
+    while not workers() and time.time() < deadline and parent.poll() is None:
+        time.sleep(0.2)
+    pids = [int(w.split()[0]) for w in workers()]
+    assert pids, "no bench worker started"
+    parent.send_signal(signal.SIGTERM)
+    err = parent.communicate(timeout=60)[1]
+    assert parent.returncode == 128 + signal.SIGTERM and "terminated (SIGTERM)" in err
+    time.sleep(0.5)
+    for pid in pids:        # no orphan keeps running (or its pid was reused by something else)
+        try:
+            os.kill(pid, 0)
+            alive = "drift_edge.bench" in open(f"/proc/{pid}/cmdline").read().replace("\0", " ")
+        except (ProcessLookupError, FileNotFoundError):
+            alive = False
+        assert not alive
+
+
+def test_two_benches_in_the_same_second_never_share_a_results_file(tmp_path):
+    from drift_edge.bench.runner import save_results
+    doc = {"schema_version": 1, "settings": {"preset": "tiny"}, "results": []}
+    a = save_results(doc, None, tmp_path)
+    b = save_results(doc, None, tmp_path)
+    stamped = {p for p in a + b if "latest" not in p.name}
+    assert len(stamped) == 2

@@ -131,3 +131,21 @@ def test_cli_bad_data_exits_2_and_writes_nothing(tmp_path, capsys):
     assert rc == 2 and len(err) == 1 and "IMG_0000" in err[0] and "all zero" in err[0]
     assert not out.exists() and not (tmp_path / "r.json").exists()
     assert main(["train", "--data", str(tmp_path / "nope"), "--no-progress"]) == 2
+
+
+def test_a_million_row_csv_is_refused_before_any_capture_is_read(tmp_path, monkeypatch):
+    """Read as a stream and sized before reading: its arrays would need more than half the memory
+    available (made small here), so nothing is read or allocated."""
+    cfg = make_config("raw-only", "tiny")
+    np.save(tmp_path / "c.npy", np.zeros((32, 32, cfg.n_bands), np.uint16))
+    with open(tmp_path / "index.csv", "w") as f:
+        f.write("capture,label,sequence\n")
+        for i in range(1_000_000):
+            f.write(f"c.npy,{'oil' if i % 2 else 'soil'},s{i // 100}\n")
+    import psutil
+    monkeypatch.setattr(psutil, "virtual_memory", lambda: type("VM", (), {"available": 8 << 30})())
+    read = []
+    monkeypatch.setattr("drift_edge.data.captures._read_item", lambda p, n: read.append(p))
+    with pytest.raises(BadInput, match=r"1,000,000 captures need 22\.9 GiB .* more than half the 8\.0 GiB"):
+        load_captures(tmp_path / "index.csv", cfg)
+    assert read == []

@@ -384,10 +384,11 @@ def save_results(doc: dict, json_path=None, reports_dir="reports") -> list[Path]
     if json_path:
         written.append(atomic_write_json(json_path, doc))
     if reports_dir:
-        stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+        # two benches in the same second (or microsecond) never share a file: the process id too
+        stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S-%f")
         preset = doc.get("settings", {}).get("preset", "x")
         rd = Path(reports_dir)
-        written.append(atomic_write_json(rd / f"bench-{preset}-{stamp}.json", doc))
+        written.append(atomic_write_json(rd / f"bench-{preset}-{stamp}-{os.getpid()}.json", doc))
         written.append(atomic_write_json(rd / "latest-bench.json", doc))
     return written
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import csv
 import re
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -145,22 +146,41 @@ def _items_from_tree(root: Path):
 
 
 def _items_from_csv(path: Path):
+    """The rows of a captures CSV, read as a stream (a row at a time; only the three fields are
+    kept), each checked as it is read."""
+    need = {"capture", "label", "sequence"}
+    items = []
     try:
-        with open(path, newline="") as f:
-            rows = list(csv.DictReader(f))
+        with open(path, newline="", encoding="utf-8") as f:
+            reader = csv.DictReader(f)
+            if not reader.fieldnames or not need <= set(reader.fieldnames):
+                raise BadInput(f"{path}: CSV needs a header with columns capture,label,sequence")
+            for i, r in enumerate(reader, start=2):
+                if not all((r.get(k) or "").strip() for k in need):
+                    raise BadInput(f"{path}: line {i} has an empty capture, label or sequence")
+                cap = Path(r["capture"].strip())
+                items.append((cap if cap.is_absolute() else path.parent / cap, r["label"].strip(),
+                              r["sequence"].strip()))
     except (OSError, UnicodeDecodeError, csv.Error) as e:
         raise BadInput(f"{path}: cannot read CSV ({type(e).__name__})") from None
-    need = {"capture", "label", "sequence"}
-    if not rows or not need <= set(rows[0]):
-        raise BadInput(f"{path}: CSV needs a header with columns capture,label,sequence and at least one row")
-    items = []
-    for i, r in enumerate(rows, start=2):
-        if not all((r.get(k) or "").strip() for k in need):
-            raise BadInput(f"{path}: line {i} has an empty capture, label or sequence")
-        cap = Path(r["capture"].strip())
-        cap = cap if cap.is_absolute() else path.parent / cap
-        items.append((cap, r["label"].strip(), r["sequence"].strip()))
+    if not items:
+        raise BadInput(f"{path}: CSV has a header but no row")
     return items
+
+
+def _check_memory(n: int, cfg, path: Path) -> None:
+    """Refuse, before any capture is read, a dataset whose arrays would not fit in half of the
+    memory available now (the model's input size x bands x 4 bytes per sample)."""
+    need = n * cfg.n_bands * int(np.prod(cfg.input_size)) * 4
+    try:
+        import psutil
+        avail = psutil.virtual_memory().available
+    except Exception:  # noqa: BLE001 - no psutil reading: no limit beyond what numpy can allocate
+        return
+    if need > avail // 2:
+        raise BadInput(f"{path}: {n:,} captures need {need / 2**30:.1f} GiB as float32 {cfg.n_bands}x"
+                       f"{cfg.input_size[0]}x{cfg.input_size[1]} arrays, more than half the {avail / 2**30:.1f} "
+                       "GiB available; split the list or train on a subset")
 
 
 def _read_item(p: Path, n_bands: int) -> np.ndarray:
@@ -239,7 +259,14 @@ def load_captures(path, cfg, fit: str = "resize"):
     names = sorted({lab for _, lab, _ in items})
     if len(names) < 2:
         raise BadInput(f"{path}: found only class {names}; training and evaluation need at least two classes")
-    cubes = [fit_size(_read_item(p, cfg.n_bands), cfg.input_size, fit, str(p)) for p, _, _ in items]
-    y = np.array([names.index(lab) for _, lab, _ in items], np.int64)
+    _check_memory(len(items), cfg, path)
+    X = np.empty((len(items), cfg.n_bands, *cfg.input_size), np.float32)    # filled in place: no second copy
+    from tqdm import tqdm
+    bar = tqdm(items, desc=f"reading {path.name}", unit="capture", file=sys.stderr, leave=False,
+               disable=len(items) < 1000 or not sys.stderr.isatty(), mininterval=1.0)
+    for i, (p, _, _) in enumerate(bar):
+        X[i] = fit_size(_read_item(p, cfg.n_bands), cfg.input_size, fit, str(p))
+    index = {lab: k for k, lab in enumerate(names)}
+    y = np.array([index[lab] for _, lab, _ in items], np.int64)
     seqs = np.array([s for _, _, s in items])
-    return np.stack(cubes).astype(np.float32), y, seqs, names
+    return X, y, seqs, names

@@ -76,5 +76,5 @@ def skip_record(path: str, precision: str, reason: str, **extra) -> dict:
 
 
 def _first_line(e: BaseException) -> str:
-    s = str(e).strip()
-    return s.splitlines()[0][:300] if s else ""
+    from ..errors import reason_line
+    return reason_line(e) if str(e).strip() else ""

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import BadInput
+from ..errors import BadInput, reason_line
 from .availability import DEVICE, openvino_available
 
 PRECISIONS = ("fp32", "bf16", "int8-static")
@@ -271,7 +271,7 @@ def compile_ir(xml_path: str | os.PathLike, *, threads: int | None, precision: s
         else:
             model = c.read_model(str(xml_path))
     except Exception as e:  # noqa: BLE001
-        raise BadInput(f"{xml_path}: OpenVINO cannot read it: {str(e).strip().splitlines()[0][:200]}") from None
+        raise BadInput(f"{xml_path}: OpenVINO cannot read it: {reason_line(e)}") from None
     as_read = model
     if batch is not None:
         import openvino as ov
@@ -283,7 +283,7 @@ def compile_ir(xml_path: str | os.PathLike, *, threads: int | None, precision: s
         compiled = c.compile_model(model, DEVICE, cfg)
     except Exception as e:  # noqa: BLE001
         raise Unsupported(f"OpenVINO cannot compile {xml_path.name} for the CPU with {cfg}: "
-                          f"{str(e).strip().splitlines()[0][:200]}") from None
+                          f"{reason_line(e)}") from None
     compile_ms = (time.perf_counter() - t0) * 1e3
     props = read_back(compiled)
     rt = runtime_precisions(compiled)

@@ -23,7 +23,7 @@ import tempfile
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-from ..errors import BadInput
+from ..errors import BadInput, reason_line
 from ..fileio import sha256_file
 from ..telemetry import disable_telemetry
 
@@ -49,7 +49,7 @@ def convert_onnx(onnx_path: str | os.PathLike):
     try:
         return ov.convert_model(str(onnx_path))
     except Exception as e:  # noqa: BLE001 - OVC raises its own error types
-        raise BadInput(f"{onnx_path}: OpenVINO cannot convert it: {str(e).strip().splitlines()[0][:200]}") from None
+        raise BadInput(f"{onnx_path}: OpenVINO cannot convert it: {reason_line(e)}") from None
 
 
 def convert_to_ir(onnx_path: str | os.PathLike, out_dir: str | os.PathLike, metadata: dict, *,
