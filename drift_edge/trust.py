@@ -106,3 +106,47 @@ def require_trusted(runtime: str, rec: dict | None, label: str, allow_code: bool
             "a .pt2 package (its shared library runs code when it is loaded)")
     why = "it has no manifest record" if rec is None else "its record carries no valid signature of this installation"
     raise BadInput(f"{label} is {what}, and it was not made by this installation ({why}); {TRUST_HINT}")
+
+
+# ---------------------------------------------------------------- signed results
+#: a CI that takes results from elsewhere shares this key (hex or text) with the machines that measure
+RESULTS_KEY_ENV = "DRIFT_EDGE_RESULTS_KEY"
+RESULTS_SCHEME = "hmac-sha256/results-v1"
+
+
+def _results_key() -> bytes | None:
+    raw = os.environ.get(RESULTS_KEY_ENV)
+    return raw.encode("utf-8") if raw else None
+
+
+def _canonical(doc: dict) -> bytes:
+    import json
+    return json.dumps({k: v for k, v in doc.items() if k != "signature"}, sort_keys=True,
+                      separators=(",", ":"), allow_nan=False).encode("utf-8")
+
+
+def sign_results(doc: dict) -> dict:
+    """``doc`` with ``signature`` (HMAC-SHA256 of its canonical JSON) where ``DRIFT_EDGE_RESULTS_KEY``
+    is set; unchanged otherwise."""
+    key = _results_key()
+    if key is None:
+        return doc
+    return {**doc, "signature": {"scheme": RESULTS_SCHEME,
+                                 "mac": hmac.new(key, _canonical(doc), hashlib.sha256).hexdigest()}}
+
+
+def require_signed_results(doc: dict, label: str) -> None:
+    """BadInput unless ``doc`` carries a signature that verifies with ``DRIFT_EDGE_RESULTS_KEY``."""
+    key = _results_key()
+    if key is None:
+        raise BadInput(f"--require-signed needs the shared key in ${RESULTS_KEY_ENV}")
+    sig = doc.get("signature")
+    if not isinstance(sig, dict) or sig.get("scheme") != RESULTS_SCHEME or not isinstance(sig.get("mac"), str):
+        raise BadInput(f"{label} is not signed; measure with ${RESULTS_KEY_ENV} set, or drop --require-signed")
+    try:
+        want = hmac.new(key, _canonical(doc), hashlib.sha256).hexdigest()
+    except ValueError:
+        raise BadInput(f"{label} holds numbers JSON cannot carry; not signed results") from None
+    if not hmac.compare_digest(sig["mac"], want):
+        raise BadInput(f"{label}: its signature does not verify: the results were changed after they were "
+                       "measured, or signed with another key")

@@ -427,3 +427,20 @@ def test_results_timed_on_files_the_export_no_longer_holds_are_refused(profile, 
     assert run("check", "--profile", profile.path, "--results", res, "--exports", exports, "--reports", "") == 2
     err = capsys.readouterr().err
     assert "drift onnxruntime:int8-static @2 was timed on sha256 000000000000" in err and "re-measure" in err
+
+
+def test_signed_results_verify_and_a_changed_number_does_not(profile, tmp_path, capsys, monkeypatch, measured_as):
+    from drift_edge.trust import sign_results
+    measured_as(measured(-0.005))
+    monkeypatch.setenv("DRIFT_EDGE_RESULTS_KEY", "shared-ci-secret")
+    res = tmp_path / "r.json"
+    signed = sign_results(doc())
+    res.write_text(json.dumps(signed))
+    assert run("check", "--profile", profile.path, "--results", res, "--require-signed", "--reports", "") == 0
+    signed["results"][1]["round_p50_ms"] = [0.1, 0.1, 0.1]          # a faster int8, after signing
+    res.write_text(json.dumps(signed))
+    assert run("check", "--profile", profile.path, "--results", res, "--require-signed", "--reports", "") == 2
+    assert "signature does not verify" in capsys.readouterr().err
+    res.write_text(json.dumps(doc()))
+    assert run("check", "--profile", profile.path, "--results", res, "--require-signed", "--reports", "") == 2
+    assert "is not signed" in capsys.readouterr().err

@@ -380,6 +380,8 @@ def _speedups(records: list[BenchRecord]) -> None:
 def save_results(doc: dict, json_path=None, reports_dir="reports") -> list[Path]:
     """Write ``--json PATH`` and ``<reports>/bench-<preset>-<timestamp>.json`` + ``latest-bench.json``."""
     from ..fileio import atomic_write_json
+    from ..trust import sign_results
+    doc = sign_results(doc)          # with $DRIFT_EDGE_RESULTS_KEY set: check --require-signed verifies it
     written = []
     if json_path:
         written.append(atomic_write_json(json_path, doc))

@@ -30,6 +30,9 @@ def add_arguments(p):
     p.add_argument("--reports", metavar="DIR", default="reports",
                    help="also write latest-check.json here (default: reports; '' to skip)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    p.add_argument("--require-signed", action="store_true",
+                   help="with --results: accept only results signed with the shared key in $DRIFT_EDGE_RESULTS_KEY "
+                        "(what bench writes when it is set), for results measured elsewhere")
     add_trust_code(p)
     add_json(p)
 
@@ -69,6 +72,8 @@ def run(args) -> int:
         check_output_file(out, flag="--out")       # before any measurement: never into an export
     elif args.out:
         raise BadInput("--out is where --calibrate writes a profile; give --calibrate or leave --out out")
+    if args.require_signed and not args.results:
+        raise BadInput("--require-signed checks results measured elsewhere: give --results JSON")
     if args.json:
         check_output_file(args.json)
     if args.reports:
@@ -77,6 +82,9 @@ def run(args) -> int:
     if args.results:
         from ..fileio import read_json_file
         doc = read_json_file(args.results, "results")
+        if args.require_signed:
+            from ..trust import require_signed_results
+            require_signed_results(doc, f"results {args.results}")
         errs = validate_results(doc, args.results)
         if errs:
             raise BadInput(f"{errs[0]}" + (f" (+{len(errs) - 1} more problems)" if len(errs) > 1 else ""))
@@ -119,6 +127,8 @@ def run(args) -> int:
     doc["profile"] = {"name": profile.name, "path": str(profile.path)}
     code = exit_code(verdicts)
     doc["check_exit_code"] = code
+    from ..trust import sign_results
+    doc = sign_results(doc)
     if args.json:
         atomic_write_json(args.json, doc)
         print(f"wrote {args.json}")
