@@ -217,7 +217,7 @@ def test_accuracy_retention_section_has_intervals_counts_and_verdicts(setup):
     assert f"| {R.mcnemar_exact(5, 1):.3g} |" in row
     assert f"inconclusive at 1 pts (n ≈ {st['n_to_decide']:,} would decide)" in row
     ov = _row(sec, "| drift | OpenVINO | int8-static |")
-    assert "failed tolerance at 1 pts" in ov and "| 100 / 10 | <0.001 |" in ov
+    assert "failed tolerance at 1 pts" in ov and "| 100 / 10 | &lt;0.001 |" in ov      # "<", shown as text
     # OpenVINO bf16 shares model.xml with fp32: its own record (n = 2000, its own table) is the one shown
     assert "| drift | OpenVINO | bf16 | 2000 | 99.50 % [" in sec
     assert _row(sec, "| drift | TorchScript | int8-static |").endswith("| ok at 1 pts |")
