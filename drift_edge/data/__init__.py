@@ -11,15 +11,17 @@ from ..bands import BandRatios
 from ..errors import BadInput
 from .captures import load_captures
 from .splits import stratified_group_split
-from .synthetic import GENERATOR_VERSION, Difficulty, difficulty_record, generate, regenerate, resolve_difficulty
+from .synthetic import (GENERATOR_VERSION, Difficulty, difficulty_record, generate, regenerate, resolve_difficulty,
+                        side_view)
 
 TEST_SIZE = 0.2
 SPLIT_RANDOM_STATE = 42
 #: default synthetic sizes per preset: (training side, held-out side), generated apart from
 #: disjoint sessions. The held-out side is far larger than 80/20 would give, so that accuracy
 #: retention can resolve a fraction of a point (README, "Data and training"); multiples of 24 keep
-#: the classes balanced on the hard scenes.
-DEFAULT_SPLIT_SIZES = {"tiny": (768, 2016), "edge": (480, 528), "paper": (160, 96)}
+#: the classes balanced on the hard scenes. The edge held-out side (2016 x 6 x 128 x 128 float32,
+#: 793 MB) is generated chunk by chunk into a file-backed array (``synthetic.allocate``).
+DEFAULT_SPLIT_SIZES = {"tiny": (768, 2016), "edge": (480, 2016), "paper": (160, 96)}
 # Sanity bounds of a synthetic dataset: beyond them a request is a typo or a hostile file
 # (a checkpoint's train_info), not a dataset to generate.
 MAX_N_SAMPLES = 1_000_000
@@ -51,10 +53,12 @@ _CACHE: dict[str, object] = {}
 
 
 def synthetic_split(cfg, *, n_train: int | None = None, n_test: int | None = None, seed: int = 42,
-                    difficulty=None, spec: dict | None = None):
+                    difficulty=None, spec: dict | None = None, train_only: bool = False):
     """The synthetic train and held-out sides for ``cfg`` (:func:`synthetic.generate_split`), or
     exactly the data a ``spec`` (a checkpoint's ``train_info["data_spec"]``) describes. The last
-    split is cached, so export, robustness and evaluate in one process generate it once."""
+    split is cached, so export, robustness and evaluate in one process generate it once.
+    ``train_only``: the training side alone (``test_idx`` empty; the spec still names the
+    held-out side, which does not change the training side)."""
     if spec is None:
         dn_train, dn_test = default_split_sizes(cfg)
         n_train = check_n_samples(n_train, cfg, what="n_train") if n_train is not None else dn_train
@@ -64,9 +68,12 @@ def synthetic_split(cfg, *, n_train: int | None = None, n_test: int | None = Non
                 "seed": int(seed), "difficulty": difficulty_record(resolve_difficulty(difficulty))}
     check_spec(spec, cfg)
     key = json.dumps(spec, sort_keys=True)
-    if key not in _CACHE:
-        _CACHE.clear()   # one dataset at a time: bounded memory
-        _CACHE[key] = regenerate(spec)
+    if key in _CACHE:
+        return _CACHE[key]
+    if train_only:
+        return regenerate(spec, train_only=True)
+    _CACHE.clear()   # one dataset at a time: bounded memory
+    _CACHE[key] = regenerate(spec)
     return _CACHE[key]
 
 
@@ -140,7 +147,7 @@ def load_split(data: str, cfg, split: str, *, seed: int = 42, n_samples: int | N
         idx = sp.train_idx if split == "train" else sp.test_idx
         info = {"class_names": names, "sequences": sp.sequences[idx], "source": sp.source, "split": split,
                 "n_total": int(len(sp.y)), "spec": sp.spec}
-        return np.ascontiguousarray(sp.x[idx]), y[idx], info
+        return side_view(sp.x, idx), y[idx], info      # a view: the sides are contiguous ranges
     x, y, seqs, names, source = load_dataset(data, cfg, seed=seed)
     y, names = _align_classes(y, names, cfg)
     idx = split_indices(y, seqs, split)
@@ -202,4 +209,4 @@ def normalization_stats(X: np.ndarray, cfg, chunk: int = 64) -> dict:
 
 __all__ = ["DEFAULT_SPLIT_SIZES", "MAX_N_SAMPLES", "Difficulty", "check_n_samples", "check_spec",
            "checkpoint_split", "default_split_sizes", "generate", "load_captures", "load_dataset", "load_split",
-           "normalization_stats", "split_indices", "stratified_group_split", "synthetic_split"]
+           "normalization_stats", "side_view", "split_indices", "stratified_group_split", "synthetic_split"]

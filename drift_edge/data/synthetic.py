@@ -683,15 +683,41 @@ class SyntheticSplit:
                 f"difficulty={d},v{s['generator_version']})")
 
 
+#: a generated array larger than this lives in an anonymous temporary file (np.memmap) instead of
+#: anonymous memory: the held-out side of the edge preset (2016 x 6 x 128 x 128 float32, 793 MB)
+#: is then paged by the OS like any file, and generation holds one chunk (144 samples) at a time
+IN_MEMORY_BYTES = 256 << 20
+
+
+def allocate(shape, dtype=np.float32) -> np.ndarray:
+    """An uninitialised array of ``shape``: in memory up to :data:`IN_MEMORY_BYTES`, above that
+    backed by an unnamed temporary file (removed by the OS when the array is freed; a host
+    without a writable temporary folder keeps it in memory)."""
+    nbytes = int(np.prod(shape)) * np.dtype(dtype).itemsize
+    if nbytes <= IN_MEMORY_BYTES:
+        return np.empty(shape, dtype)
+    import tempfile
+    try:
+        f = tempfile.TemporaryFile(prefix="drift-edge-scenes-")
+        f.truncate(nbytes)
+        return np.memmap(f, dtype=dtype, mode="w+", shape=tuple(shape))
+    except OSError:
+        return np.empty(shape, dtype)
+
+
 def generate_side(sensor: str, side: str, n_samples: int, size=(32, 32), seed: int = 42,
-                  difficulty: Difficulty | str | None = None):
+                  difficulty: Difficulty | str | None = None, out: np.ndarray | None = None):
     """One side (``"train"`` or ``"test"``) of :func:`generate_split` alone, e.g. the held-out
     set without its training side: ``(X, y, sequences, class_names, extras)``.
 
     A side is a concatenation of chunks of whole sessions (:func:`chunk_size` samples), chunk
     ``c`` generated with the seed ``(seed, side, c)`` and its sessions numbered from
     ``c * SESSIONS_PER_CHUNK``; chunks are generated whole and the last one cut, so a side of
-    ``n`` samples is a prefix of a larger one. Sequence ids are prefixed with the side."""
+    ``n`` samples is a prefix of a larger one. Sequence ids are prefixed with the side.
+
+    Each chunk is written into ``X`` as it is made (``out``: an ``[n, B, H, W]`` float32 array to
+    fill, e.g. a slice of a larger one; default :func:`allocate`), so memory holds one chunk
+    besides ``X``."""
     if side not in SIDES:
         raise BadInput(f"side must be 'train' or 'test', got {side!r}")
     if n_samples < 1:
@@ -700,13 +726,23 @@ def generate_side(sensor: str, side: str, n_samples: int, size=(32, 32), seed: i
     diff = resolve_difficulty(difficulty)
     size = tuple(int(v) for v in size)
     cs = chunk_size(diff)
-    parts = [fn(cs, size, (seed, SIDES[side], c), diff, session_offset=c * SESSIONS_PER_CHUNK)
-             for c in range(int(np.ceil(n_samples / cs)))]
     n = n_samples
-    x = np.concatenate([p[0] for p in parts])[:n]
-    y = np.concatenate([p[1] for p in parts])[:n]
-    q = np.array([f"{side}/{s}" for s in np.concatenate([p[2] for p in parts])[:n]])
-    ex = {k: np.concatenate([p[3][k] for p in parts])[:n] for k in parts[0][3]}
+    x, ys, qs, exs = out, [], [], []
+    for c in range(int(np.ceil(n / cs))):
+        cx, cy, cq, cex = fn(cs, size, (seed, SIDES[side], c), diff, session_offset=c * SESSIONS_PER_CHUNK)
+        take = min(cs, n - c * cs)
+        if x is None:
+            x = allocate((n,) + cx.shape[1:], cx.dtype)
+        if x.shape != (n,) + cx.shape[1:]:
+            raise BadInput(f"generate_side: out has shape {list(x.shape)}, the side is {[n, *cx.shape[1:]]}")
+        x[c * cs:c * cs + take] = cx[:take]
+        ys.append(cy[:take])
+        qs.append(cq[:take])
+        exs.append({k: v[:take] for k, v in cex.items()})
+        del cx
+    y = np.concatenate(ys)
+    q = np.array([f"{side}/{s}" for s in np.concatenate(qs)])
+    ex = {k: np.concatenate([e[k] for e in exs]) for k in exs[0]}
     ex["side"] = np.full(n, side)
     ex["scenario"] = scenario
     ex["difficulty"] = difficulty_record(diff)
@@ -714,29 +750,49 @@ def generate_side(sensor: str, side: str, n_samples: int, size=(32, 32), seed: i
 
 
 def generate_split(sensor: str, n_train: int, n_test: int, size=(32, 32), seed: int = 42,
-                   difficulty: Difficulty | str | None = None) -> SyntheticSplit:
+                   difficulty: Difficulty | str | None = None, train_only: bool = False) -> SyntheticSplit:
     """Train and test sides of chosen sizes, generated from disjoint sessions (so no sequence,
     and not even a session, straddles the sides) with independent random streams: the
     training side does not depend on ``n_test`` and vice versa, and a larger side extends a
     smaller one (:func:`generate_side`). Carve a validation split from the train side by
     sequence as usual (``stratified_group_split``). Sizes are used as given: multiples of
-    ``6 * frames_per_sequence`` (24 hard, 48 easy) keep the classes exactly balanced."""
+    ``6 * frames_per_sequence`` (24 hard, 48 easy) keep the classes exactly balanced.
+
+    Both sides are written chunk by chunk into one array (:func:`allocate`), train first, so
+    ``x[train_idx]`` and ``x[test_idx]`` are contiguous ranges (:func:`side_view`).
+    ``train_only``: the training side alone; ``test_idx`` is empty and the spec still names
+    ``n_test`` (the training side does not depend on it)."""
     if n_train < 1 or n_test < 1:
         raise BadInput(f"n_train and n_test must be >= 1, got {n_train}, {n_test}")
     diff = resolve_difficulty(difficulty)
     size = tuple(int(v) for v in size)
-    xa, ya, qa, names, ea = generate_side(sensor, "train", n_train, size, seed, diff)
-    xb, yb, qb, _, eb = generate_side(sensor, "test", n_test, size, seed, diff)
+    bands = len(get_sensor(sensor).band_names)
+    n_made = 0 if train_only else n_test
+    x = allocate((n_train + n_made, bands) + size)
+    _, ya, qa, names, ea = generate_side(sensor, "train", n_train, size, seed, diff, out=x[:n_train])
+    if train_only:
+        yb, qb, eb = ya[:0], qa[:0], {k: (v[:0] if isinstance(v, np.ndarray) else v) for k, v in ea.items()}
+    else:
+        _, yb, qb, _, eb = generate_side(sensor, "test", n_test, size, seed, diff, out=x[n_train:])
     extras = {k: (np.concatenate([ea[k], eb[k]]) if isinstance(ea[k], np.ndarray) else ea[k]) for k in ea}
     spec = {"kind": "synthetic-split", "generator_version": GENERATOR_VERSION, "sensor": sensor,
             "n_train": int(n_train), "n_test": int(n_test), "size": list(size), "seed": int(seed),
             "difficulty": difficulty_record(diff)}
-    return SyntheticSplit(x=np.concatenate([xa, xb]), y=np.concatenate([ya, yb]), sequences=np.concatenate([qa, qb]),
+    return SyntheticSplit(x=x, y=np.concatenate([ya, yb]), sequences=np.concatenate([qa, qb]),
                           class_names=names, train_idx=np.arange(n_train),
-                          test_idx=np.arange(n_train, n_train + n_test), extras=extras, spec=spec)
+                          test_idx=np.arange(n_train, n_train + n_made), extras=extras, spec=spec)
 
 
-def regenerate(spec: dict) -> SyntheticSplit:
+def side_view(x: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """``x[idx]``, as a view (no copy) when ``idx`` is a contiguous increasing range, as the
+    sides of a :class:`SyntheticSplit` are."""
+    idx = np.asarray(idx)
+    if idx.ndim == 1 and idx.size and idx[-1] - idx[0] == idx.size - 1 and (idx.size < 2 or np.all(np.diff(idx) == 1)):
+        return x[int(idx[0]):int(idx[-1]) + 1]
+    return x[idx]
+
+
+def regenerate(spec: dict, train_only: bool = False) -> SyntheticSplit:
     """The exact data of a :class:`SyntheticSplit` from its ``spec`` (as stored in a
     checkpoint's train_info)."""
     if spec.get("kind") != "synthetic-split":
@@ -745,7 +801,7 @@ def regenerate(spec: dict) -> SyntheticSplit:
         raise BadInput(f"spec was written by synthetic generator v{spec.get('generator_version')}, "
                        f"this is v{GENERATOR_VERSION}: the scenes differ")
     return generate_split(spec["sensor"], spec["n_train"], spec["n_test"], tuple(spec["size"]), spec["seed"],
-                          spec["difficulty"])
+                          spec["difficulty"], train_only=train_only)
 
 
 # --- single-ratio rule baselines -------------------------------------------------------------
