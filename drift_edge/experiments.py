@@ -355,7 +355,7 @@ def _published_pair(v) -> list | None:
 def paper_protocol(preset: str = "tiny", *, data: str = "synthetic", seeds=PAPER_SEEDS,
                    epochs: int | None = None, archs: list[str] | None = None,
                    n_samples: int | None = None, latency_runs: int = 7, progress: bool = True,
-                   train_fn: TrainFn | None = None, difficulty: str = "hard") -> dict:
+                   train_fn: TrainFn | None = None, difficulty: str = "hard", recipe: str | None = None) -> dict:
     """Train every architecture with every seed (:func:`seed_sweep`, the paper's recipe per
     architecture), report test accuracy and macro F1 per run and mean +- std (sample std, ddof=1)
     per architecture; params, GFLOPs (fvcore) and measured eager fp32 latency at 1 thread of the
@@ -366,7 +366,7 @@ def paper_protocol(preset: str = "tiny", *, data: str = "synthetic", seeds=PAPER
 
     archs = list(archs or list_models())
     seeds = check_seeds(seeds)
-    sweep = seed_sweep(preset, archs=archs, seeds=seeds, recipes={a: recipe_for(a, preset, epochs=epochs) for a in archs},
+    sweep = seed_sweep(preset, archs=archs, seeds=seeds, recipes={a: recipe_for(a, preset, recipe, epochs=epochs) for a in archs},
                        data=TrainData(data, n_samples, difficulty=difficulty), progress=progress,
                        train_fn=train_fn)
     table1, compute = [], []

@@ -33,9 +33,9 @@ import torch.nn.functional as F
 from .data.augment import DEFAULT_AUGMENT, NO_AUGMENT, Augment
 from .errors import BadInput
 
-__all__ = ["BATCH_SIZE", "PRESET_LR", "RECIPE_BOUNDS", "Prepared", "Recipe", "TrainData", "batch_augmenter",
+__all__ = ["BATCH_SIZE", "PRESET_LR", "PRESET_RECIPE", "RECIPES", "RECIPE_BOUNDS", "Prepared", "Recipe", "TrainData", "batch_augmenter",
            "contrastive_loss", "default_checkpoint_path", "dist_info", "ensure_checkpoint", "evaluate_arrays",
-           "is_main_process", "predict_logits", "prepare", "prepare_arrays", "recipe_for", "train_model",
+           "is_main_process", "plateau_gain", "predict_logits", "prepare", "prepare_arrays", "recipe_for", "train_model",
            "validate_recipe"]
 
 BATCH_SIZE = 16
@@ -51,8 +51,12 @@ RECIPE_BOUNDS = {
     "epochs": (1, 10_000, False, True),
     "batch_size": (2, 65_536, False, True),
     "patience": (1, 10_000, False, True),
+    "min_epochs": (0, 10_000, False, True),
 }
-RECIPE_CHOICES = {"optimizer": ("adam", "adamw"), "schedule": ("none", "cosine"), "early_stopping": (True, False)}
+RECIPE_CHOICES = {"optimizer": ("adam", "adamw"), "schedule": ("none", "cosine"), "early_stopping": (True, False),
+                  "monitor": ("loss", "accuracy")}
+#: the named recipes (:func:`recipe_for`)
+RECIPES = ("paper", "plateau")
 
 # Learning rate per preset where the paper's 1e-4 is measured not to train. The paper's
 # models are ~24.6M parameters per stream; the tiny preset (80k parameters from scratch, 608
@@ -86,6 +90,9 @@ class Recipe:
     contrastive_lambda: float = 0.0   # weight of paper Eq. 7 on GAP(F_delta); DRIFT only
     margin: float = 1.0
     augment: Augment = NO_AUGMENT     # flips, 90-degree turns, per-band gain (drift_edge.data.augment)
+    monitor: str = "loss"             # what early stopping and the best weights follow: val "loss" | "accuracy"
+    min_epochs: int = 0               # no early stop before this many epochs
+    name: str = "paper"               # the named recipe this one started from (RECIPES), shown in reports
 
     def __post_init__(self):
         validate_recipe(self)
@@ -129,6 +136,8 @@ def validate_recipe(r: Recipe) -> Recipe:
             raise BadInput(f"training setting {k} ({flag}) must be {want}, got {v!r}")
     if not isinstance(r.augment, Augment):
         raise BadInput(f"training setting augment must be an Augment, got {r.augment!r}")
+    if r.name not in RECIPES:
+        raise BadInput(f"training setting name must be one of {', '.join(RECIPES)}, got {r.name!r}")
     for k, allowed in RECIPE_CHOICES.items():
         v = getattr(r, k)
         if not any(v is a if isinstance(a, bool) else v == a for a in allowed):
@@ -139,14 +148,37 @@ def validate_recipe(r: Recipe) -> Recipe:
 _DRIFT_RECIPE = Recipe(optimizer="adamw", weight_decay=0.01, label_smoothing=0.1, schedule="cosine",
                        early_stopping=True)
 
+#: named recipes, as changes to the paper's recipe of each architecture:
+#: - ``paper``: the paper's ("Computational aspects"), at the preset's learning rate (PRESET_LR);
+#: - ``plateau``: trains until validation accuracy stops improving instead of stopping on the first
+#:   five epochs without a validation-loss gain (edge DRIFT stopped after 6 epochs at 62.3 % that
+#:   way): every architecture gets the cosine schedule over its epoch budget and early stopping on
+#:   validation *accuracy* (patience 5, never before ``min_epochs``), the best-accuracy weights
+#:   restored, at ``PLATEAU_LR`` of the preset. Optimiser, label smoothing and weight decay stay
+#:   each architecture's paper setting.
+#: the recipe a preset trains with unless told (``--recipe``)
+PRESET_RECIPE = {"edge": "plateau"}
+PLATEAU_LR = {"edge": 1e-3}
+PLATEAU_EPOCHS = {"edge": 12}
+PLATEAU_MIN_EPOCHS = {"edge": 10}
 
-def recipe_for(arch: str, preset: str | None = None, **overrides) -> Recipe:
-    """The paper's recipe of ``arch`` (DRIFT: AdamW, weight decay 0.01, label smoothing 0.1, cosine
-    schedule, early stopping; the baselines: Adam and plain cross-entropy), at the learning rate
-    of ``preset`` (:data:`PRESET_LR`) unless ``lr`` is given, with ``overrides`` (fields of
-    :class:`Recipe`; ``None`` keeps the default). Validated: bad settings raise BadInput."""
-    base = _DRIFT_RECIPE if arch == "drift" else Recipe()
-    if overrides.get("lr") is None and preset in PRESET_LR:
+
+def recipe_for(arch: str, preset: str | None = None, recipe: str | None = None, **overrides) -> Recipe:
+    """The recipe of ``arch`` named ``recipe`` (:data:`RECIPES`; default the preset's,
+    :data:`PRESET_RECIPE`, else ``paper``): the paper's (DRIFT: AdamW, weight decay 0.01, label
+    smoothing 0.1, cosine schedule, early stopping; the baselines: Adam and plain cross-entropy)
+    at the learning rate of ``preset`` (:data:`PRESET_LR`) unless ``lr`` is given, or ``plateau``,
+    with ``overrides`` (fields of :class:`Recipe`; ``None`` keeps the default). Validated: bad
+    settings raise BadInput."""
+    name = recipe or PRESET_RECIPE.get(preset, "paper")
+    if name not in RECIPES:
+        raise BadInput(f"unknown recipe {name!r}; known: {', '.join(RECIPES)}")
+    base = (_DRIFT_RECIPE if arch == "drift" else Recipe()).replace(name=name)
+    if name == "plateau":
+        base = base.replace(schedule="cosine", early_stopping=True, monitor="accuracy", patience=5,
+                            lr=PLATEAU_LR.get(preset, base.lr), epochs=PLATEAU_EPOCHS.get(preset, base.epochs),
+                            min_epochs=PLATEAU_MIN_EPOCHS.get(preset, 0))
+    elif overrides.get("lr") is None and preset in PRESET_LR:
         overrides = {**overrides, "lr": PRESET_LR[preset]}
     if overrides.get("augment") is None and preset in AUGMENTED_PRESETS:
         overrides = {**overrides, "augment": DEFAULT_AUGMENT}
@@ -227,15 +259,17 @@ def prepare_arrays(x: np.ndarray, y: np.ndarray, sequences: np.ndarray, class_na
                     data=data)
 
 
-def prepare(data: TrainData, cfg) -> Prepared:
+def prepare(data: TrainData, cfg, *, with_test: bool = True) -> Prepared:
     """Load ``data`` for the model config ``cfg`` and split it. Synthetic data: the training side
     (validation carved from it by sequence) and the whole held-out side of
-    :func:`drift_edge.data.synthetic_split`; captures: :func:`prepare_arrays` (80/20)."""
-    from .data import _align_classes, load_dataset, normalization_stats, split_indices, synthetic_split
+    :func:`drift_edge.data.synthetic_split` (``with_test=False``: the training side alone, the
+    held-out side recorded in the spec but not generated); captures: :func:`prepare_arrays` (80/20)."""
+    from .data import _align_classes, load_dataset, normalization_stats, side_view, split_indices, synthetic_split
     if data.source != "synthetic":
         x, y, seqs, names, source = load_dataset(data.source, cfg, seed=data.seed, n_total=data.n_samples)
         return prepare_arrays(x, y, seqs, names, cfg, source=source, data=data)
-    sp = synthetic_split(cfg, n_train=data.n_samples, n_test=data.n_test, seed=data.seed, difficulty=data.difficulty)
+    sp = synthetic_split(cfg, n_train=data.n_samples, n_test=data.n_test, seed=data.seed, difficulty=data.difficulty,
+                         train_only=not with_test)
     y, names = _align_classes(np.asarray(sp.y, np.int64), list(sp.class_names), cfg)
     tr = sp.train_idx
     try:
@@ -244,7 +278,7 @@ def prepare(data: TrainData, cfg) -> Prepared:
         raise BadInput(f"cannot carve a validation split from {len(np.unique(sp.sequences[tr]))} training "
                        f"sequences ({e}); use more data (--n-samples)") from None
     return Prepared(x=sp.x, y=y, sequences=sp.sequences, class_names=tuple(names), source=sp.source, fit=tr[fit_rel],
-                    val=tr[val_rel], test=sp.test_idx, stats=normalization_stats(sp.x[tr], cfg),
+                    val=tr[val_rel], test=sp.test_idx, stats=normalization_stats(side_view(sp.x, tr), cfg),
                     inputs=_inputs_of(cfg), data=data, spec=sp.spec)
 
 
@@ -358,7 +392,10 @@ class _Fit:
     history: list = field(default_factory=list)
     seconds: list = field(default_factory=list)
     best_val_loss: float = math.inf
+    best_val_accuracy: float = -math.inf
+    best_epoch: int = 0
     best_state: dict | None = None
+    stop_reason: str = "epoch budget"
     epochs_run: int = 0
 
 
@@ -395,15 +432,16 @@ def _fit(model, net, d: Prepared, recipe: Recipe, *, seed: int, world: int, rank
         if world > 1:
             _sync_buffers(model)
         val = evaluate_arrays(model, d.x[d.val], d.y[d.val])
-        improved = val["loss"] < state.best_val_loss - 1e-6
+        improved = _improved(recipe.monitor, val, state)
         stop = False
         if recipe.early_stopping:
             bad = 0 if improved else bad + 1
-            stop = bad >= recipe.patience
+            stop = bad >= recipe.patience and epoch + 1 >= recipe.min_epochs
         if world > 1:
             improved, stop = _broadcast_flags(improved, stop)
         if improved:
-            state.best_val_loss = val["loss"]
+            state.best_val_loss, state.best_val_accuracy = val["loss"], val["accuracy"]
+            state.best_epoch = epoch + 1
             state.best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
         state.epochs_run = epoch + 1
         state.seconds.append(time.perf_counter() - t0)
@@ -413,19 +451,39 @@ def _fit(model, net, d: Prepared, recipe: Recipe, *, seed: int, world: int, rank
         _log(f"[{label}] epoch {state.epochs_run}/{recipe.epochs} loss {train_loss:.4f} "
              f"val_loss {val['loss']:.4f} val_acc {val['accuracy']:.3f} ({state.seconds[-1]:.1f}s)", progress)
         if stop:
-            _log(f"[{label}] early stop: no val-loss gain for {recipe.patience} epochs", progress)
+            state.stop_reason = f"early stop: no val-{recipe.monitor} gain for {recipe.patience} epochs"
+            _log(f"[{label}] {state.stop_reason}", progress)
             break
     if recipe.early_stopping and state.best_state is not None:
         model.load_state_dict(state.best_state)
     return state
 
 
-def _model_for(arch: str, preset: str, overrides: Mapping[str, Any], d: Prepared | None, data: TrainData | None):
+def _improved(monitor: str, val: dict, state: _Fit) -> bool:
+    """Whether this epoch's validation beats the best so far: a lower loss (``loss``), or a higher
+    accuracy, ties broken by a lower loss (``accuracy``)."""
+    if monitor == "accuracy":
+        if val["accuracy"] != state.best_val_accuracy:
+            return val["accuracy"] > state.best_val_accuracy
+    return val["loss"] < state.best_val_loss - 1e-6
+
+
+def plateau_gain(history: list[dict], last: int = 5) -> float | None:
+    """How much the last ``last`` epochs raised the best validation accuracy, in points (0.0: not
+    at all, the run had reached its plateau); None with fewer than ``last + 1`` epochs."""
+    acc = [h.get("val_accuracy") for h in history or []]
+    if len(acc) <= last or not all(isinstance(a, (int, float)) for a in acc):
+        return None
+    return round(100.0 * max(0.0, max(acc[-last:]) - max(acc[:-last])), 4)
+
+
+def _model_for(arch: str, preset: str, overrides: Mapping[str, Any], d: Prepared | None, data: TrainData | None,
+               with_test: bool = True):
     """The config of the run (classes taken from the data) and the dataset, loaded unless given."""
     from .models import make_config
     cfg = make_config(arch, preset, **overrides)
     if d is None:
-        d = prepare(data, cfg)
+        d = prepare(data, cfg, with_test=with_test)
     elif d.inputs != _inputs_of(cfg):
         raise BadInput(f"the prepared dataset is for {d.inputs[:3]} (sensor, input size, ratio pairs), "
                        f"the {arch} model takes {_inputs_of(cfg)[:3]}; prepare it for this model")
@@ -437,7 +495,7 @@ def _model_for(arch: str, preset: str, overrides: Mapping[str, Any], d: Prepared
 
 def train_model(arch: str, preset: str, *, recipe: Recipe | None = None, data: TrainData | None = None,
                 prepared: Prepared | None = None, seed: int = 42, model_overrides: Mapping[str, Any] | None = None,
-                out: str | os.PathLike | None = None, progress: bool = True):
+                out: str | os.PathLike | None = None, progress: bool = True, evaluate_test: bool = True):
     """Train one architecture; returns ``(model in eval mode, meta)``.
 
     - ``recipe``: how (default :func:`recipe_for` ``(arch, preset)``: the paper's, at the preset's
@@ -447,7 +505,9 @@ def train_model(arch: str, preset: str, *, recipe: Recipe | None = None, data: T
       split (its ``data`` is used, ``data`` must be None or the same);
     - ``seed``: model initialisation and shuffling; ``model_overrides``: ModelConfig fields that
       differ from the preset (``{"sensor": "nir-10"}``, ``{"ratio_pairs": [(4, 2)]}``);
-    - ``out``: the checkpoint written (rank 0 under torchrun); ``progress``: epoch lines on stderr.
+    - ``out``: the checkpoint written (rank 0 under torchrun); ``progress``: epoch lines on stderr;
+    - ``evaluate_test=False``: no held-out side is generated or evaluated (``drift-edge run``, whose
+      export measures the same model on it next); ``metrics`` then holds validation figures only.
 
     ``meta``: ``metrics`` (test accuracy, f1, confusion_matrix, n_test, best_val_loss),
     ``train_info`` (data, split sizes, epochs run, seconds per epoch, recipe, history), ``path``."""
@@ -458,7 +518,7 @@ def train_model(arch: str, preset: str, *, recipe: Recipe | None = None, data: T
         raise BadInput(f"train_model: data {data} differs from the prepared dataset's {prepared.data}")
     data = prepared.data if prepared is not None else (data or TrainData())
     recipe = recipe or recipe_for(arch, preset)
-    cfg, d = _model_for(arch, preset, dict(model_overrides or {}), prepared, data)
+    cfg, d = _model_for(arch, preset, dict(model_overrides or {}), prepared, data, with_test=evaluate_test)
     world, rank = dist_info()
     torch.manual_seed(seed)
     np.random.seed(seed % (2 ** 32))
@@ -472,14 +532,23 @@ def train_model(arch: str, preset: str, *, recipe: Recipe | None = None, data: T
     fit = _fit(model, net, d, recipe, seed=seed, world=world, rank=rank, use_ctr=use_ctr,
                label=f"{arch} seed {seed}", progress=progress)
     model.eval()
-    test = evaluate_arrays(model, d.x[d.test], d.y[d.test])
-    metrics = {"accuracy": test["accuracy"], "f1": test["f1"], "confusion_matrix": test["confusion_matrix"],
-               "n_test": test["n_samples"], "split": "test", "best_val_loss": fit.best_val_loss}
+    if evaluate_test and len(d.test):
+        from .data import side_view
+        test = evaluate_arrays(model, side_view(d.x, d.test), d.y[d.test])
+        metrics = {"accuracy": test["accuracy"], "f1": test["f1"], "confusion_matrix": test["confusion_matrix"],
+                   "n_test": test["n_samples"], "split": "test", "best_val_loss": fit.best_val_loss}
+    else:
+        metrics = {"split": "test", "evaluated": False, "best_val_loss": fit.best_val_loss,
+                   "best_val_accuracy": fit.best_val_accuracy,
+                   "note": "held-out side not evaluated at training; the export measures it"}
     train_info = {"data": data.source if data else "arrays", "source": d.source, "seed": seed,
                   "n_samples": int(len(d.y)), "n_train": int(len(d.fit)), "n_val": int(len(d.val)),
-                  "n_test": int(len(d.test)), "epochs_run": fit.epochs_run, "epochs_max": recipe.epochs,
+                  "n_test": int(len(d.test) if len(d.test) or d.spec is None else d.spec["n_test"]),
+                  "epochs_run": fit.epochs_run, "epochs_max": recipe.epochs,
                   "seconds_per_epoch": float(np.mean(fit.seconds)), "world_size": world,
-                  "recipe": recipe.to_dict(), "contrastive_applied": use_ctr, "history": fit.history,
+                  "recipe": recipe.to_dict(), "recipe_name": recipe.name, "stop_reason": fit.stop_reason,
+                  "best_epoch": fit.best_epoch, "plateau_gain_last5_pts": plateau_gain(fit.history),
+                  "contrastive_applied": use_ctr, "history": fit.history,
                   "split": ("synthetic: train and held-out sides from disjoint sessions; val carved from train by "
                             "sequence (stratified, random_state 42)" if d.spec else
                             "sequence-level stratified 80/20, random_state 42; val carved from train the same way")}
@@ -501,12 +570,13 @@ def _bar(items, desc, enabled):
 
 
 def ensure_checkpoint(preset: str, arch: str, *, root="checkpoints", data: str = "synthetic",
-                      progress: bool = True) -> Path:
+                      progress: bool = True, recipe: str | None = None, evaluate_test: bool = True) -> Path:
     """The default checkpoint ``<root>/<preset>/<arch>.safetensors``; trained (seed 42, the
-    paper's recipe at the preset's learning rate) if absent."""
+    recipe named ``recipe``, default the preset's: :func:`recipe_for`) if absent."""
     path = default_checkpoint_path(preset, arch, root)
     if path.is_file():
         return path
     _log(f"no checkpoint at {path}; training {arch} ({preset}, seed 42, data {data})", progress)
-    train_model(arch, preset, data=TrainData(data), seed=42, out=path, progress=progress)
+    train_model(arch, preset, data=TrainData(data), seed=42, out=path, progress=progress,
+                recipe=recipe_for(arch, preset, recipe), evaluate_test=evaluate_test)
     return path

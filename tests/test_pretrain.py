@@ -14,7 +14,7 @@ from drift_edge.pretrain import ensure_checkpoints
 from drift_edge.train import default_checkpoint_path
 
 
-def fake_train(preset, arch, root, data, threads):
+def fake_train(preset, arch, root, data, threads, recipe=None, progress=False):
     """Stands in for a training process: records who trained what, with how many threads."""
     import torch
     torch.set_num_threads(threads)
@@ -22,7 +22,8 @@ def fake_train(preset, arch, root, data, threads):
         raise BadInput("broken: cannot be trained")
     path = Path(default_checkpoint_path(preset, arch, root))
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps({"pid": os.getpid(), "threads": torch.get_num_threads(), "data": data}))
+    path.write_text(json.dumps({"pid": os.getpid(), "threads": torch.get_num_threads(), "data": data,
+                                "recipe": recipe}))
     return arch, str(path), 0.0
 
 
@@ -38,6 +39,20 @@ def test_missing_checkpoints_train_in_separate_processes_sharing_the_cores(tmp_p
     made = [json.loads(paths[a].read_text()) for a in ("raw-only", "ratio-only")]
     assert all(m["threads"] == 1 and m["data"] == "synthetic" for m in made)
     assert os.getpid() not in {m["pid"] for m in made}
+
+
+def test_the_recipe_asked_reaches_every_training_process(tmp_path, monkeypatch):
+    monkeypatch.setattr("drift_edge.hostinfo.core_counts", lambda: {"cores_usable": 2, "cores_logical": 2,
+                                                                    "cores_physical": 2})
+    paths = ensure_checkpoints("edge", ["raw-only", "drift"], root=tmp_path, progress=False, train=fake_train,
+                               recipe="paper")
+    assert {json.loads(p.read_text())["recipe"] for p in paths.values()} == {"paper"}
+
+
+def test_longest_training_starts_first():
+    from drift_edge.pretrain import TRAIN_COST
+    order = sorted(["raw-only", "drift", "ratio-only", "concat-fusion"], key=lambda a: -TRAIN_COST[a])
+    assert order[:2] == ["drift", "concat-fusion"]
 
 
 def test_an_error_in_one_training_process_reaches_the_caller(tmp_path, monkeypatch):

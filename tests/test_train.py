@@ -37,7 +37,8 @@ def test_recipes_follow_the_paper():
 
 def test_recipe_takes_the_presets_learning_rate_unless_given():
     assert T.recipe_for("drift", "tiny").lr == T.PRESET_LR["tiny"]
-    assert T.recipe_for("drift", "edge").lr == 1e-4
+    assert T.recipe_for("drift", "edge", "paper").lr == 1e-4
+    assert T.recipe_for("drift", "paper").lr == 1e-4
     assert T.recipe_for("drift", "tiny", lr=5e-4).lr == 5e-4
     assert T.recipe_for("drift", "tiny", lr=None, epochs=None) == T.recipe_for("drift", "tiny")  # unset flags
 
@@ -264,3 +265,68 @@ def test_evaluate_refuses_hostile_corrupt_and_truncated_files(trained, tmp_path,
     (tmp_path / "junk.safetensors").write_bytes(os.urandom(4096))
     _one_line_exit_2(["evaluate", "--checkpoint", str(tmp_path / "junk.safetensors")], capsys)
     _one_line_exit_2(["evaluate", "--checkpoint", str(tmp_path / "absent.safetensors")], capsys)
+
+
+def test_plateau_recipe_is_named_and_the_paper_recipe_reproduces_the_paper():
+    edge = {a: T.recipe_for(a, "edge") for a in ("raw-only", "drift")}
+    assert {r.name for r in edge.values()} == {"plateau"}               # the edge default
+    assert all((r.monitor, r.patience, r.schedule, r.early_stopping) == ("accuracy", 5, "cosine", True)
+               for r in edge.values())
+    assert all(r.min_epochs >= 6 and r.epochs >= r.min_epochs for r in edge.values())
+    assert (edge["raw-only"].optimizer, edge["drift"].optimizer) == ("adam", "adamw")   # the paper's optimisers
+    paper = T.recipe_for("drift", "edge", "paper")
+    assert (paper.name, paper.monitor, paper.lr, paper.epochs, paper.min_epochs) == ("paper", "loss", 1e-4, 20, 0)
+    assert T.recipe_for("drift", "tiny").name == "paper"
+    assert T.Recipe.from_dict(edge["drift"].to_dict()) == edge["drift"]
+    with pytest.raises(BadInput, match="unknown recipe"):
+        T.recipe_for("drift", "edge", "fast")
+    with pytest.raises(BadInput, match="monitor"):
+        T.Recipe(monitor="f1")
+
+
+def _fit_with_val(monkeypatch, accs, recipe):
+    """Train on a tiny separable task while validation reports ``accs`` epoch by epoch."""
+    it = iter(accs)
+    real = T.evaluate_arrays
+
+    def scripted(model, x, y):
+        r = real(model, x, y)
+        r["accuracy"], r["loss"] = next(it), 1.0
+        return r
+
+    monkeypatch.setattr(T, "evaluate_arrays", scripted)
+    overrides = {"input_size": (16, 16)}
+    x, y, seqs = _separable()
+    d = T.prepare_arrays(x, y, seqs, ["soil", "oil"], make_config("raw-only", "tiny", **overrides))
+    return T.train_model("raw-only", "tiny", recipe=recipe, prepared=d, model_overrides=overrides, progress=False)[1]
+
+
+def test_accuracy_patience_waits_for_min_epochs_and_records_the_plateau(monkeypatch):
+    accs = [0.5, 0.6, 0.7, 0.7, 0.7, 0.7, 0.7, 0.7, 0.7, 0.7, 0.7, 0.7]
+    r = T.recipe_for("raw-only", "tiny", epochs=12, early_stopping=True, monitor="accuracy", patience=2,
+                     min_epochs=8)
+    ti = _fit_with_val(monkeypatch, accs + [0.0], r)["train_info"]
+    assert ti["epochs_run"] == 8                     # no gain after epoch 3, but not before min_epochs
+    assert ti["best_epoch"] == 3 and ti["stop_reason"].startswith("early stop: no val-accuracy gain")
+    assert ti["recipe_name"] == "paper" and ti["plateau_gain_last5_pts"] == 0.0
+
+
+def test_plateau_gain_counts_what_the_last_five_epochs_added():
+    h = [{"val_accuracy": a} for a in (0.5, 0.6, 0.62, 0.63, 0.64, 0.65, 0.66)]
+    assert T.plateau_gain(h) == pytest.approx(6.0)      # best before: 60 %, best of the last five: 66 %
+    assert T.plateau_gain(h[:5]) is None                # too few epochs to say
+    assert T.plateau_gain([{"val_accuracy": a} for a in (0.7, 0.7, 0.69, 0.7, 0.7, 0.7)]) == 0.0
+
+
+def test_training_without_the_held_out_side_generates_none_of_it(monkeypatch):
+    from drift_edge.data import synthetic
+    sides = []
+    real = synthetic.generate_side
+    monkeypatch.setattr(synthetic, "generate_side", lambda sensor, side, *a, **k: sides.append(side) or
+                        real(sensor, side, *a, **k))
+    data = T.TrainData(n_samples=96, n_test=48, seed=3)
+    _, meta = T.train_model("raw-only", "tiny", recipe=T.recipe_for("raw-only", "tiny", epochs=1), data=data,
+                            progress=False, evaluate_test=False)
+    assert sides == ["train"]
+    assert meta["metrics"]["evaluated"] is False and "accuracy" not in meta["metrics"]
+    assert meta["train_info"]["data_spec"]["n_test"] == 48 and meta["train_info"]["n_test"] == 48

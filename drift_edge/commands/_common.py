@@ -80,6 +80,14 @@ def add_preset(p: argparse.ArgumentParser, default: str = "tiny") -> None:
                    help=f"model preset: {', '.join(list_presets())} (default: {default})")
 
 
+def add_recipe(p: argparse.ArgumentParser) -> None:
+    from ..train import RECIPES
+    p.add_argument("--recipe", choices=RECIPES, default=None,
+                   help="training recipe: paper (the paper's: patience 5 on validation loss; DRIFT AdamW + label "
+                        "smoothing + cosine, baselines Adam) or plateau (cosine, patience 5 on validation accuracy "
+                        "after a minimum of epochs, lr 1e-3 at edge) (default: plateau for edge, paper otherwise)")
+
+
 def add_arch(p: argparse.ArgumentParser, default: str = "all") -> None:
     p.add_argument("--arch", default=default,
                    help=f"architecture(s), comma separated: {', '.join(list_models())} or all "

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from ..data import MAX_N_SAMPLES
-from ._common import add_arch, add_json, add_preset, check_study_outputs, int_range, write_study
+from ._common import add_arch, add_json, add_preset, add_recipe, check_study_outputs, int_range, write_study
 
 NAME = "paper"
 HELP = "the paper's protocol: four architectures x seeds 42, 7, 21 -> Table I and computational table"
@@ -17,7 +17,8 @@ def add_arguments(p):
     add_preset(p)
     p.add_argument("--data", default="synthetic", help="synthetic or a captures path (default: synthetic)")
     p.add_argument("--seeds", default="42,7,21", help="comma-separated seeds (default: 42,7,21)")
-    p.add_argument("--epochs", type=int_range(1, 10_000), default=None, help="epoch budget (default: the recipe's 20)")
+    add_recipe(p)
+    p.add_argument("--epochs", type=int_range(1, 10_000), default=None, help="epoch budget (default: the recipe's)")
     p.add_argument("--n-samples", type=int_range(1, MAX_N_SAMPLES), default=None,
                    help="synthetic dataset size before the split (default per preset)")
     add_arch(p)
@@ -43,6 +44,6 @@ def run(args) -> int:
     check_study_outputs(out, "paper", args.json)
     report = paper_protocol(args.preset, data=args.data, seeds=seeds, epochs=args.epochs,
                             archs=archs, n_samples=args.n_samples, difficulty=args.difficulty,
-                            latency_runs=args.latency_runs)
+                            latency_runs=args.latency_runs, recipe=args.recipe)
     write_study(out, "paper", report, paper_markdown(report), args.json)
     return 0

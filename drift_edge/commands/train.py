@@ -4,7 +4,7 @@ from __future__ import annotations
 from ..errors import BadInput
 from ..data import MAX_N_SAMPLES
 from ..train import RECIPE_BOUNDS
-from ._common import add_arch, add_json, add_preset, float_range, int_range
+from ._common import add_arch, add_json, add_preset, add_recipe, float_range, int_range
 
 
 def _bounded(key):
@@ -26,7 +26,8 @@ def add_arguments(p):
                    help="checkpoint root: <out>/<preset>/<arch>.safetensors (first seed) and "
                         "<arch>.seed<S>.safetensors (default: checkpoints)")
     add_json(p)
-    p.add_argument("--epochs", type=_bounded("epochs"), default=None, help="epoch budget (default: 20, the paper's)")
+    add_recipe(p)
+    p.add_argument("--epochs", type=_bounded("epochs"), default=None, help="epoch budget (default: 20, the paper's; 12 for the plateau recipe at edge)")
     p.add_argument("--lr", type=_bounded("lr"), default=None,
                    help="learning rate in (0, 1] (default: the paper's 1e-4; 3e-3 for the tiny preset, where 1e-4 "
                         "is measured not to train)")
@@ -39,7 +40,7 @@ def add_arguments(p):
                         "paper 160); for captures, ignored")
     p.add_argument("--n-test", type=int_range(1, MAX_N_SAMPLES), default=None,
                    help="synthetic data: held-out samples, generated from other sessions than the training side "
-                        "(default per preset: tiny 2016, edge 528, paper 96)")
+                        "(default per preset: tiny 2016, edge 2016, paper 96)")
     p.add_argument("--difficulty", choices=("hard", "easy"), default="hard",
                    help="synthetic scenes: hard (default; colour nuisances that do not cancel in ratios, "
                         "misregistration, glints, thin sheens) or easy (the old scenes, solved by one ratio)")
@@ -78,7 +79,7 @@ def run(args) -> int:
     if args.augment != "preset":
         from ..data.augment import DEFAULT_AUGMENT, NO_AUGMENT
         settings["augment"] = DEFAULT_AUGMENT if args.augment == "on" else NO_AUGMENT
-    recipes = {a: recipe_for(a, args.preset, **settings) for a in archs}   # bad settings: exit 2 before any work
+    recipes = {a: recipe_for(a, args.preset, args.recipe, **settings) for a in archs}   # bad settings: exit 2 before any work
     for arch in archs:                                                       # every output writable before training
         check_output_file(default_checkpoint_path(args.preset, arch, args.out), flag="--out")
         for seed in seeds:
