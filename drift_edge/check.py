@@ -492,7 +492,11 @@ def measure_accuracy(profile: Profile, doc: dict, exports="exports", *, log=None
         for v, rs in recs.items():
             if not rs:
                 continue
-            m = measure_retention(path, *v, samples=samples, reference=ref, allow_code=allow_code)
+            m = measure_retention(path, *v, samples=samples, reference=ref, allow_code=allow_code,
+                                  progress=log is not None)
+            if log:
+                log(f"  {arch} {':'.join(v)}: {len(samples[1])} held-out samples in {m['eval_seconds']:.1f} s "
+                    f"({m['eval_ms_per_sample']:.2f} ms a sample)")
             for r in rs:
                 r["retention_measured"] = m
     return doc

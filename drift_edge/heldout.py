@@ -10,6 +10,9 @@ samples the export evaluated. The paired statistics are :func:`drift_edge.retent
 """
 from __future__ import annotations
 
+import sys
+import time
+
 import numpy as np
 
 from .errors import BadInput
@@ -37,12 +40,19 @@ def heldout_samples(manifest: dict) -> tuple[np.ndarray, np.ndarray]:
     return np.ascontiguousarray(x, np.float32), np.asarray(y, np.int64)
 
 
-def _logits(clf, x: np.ndarray) -> np.ndarray:
-    return np.concatenate([clf.logits(x[i:i + BATCH]) for i in range(0, len(x), BATCH)], 0)
+def _logits(clf, x: np.ndarray, progress: str | None = None) -> np.ndarray:
+    """``clf``'s logits on ``x``, :data:`BATCH` samples at a time (a bar on a terminal's stderr
+    named ``progress``, when given)."""
+    steps = range(0, len(x), BATCH)
+    if progress and sys.stderr.isatty():
+        from tqdm import tqdm
+        steps = tqdm(steps, desc=progress, unit="batch", file=sys.stderr, leave=False)
+    return np.concatenate([clf.logits(np.ascontiguousarray(x[i:i + BATCH])) for i in steps], 0)
 
 
 def measure_retention(manifest_path, runtime: str, precision: str, *, tolerance_pts: float | None = None,
-                      threads: int | None = None, samples=None, reference=None, allow_code: bool = False) -> dict:
+                      threads: int | None = None, samples=None, reference=None, allow_code: bool = False,
+                      progress: bool = False) -> dict:
     """The retention of one deployed variant against fp32 PyTorch on the held-out samples, as
     ``drift_edge.retention.compare(...).to_dict()`` plus ``measured_by``. ``samples`` /
     ``reference`` (``(x, y)`` and the fp32 logits on them) are reused across the variants of one
@@ -58,7 +68,12 @@ def measure_retention(manifest_path, runtime: str, precision: str, *, tolerance_
     ref = reference if reference is not None else _logits(eager_classifier(export.manifest_path, threads), x)
     clf = load(export.manifest_path, runtime=runtime, precision=precision, threads=threads, allow_failed=True,
                allow_code=allow_code)
-    out = compare(ref, _logits(clf, x), y, len(export.manifest["class_names"]), tolerance_pts=tolerance_pts).to_dict()
+    t0 = time.perf_counter()
+    logits = _logits(clf, x, f"{export.manifest.get('arch')} {runtime}:{precision}" if progress else None)
+    seconds = time.perf_counter() - t0
+    out = compare(ref, logits, y, len(export.manifest["class_names"]), tolerance_pts=tolerance_pts).to_dict()
     out["measured_by"] = "drift-edge check: the deploy session on the export's held-out samples"
+    out["eval_seconds"] = round(seconds, 3)
+    out["eval_ms_per_sample"] = round(1000 * seconds / max(len(x), 1), 3)
     out["artifact_sha256"] = (clf.artifact.record or {}).get("sha256")
     return out

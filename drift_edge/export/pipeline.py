@@ -6,6 +6,7 @@ import json
 import os
 import shutil
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -24,12 +25,19 @@ DEFAULT_FORMATS = ("torchscript", "onnx", "openvino")
 QUANT_MODES = ("dynamic", "static")
 TRAINABLE_PRESETS = ("tiny", "edge")
 #: held-out samples used for parity and accuracy (None: the whole held-out side, so retention can
-#: resolve a fraction of a point: 2016 tiny, 528 edge by default), and train samples for int8
+#: resolve a fraction of a point: 2016 tiny, 2016 edge by default), and train samples for int8
 #: calibration (never from the held-out side)
 N_EVAL = {"tiny": None, "edge": None, "paper": 32}
 #: random-init exports (latency work): parity needs far fewer samples than retention
 N_EVAL_RANDOM = 64
 N_CALIB = {"tiny": 64, "edge": 64, "paper": 32}
+#: held-out samples the fp32 artifacts are validated on where the side is large (their parity with
+#: eager is what is checked, to 1e-4; a full edge side of 2016 samples would cost about 200 s of
+#: fp32 inference per DRIFT export on 2 cores): an evenly spread subset, recorded as
+#: ``accuracy_n_samples``; None: the whole side
+N_PARITY = {"edge": 256}
+#: samples per batch of the eager reference and of chunked copies
+EVAL_CHUNK = 64
 RANDOM_INIT_BANNER = ("WARNING: exporting RANDOM-INIT (untrained) weights for {arch} ({preset}): "
                       "for latency work only, its predictions are meaningless; manifest weights='random-init'")
 
@@ -140,8 +148,11 @@ def load_eval_data(cfg, data: str, *, need_calib: bool, weights: str, train_info
             return checkpoint_split(data, cfg, split, train_info)
     x, y, info = side("test")
     n_eval = N_EVAL.get(preset, 32)
-    idx = np.arange(len(x)) if n_eval is None else _spread(len(x), n_eval)
-    ex, ey = np.ascontiguousarray(x[idx], np.float32), np.asarray(y)[idx].astype(np.int64)
+    if n_eval is None or n_eval >= len(x):   # the whole side, as it is (no copy of a large held-out set)
+        ex, ey = np.ascontiguousarray(x, np.float32), np.asarray(y).astype(np.int64)
+    else:
+        idx = _spread(len(x), n_eval)
+        ex, ey = np.ascontiguousarray(x[idx], np.float32), np.asarray(y)[idx].astype(np.int64)
     cx = cy = None
     if need_calib:
         tx, ty, _ = side("train")
@@ -150,6 +161,67 @@ def load_eval_data(cfg, data: str, *, need_calib: bool, weights: str, train_info
     return ex, ey, cx, cy, {"data": str(data), "split": "test", "n_samples": int(len(ex)),
                             "n_test_side": int(len(x)), "source": info.get("source"), "data_spec": info.get("spec"),
                             "n_calib": None if cx is None else int(len(cx)), "calibration_split": "train"}
+
+
+def training_summary(train_info: dict | None) -> dict | None:
+    """How the checkpoint was trained, as the report shows it: the recipe (its name and
+    settings), epochs run of the budget and why it stopped, the best validation accuracy and its
+    epoch, and how much the last five epochs still raised it (points; 0.0 means a plateau)."""
+    ti = train_info if isinstance(train_info, dict) else {}
+    if not ti:
+        return None
+    from ..train import plateau_gain
+    hist = [h for h in ti.get("history") or [] if isinstance(h, dict)]
+    accs = [h.get("val_accuracy") for h in hist if isinstance(h.get("val_accuracy"), (int, float))]
+    recipe = ti.get("recipe") if isinstance(ti.get("recipe"), dict) else {}
+    return {"recipe_name": ti.get("recipe_name") or recipe.get("name") or "paper",
+            "recipe": {k: recipe.get(k) for k in ("optimizer", "lr", "schedule", "early_stopping", "monitor",
+                                                   "patience", "min_epochs", "epochs", "batch_size")
+                       if k in recipe},
+            "epochs_run": ti.get("epochs_run"), "epochs_max": ti.get("epochs_max"),
+            "stop_reason": ti.get("stop_reason"), "best_epoch": ti.get("best_epoch"),
+            "best_val_accuracy": max(accs) if accs else None,
+            "plateau_gain_last5_pts": plateau_gain(hist), "n_train": ti.get("n_train"), "n_val": ti.get("n_val"),
+            "seconds_per_epoch": ti.get("seconds_per_epoch"), "val_accuracy_history": accs}
+
+
+def _with_cases(cases: np.ndarray, ex: np.ndarray) -> np.ndarray:
+    """The validation inputs: edge cases first, then the held-out samples, in one array
+    (file-backed when large, :func:`drift_edge.data.synthetic.allocate`), filled chunk by chunk."""
+    from ..data.synthetic import allocate
+    vx = allocate((len(cases) + len(ex),) + tuple(ex.shape[1:]))
+    vx[:len(cases)] = cases
+    for i in range(0, len(ex), EVAL_CHUNK):
+        vx[len(cases) + i:len(cases) + i + EVAL_CHUNK] = ex[i:i + EVAL_CHUNK]
+    return vx
+
+
+def _reference_logits(model, vx: np.ndarray, progress: bool, arch: str) -> np.ndarray:
+    """Eager fp32 logits of ``vx``, batch by batch (a whole held-out side in one forward pass
+    would need gigabytes of activations at the edge size)."""
+    t0 = time.perf_counter()
+    out = []
+    with torch.no_grad():
+        for i in range(0, len(vx), EVAL_CHUNK):
+            out.append(model(torch.from_numpy(np.ascontiguousarray(vx[i:i + EVAL_CHUNK]))).numpy())
+    if len(vx) > 4 * EVAL_CHUNK:
+        _say(progress, f"  {arch}: eager fp32 reference on {len(vx)} samples in {time.perf_counter() - t0:.0f} s")
+    return np.concatenate(out)
+
+
+def _parity_set(preset: str, vx, ref, names, n_cases: int, ey):
+    """What the fp32 artifacts are validated on: everything, or (``N_PARITY``) the edge cases and
+    an evenly spread subset of the held-out side: ``(x, ref, names, ref_eval, ey, subset)``,
+    ``subset`` the held-out indices (None: all). The int8 and bf16 variants are judged on the
+    whole side."""
+    n_eval = len(vx) - n_cases
+    n = N_PARITY.get(preset)
+    if n is None or n >= n_eval:
+        return vx, ref, names, ref[n_cases:], ey, None
+    pick = _spread(n_eval, n)
+    sel = np.concatenate([np.arange(n_cases), n_cases + pick])
+    return (np.ascontiguousarray(vx[sel]), ref[sel], [names[i] for i in sel], ref[n_cases:][pick],
+            None if ey is None else ey[pick], pick)
 
 
 # ---------------------------------------------------------------- one architecture
@@ -187,11 +259,13 @@ def export_arch(arch: str, preset: str = "tiny", out="exports", *, checkpoint=No
     ex, ey, cx, cy, eval_info = load_eval_data(cfg, data, need_calib=bool(modes), weights=weights,
                                                train_info=ck_meta.get("train_info"))
     cases, case_names = edge_cases(cfg.n_bands, cfg.input_size)
-    vx = np.concatenate([cases, ex], axis=0)
+    vx = _with_cases(cases, ex)
+    ex = vx[len(cases):]
     names = case_names + [f"test[{i}]" for i in range(len(ex))]
-    with torch.no_grad():
-        ref = model(torch.from_numpy(vx)).numpy()
+    ref = _reference_logits(model, vx, progress, arch)
     ref_eval = ref[len(cases):]
+    # fp32 artifacts: parity on the edge cases and (large held-out sides) an evenly spread subset
+    par_x, par_ref, par_names, par_ref_eval, par_ey, par_idx = _parity_set(preset, vx, ref, names, len(cases), ey)
     trained = weights == "trained" and ey is not None
     if trained:
         from ..metrics import accuracy, macro_f1
@@ -216,6 +290,8 @@ def export_arch(arch: str, preset: str = "tiny", out="exports", *, checkpoint=No
                             weights=weights)
         checkpoint_rec = {"path": CHECKPOINT_NAME, "sha256": sha256_file(ck_path),
                           "bytes": ck_path.stat().st_size, "source": str(source) if source else None}
+        if weights == "trained":
+            checkpoint_rec["training"] = training_summary(ck_meta.get("train_info"))
         example = torch.from_numpy(vx[:2].copy())
         artifacts, failures = [], []
         for fmt in (f for f in formats if f in ("torchscript", "onnx")):
@@ -232,8 +308,10 @@ def export_arch(arch: str, preset: str = "tiny", out="exports", *, checkpoint=No
                 embedded = _onnx_embedded(path)
             if embedded != meta_s:
                 raise CheckFailed(f"{arch}: {path.name} lost its embedded metadata on reload")
-            par = validate_artifact(fn, vx, ref, tol, names)
-            rec.update(_artifact_accuracy(ref_eval, par["logits"], len(cases), ey, cfg.num_classes, trained))
+            par = validate_artifact(fn, par_x, par_ref, tol, par_names)
+            rec.update(_artifact_accuracy(par_ref_eval, par["logits"], len(cases), par_ey, cfg.num_classes, trained))
+            if par_idx is not None:
+                rec["accuracy_n_samples"] = int(len(par_idx))
             rec["status"] = "ok" if par["ok"] else "failed-validation"
             rec["parity"] = {k: par[k] for k in ("max_abs", "max_rel", "top1_agreement", "ties", "batches",
                                                  "n_samples", "tolerance", "per_batch")}
@@ -244,13 +322,13 @@ def export_arch(arch: str, preset: str = "tiny", out="exports", *, checkpoint=No
             _say(progress, f"  {arch}: {path.name} {rec['status']}: max_abs {_fmt(par['max_abs'])}, "
                            f"max_rel {_fmt(par['max_rel'])}, top-1 {par['top1_agreement']:.3f}, {rec['bytes']:,} bytes")
         if "pt2" in formats:
-            rec = _pt2_fp32(model, stage / ARTIFACT_NAMES[("pt2", "fp32")], example, meta_s, vx, ref, tol, names,
-                            ref_eval, len(cases), ey, cfg.num_classes, trained, progress, arch)
+            rec = _pt2_fp32(model, stage / ARTIFACT_NAMES[("pt2", "fp32")], example, meta_s, par_x, par_ref, tol,
+                            par_names, par_ref_eval, len(cases), par_ey, cfg.num_classes, trained, progress, arch)
             failures += [{"arch": arch, "artifact": rec["path"], **f} for f in rec.pop("_failures", [])]
             artifacts.append(_order(rec))
         if "openvino" in formats:
             ov = _openvino(stage, embedded_meta, vx, ref, tol, names, len(cases), ey, cfg.num_classes, cx, cy,
-                           weights, modes, progress, arch)
+                           weights, modes, progress, arch, fp32_subset=par_idx)
             artifacts += ov
             failures += [{"arch": arch, "artifact": f"{r['path']} (openvino)", **f}
                          for r in ov if r["precision"] == "fp32" and r["status"] == "failed-validation"
@@ -316,7 +394,7 @@ def _pt2_fp32(model, path: Path, example, meta_s: str, vx, ref, tol, names, ref_
 
 
 def _openvino(stage: Path, meta, vx, ref, tol, names, n_cases, ey, num_classes, cx, cy, weights, modes,
-              progress, arch) -> list[dict]:
+              progress, arch, fp32_subset=None) -> list[dict]:
     """OpenVINO IR from the validated fp32 ONNX: fp32 (f32 hint, same parity tolerance), the host's
     bf16 and NNCF int8 on the same calibration samples; a host without OpenVINO gets skip records."""
     from ..ov import openvino_variants
@@ -324,7 +402,8 @@ def _openvino(stage: Path, meta, vx, ref, tol, names, n_cases, ey, num_classes, 
     _say(progress, f"  {arch}: OpenVINO IR ({', '.join(precs)})")
     records = openvino_variants(stage / "model.onnx", stage, metadata=meta, val_x=vx, val_ref=ref, tolerance=tol,
                                 val_names=names, n_cases=n_cases, eval_y=ey, num_classes=num_classes, calib_x=cx,
-                                weights=weights, precisions=precs, control_x=cx, control_y=cy)
+                                weights=weights, precisions=precs, control_x=cx, control_y=cy,
+                                fp32_subset=fp32_subset)
     for r in records:
         _say(progress, f"  {arch}: {r['path']} openvino {r['precision']} {r.get('status')}"
                        + (f" ({r.get('reason')})" if r.get("reason") else ""))

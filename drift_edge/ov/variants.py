@@ -85,7 +85,7 @@ def openvino_variants(onnx_fp32, out_dir, *, metadata: dict, val_x: np.ndarray, 
                       tolerance_pts: float = 1.0, precisions=PRECISIONS, settings=None,
                       int8_float_precision: str = INT8_FLOAT_PRECISION, threads: int | None = None,
                       accuracy_aware: bool = True, control_x: np.ndarray | None = None,
-                      control_y: np.ndarray | None = None) -> list[dict]:
+                      control_y: np.ndarray | None = None, fp32_subset: np.ndarray | None = None) -> list[dict]:
     """Write the OpenVINO artifacts into ``out_dir`` and return one record per precision.
 
     ``val_x``/``val_ref``: the pipeline's validation inputs (edge cases first, ``n_cases`` of them,
@@ -96,6 +96,7 @@ def openvino_variants(onnx_fp32, out_dir, *, metadata: dict, val_x: np.ndarray, 
     loses more than ``tolerance_pts`` accuracy points is rebuilt with
     ``nncf.quantize_with_accuracy_control`` on ``control_x``/``control_y`` (default: the held-out
     samples, which makes its reported accuracy optimistic; pass a separate split where there is one).
+    ``fp32_subset``: held-out indices the fp32 IR is validated on (with the edge cases; default all).
     """
     precisions = tuple(precisions)
     bad = [p for p in precisions if p not in PRECISIONS]
@@ -114,7 +115,8 @@ def openvino_variants(onnx_fp32, out_dir, *, metadata: dict, val_x: np.ndarray, 
     ver = versions()
     ctx = dict(out_dir=out_dir, metadata=dict(metadata), val_x=val_x, val_ref=val_ref, tolerance=dict(tolerance),
                val_names=val_names, n_cases=int(n_cases), eval_y=eval_y, num_classes=num_classes, trained=trained,
-               weights=weights, tolerance_pts=float(tolerance_pts), threads=threads, ver=ver, n_eval=n_eval)
+               weights=weights, tolerance_pts=float(tolerance_pts), threads=threads, ver=ver, n_eval=n_eval,
+               fp32_subset=fp32_subset)
     records, fp32_model, fp32_xml = [], None, out_dir / IR_NAMES["fp32"]
     try:
         fp32_model = convert_onnx(onnx_fp32)
@@ -163,8 +165,24 @@ def _finish(rec: dict, xml: Path, c, ctx: dict, logits_eval) -> dict:
     return rec
 
 
+def _parity_ctx(ctx: dict) -> dict:
+    """``ctx`` restricted to the edge cases and ``ctx["fp32_subset"]`` of the held-out samples."""
+    pick = ctx.get("fp32_subset")
+    if pick is None:
+        return ctx
+    nc = ctx["n_cases"]
+    sel = np.concatenate([np.arange(nc), nc + np.asarray(pick)])
+    names = ctx["val_names"]
+    return {**ctx, "val_x": np.ascontiguousarray(ctx["val_x"][sel]), "val_ref": ctx["val_ref"][sel],
+            "val_names": None if names is None else [names[i] for i in sel],
+            "eval_y": None if ctx["eval_y"] is None else ctx["eval_y"][pick], "n_eval": int(len(pick))}
+
+
 def _fp32(rec: dict, xml: Path, ctx: dict) -> dict:
     from ..export.validate import validate_artifact
+    ctx = _parity_ctx(ctx)
+    if ctx.get("fp32_subset") is not None:
+        rec["accuracy_n_samples"] = rec["n_samples"] = ctx["n_eval"]
     c = compile_ir(xml, threads=ctx["threads"], precision="fp32")
     par = validate_artifact(c, ctx["val_x"], ctx["val_ref"], ctx["tolerance"], ctx["val_names"])
     rec["parity"] = {k: par[k] for k in ("max_abs", "max_rel", "top1_agreement", "ties", "batches", "n_samples",
