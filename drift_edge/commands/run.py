@@ -1,6 +1,9 @@
 """``drift-edge run``: the main job end to end: train (where no checkpoint exists), export
 every architecture to TorchScript, ONNX and OpenVINO with int8 variants, benchmark, robustness,
-a latency study at deployable size (edge DRIFT, random-init, latency only), and the report."""
+a latency study at deployable size (edge DRIFT, random-init, latency only; tiny preset), and the
+report. ``--preset edge`` is the trained study at the size that deploys: four trained edge
+models, and every number of its report on them. An interrupted run resumes: finished
+checkpoints are used and complete exports of them kept (:mod:`drift_edge.resume`)."""
 from __future__ import annotations
 
 import sys
@@ -8,10 +11,17 @@ import time
 from pathlib import Path
 
 from ..errors import BadInput
-from ._common import add_arch, add_force, add_preset, int_range, non_negative_float, positive_float
+from ._common import add_arch, add_force, add_preset, add_recipe, int_range, non_negative_float, positive_float
 
 NAME = "run"
 STUDY_RESULTS = "latest-latency-study.json"
+#: int8 modes per preset unless --quantize: at edge size ONNX Runtime's dynamic int8 (ConvInteger)
+#: runs 5-6x slower than fp32 and PyTorch's quantises only the head (README, "int8"), so the edge
+#: study builds static int8 only; ask for dynamic with --quantize dynamic,static
+DEFAULT_QUANTIZE = {"edge": "static"}
+#: held-out samples of the robustness study per preset unless --robustness-samples: 18 perturbed
+#: copies of each go through every variant (edge DRIFT: about 25 ms a sample and variant on 2 cores)
+ROBUSTNESS_SAMPLES = {"edge": 64}
 HELP = "the whole pipeline: train if needed, export + int8, bench, robustness, deployment report"
 
 
@@ -25,7 +35,12 @@ def add_arguments(p):
     p.add_argument("--checkpoints-root", default="checkpoints",
                    help="where train writes / export looks for checkpoints (default: checkpoints)")
     p.add_argument("--data", default="synthetic", help="synthetic or a captures path (default: synthetic)")
-    p.add_argument("--quantize", default="dynamic,static", help="int8 modes, or none (default: dynamic,static)")
+    p.add_argument("--quantize", default=None,
+                   help="int8 modes, or none (default: dynamic,static; static for the edge preset)")
+    add_recipe(p)
+    p.add_argument("--fresh", action="store_true",
+                   help="export again even where a complete export of the same checkpoint is there (default: an "
+                        "interrupted run keeps its finished checkpoints and exports)")
     p.add_argument("--profiles", default=None,
                    help="profiles the report also recommends for (default: ci-tiny for the tiny preset)")
     p.add_argument("--latency-budget-ms", type=positive_float, default=100.0,
@@ -34,9 +49,9 @@ def add_arguments(p):
                    help="largest accuracy drop against fp32, in points (default: 1.0)")
     p.add_argument("--random-init", action="store_true",
                    help="latency-only run on untrained weights (said loudly in every output)")
-    p.add_argument("--robustness-samples", type=int_range(1, 1_000_000), default=256,
+    p.add_argument("--robustness-samples", type=int_range(1, 1_000_000), default=None,
                    help="held-out samples for the robustness study, evenly spread over the held-out side "
-                        "(default: 256; `drift-edge robustness` alone uses the whole side)")
+                        "(default: 256, 64 for edge; `drift-edge robustness` alone uses the whole side)")
     p.add_argument("--latency-study", default=None, metavar="PRESET:ARCH[,ARCH]|none",
                    help="also export and bench these at deployable size with RANDOM-INIT weights, labelled "
                         "latency-only (default: edge:drift when --preset is tiny, else none)")
@@ -60,6 +75,10 @@ def validate(args) -> dict:
     get_preset(args.preset)
     archs = resolve_archs(args.arch)
     threads = parse_threads(args.threads) if args.threads is not None else None
+    if args.quantize is None:
+        args.quantize = DEFAULT_QUANTIZE.get(args.preset, "dynamic,static")
+    if args.robustness_samples is None:
+        args.robustness_samples = ROBUSTNESS_SAMPLES.get(args.preset, 256)
     parse_quantize(args.quantize)
     if not (math.isfinite(args.latency_budget_ms) and args.latency_budget_ms > 0):
         raise BadInput(f"--latency-budget-ms must be a finite number > 0, got {args.latency_budget_ms}")
@@ -97,7 +116,24 @@ def validate(args) -> dict:
     for f in ("latest-bench.json", "latest-robustness.json", STUDY_RESULTS):
         check_output_file(reports / f, flag="--reports")
     check_output_dir(reports / f"{args.preset}-latest", force=args.force, flag="--reports")
+    if args.recipe is not None and not args.random_init:
+        _check_recipe_of_checkpoints(args, archs)
     return {"archs": archs, "threads": threads, "profiles": profiles, "study": study}
+
+
+def _check_recipe_of_checkpoints(args, archs) -> None:
+    """An explicit --recipe must not be answered with a checkpoint trained by another."""
+    from ..checkpoint import read_checkpoint
+    from ..train import default_checkpoint_path
+    for a in archs:
+        ck = Path(default_checkpoint_path(args.preset, a, args.checkpoints_root))
+        if not ck.is_file():
+            continue
+        ti = read_checkpoint(ck)[1].get("train_info") or {}
+        name = ti.get("recipe_name") or (ti.get("recipe") or {}).get("name") or "paper"
+        if name != args.recipe:
+            raise BadInput(f"{ck} was trained with the {name} recipe, not --recipe {args.recipe}; move it away "
+                           f"(or pass another --checkpoints-root) to train it again")
 
 
 def _latency_study(args) -> tuple[str, list[str]] | None:
@@ -115,43 +151,68 @@ def _latency_study(args) -> tuple[str, list[str]] | None:
     return preset.strip(), resolve_archs(archs.strip())
 
 
+class _Stages:
+    """``[run k/N mm:ss]`` before each stage: where a long run is, and how long it has taken."""
+
+    def __init__(self, total: int):
+        self.total, self.k, self.t0 = total, 0, time.perf_counter()
+
+    def __call__(self, what: str) -> None:
+        self.k += 1
+        s = int(time.perf_counter() - self.t0)
+        print(f"[run {self.k}/{self.total} {s // 60:02d}:{s % 60:02d}] {what}", flush=True)
+
+
 def run(args) -> int:
     from ..bench.runner import format_table, run_bench, save_results
-    from ..export import export_arch
+    from ..export import export_arch, parse_formats, parse_quantize
+    from ..export.pipeline import DEFAULT_FORMATS
     from ..report import build_report
+    from ..resume import reusable_export
+    from ..train import default_checkpoint_path
 
     v = validate(args)
     archs, threads, profiles, study = v["archs"], v["threads"], v["profiles"], v["study"]
     t0 = time.perf_counter()
+    stage = _Stages((0 if args.random_init else 1) + len(archs) + 3 + (2 if study else 0))
     if not args.random_init:      # validate() made sure every missing checkpoint can be trained
         from ..pretrain import ensure_checkpoints
-        print(f"[run] checkpoints ({args.preset})", flush=True)
-        ensure_checkpoints(args.preset, archs, root=args.checkpoints_root, data=args.data)
+        stage(f"checkpoints ({args.preset})")
+        ensure_checkpoints(args.preset, archs, root=args.checkpoints_root, data=args.data, recipe=args.recipe)
     failed, skipped = [], []
-    for i, arch in enumerate(archs, 1):
-        print(f"[run {i}/{len(archs)}] export {arch} ({args.preset})", flush=True)
-        manifest = export_arch(arch, args.preset, args.exports, quantize=args.quantize,
-                               random_init=args.random_init, data=args.data,
-                               checkpoints_root=args.checkpoints_root, force=args.force)
+    for arch in archs:
+        folder = Path(args.exports) / args.preset / arch
+        keep, why = (False, "") if args.random_init or args.fresh else reusable_export(
+            folder, default_checkpoint_path(args.preset, arch, args.checkpoints_root),
+            parse_formats(DEFAULT_FORMATS), parse_quantize(args.quantize))
+        if keep:
+            import json
+            stage(f"export {arch} ({args.preset}): kept {folder} ({why}; --fresh exports again)")
+            manifest = json.loads((folder / "manifest.json").read_text())
+        else:
+            stage(f"export {arch} ({args.preset})")
+            manifest = export_arch(arch, args.preset, args.exports, quantize=args.quantize,
+                                   random_init=args.random_init, data=args.data,
+                                   checkpoints_root=args.checkpoints_root, force=args.force)
         failed += [f"{arch} {a['runtime']}:{a['precision']} ({a['status']})"
                    for a in manifest["artifacts"] if a.get("status") not in ("ok", "skipped")]
         skipped += [f"{arch} {a['runtime']}:{a['precision']} ({a.get('reason') or 'skipped'})"
                     for a in manifest["artifacts"] if a.get("status") == "skipped"]
-    print("[run] bench", flush=True)
+    stage("bench")
     doc = run_bench(exports=args.exports, preset=args.preset, archs=archs, threads=threads,
                     mode="thorough" if args.thorough else "quick", allow_code=True)   # made by this run
     print(format_table(doc))
     paths = save_results(doc, None, args.reports)
     results = [p for p in paths if "latest" not in str(p)][:1] or paths[:1]
-    print("[run] robustness", flush=True)
+    stage(f"robustness ({args.robustness_samples} held-out samples)")
     from ..fileio import atomic_write_json
     from ..robustness import run_robustness
     rob = run_robustness(args.preset, args.exports, archs, data=args.data, n_samples=args.robustness_samples,
                          progress=False, allow_code=True)   # the exports this run just made (signed or not)
     rob_path = atomic_write_json(f"{args.reports}/latest-robustness.json", rob)
     if study:
-        results.append(_run_study(args, study, threads))
-    print("[run] report", flush=True)
+        results.append(_run_study(args, study, threads, stage))
+    stage("report")
     out = build_report([str(r) for r in results[:1] + results[1:]], args.exports, args.reports,
                        name=f"{args.preset}-latest", profiles=profiles, robustness=rob_path, force=args.force)
     if skipped:
@@ -168,18 +229,18 @@ def run(args) -> int:
     return 0
 
 
-def _run_study(args, study: tuple[str, list[str]], threads) -> Path:
+def _run_study(args, study: tuple[str, list[str]], threads, stage) -> Path:
     """Export the study's architectures with RANDOM-INIT weights (fp32 + int8-static, TorchScript,
     ONNX Runtime, OpenVINO) and bench them: what int8 buys at a size where it matters. Latency
     only: every manifest, record and the report say random-init."""
     from ..bench.runner import format_table, run_bench, save_results
     from ..export import export_arch
     preset, archs = study
+    stage(f"latency study: export {', '.join(archs)} ({preset}, RANDOM-INIT weights, latency only)")
     for arch in archs:
-        print(f"[run] latency study: export {arch} ({preset}, RANDOM-INIT weights, latency only)", flush=True)
         export_arch(arch, preset, args.exports, quantize="static", random_init=True, data=args.data,
                     formats=("torchscript", "onnx", "openvino"), force=args.force, progress=False)
-    print(f"[run] latency study: bench {preset} ({', '.join(archs)})", flush=True)
+    stage(f"latency study: bench {preset} ({', '.join(archs)})")
     doc = run_bench(exports=args.exports, preset=preset, archs=archs, threads=threads, mode="quick",
                     precisions=["fp32", "bf16", "int8-static"], allow_code=True)   # made by this run
     print(format_table(doc))

@@ -22,6 +22,7 @@ from .plots import make_plots
 from .recommend import (LATENCY_ONLY_LABEL, Candidate, Constraint, ProfileConstraint, Recommendation, profile_breaches,
                         host_class_warnings, recommend, resolve_profiles)
 from .summary import int8_summary, pytorch_advice
+from .training import training_section
 from .tables import (PUBLISHED_LABEL, Table, Variant, arch_tables, collect_variants, flagged_records, fmt_ms,
                      fmt_pts, fmt_x, host_table, index, p50_at, published_table, ranking_tables, retention_tables,
                      scaling_table, warnings_table, warnings_of)
@@ -296,6 +297,9 @@ def assemble(merged: dict, manifests: dict, variants: list[Variant], recs: list[
     if not ret.tables:
         ret.paragraphs.append("No bf16 or int8 variant was exported or benchmarked.")
     doc.sections.append(ret)
+    trained = training_section(manifests)
+    if trained is not None:
+        doc.sections.append(trained)
 
     rank = Section("All runtimes ranked", anchor="ranking", tables=ranking_tables(variants))
     rank.paragraphs.append("Every variant of every runtime at each thread count, fastest first, with what it keeps of "
