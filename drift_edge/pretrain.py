@@ -17,14 +17,14 @@ import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
-#: relative cost of one training epoch (measured at edge size, 2 threads: raw-only 0.65 s and DRIFT
-#: 1.7 s per batch of 16); the longest start first so the last to finish is a short one
 #: presets whose checkpoints ``run`` trains without the held-out pass (its export measures the same
 #: model on the same side next: at edge size generating 2016 held-out scenes and evaluating them
 #: costs 1-3 minutes per model on one core)
 EVALUATE_TEST = {"edge": False}
 #: presets whose training processes print their epoch lines (minutes per model, not seconds)
 EPOCH_LINES = ("edge", "paper")
+#: relative cost of one training epoch (measured at edge size, 2 threads: raw-only 0.65 s and DRIFT
+#: 1.7 s per batch of 16); the longest start first so the last to finish is a short one
 TRAIN_COST = {"drift": 2.6, "concat-fusion": 2.1, "ratio-only": 1.1, "raw-only": 1.0}
 
 

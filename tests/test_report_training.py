@@ -1,7 +1,7 @@
 """The report says which recipe made each checkpoint and whether training had reached its plateau."""
 from __future__ import annotations
 
-from drift_edge.export.pipeline import training_summary
+from drift_edge.train import training_summary
 from drift_edge.report.training import training_section
 
 

@@ -124,13 +124,12 @@ def validate(args) -> dict:
 def _check_recipe_of_checkpoints(args, archs) -> None:
     """An explicit --recipe must not be answered with a checkpoint trained by another."""
     from ..checkpoint import read_checkpoint
-    from ..train import default_checkpoint_path
+    from ..train import default_checkpoint_path, recipe_name_of
     for a in archs:
         ck = Path(default_checkpoint_path(args.preset, a, args.checkpoints_root))
         if not ck.is_file():
             continue
-        ti = read_checkpoint(ck)[1].get("train_info") or {}
-        name = ti.get("recipe_name") or (ti.get("recipe") or {}).get("name") or "paper"
+        name = recipe_name_of(read_checkpoint(ck)[1].get("train_info"))
         if name != args.recipe:
             raise BadInput(f"{ck} was trained with the {name} recipe, not --recipe {args.recipe}; move it away "
                            f"(or pass another --checkpoints-root) to train it again")
@@ -164,6 +163,7 @@ class _Stages:
 
 
 def run(args) -> int:
+    from ..artifacts import open_export
     from ..bench.runner import format_table, run_bench, save_results
     from ..export import export_arch, parse_formats, parse_quantize
     from ..export.pipeline import DEFAULT_FORMATS
@@ -180,15 +180,14 @@ def run(args) -> int:
         stage(f"checkpoints ({args.preset})")
         ensure_checkpoints(args.preset, archs, root=args.checkpoints_root, data=args.data, recipe=args.recipe)
     failed, skipped = [], []
+    formats, modes = parse_formats(DEFAULT_FORMATS), parse_quantize(args.quantize)
     for arch in archs:
         folder = Path(args.exports) / args.preset / arch
         keep, why = (False, "") if args.random_init or args.fresh else reusable_export(
-            folder, default_checkpoint_path(args.preset, arch, args.checkpoints_root),
-            parse_formats(DEFAULT_FORMATS), parse_quantize(args.quantize))
+            folder, default_checkpoint_path(args.preset, arch, args.checkpoints_root), formats, modes)
         if keep:
-            import json
             stage(f"export {arch} ({args.preset}): kept {folder} ({why}; --fresh exports again)")
-            manifest = json.loads((folder / "manifest.json").read_text())
+            manifest = open_export(folder).manifest
         else:
             stage(f"export {arch} ({args.preset})")
             manifest = export_arch(arch, args.preset, args.exports, quantize=args.quantize,

@@ -787,7 +787,7 @@ def side_view(x: np.ndarray, idx: np.ndarray) -> np.ndarray:
     """``x[idx]``, as a view (no copy) when ``idx`` is a contiguous increasing range, as the
     sides of a :class:`SyntheticSplit` are."""
     idx = np.asarray(idx)
-    if idx.ndim == 1 and idx.size and idx[-1] - idx[0] == idx.size - 1 and (idx.size < 2 or np.all(np.diff(idx) == 1)):
+    if idx.ndim == 1 and idx.size and np.all(np.diff(idx) == 1):
         return x[int(idx[0]):int(idx[-1]) + 1]
     return x[idx]
 

@@ -16,7 +16,7 @@ from ..artifacts import check_external_data
 from ..errors import BadInput, CheckFailed, InternalError, StorageError, storage_error, storage_message
 from ..fileio import atomic_write_json, check_output_dir, replace_dir, sha256_file, staging_dir
 from .manifest import ARTIFACT_NAMES, CHECKPOINT_NAME, ONNX_METADATA_KEY, build_manifest, metadata_json, model_metadata
-from .validate import edge_cases, failure_table, tolerance_for, validate_artifact
+from .validate import edge_cases, failure_table, tolerance_for, validate_artifact, with_cases_subset
 
 FORMATS = ("torchscript", "onnx", "openvino", "pt2")
 #: what ``drift-edge export`` writes without --formats: ``pt2`` (an AOTInductor package: a C++
@@ -163,28 +163,6 @@ def load_eval_data(cfg, data: str, *, need_calib: bool, weights: str, train_info
                             "n_calib": None if cx is None else int(len(cx)), "calibration_split": "train"}
 
 
-def training_summary(train_info: dict | None) -> dict | None:
-    """How the checkpoint was trained, as the report shows it: the recipe (its name and
-    settings), epochs run of the budget and why it stopped, the best validation accuracy and its
-    epoch, and how much the last five epochs still raised it (points; 0.0 means a plateau)."""
-    ti = train_info if isinstance(train_info, dict) else {}
-    if not ti:
-        return None
-    from ..train import plateau_gain
-    hist = [h for h in ti.get("history") or [] if isinstance(h, dict)]
-    accs = [h.get("val_accuracy") for h in hist if isinstance(h.get("val_accuracy"), (int, float))]
-    recipe = ti.get("recipe") if isinstance(ti.get("recipe"), dict) else {}
-    return {"recipe_name": ti.get("recipe_name") or recipe.get("name") or "paper",
-            "recipe": {k: recipe.get(k) for k in ("optimizer", "lr", "schedule", "early_stopping", "monitor",
-                                                   "patience", "min_epochs", "epochs", "batch_size")
-                       if k in recipe},
-            "epochs_run": ti.get("epochs_run"), "epochs_max": ti.get("epochs_max"),
-            "stop_reason": ti.get("stop_reason"), "best_epoch": ti.get("best_epoch"),
-            "best_val_accuracy": max(accs) if accs else None,
-            "plateau_gain_last5_pts": plateau_gain(hist), "n_train": ti.get("n_train"), "n_val": ti.get("n_val"),
-            "seconds_per_epoch": ti.get("seconds_per_epoch"), "val_accuracy_history": accs}
-
-
 def _with_cases(cases: np.ndarray, ex: np.ndarray) -> np.ndarray:
     """The validation inputs: edge cases first, then the held-out samples, in one array
     (file-backed when large, :func:`drift_edge.data.synthetic.allocate`), filled chunk by chunk."""
@@ -219,9 +197,8 @@ def _parity_set(preset: str, vx, ref, names, n_cases: int, ey):
     if n is None or n >= n_eval:
         return vx, ref, names, ref[n_cases:], ey, None
     pick = _spread(n_eval, n)
-    sel = np.concatenate([np.arange(n_cases), n_cases + pick])
-    return (np.ascontiguousarray(vx[sel]), ref[sel], [names[i] for i in sel], ref[n_cases:][pick],
-            None if ey is None else ey[pick], pick)
+    px, pref, pnames, pey = with_cases_subset(vx, ref, names, n_cases, ey, pick)
+    return px, pref, pnames, ref[n_cases:][pick], pey, pick
 
 
 # ---------------------------------------------------------------- one architecture
@@ -291,6 +268,7 @@ def export_arch(arch: str, preset: str = "tiny", out="exports", *, checkpoint=No
         checkpoint_rec = {"path": CHECKPOINT_NAME, "sha256": sha256_file(ck_path),
                           "bytes": ck_path.stat().st_size, "source": str(source) if source else None}
         if weights == "trained":
+            from ..train import training_summary
             checkpoint_rec["training"] = training_summary(ck_meta.get("train_info"))
         example = torch.from_numpy(vx[:2].copy())
         artifacts, failures = [], []

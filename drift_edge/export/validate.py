@@ -129,6 +129,16 @@ def validate_artifact(fn: Callable[[np.ndarray], np.ndarray], x: np.ndarray, ref
     }
 
 
+def with_cases_subset(x: np.ndarray, ref: np.ndarray, names: list[str] | None, n_cases: int, y, pick):
+    """The validation inputs (edge cases first, ``n_cases`` of them, then held-out samples)
+    restricted to the edge cases and the held-out samples ``pick``: ``(x, ref, names, y)``, ``y``
+    the held-out labels of ``pick`` (None stays None)."""
+    pick = np.asarray(pick)
+    sel = np.concatenate([np.arange(n_cases), n_cases + pick])
+    return (np.ascontiguousarray(x[sel]), ref[sel], None if names is None else [names[i] for i in sel],
+            None if y is None else y[pick])
+
+
 def failure_table(rows: list[dict]) -> str:
     """One line per disagreement: arch, artifact, batch, sample, max |diff|, top-1."""
     lines = [f"{'arch':<14} {'artifact':<22} {'batch':>5}  {'sample':<16} {'max_abs':>10}  top1 eager/artifact"]

@@ -167,15 +167,13 @@ def _finish(rec: dict, xml: Path, c, ctx: dict, logits_eval) -> dict:
 
 def _parity_ctx(ctx: dict) -> dict:
     """``ctx`` restricted to the edge cases and ``ctx["fp32_subset"]`` of the held-out samples."""
+    from ..export.validate import with_cases_subset
     pick = ctx.get("fp32_subset")
     if pick is None:
         return ctx
-    nc = ctx["n_cases"]
-    sel = np.concatenate([np.arange(nc), nc + np.asarray(pick)])
-    names = ctx["val_names"]
-    return {**ctx, "val_x": np.ascontiguousarray(ctx["val_x"][sel]), "val_ref": ctx["val_ref"][sel],
-            "val_names": None if names is None else [names[i] for i in sel],
-            "eval_y": None if ctx["eval_y"] is None else ctx["eval_y"][pick], "n_eval": int(len(pick))}
+    x, ref, names, y = with_cases_subset(ctx["val_x"], ctx["val_ref"], ctx["val_names"], ctx["n_cases"],
+                                         ctx["eval_y"], pick)
+    return {**ctx, "val_x": x, "val_ref": ref, "val_names": names, "eval_y": y, "n_eval": int(len(pick))}
 
 
 def _fp32(rec: dict, xml: Path, ctx: dict) -> dict:
