@@ -68,6 +68,11 @@ PRESET_LR = {"tiny": 3e-3}
 # paper's lr the edge model overfits its few hundred training scenes without it. The paper does not
 # mention augmentation; tiny keeps the paper's recipe otherwise.
 AUGMENTED_PRESETS = ("edge", "paper")
+#: the memory layout of the model and its batches while training (the arithmetic is the same; the
+#: checkpoint is saved in the usual layout). One training step of batch 16 at 1 thread on the AVX2
+#: EPYC: edge raw-only 66.1 -> 54.2 ms per sample, edge DRIFT 147.0 -> 134.6 (oneDNN convolutions
+#: run NHWC without reorders)
+TRAIN_MEMORY_FORMAT = torch.channels_last
 
 
 @dataclass(frozen=True)
@@ -159,7 +164,11 @@ _DRIFT_RECIPE = Recipe(optimizer="adamw", weight_decay=0.01, label_smoothing=0.1
 #: the recipe a preset trains with unless told (``--recipe``)
 PRESET_RECIPE = {"edge": "plateau"}
 PLATEAU_LR = {"edge": 1e-3}
-PLATEAU_EPOCHS = {"edge": 12}
+#: edge, seed 42, on the AVX2 EPYC: a 12-epoch cosine ended still climbing (validation accuracy
+#: gained 2.1 pts in the last 5 epochs for DRIFT, 9.4 for raw-only); with the cosine over 20,
+#: raw-only was at 78.1 % after 12 epochs and still rising. 20 is the budget, early stopping ends
+#: a run sooner once 5 epochs bring no gain
+PLATEAU_EPOCHS = {"edge": 20}
 PLATEAU_MIN_EPOCHS = {"edge": 10}
 
 
@@ -419,6 +428,7 @@ def _fit(model, net, d: Prepared, recipe: Recipe, *, seed: int, world: int, rank
             xb, yb = xt[b], yt[b]
             if augment is not None:
                 xb = augment(xb)
+            xb = xb.contiguous(memory_format=TRAIN_MEMORY_FORMAT)
             logits, zd = net(xb, return_diff=True) if use_ctr else (net(xb), None)
             loss = F.cross_entropy(logits, yb, label_smoothing=recipe.label_smoothing)
             if zd is not None:
@@ -553,6 +563,7 @@ def train_model(arch: str, preset: str, *, recipe: Recipe | None = None, data: T
     np.random.seed(seed % (2 ** 32))
     model = model_from_config(cfg)
     model.set_normalization(**d.stats)
+    model = model.to(memory_format=TRAIN_MEMORY_FORMAT)
     net = model
     if world > 1:
         from torch.nn.parallel import DistributedDataParallel as DDP
@@ -560,6 +571,7 @@ def train_model(arch: str, preset: str, *, recipe: Recipe | None = None, data: T
     use_ctr = arch == "drift" and recipe.contrastive_lambda > 0
     fit = _fit(model, net, d, recipe, seed=seed, world=world, rank=rank, use_ctr=use_ctr,
                label=f"{arch} seed {seed}", progress=progress)
+    model = model.to(memory_format=torch.contiguous_format)   # what is saved and exported: the usual layout
     model.eval()
     if evaluate_test and len(d.test):
         from .data import side_view
