@@ -1,5 +1,6 @@
 """The accuracy-aware int8 fallback (drift_edge.quantize.fallback) and the accuracy-aware
-activation choice, on constructed builds: no model, no timing, any host."""
+activation choice, on constructed builds: no model, any host (the activation choice times a
+one-node graph; nothing asserts its timing)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -7,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from drift_edge.quantize.activation import pick_activation
+from drift_edge.quantize.activation import TimingPlan, choose_activation, pick_activation
 from drift_edge.quantize.fallback import Attempt, climb, ladder, mean_kl, rank_layers
 
 
@@ -144,3 +145,34 @@ def test_no_activation_within_tolerance_falls_back_to_speed_and_says_the_fallbac
 
 def test_without_drops_the_choice_is_speed_alone():
     assert pick_activation(P50, CONVS, tie_margin=0.05, default="int8")[0] == "uint8"
+
+
+def _identity_onnx(dst):
+    import onnx
+    from onnx import TensorProto, helper
+    x = helper.make_tensor_value_info("x", TensorProto.FLOAT, [1, 6, 4, 4])
+    y = helper.make_tensor_value_info("y", TensorProto.FLOAT, [1, 6, 4, 4])
+    g = helper.make_graph([helper.make_node("Relu", ["x"], ["y"])], "g", [x], [y])
+    onnx.save(helper.make_model(g, opset_imports=[helper.make_opsetid("", 17)]), str(dst))
+
+
+@pytest.mark.parametrize("first_drop, evaluated", [(0.4, 1), (2.5, 2)])
+def test_choose_activation_evaluates_the_slower_type_only_when_the_faster_loses_accuracy(
+        tmp_path, first_drop, evaluated):
+    calls = []
+
+    def drop_of(path):
+        calls.append(path.name)
+        return first_drop if len(calls) == 1 else 0.2
+
+    chosen, path, rec = choose_activation(lambda act, dst: _identity_onnx(dst), tmp_path,
+                                          np.zeros((2, 6, 4, 4), np.float32),
+                                          TimingPlan(rounds=1, runs_per_round=1, warmup=0),
+                                          drop_of=drop_of, tolerance_pts=1.0)
+    assert len(calls) == evaluated and path.is_file()
+    drops = rec["accuracy_drop_pts"]
+    assert set(drops) == {"uint8", "int8"} and sum(v is not None for v in drops.values()) == evaluated
+    if evaluated == 1:
+        assert drops[chosen] == 0.4 and "was not evaluated" in rec["how"]
+    else:
+        assert drops[chosen] == 0.2 and "not chosen" in rec["how"]

@@ -8,9 +8,9 @@ activations (U8S8) every convolution becomes ``QLinearConv`` and every residual 
 ``QLinearAdd``. Which is faster is a property of the host's kernels (x86 VNNI/AMX: U8S8; ARM
 kernels often prefer S8S8), so ``"auto"`` quantises once per activation type from one shared
 calibration, times the two optimised sessions in one process with interleaved rounds, and keeps
-the faster file **among those within the accuracy tolerance** (trained weights: each candidate
-is evaluated on the held-out samples; a faster type that loses more than the tolerance is not
-chosen). The measurement is recorded with the artifact.
+the faster file **among those within the accuracy tolerance** (trained weights: the faster
+candidate is evaluated on the held-out samples, the other only when the faster loses more than
+the tolerance, which is then not chosen). The measurement is recorded with the artifact.
 """
 from __future__ import annotations
 
@@ -147,7 +147,9 @@ def choose_activation(build: Callable[[str, Path], None], workdir: Path, x: np.n
     optimised sessions (interleaved) on ``x`` (batch 1) and return
     ``(chosen, path_of_chosen_model, activation_choice_record)``. ``drop_of(path)`` (trained
     weights) gives a candidate's accuracy drop in points on the held-out samples; a candidate
-    beyond ``tolerance_pts`` is then not chosen while another is within it."""
+    beyond ``tolerance_pts`` is then not chosen while another is within it. The candidate speed
+    would pick is evaluated first, the others only when it is beyond the tolerance (their drop is
+    recorded as ``None``: not evaluated)."""
     t0 = time.perf_counter()
     paths = {}
     for act in ACTIVATIONS:
@@ -162,13 +164,25 @@ def choose_activation(build: Callable[[str, Path], None], workdir: Path, x: np.n
 
     rounds = time_interleaved(paths, x[:1], plan, on_graph=keep)
     p50 = {k: statistics.median(v) for k, v in rounds.items()}
-    drops = {k: float(drop_of(p)) for k, p in paths.items()} if drop_of is not None else None
-    chosen, why = pick_activation(p50, {k: g["float_conv"] for k, g in graphs.items()},
-                                  tie_margin=plan.tie_margin, default=host_default(), drops=drops,
-                                  tolerance_pts=tolerance_pts)
+    convs = {k: g["float_conv"] for k, g in graphs.items()}
+    chosen, why = pick_activation(p50, convs, tie_margin=plan.tie_margin, default=host_default())
+    drops = None
+    if drop_of is not None:
+        # the speed choice is evaluated first; the others only when it loses more than the
+        # tolerance (each evaluation is a pass over the held-out side: 20-35 s at edge size)
+        drops = {chosen: float(drop_of(paths[chosen]))}
+        if tolerance_pts is not None and drops[chosen] <= tolerance_pts + 1e-9:
+            rest = ", ".join(k for k in paths if k != chosen)
+            why = (f"{why}; within the {tolerance_pts:g} pt tolerance (drop {drops[chosen]:.2f} pts), so {rest} "
+                   "was not evaluated")
+        else:
+            drops.update({k: float(drop_of(p)) for k, p in paths.items() if k != chosen})
+            chosen, why = pick_activation(p50, convs, tie_margin=plan.tie_margin, default=host_default(),
+                                          drops=drops, tolerance_pts=tolerance_pts)
     record = {"chosen": chosen, "how": why,
               "p50_ms": {k: round(v, 3) for k, v in p50.items()},
-              "accuracy_drop_pts": None if drops is None else {k: round(v, 3) for k, v in drops.items()},
+              "accuracy_drop_pts": None if drops is None else
+              {k: (round(drops[k], 3) if k in drops else None) for k in paths},
               "judged_on": "speed alone (random weights)" if drops is None else "speed among those within tolerance",
               "round_p50_ms": {k: [round(t, 3) for t in v] for k, v in rounds.items()},
               "optimized_graph": graphs,
