@@ -20,8 +20,10 @@ STUDY_RESULTS = "latest-latency-study.json"
 #: study builds static int8 only; ask for dynamic with --quantize dynamic,static
 DEFAULT_QUANTIZE = {"edge": "static"}
 #: held-out samples of the robustness study per preset unless --robustness-samples: 18 perturbed
-#: copies of each go through every variant (edge DRIFT: about 25 ms a sample and variant on 2 cores)
-ROBUSTNESS_SAMPLES = {"edge": 64}
+#: copies of each go through every variant (edge DRIFT: about 25 ms a sample and variant on 2 cores;
+#: 64 samples took 7:03 of a 46-minute edge run on the AVX2 EPYC, so the edge study takes 32: 576
+#: paired predictions per variant against its fp32, accuracies per perturbation +-17 pts)
+ROBUSTNESS_SAMPLES = {"edge": 32}
 HELP = "the whole pipeline: train if needed, export + int8, bench, robustness, deployment report"
 
 
@@ -51,7 +53,7 @@ def add_arguments(p):
                    help="latency-only run on untrained weights (said loudly in every output)")
     p.add_argument("--robustness-samples", type=int_range(1, 1_000_000), default=None,
                    help="held-out samples for the robustness study, evenly spread over the held-out side "
-                        "(default: 256, 64 for edge; `drift-edge robustness` alone uses the whole side)")
+                        "(default: 256, 32 for edge; `drift-edge robustness` alone uses the whole side)")
     p.add_argument("--latency-study", default=None, metavar="PRESET:ARCH[,ARCH]|none",
                    help="also export and bench these at deployable size with RANDOM-INIT weights, labelled "
                         "latency-only (default: edge:drift when --preset is tiny, else none)")
