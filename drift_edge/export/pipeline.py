@@ -42,9 +42,14 @@ RANDOM_INIT_BANNER = ("WARNING: exporting RANDOM-INIT (untrained) weights for {a
                       "for latency work only, its predictions are meaningless; manifest weights='random-init'")
 
 
+#: when the export in progress started (perf_counter): its progress lines say how long it has run
+_STARTED: list[float] = []
+
+
 def _say(progress: bool, msg: str, *, loud: bool = False) -> None:
     if progress or loud:
-        print(msg, file=sys.stderr if loud else sys.stdout, flush=True)
+        at = f" [{time.perf_counter() - _STARTED[-1]:.0f} s]" if _STARTED and not loud else ""
+        print(msg + at, file=sys.stderr if loud else sys.stdout, flush=True)
 
 
 def parse_formats(formats) -> tuple[str, ...]:
@@ -210,10 +215,21 @@ def export_arch(arch: str, preset: str = "tiny", out="exports", *, checkpoint=No
 
     Every fp32 artifact is validated against eager PyTorch (held-out samples + edge cases, batch
     1, 2, 7); a failure raises ``CheckFailed`` with a table and leaves any previous export intact."""
+    _STARTED.append(time.perf_counter())
+    try:
+        return _export_arch(arch, preset, out, checkpoint=checkpoint, formats=formats, quantize=quantize,
+                            random_init=random_init, opset=opset, data=data, progress=progress,
+                            checkpoints_root=checkpoints_root, force=force, ort_activation=ort_activation)
+    finally:
+        _STARTED.pop()
+
+
+def _export_arch(arch, preset, out, *, checkpoint, formats, quantize, random_init, opset, data, progress,
+                 checkpoints_root, force, ort_activation) -> dict:
+    from ..checkpoint import library_versions, save_checkpoint
     from ..complexity import count_gflops, count_params
     from ..hostinfo import isa_record
     from ..models import get_preset, resolve_archs
-    from ..checkpoint import library_versions, save_checkpoint
     from .onnx_export import export_onnx, onnx_runner, onnx_session
     from .torchscript import export_torchscript, load_torchscript, torchscript_runner
 
