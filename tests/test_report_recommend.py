@@ -209,3 +209,13 @@ def test_own_budget_breaches_and_no_latency_target():
     r2 = recommend(cands[:1], latency_budget_ms=None, accuracy_tolerance_pts=1.0)
     assert not r2.meets and r2.choice.name == "fast-but-regressed"
     assert "3.40x > 3.00x" in r2.reason and r2.over_budget_ms is None
+
+
+def test_a_gain_is_written_with_its_sign_beside_its_interval():
+    from dataclasses import replace
+
+    from drift_edge.report.recommend import _signed_drop
+    gain = Candidate("raw-only openvino int8-static", 5.0, 0.0064, drop_ci_pts=(-1.25, -0.04))
+    assert _signed_drop(gain) == "-0.64 pts (a gain)"
+    assert _signed_drop(replace(gain, accuracy_delta=-0.002)) == "0.20 pts"
+    assert _signed_drop(replace(gain, accuracy_delta=0.0)) == "0.00 pts"

@@ -185,6 +185,13 @@ def decide(candidates: list[Candidate], *, latency_budget_ms: float | None,
                     excluded_faster=passed_over(c), **base)
 
 
+def _signed_drop(c: Candidate) -> str:
+    """The measured drop with its sign (the tolerance judges a gain as no drop, but the sentence
+    beside its interval says what was measured): "0.20 pts", or "-0.64 pts (a gain)"."""
+    d = -100.0 * c.accuracy_delta
+    return f"{_pts(d)} (a gain)" if d < -0.005 else _pts(max(0.0, d))
+
+
 def _ci(c: Candidate) -> str:
     return f" [{c.drop_ci_pts[0]:+.2f}, {c.drop_ci_pts[1]:+.2f}]" if c.drop_ci_pts else ""
 
@@ -218,7 +225,7 @@ def explain(d: Decision) -> str:
                  if has_budget else
                  f"{c.name}: {label} {_ms(lat)}, fastest that holds every budget of its own (no absolute latency target)"]
         if tol is not None:
-            parts.append(f"accuracy drop {_pts(c.drop_pts())}{_ci(c)} within the {_pts(tol)} tolerance")
+            parts.append(f"accuracy drop {_signed_drop(c)}{_ci(c)} within the {_pts(tol)} tolerance")
         if d.faster:
             f = d.faster[0]
             parts.append(f"{len(d.faster)} faster variant(s) miss the accuracy tolerance (fastest: {f.name} "
