@@ -23,6 +23,7 @@ import numpy as np
 from . import mdtable
 from .bands import all_ordered_pairs, pair_names
 from .errors import BadInput
+from .pretrain import EPOCH_LINES
 from .train import Recipe, TrainData, default_checkpoint_path, is_main_process, prepare, recipe_for, train_model
 
 __all__ = ["PAPER_SEEDS", "ArchSummary", "SeedRun", "Sweep", "check_seeds", "mean_std", "measure_latency",
@@ -127,6 +128,7 @@ class SeedRun:
     train_seconds: float
     weights: str = "trained"
     checkpoint: str | None = None
+    reused: str | None = None          # the finished checkpoint this run was read back from
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -182,17 +184,23 @@ def seed_checkpoint_path(root, preset: str, arch: str, seed: int) -> Path:
 def seed_sweep(preset: str, *, archs: Iterable[str], seeds: Iterable[int] = PAPER_SEEDS,
                recipes: Mapping[str, Recipe] | None = None, data: TrainData | None = None,
                model_overrides: Mapping[str, Any] | None = None, checkpoints=None, progress: bool = True,
-               train_fn: TrainFn | None = None) -> Sweep:
-    """Train every architecture with every seed, all on one split of ``data`` (loaded once).
+               train_fn: TrainFn | None = None, jobs: int = 1, resume: bool = False,
+               write_default: bool = True) -> Sweep:
+    """Train every architecture with every seed, all on one split of ``data``.
 
     ``recipes``: per architecture (default :func:`drift_edge.train.recipe_for` ``(arch, preset)``,
     the paper's). ``checkpoints``: a root folder: each run is written to
-    :func:`seed_checkpoint_path` and each architecture's first seed also to its default
-    checkpoint ``<root>/<preset>/<arch>.safetensors`` (rank 0 only under torchrun); ``None``
-    writes nothing. ``progress``: a line per run (and per epoch) on stderr. ``train_fn``: see
-    :data:`TrainFn`; one that is not ``train_model`` loads its own data."""
+    :func:`seed_checkpoint_path` and, with ``write_default``, each architecture's first seed also
+    to its default checkpoint ``<root>/<preset>/<arch>.safetensors`` (rank 0 only under torchrun);
+    ``None`` writes nothing. ``resume`` (with ``checkpoints``): a run whose checkpoint made by the
+    same recipe, seed and data is there is read back, not trained (:mod:`drift_edge.sweep_runs`;
+    a seed checkpoint made otherwise: BadInput before any work). ``jobs`` > 1: that many runs at
+    once in separate processes, the cores shared among them (not under torchrun, not with a
+    ``train_fn``). ``progress``: a line per run (and per epoch) on stderr. ``train_fn``: see
+    :data:`TrainFn`; one that is not ``train_model`` loads its own data and is never resumed."""
     from .checkpoint import save_checkpoint
     from .models import make_config
+    from .sweep_runs import RunTask, find_finished
 
     archs, seeds = list(archs), check_seeds(seeds)
     if not archs:
@@ -200,32 +208,130 @@ def seed_sweep(preset: str, *, archs: Iterable[str], seeds: Iterable[int] = PAPE
     data = data or TrainData()
     overrides = dict(model_overrides or {})
     recipes = {a: (recipes or {}).get(a) or recipe_for(a, preset) for a in archs}
+    real = train_fn is None or train_fn is train_model
     train_fn = train_fn or train_model
-    # one load and split for all runs: the split depends on the data only, and all architectures
-    # of a preset take the same bands and ratio pairs, hence the same normalisation statistics
-    prepared = prepare(data, make_config(archs[0], preset, **overrides)) if train_fn is train_model else None
-    runs, models, info = [], {}, {}
-    total = len(archs) * len(seeds)
+    cfg = make_config(archs[0], preset, **overrides)
+    spec = _data_spec(data, cfg)
+    tasks = []
     for arch in archs:
         for seed in seeds:
-            t = time.perf_counter()
             out = seed_checkpoint_path(checkpoints, preset, arch, seed) if checkpoints is not None else None
-            model, meta = train_fn(arch, preset, recipe=recipes[arch], data=data,
-                                   prepared=prepared, seed=seed, model_overrides=overrides, out=out,
-                                   progress=progress)
-            m, ti = _test_metrics(meta), (meta or {}).get("train_info") or {}
-            if arch not in models:
-                models[arch] = model
-                info = info or ti
-                if checkpoints is not None and is_main_process():
-                    save_checkpoint(default_checkpoint_path(preset, arch, checkpoints), model,
-                                    metrics=meta.get("metrics"), train_info=ti)
-            runs.append(SeedRun(arch, seed, m["accuracy"], m["f1"], m["n_test"], m["majority"], ti.get("epochs_run"),
-                                ti.get("seconds_per_epoch"), round(time.perf_counter() - t, 2), _weights(meta),
-                                None if out is None else str(out)))
-            _log(progress, f"[{len(runs)}/{total}] {arch} seed {seed}: accuracy {100 * m['accuracy']:.1f} %, "
-                           f"F1 {m['f1']:.3f} ({time.perf_counter() - t:.0f} s)")
+            reuse = None
+            if resume and real and out is not None:
+                reuse = find_finished(out, default_checkpoint_path(preset, arch, checkpoints),
+                                      recipe=recipes[arch].to_dict(), seed=seed, data_spec=spec, source=data.source)
+            tasks.append(RunTask(arch, seed, None if out is None else str(out), reuse))
+    world = _world()
+    if real and jobs > 1 and world == 1 and len(tasks) > 1:
+        done = _side_by_side(tasks, preset, recipes, data, overrides, jobs, progress)
+    else:
+        done = _in_process(tasks, preset, recipes, data, overrides, cfg, train_fn, real, progress)
+    runs, models, info = [], {}, {}
+    for t in tasks:
+        meta, seconds, model = done[(t.arch, t.seed)]
+        m, ti = _test_metrics(meta), (meta or {}).get("train_info") or {}
+        if t.arch not in models:
+            if model is None:
+                from .checkpoint import load_checkpoint
+                model = load_checkpoint(meta["path"])[0]
+            models[t.arch] = model
+            info = info or ti
+            default = default_checkpoint_path(preset, t.arch, checkpoints) if checkpoints is not None else None
+            if write_default and default is not None and is_main_process() and meta.get("reused") != str(default):
+                save_checkpoint(default, model, metrics=meta.get("metrics"), train_info=ti)
+        runs.append(SeedRun(t.arch, t.seed, m["accuracy"], m["f1"], m["n_test"], m["majority"], ti.get("epochs_run"),
+                            ti.get("seconds_per_epoch"), round(seconds, 2), _weights(meta),
+                            meta.get("reused") or t.out, meta.get("reused")))
     return Sweep(runs, models, info)
+
+
+def _data_spec(data: TrainData, cfg) -> dict | None:
+    """The synthetic split's spec the runs train on (None for captures)."""
+    if data.source != "synthetic":
+        return None
+    from .data import synthetic_spec
+    return synthetic_spec(cfg, n_train=data.n_samples, n_test=data.n_test, seed=data.seed,
+                          difficulty=data.difficulty)
+
+
+def _world() -> int:
+    from .train import dist_info
+    return dist_info()[0]
+
+
+def _say_run(progress: bool, k: int, total: int, t, meta: dict, seconds: float) -> None:
+    m = _test_metrics(meta)
+    how = f"read back from {meta['reused']}" if meta.get("reused") else f"{seconds:.0f} s"
+    _log(progress, f"[{k}/{total}] {t.arch} seed {t.seed}: accuracy {100 * m['accuracy']:.1f} %, "
+                   f"F1 {m['f1']:.3f} ({how})")
+
+
+def _in_process(tasks, preset, recipes, data, overrides, cfg, train_fn, real, progress) -> dict:
+    """Every run in this process, on one load and split of the data (the split depends on the
+    data only, and all architectures of a preset take the same bands and ratio pairs, hence the
+    same normalisation statistics)."""
+    from .sweep_runs import run_task
+    prepared = prepare(data, cfg) if real else None
+    done = {}
+    for k, t in enumerate(tasks, 1):
+        start = time.perf_counter()
+        if real and t.reuse is not None:
+            meta, _ = run_task(t, preset, recipe=recipes[t.arch].to_dict(), data=data, overrides=overrides,
+                               threads=None, progress=progress, prepared=prepared)
+            model = None
+        else:
+            model, meta = train_fn(t.arch, preset, recipe=recipes[t.arch], data=data, prepared=prepared, seed=t.seed,
+                                   model_overrides=overrides, out=None if t.out is None else Path(t.out),
+                                   progress=progress)
+        seconds = time.perf_counter() - start
+        done[(t.arch, t.seed)] = (meta, seconds, model)
+        _say_run(progress, k, len(tasks), t, meta, seconds)
+    return done
+
+
+def _side_by_side(tasks, preset, recipes, data, overrides, jobs, progress) -> dict:
+    """The runs ``jobs`` at a time in separate processes (:mod:`drift_edge.sweep_runs`), the
+    costliest first; children without an output write to a temporary root the models are read
+    back from."""
+    import multiprocessing
+    import tempfile
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from dataclasses import replace
+
+    from .hostinfo import core_counts
+    from .pretrain import TRAIN_COST
+    from .sweep_runs import run_task
+    cores = core_counts()["cores_usable"]
+    jobs = max(1, min(jobs, cores, len(tasks)))
+    threads = max(1, cores // jobs)
+    order = sorted(tasks, key=lambda t: (t.reuse is not None, -TRAIN_COST.get(t.arch, 1)))
+    _log(progress, f"{len(tasks)} runs ({sum(t.reuse is not None for t in tasks)} read back), {jobs} at a time "
+                   f"with {threads} thread(s) each")
+    done = {}
+    with tempfile.TemporaryDirectory(prefix="drift-edge-sweep-") as tmp:
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+            futures = {}
+            for t in order:
+                t = t if t.out is not None or t.reuse is not None else replace(
+                    t, out=str(seed_checkpoint_path(tmp, preset, t.arch, t.seed)))
+                futures[pool.submit(run_task, t, preset, recipe=recipes[t.arch].to_dict(), data=data,
+                                    overrides=overrides, threads=threads, progress=progress and preset in EPOCH_LINES)] = t
+            try:
+                for k, f in enumerate(as_completed(futures), 1):
+                    t = futures[f]
+                    meta, seconds = f.result()
+                    model = None
+                    if str(meta.get("path") or "").startswith(tmp):      # read before the folder goes
+                        from .checkpoint import load_checkpoint
+                        model = load_checkpoint(meta["path"])[0]
+                    done[(t.arch, t.seed)] = (meta, seconds, model)
+                    _say_run(progress, k, len(tasks), t, meta, seconds)
+            except BaseException:
+                for f in futures:
+                    f.cancel()
+                raise
+    return done
 
 
 # --------------------------------------------------------------------------- Table II
@@ -355,20 +461,26 @@ def _published_pair(v) -> list | None:
 def paper_protocol(preset: str = "tiny", *, data: str = "synthetic", seeds=PAPER_SEEDS,
                    epochs: int | None = None, archs: list[str] | None = None,
                    n_samples: int | None = None, latency_runs: int = 7, progress: bool = True,
-                   train_fn: TrainFn | None = None, difficulty: str = "hard", recipe: str | None = None) -> dict:
-    """Train every architecture with every seed (:func:`seed_sweep`, the paper's recipe per
+                   train_fn: TrainFn | None = None, difficulty: str = "hard", recipe: str | None = None,
+                   checkpoints=None, jobs: int = 1) -> dict:
+    """Train every architecture with every seed (:func:`seed_sweep`, the preset's recipe per
     architecture), report test accuracy and macro F1 per run and mean +- std (sample std, ddof=1)
     per architecture; params, GFLOPs (fvcore) and measured eager fp32 latency at 1 thread of the
-    first seed's model."""
+    first seed's model. ``checkpoints``: each run is written to its seed checkpoint there and a
+    finished one is read back (resume; the default checkpoint of the same recipe and seed counts);
+    ``jobs``: runs side by side."""
     from .complexity import model_record
     from .hostinfo import cpu_model
     from .models import PUBLISHED, list_models
 
+    t0 = time.perf_counter()
     archs = list(archs or list_models())
     seeds = check_seeds(seeds)
-    sweep = seed_sweep(preset, archs=archs, seeds=seeds, recipes={a: recipe_for(a, preset, recipe, epochs=epochs) for a in archs},
+    recipes = {a: recipe_for(a, preset, recipe, epochs=epochs) for a in archs}
+    sweep = seed_sweep(preset, archs=archs, seeds=seeds, recipes=recipes,
                        data=TrainData(data, n_samples, difficulty=difficulty), progress=progress,
-                       train_fn=train_fn)
+                       train_fn=train_fn, checkpoints=checkpoints, resume=checkpoints is not None,
+                       write_default=False, jobs=jobs)
     table1, compute = [], []
     for s in sweep.summaries():
         table1.append({"arch": s.arch, "seeds": list(s.seeds), "accuracy_mean": s.accuracy_mean,
@@ -388,6 +500,8 @@ def paper_protocol(preset: str = "tiny", *, data: str = "synthetic", seeds=PAPER
     runs = [{k: v for k, v in r.to_dict().items() if k != "checkpoint"} for r in sweep.runs]
     return {"schema_version": SCHEMA_VERSION, "experiment": "paper protocol (Table I + computational aspects)",
             "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "seconds": round(time.perf_counter() - t0, 1), "jobs": jobs,
+            "recipes": {a: r.name for a, r in recipes.items()},
             "preset": preset, "data": data, "difficulty": difficulty, "seeds": seeds, "epochs": epochs, "n_samples": n_samples,
             "std": "sample standard deviation over seeds (ddof=1); 0 with one seed",
             "host_cpu": cpu_model(), "runs": runs, "table1": table1, "computational": compute,
@@ -445,10 +559,11 @@ def paper_markdown(report: dict) -> str:
     per_run = []
     for r in report["table1"]:
         cells = {x["seed"]: x for x in report["runs"] if x["arch"] == r["arch"]}
-        per_run.append([r["arch"]] + [f"{100 * cells[s]['accuracy']:.1f} % / {cells[s]['f1']:.3f}"
-                                      for s in report["seeds"]])
-    lines += ["", "Per run:", "", mdtable.markdown(["method"] + [f"seed {s}" for s in report["seeds"]], per_run,
-                                                   align="l" + "r" * len(report["seeds"]))]
+        per_run.append([r["arch"]] + [_run_cell(cells[s]) for s in report["seeds"]])
+    lines += ["", "Per run (test accuracy / F1, epochs run):", "",
+              mdtable.markdown(["method"] + [f"seed {s}" for s in report["seeds"]], per_run,
+                               align="l" + "r" * len(report["seeds"]))]
+    lines += _provenance(report)
     n_runs = report["computational"][0]["latency"]["n_runs"] if report["computational"] else 0
     lines += ["", f"## Computational aspects (preset `{report['preset']}`)", "",
               f"Measured here on {report['host_cpu']}: params, fvcore GFLOPs (batch 1) and eager PyTorch "
@@ -461,6 +576,31 @@ def paper_markdown(report: dict) -> str:
           *_published_compute(r)] for r in report["computational"]], align="lrrrrrr"))
     lines.append("")
     return "\n".join(lines)
+
+
+def _run_cell(run: dict) -> str:
+    cell = f"{100 * run['accuracy']:.1f} % / {run['f1']:.3f}"
+    if run.get("epochs_run") is not None:
+        cell += f", {run['epochs_run']} ep"
+    return cell + (" (read back)" if run.get("reused") else "")
+
+
+def _provenance(report: dict) -> list[str]:
+    """How the table was made: recipes, held-out size, wall time, runs read back."""
+    out = []
+    recipes = report.get("recipes") or {}
+    if recipes:
+        out.append("Recipes: " + ", ".join(f"{a} `{n}`" for a, n in recipes.items()) + ".")
+    n_test = sorted({r.get("n_test") for r in report["runs"] if r.get("n_test")})
+    if n_test:
+        out.append(f"Held-out samples per run: {'/'.join(map(str, n_test))}.")
+    if report.get("seconds") is not None:
+        back = [f"{r['arch']} seed {r['seed']}" for r in report["runs"] if r.get("reused")]
+        out.append(f"Wall time {report['seconds'] / 60:.1f} min on {report['host_cpu']}, "
+                   f"{report.get('jobs', 1)} run(s) at a time"
+                   + (f"; read back from finished checkpoints of the same recipe, seed and data, not trained in "
+                      f"it: {', '.join(back)}" if back else "") + ".")
+    return ["", *out] if out else []
 
 
 def _fmt_params(n: int) -> str:

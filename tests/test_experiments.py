@@ -154,7 +154,8 @@ def test_paper_markdown_lays_out_table1_and_the_computational_table():
     md = paper_markdown(rep)
     assert "| method | accuracy (%) | F1 | published accuracy (%) | published F1 |\n|---|---:|---:|---:|---:|" in md
     assert f"| raw-only | 24.50 +- {100 * np.std([.42, .07], ddof=1):.2f} | 0.080 +- 0.000 | 78.95 +- 0.11 |" in md
-    assert "| drift | 42.0 % / 0.050 | 7.0 % / 0.050 |" in md
+    assert "| drift | 42.0 % / 0.050, 20 ep | 7.0 % / 0.050, 20 ep |" in md and "Recipes: raw-only `paper`" in md
+    assert "Wall time " in md and "read back" not in md
     assert "| drift | 200.1k | " in md and "| 48.67M | 8.34 | 180.77 |" in md
 
 

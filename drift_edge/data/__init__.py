@@ -52,6 +52,18 @@ def check_n_samples(n, cfg=None, *, what: str = "--n-samples") -> int:
 _CACHE: dict[str, object] = {}
 
 
+def synthetic_spec(cfg, *, n_train: int | None = None, n_test: int | None = None, seed: int = 42,
+                   difficulty=None) -> dict:
+    """The spec (``train_info["data_spec"]``) of the synthetic split :func:`synthetic_split` would
+    generate for these settings, without generating it (sizes default per preset)."""
+    dn_train, dn_test = default_split_sizes(cfg)
+    n_train = check_n_samples(n_train, cfg, what="n_train") if n_train is not None else dn_train
+    n_test = check_n_samples(n_test, cfg, what="n_test") if n_test is not None else dn_test
+    return {"kind": "synthetic-split", "generator_version": GENERATOR_VERSION, "sensor": cfg.sensor,
+            "n_train": int(n_train), "n_test": int(n_test), "size": [int(v) for v in cfg.input_size],
+            "seed": int(seed), "difficulty": difficulty_record(resolve_difficulty(difficulty))}
+
+
 def synthetic_split(cfg, *, n_train: int | None = None, n_test: int | None = None, seed: int = 42,
                     difficulty=None, spec: dict | None = None, train_only: bool = False):
     """The synthetic train and held-out sides for ``cfg`` (:func:`synthetic.generate_split`), or
@@ -60,12 +72,7 @@ def synthetic_split(cfg, *, n_train: int | None = None, n_test: int | None = Non
     ``train_only``: the training side alone (``test_idx`` empty; the spec still names the
     held-out side, which does not change the training side)."""
     if spec is None:
-        dn_train, dn_test = default_split_sizes(cfg)
-        n_train = check_n_samples(n_train, cfg, what="n_train") if n_train is not None else dn_train
-        n_test = check_n_samples(n_test, cfg, what="n_test") if n_test is not None else dn_test
-        spec = {"kind": "synthetic-split", "generator_version": GENERATOR_VERSION, "sensor": cfg.sensor,
-                "n_train": int(n_train), "n_test": int(n_test), "size": [int(v) for v in cfg.input_size],
-                "seed": int(seed), "difficulty": difficulty_record(resolve_difficulty(difficulty))}
+        spec = synthetic_spec(cfg, n_train=n_train, n_test=n_test, seed=seed, difficulty=difficulty)
     check_spec(spec, cfg)
     key = json.dumps(spec, sort_keys=True)
     if key in _CACHE:
@@ -209,4 +216,5 @@ def normalization_stats(X: np.ndarray, cfg, chunk: int = 64) -> dict:
 
 __all__ = ["DEFAULT_SPLIT_SIZES", "MAX_N_SAMPLES", "Difficulty", "check_n_samples", "check_spec",
            "checkpoint_split", "default_split_sizes", "generate", "load_captures", "load_dataset", "load_split",
-           "normalization_stats", "side_view", "split_indices", "stratified_group_split", "synthetic_split"]
+           "normalization_stats", "side_view", "split_indices", "stratified_group_split", "synthetic_spec",
+           "synthetic_split"]
