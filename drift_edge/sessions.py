@@ -18,7 +18,7 @@ from .artifacts import ONNX_METADATA_KEY, TS_EXTRA_FILE, Artifact, check_externa
 from .errors import BadInput, reason_line
 from .telemetry import disable_telemetry
 
-__all__ = ["Session", "check_threads", "open_session", "ort_session_options", "thread_limit"]
+__all__ = ["Session", "check_threads", "open_session", "ort_file_session", "ort_session_options", "thread_limit"]
 
 #: hard ceiling on a thread count, whatever the host
 MAX_THREADS = 256
@@ -83,6 +83,34 @@ def ort_session_options(threads: int | None, spin: bool = True):
     so.add_session_config_entry("session.intra_op.allow_spinning", "1" if spin else "0")
     so.add_session_config_entry("session.inter_op.allow_spinning", "1" if spin else "0")
     return so
+
+
+#: graph optimisation levels a census may ask for (what deploys is "all")
+ORT_LEVELS = ("all", "extended")
+
+
+def ort_file_session(model, threads: int | None = None, *, spin: bool = True, optimized_to=None,
+                     level: str = "all", quiet: bool = False):
+    """An ONNX Runtime CPU session on ``model`` (a path or the model's bytes) with the session
+    options that deploy (:func:`ort_session_options`): what export validation, the int8
+    evaluation, the activation choice and the optimised-graph census open on a file that is not
+    in a manifest yet, so that what they measure is what :func:`open_session` runs.
+    ``optimized_to``: also save the optimised graph there; ``level``: ``"extended"`` for a census
+    of what the layout passes add; ``quiet``: ORT's warnings off (it warns that a saved "all"
+    graph is host-specific, which is the point of saving it)."""
+    disable_telemetry()
+    import onnxruntime as ort
+    if level not in ORT_LEVELS:
+        raise ValueError(f"level must be one of {ORT_LEVELS}, got {level!r}")
+    so = ort_session_options(threads, spin)
+    if level == "extended":
+        so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_EXTENDED
+    if optimized_to is not None:
+        so.optimized_model_filepath = str(optimized_to)
+    if quiet:
+        so.log_severity_level = 3
+    src = model if isinstance(model, (bytes, bytearray)) else str(model)
+    return ort.InferenceSession(src, sess_options=so, providers=["CPUExecutionProvider"])
 
 
 def _onnxruntime(art: Artifact, threads, spin) -> Session:

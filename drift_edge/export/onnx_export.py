@@ -178,11 +178,9 @@ def _check_io(proto, cfg) -> None:
 
 
 def onnx_session(path: Path, threads: int = 1):
-    import onnxruntime as ort
-    so = ort.SessionOptions()
-    so.intra_op_num_threads = threads
-    so.inter_op_num_threads = 1
-    return ort.InferenceSession(str(path), sess_options=so, providers=["CPUExecutionProvider"])
+    """The deploy session's options (:func:`drift_edge.sessions.ort_file_session`) on a staged file."""
+    from ..sessions import ort_file_session
+    return ort_file_session(path, threads)
 
 
 def onnx_runner(session):

@@ -64,13 +64,9 @@ class TimingPlan:
 
 
 def _session(path: Path, threads: int, optimized_to: Path | None = None) -> ort.InferenceSession:
-    so = ort.SessionOptions()
-    so.intra_op_num_threads = max(1, int(threads))
-    so.inter_op_num_threads = 1
-    so.log_severity_level = 3
-    if optimized_to is not None:
-        so.optimized_model_filepath = str(optimized_to)
-    return ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
+    """A candidate timed with the options it would deploy with (:func:`drift_edge.sessions.ort_file_session`)."""
+    from ..sessions import ort_file_session
+    return ort_file_session(path, max(1, int(threads)), optimized_to=optimized_to, quiet=True)
 
 
 def time_interleaved(paths: Mapping[str, Path], x: np.ndarray, plan: TimingPlan,

@@ -19,7 +19,6 @@ from pathlib import Path
 
 import numpy as np
 import onnx
-import onnxruntime as ort
 from onnxruntime.quantization import QuantFormat, QuantType, quantize_dynamic, quantize_static
 from onnxruntime.quantization.shape_inference import quant_pre_process
 
@@ -100,10 +99,9 @@ def embed_metadata(src: Path, final: Path, metadata: dict) -> Path:
 
 
 def run_onnx(path: Path, x: np.ndarray, *, threads: int = 1, batch_size: int = 64) -> np.ndarray:
-    so = ort.SessionOptions()
-    so.intra_op_num_threads = max(1, int(threads))
-    so.inter_op_num_threads = 1
-    sess = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
+    """Logits of ``x`` through a session with the deploy options (:func:`drift_edge.sessions.ort_file_session`)."""
+    from ..sessions import ort_file_session
+    sess = ort_file_session(path, max(1, int(threads)))
     name = sess.get_inputs()[0].name
     outs = [sess.run(None, {name: np.ascontiguousarray(b, dtype=np.float32)})[0] for b in batches(x, batch_size)]
     return np.concatenate(outs, 0)

@@ -29,10 +29,6 @@ import onnxruntime as ort
 
 from .census import in_scopes
 
-LEVELS = {
-    "all": ort.GraphOptimizationLevel.ORT_ENABLE_ALL,
-    "extended": ort.GraphOptimizationLevel.ORT_ENABLE_EXTENDED,
-}
 #: float convolutions in an optimised graph, in any domain (ai.onnx, com.microsoft, com.microsoft.nchwc)
 FLOAT_CONV_OPS = ("Conv", "FusedConv")
 FLOAT_GEMM_OPS = ("Gemm", "FusedGemm", "MatMul", "FusedMatMul")
@@ -40,15 +36,13 @@ _WEIGHT_SUFFIXES = ("_DequantizeLinear_Output", "_quantized", "_dequantized")
 
 
 def optimized_graph(path: Path | str, level: str = "all") -> onnx.ModelProto:
-    """The graph a CPU session builds from ``path`` at ``level`` ('all' | 'extended')."""
-    so = ort.SessionOptions()
-    so.graph_optimization_level = LEVELS[level]
-    so.intra_op_num_threads = 1
-    so.log_severity_level = 3   # ALL warns that the saved graph is host-specific: that is the point
+    """The graph a CPU session with the deploy options builds from ``path`` at ``level``
+    ('all', what deploys | 'extended')."""
+    from ..sessions import ort_file_session
     with tempfile.TemporaryDirectory(prefix="ort-opt-") as d:
-        so.optimized_model_filepath = str(Path(d) / "optimized.onnx")
-        ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
-        return onnx.load(so.optimized_model_filepath, load_external_data=False)   # op types and names only
+        out = Path(d) / "optimized.onnx"
+        ort_file_session(path, 1, optimized_to=out, level=level, quiet=True)
+        return onnx.load(str(out), load_external_data=False)   # op types and names only
 
 
 def conv_module(node: onnx.NodeProto) -> str:
