@@ -42,21 +42,3 @@ def logit_cosine(a, b) -> float:
     cos = (a * b).sum(1) / np.maximum(na * nb, 1e-12)
     return float(cos.mean())
 
-
-def retention(ref_logits, logits, y_true, num_classes: int, *, tolerance_pts: float | None = None) -> dict:
-    """Accuracy retention of a variant against its fp32 reference on the same samples: the
-    point figures (``accuracy``, ``f1``, ``accuracy_delta`` = variant minus reference,
-    ``top1_agreement``, ``logit_cosine``, ``n_samples``) and, under ``stats``, everything of
-    :func:`drift_edge.retention.compare` (Wilson intervals, the paired table and exact McNemar
-    p-value, the drop's interval, KL divergence and, given ``tolerance_pts``, the verdict)."""
-    from .retention import compare
-    r = compare(ref_logits, logits, y_true, num_classes, tolerance_pts=tolerance_pts)
-    return {
-        "stats": r.to_dict(),
-        "accuracy": r.accuracy,
-        "f1": r.f1,
-        "accuracy_delta": r.accuracy_delta,
-        "top1_agreement": r.top1_agreement,
-        "logit_cosine": r.logit_cosine,
-        "n_samples": r.n,
-    }

@@ -50,6 +50,7 @@ from statistics import NormalDist
 import numpy as np
 
 from .errors import BadInput
+from .metrics import logit_cosine, macro_f1
 
 EXACT_MAX = 20000          # exact integer binomial sums up to this many discordant pairs
 N_DECIDE_MAX = 10 ** 9     # n_to_decide beyond this is reported as None
@@ -248,7 +249,6 @@ def compare(ref_logits, logits, y_true, num_classes: int | None = None, *, toler
     """:class:`Retention` of ``logits`` (the variant) against ``ref_logits`` (fp32) on labels
     ``y_true``. ``tolerance_pts``: the largest acceptable accuracy drop in points; without it
     no verdict. The verdict's significance level is ``1 - confidence``."""
-    from .metrics import logit_cosine, macro_f1
     a, v = np.asarray(ref_logits), np.asarray(logits)
     y = np.asarray(y_true, np.int64)
     if a.ndim != 2 or a.shape != v.shape or len(y) != len(a):
@@ -273,3 +273,21 @@ def compare(ref_logits, logits, y_true, num_classes: int | None = None, *, toler
         confidence=confidence, tolerance_pts=None if tol is None else float(tolerance_pts),
         verdict=verdict_, equivalent=None if tol is None else bool(drop_ci[1] <= tol + 1e-12),
         n_to_decide=n_to_decide(n11, b, c, n00, tol, alpha) if verdict_ == "inconclusive" else None)
+
+
+def retention(ref_logits, logits, y_true, num_classes: int, *, tolerance_pts: float | None = None) -> dict:
+    """Accuracy retention of a variant against its fp32 reference on the same samples: the
+    point figures (``accuracy``, ``f1``, ``accuracy_delta`` = variant minus reference,
+    ``top1_agreement``, ``logit_cosine``, ``n_samples``) and, under ``stats``, everything of
+    :func:`compare` (Wilson intervals, the paired table and exact McNemar
+    p-value, the drop's interval, KL divergence and, given ``tolerance_pts``, the verdict)."""
+    r = compare(ref_logits, logits, y_true, num_classes, tolerance_pts=tolerance_pts)
+    return {
+        "stats": r.to_dict(),
+        "accuracy": r.accuracy,
+        "f1": r.f1,
+        "accuracy_delta": r.accuracy_delta,
+        "top1_agreement": r.top1_agreement,
+        "logit_cosine": r.logit_cosine,
+        "n_samples": r.n,
+    }

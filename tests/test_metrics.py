@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from drift_edge.metrics import accuracy, confusion_matrix, logit_cosine, macro_f1, retention
+from drift_edge.metrics import accuracy, confusion_matrix, logit_cosine, macro_f1
+from drift_edge.retention import retention
 
 
 def test_confusion_and_accuracy():

@@ -18,7 +18,7 @@ from onnx import TensorProto, helper, numpy_helper
 
 from drift_edge.fileio import sha256_file
 from drift_edge.hostinfo import int8_saturates
-from drift_edge.metrics import retention
+from drift_edge.retention import retention
 from drift_edge.models import create_model, list_models
 from drift_edge.quantize import (SENSITIVE_SCOPES, nodes_in_scopes, onnx_census, qdq_unwrapped_convs,
                                  quantize_variants)

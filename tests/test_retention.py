@@ -5,7 +5,7 @@ import pytest
 
 from drift_edge import retention as R
 from drift_edge.errors import BadInput
-from drift_edge.metrics import retention as point_retention
+from drift_edge.retention import retention as point_retention
 
 
 def test_wilson_interval_known_values():

@@ -500,7 +500,7 @@ def _onnx_embedded(path: Path) -> str | None:
 def _artifact_accuracy(ref_eval, logits, n_cases, ey, num_classes, trained) -> dict:
     if logits is None or ey is None:
         return {"accuracy": None, "f1": None, "accuracy_delta": None, "top1_agreement": None, "logit_cosine": None}
-    from ..metrics import retention
+    from ..retention import retention
     r = retention(ref_eval, logits[n_cases:], ey, num_classes)
     if not trained:
         r.update(accuracy=None, f1=None, accuracy_delta=None)

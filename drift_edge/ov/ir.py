@@ -44,7 +44,7 @@ def convert_onnx(onnx_path: str | os.PathLike):
     onnx_path = Path(onnx_path)
     if not onnx_path.is_file():
         raise FileNotFoundError(f"ONNX model not found: {onnx_path}")
-    from ..runtime import check_external_data
+    from ..artifacts import check_external_data
     check_external_data(onnx_path)  # refuse external data outside the model's folder before OpenVINO reads it
     try:
         return ov.convert_model(str(onnx_path))
@@ -144,9 +144,9 @@ def read_ir_weights_info(xml_path: str | os.PathLike) -> dict:
 def verify_ir_weights(xml_path: str | os.PathLike) -> Path:
     """The ``.bin`` beside ``xml_path`` must have the size and sha256 its ``.xml`` records; returns its path.
 
-    Raises ``runtime.IntegrityError`` on a size/sha256 mismatch, ``BadInput`` if the ``.xml``
+    Raises ``artifacts.IntegrityError`` on a size/sha256 mismatch, ``BadInput`` if the ``.xml``
     carries no weights record or they resolve outside its folder."""
-    from ..runtime import IntegrityError
+    from ..artifacts import IntegrityError
     xml_path = Path(xml_path)
     info = read_ir_weights_info(xml_path)
     weights = bin_path(xml_path)  # what OpenVINO will read; a renamed pair is fine, the hash decides

@@ -55,7 +55,7 @@ def _ov_block(c, ver: dict) -> dict:
 
 
 def _retention(ref_eval, logits_eval, eval_y, num_classes, trained, tolerance_pts: float | None = None) -> dict:
-    from ..metrics import retention
+    from ..retention import retention
     if eval_y is None:
         from ..metrics import logit_cosine
         return {"accuracy": None, "f1": None, "accuracy_delta": None,

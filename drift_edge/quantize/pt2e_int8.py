@@ -40,7 +40,7 @@ import torch
 from ..errors import BadInput, storage_error
 from ..fileio import sha256_file
 from ..hostinfo import int8_saturates, isa_record
-from ..metrics import retention
+from ..retention import retention
 from ..warninglines import warning_lines
 from . import torch_int8
 from .calibration import batches, check_method, labelled_samples, select_calibration

@@ -23,7 +23,7 @@ from onnxruntime.quantization import QuantType
 from ..errors import BadInput, storage_error
 from ..fileio import sha256_file
 from ..hostinfo import int8_saturates, isa_record
-from ..metrics import retention
+from ..retention import retention
 from ..warninglines import warning_lines
 from . import onnx_int8, torch_int8
 from .activation import ACTIVATION_DTYPES, ACTIVATIONS, TimingPlan, check_activation, choose_activation
