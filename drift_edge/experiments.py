@@ -24,7 +24,8 @@ from . import mdtable
 from .bands import all_ordered_pairs, pair_names
 from .errors import BadInput
 from .pretrain import EPOCH_LINES
-from .train import Recipe, TrainData, default_checkpoint_path, is_main_process, prepare, recipe_for, train_model
+from .train import (Recipe, TrainData, default_checkpoint_path, dist_info, is_main_process, prepare, recipe_for,
+                    train_model)
 
 __all__ = ["PAPER_SEEDS", "ArchSummary", "SeedRun", "Sweep", "check_seeds", "mean_std", "measure_latency",
            "paper_markdown", "paper_protocol", "ratio_experiment", "ratio_markdown", "seed_checkpoint_path",
@@ -221,8 +222,7 @@ def seed_sweep(preset: str, *, archs: Iterable[str], seeds: Iterable[int] = PAPE
                 reuse = find_finished(out, default_checkpoint_path(preset, arch, checkpoints),
                                       recipe=recipes[arch].to_dict(), seed=seed, data_spec=spec, source=data.source)
             tasks.append(RunTask(arch, seed, None if out is None else str(out), reuse))
-    world = _world()
-    if real and jobs > 1 and world == 1 and len(tasks) > 1:
+    if real and jobs > 1 and dist_info()[0] == 1 and len(tasks) > 1:
         done = _side_by_side(tasks, preset, recipes, data, overrides, jobs, progress)
     else:
         done = _in_process(tasks, preset, recipes, data, overrides, cfg, train_fn, real, progress)
@@ -254,11 +254,6 @@ def _data_spec(data: TrainData, cfg) -> dict | None:
                           difficulty=data.difficulty)
 
 
-def _world() -> int:
-    from .train import dist_info
-    return dist_info()[0]
-
-
 def _say_run(progress: bool, k: int, total: int, t, meta: dict, seconds: float) -> None:
     m = _test_metrics(meta)
     how = f"read back from {meta['reused']}" if meta.get("reused") else f"{seconds:.0f} s"
@@ -270,15 +265,13 @@ def _in_process(tasks, preset, recipes, data, overrides, cfg, train_fn, real, pr
     """Every run in this process, on one load and split of the data (the split depends on the
     data only, and all architectures of a preset take the same bands and ratio pairs, hence the
     same normalisation statistics)."""
-    from .sweep_runs import run_task
+    from .sweep_runs import read_back
     prepared = prepare(data, cfg) if real else None
     done = {}
     for k, t in enumerate(tasks, 1):
         start = time.perf_counter()
         if real and t.reuse is not None:
-            meta, _ = run_task(t, preset, recipe=recipes[t.arch].to_dict(), data=data, overrides=overrides,
-                               threads=None, progress=progress, prepared=prepared)
-            model = None
+            meta, model = read_back(t, preset, data, overrides, prepared)
         else:
             model, meta = train_fn(t.arch, preset, recipe=recipes[t.arch], data=data, prepared=prepared, seed=t.seed,
                                    model_overrides=overrides, out=None if t.out is None else Path(t.out),
@@ -305,6 +298,9 @@ def _side_by_side(tasks, preset, recipes, data, overrides, jobs, progress) -> di
     jobs = max(1, min(jobs, cores, len(tasks)))
     threads = max(1, cores // jobs)
     order = sorted(tasks, key=lambda t: (t.reuse is not None, -TRAIN_COST.get(t.arch, 1)))
+    first = {}
+    for t in tasks:                     # the run whose model the sweep keeps, per architecture
+        first.setdefault(t.arch, t.seed)
     _log(progress, f"{len(tasks)} runs ({sum(t.reuse is not None for t in tasks)} read back), {jobs} at a time "
                    f"with {threads} thread(s) each")
     done = {}
@@ -322,7 +318,7 @@ def _side_by_side(tasks, preset, recipes, data, overrides, jobs, progress) -> di
                     t = futures[f]
                     meta, seconds = f.result()
                     model = None
-                    if str(meta.get("path") or "").startswith(tmp):      # read before the folder goes
+                    if first[t.arch] == t.seed and str(meta.get("path") or "").startswith(tmp):   # before it goes
                         from .checkpoint import load_checkpoint
                         model = load_checkpoint(meta["path"])[0]
                     done[(t.arch, t.seed)] = (meta, seconds, model)

@@ -22,7 +22,7 @@ from typing import Any
 
 from .errors import BadInput
 
-__all__ = ["RunTask", "find_finished", "run_task", "same_training"]
+__all__ = ["RunTask", "find_finished", "read_back", "run_task", "same_training"]
 
 
 @dataclass(frozen=True)
@@ -90,12 +90,12 @@ def run_task(task: RunTask, preset: str, *, recipe: dict, data, overrides: dict,
                                    progress=progress)
         return {"metrics": meta["metrics"], "train_info": meta["train_info"], "path": meta.get("path"),
                 "reused": None}, time.perf_counter() - t0
-    return _read_back(task, preset, data, overrides, prepared), time.perf_counter() - t0
+    return read_back(task, preset, data, overrides, prepared)[0], time.perf_counter() - t0
 
 
-def _read_back(task: RunTask, preset: str, data, overrides: dict, prepared) -> dict:
-    """A finished run's figures; its held-out side evaluated when the checkpoint has none
-    (``drift-edge run`` trains without that pass: its export measures it)."""
+def read_back(task: RunTask, preset: str, data, overrides: dict, prepared=None) -> tuple[dict, Any]:
+    """``(meta, model)`` of a finished run: its figures, its held-out side evaluated when the
+    checkpoint has none (``drift-edge run`` trains without that pass: its export measures it)."""
     from .checkpoint import load_checkpoint
     from .models import make_config
     from .train import evaluate_arrays, prepare
@@ -108,4 +108,4 @@ def _read_back(task: RunTask, preset: str, data, overrides: dict, prepared) -> d
         metrics.update(accuracy=test["accuracy"], f1=test["f1"], confusion_matrix=test["confusion_matrix"],
                        n_test=test["n_samples"], split="test", evaluated=True)
     return {"metrics": metrics, "train_info": meta.get("train_info") or {}, "path": task.reuse,
-            "reused": task.reuse}
+            "reused": task.reuse}, model
