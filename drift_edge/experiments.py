@@ -251,7 +251,7 @@ def _data_spec(data: TrainData, cfg) -> dict | None:
         return None
     from .data import synthetic_spec
     return synthetic_spec(cfg, n_train=data.n_samples, n_test=data.n_test, seed=data.seed,
-                          difficulty=data.difficulty)
+                          difficulty=data.difficulty, n_val=data.n_val)
 
 
 def _say_run(progress: bool, k: int, total: int, t, meta: dict, seconds: float) -> None:

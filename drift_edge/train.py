@@ -7,7 +7,9 @@
   the best validation weights restored, at most 20 epochs; optional contrastive term
   ``lambda * L_ctr`` (paper Eq. 7, averaged over the pairs of a batch) on ``GAP(F_delta)``.
 - All four train on the same data: the train split minus a validation split carved from it
-  by sequence (stratified 80/20, random_state 42); test metrics on the held-out test split.
+  by sequence (stratified 80/20, random_state 42), or, where the preset has one (edge), the
+  whole training side with a validation side generated apart from disjoint sessions
+  (``drift_edge.data.DEFAULT_VAL_SIZES``); test metrics on the held-out test split.
 - Under ``torchrun`` (``WORLD_SIZE`` > 1) the same code runs with DistributedDataParallel
   (gloo on CPU) and a DistributedSampler; only rank 0 writes files and prints.
 
@@ -200,18 +202,23 @@ class TrainData:
     sensor) or a captures path. For synthetic data: the training side's size ``n_samples`` and the
     held-out side's ``n_test`` (``None``: the preset's defaults,
     ``drift_edge.data.DEFAULT_SPLIT_SIZES``; the sides come from disjoint sessions), the
-    generator seed and the scene ``difficulty`` (``"hard"``, the default, or ``"easy"``)."""
+    validation side's ``n_val`` (``None``: the preset's, ``DEFAULT_VAL_SIZES``; 0: validation
+    carved from the training side by sequence), the generator seed and the scene ``difficulty``
+    (``"hard"``, the default, or ``"easy"``). Captures ignore the sizes of the sides."""
     source: str = "synthetic"
     n_samples: int | None = None
     seed: int = 42
     n_test: int | None = None
     difficulty: str = "hard"
+    n_val: int | None = None
 
     def __post_init__(self):
-        from .data import DIFFICULTY_NAMES, check_n_samples
+        from .data import DIFFICULTY_NAMES, check_n_samples, check_n_val
         for k in ("n_samples", "n_test"):
             if getattr(self, k) is not None:
                 check_n_samples(getattr(self, k), what=k)
+        if self.n_val is not None:
+            check_n_val(self.n_val)
         if self.difficulty not in DIFFICULTY_NAMES:
             raise BadInput(f"difficulty must be one of {', '.join(DIFFICULTY_NAMES)}, got {self.difficulty!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < 2 ** 32:
@@ -269,18 +276,23 @@ def prepare_arrays(x: np.ndarray, y: np.ndarray, sequences: np.ndarray, class_na
 
 
 def prepare(data: TrainData, cfg, *, with_test: bool = True) -> Prepared:
-    """Load ``data`` for the model config ``cfg`` and split it. Synthetic data: the training side
-    (validation carved from it by sequence) and the whole held-out side of
-    :func:`drift_edge.data.synthetic_split` (``with_test=False``: the training side alone, the
-    held-out side recorded in the spec but not generated); captures: :func:`prepare_arrays` (80/20)."""
+    """Load ``data`` for the model config ``cfg`` and split it. Synthetic data: the training side,
+    the validation side (generated apart where the spec has one, else carved from the training
+    side by sequence) and the whole held-out side of :func:`drift_edge.data.synthetic_split`
+    (``with_test=False``: no held-out side generated, only recorded in the spec); captures:
+    :func:`prepare_arrays` (80/20)."""
     from .data import _align_classes, load_dataset, normalization_stats, side_view, split_indices, synthetic_split
     if data.source != "synthetic":
         x, y, seqs, names, source = load_dataset(data.source, cfg, seed=data.seed, n_total=data.n_samples)
         return prepare_arrays(x, y, seqs, names, cfg, source=source, data=data)
     sp = synthetic_split(cfg, n_train=data.n_samples, n_test=data.n_test, seed=data.seed, difficulty=data.difficulty,
-                         train_only=not with_test)
+                         train_only=not with_test, n_val=data.n_val)
     y, names = _align_classes(np.asarray(sp.y, np.int64), list(sp.class_names), cfg)
     tr = sp.train_idx
+    if len(sp.val_idx):        # a validation side of its own: the whole training side trains
+        return Prepared(x=sp.x, y=y, sequences=sp.sequences, class_names=tuple(names), source=sp.source, fit=tr,
+                        val=sp.val_idx, test=sp.test_idx, stats=normalization_stats(side_view(sp.x, tr), cfg),
+                        inputs=_inputs_of(cfg), data=data, spec=sp.spec)
     try:
         fit_rel, val_rel = split_indices(y[tr], sp.sequences[tr], "train"), split_indices(y[tr], sp.sequences[tr], "test")
     except ValueError as e:
@@ -413,6 +425,8 @@ def _fit(model, net, d: Prepared, recipe: Recipe, *, seed: int, world: int, rank
     """The epoch loop: one pass over the fit split per epoch, validation loss after each, early
     stopping and best-weights tracking as the recipe says."""
     from torch.utils.data.distributed import DistributedSampler
+
+    from .data import side_view
     opt = _optimizer(recipe, [p for p in model.parameters() if p.requires_grad])
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=recipe.epochs) if recipe.schedule == "cosine" else None
     augment = batch_augmenter(recipe, seed=seed, rank=rank)
@@ -441,7 +455,7 @@ def _fit(model, net, d: Prepared, recipe: Recipe, *, seed: int, world: int, rank
             sched.step()
         if world > 1:
             _sync_buffers(model)
-        val = evaluate_arrays(model, d.x[d.val], d.y[d.val])
+        val = evaluate_arrays(model, side_view(d.x, d.val), d.y[d.val])   # a view: no copy of the side
         improved = _improved(recipe.monitor, val, state)
         stop = False
         if recipe.early_stopping:
@@ -513,7 +527,9 @@ def training_summary(train_info: dict | None) -> dict | None:
             "stop_reason": ti.get("stop_reason"), "best_epoch": ti.get("best_epoch"),
             "best_val_accuracy": max(accs) if accs else None,
             "plateau_gain_last5_pts": plateau_gain(hist), "n_train": ti.get("n_train"), "n_val": ti.get("n_val"),
-            "seconds_per_epoch": ti.get("seconds_per_epoch"), "val_accuracy_history": accs}
+            "seconds_per_epoch": ti.get("seconds_per_epoch"), "val_accuracy_history": accs,
+            "val_side": ("own sessions" if isinstance(ti.get("data_spec"), dict) and ti["data_spec"].get("n_val")
+                         else "carved from training")}
 
 
 def _model_for(arch: str, preset: str, overrides: Mapping[str, Any], d: Prepared | None, data: TrainData | None,
@@ -590,8 +606,10 @@ def train_model(arch: str, preset: str, *, recipe: Recipe | None = None, data: T
                   "recipe": recipe.to_dict(), "recipe_name": recipe.name, "stop_reason": fit.stop_reason,
                   "best_epoch": fit.best_epoch, "plateau_gain_last5_pts": plateau_gain(fit.history),
                   "contrastive_applied": use_ctr, "history": fit.history,
-                  "split": ("synthetic: train and held-out sides from disjoint sessions; val carved from train by "
-                            "sequence (stratified, random_state 42)" if d.spec else
+                  "split": (("synthetic: train, validation and held-out sides from disjoint sessions"
+                             if d.spec.get("n_val") else
+                             "synthetic: train and held-out sides from disjoint sessions; val carved from train by "
+                             "sequence (stratified, random_state 42)") if d.spec else
                             "sequence-level stratified 80/20, random_state 42; val carved from train the same way")}
     if d.spec is not None:
         train_info["data_spec"] = d.spec

@@ -27,7 +27,7 @@ def add_arguments(p):
                         "<arch>.seed<S>.safetensors (default: checkpoints)")
     add_json(p)
     add_recipe(p)
-    p.add_argument("--epochs", type=_bounded("epochs"), default=None, help="epoch budget (default: 20, the paper's; 12 for the plateau recipe at edge)")
+    p.add_argument("--epochs", type=_bounded("epochs"), default=None, help="epoch budget (default: 20, the paper's and the plateau recipe's at edge)")
     p.add_argument("--lr", type=_bounded("lr"), default=None,
                    help="learning rate in (0, 1] (default: the paper's 1e-4; 3e-3 for the tiny preset, where 1e-4 "
                         "is measured not to train)")
@@ -36,8 +36,12 @@ def add_arguments(p):
                    help="weight of the contrastive term on GAP(F_delta), DRIFT only (default: 0)")
     p.add_argument("--margin", type=_bounded("margin"), default=None, help="contrastive margin m (default: 1.0)")
     p.add_argument("--n-samples", type=int_range(1, MAX_N_SAMPLES), default=None,
-                   help="synthetic data: training-side samples (default per preset: tiny 768, edge 480, "
+                   help="synthetic data: training-side samples (default per preset: tiny 768, edge 384, "
                         "paper 160); for captures, ignored")
+    p.add_argument("--n-val", type=int_range(0, MAX_N_SAMPLES), default=None,
+                   help="synthetic data: validation samples generated from sessions of their own (default per "
+                        "preset: edge 288; tiny and paper 0); 0 carves validation from the training side by "
+                        "sequence (80/20); for captures, ignored")
     p.add_argument("--n-test", type=int_range(1, MAX_N_SAMPLES), default=None,
                    help="synthetic data: held-out samples, generated from other sessions than the training side "
                         "(default per preset: tiny 2016, edge 2016, paper 96)")
@@ -70,7 +74,7 @@ def run(args) -> int:
     get_preset(args.preset)
     archs = resolve_archs(args.arch)
     seeds = _seeds(args.seeds)
-    data = TrainData(args.data, args.n_samples, n_test=args.n_test, difficulty=args.difficulty)
+    data = TrainData(args.data, args.n_samples, n_test=args.n_test, difficulty=args.difficulty, n_val=args.n_val)
     overrides = {}
     if args.sensor:
         from ..bands import get_sensor

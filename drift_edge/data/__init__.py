@@ -21,7 +21,15 @@ SPLIT_RANDOM_STATE = 42
 #: retention can resolve a fraction of a point (README, "Data and training"); multiples of 24 keep
 #: the classes balanced on the hard scenes. The edge held-out side (2016 x 6 x 128 x 128 float32,
 #: 793 MB) is generated chunk by chunk into a file-backed array (``synthetic.allocate``).
-DEFAULT_SPLIT_SIZES = {"tiny": (768, 2016), "edge": (480, 2016), "paper": (160, 96)}
+DEFAULT_SPLIT_SIZES = {"tiny": (768, 2016), "edge": (384, 2016), "paper": (160, 96)}
+#: a validation side generated apart from the training side (disjoint sessions, as the held-out
+#: side is), per preset; elsewhere validation is carved from the training side by sequence (80/20).
+#: Edge: 96 carved samples left early stopping at the mercy of one lucky epoch (1.04 pts a sample;
+#: edge DRIFT kept its epoch-8 best of 81.2 % and ended 10 pts under raw-only on the held-out
+#: side); 288 samples (two chunks of whole sessions) cut the standard error from ~4.1 to ~2.4 pts
+#: at 80 % and cost a forward pass each epoch (edge DRIFT eager, one core: ~55 ms a sample, 16 s).
+#: The training side shrank 480 -> 384 so the samples trained on per epoch stay as many as before.
+DEFAULT_VAL_SIZES = {"edge": 288}
 # Sanity bounds of a synthetic dataset: beyond them a request is a typo or a hostile file
 # (a checkpoint's train_info), not a dataset to generate.
 MAX_N_SAMPLES = 1_000_000
@@ -33,6 +41,11 @@ DIFFICULTY_NAMES = ("hard", "easy")
 
 def default_split_sizes(cfg) -> tuple[int, int]:
     return DEFAULT_SPLIT_SIZES.get(cfg.preset, (240, 240))
+
+
+def default_val_size(cfg) -> int:
+    """Samples of the preset's own validation side (0: validation is carved from training)."""
+    return DEFAULT_VAL_SIZES.get(cfg.preset, 0)
 
 
 def check_n_samples(n, cfg=None, *, what: str = "--n-samples") -> int:
@@ -52,27 +65,39 @@ def check_n_samples(n, cfg=None, *, what: str = "--n-samples") -> int:
 _CACHE: dict[str, object] = {}
 
 
+def check_n_val(n, cfg=None) -> int:
+    """``n`` when it is 0 (validation carved from the training side) or a valid sample count."""
+    if isinstance(n, (int, np.integer)) and not isinstance(n, bool) and n == 0:
+        return 0
+    return check_n_samples(n, cfg, what="n_val (--n-val)")
+
+
 def synthetic_spec(cfg, *, n_train: int | None = None, n_test: int | None = None, seed: int = 42,
-                   difficulty=None) -> dict:
+                   difficulty=None, n_val: int | None = None) -> dict:
     """The spec (``train_info["data_spec"]``) of the synthetic split :func:`synthetic_split` would
-    generate for these settings, without generating it (sizes default per preset)."""
+    generate for these settings, without generating it (sizes default per preset; ``n_val`` 0:
+    no validation side, the spec then has no ``n_val`` key)."""
     dn_train, dn_test = default_split_sizes(cfg)
     n_train = check_n_samples(n_train, cfg, what="n_train") if n_train is not None else dn_train
     n_test = check_n_samples(n_test, cfg, what="n_test") if n_test is not None else dn_test
-    return {"kind": "synthetic-split", "generator_version": GENERATOR_VERSION, "sensor": cfg.sensor,
+    n_val = check_n_val(n_val, cfg) if n_val is not None else default_val_size(cfg)
+    spec = {"kind": "synthetic-split", "generator_version": GENERATOR_VERSION, "sensor": cfg.sensor,
             "n_train": int(n_train), "n_test": int(n_test), "size": [int(v) for v in cfg.input_size],
             "seed": int(seed), "difficulty": difficulty_record(resolve_difficulty(difficulty))}
+    if n_val:
+        spec["n_val"] = int(n_val)
+    return spec
 
 
 def synthetic_split(cfg, *, n_train: int | None = None, n_test: int | None = None, seed: int = 42,
-                    difficulty=None, spec: dict | None = None, train_only: bool = False):
-    """The synthetic train and held-out sides for ``cfg`` (:func:`synthetic.generate_split`), or
-    exactly the data a ``spec`` (a checkpoint's ``train_info["data_spec"]``) describes. The last
-    split is cached, so export, robustness and evaluate in one process generate it once.
-    ``train_only``: the training side alone (``test_idx`` empty; the spec still names the
-    held-out side, which does not change the training side)."""
+                    difficulty=None, spec: dict | None = None, train_only: bool = False, n_val: int | None = None):
+    """The synthetic train, validation (when the spec has one) and held-out sides for ``cfg``
+    (:func:`synthetic.generate_split`), or exactly the data a ``spec`` (a checkpoint's
+    ``train_info["data_spec"]``) describes. The last split is cached, so export, robustness and
+    evaluate in one process generate it once. ``train_only``: the training and validation sides
+    alone (``test_idx`` empty; the spec still names the held-out side, which changes neither)."""
     if spec is None:
-        spec = synthetic_spec(cfg, n_train=n_train, n_test=n_test, seed=seed, difficulty=difficulty)
+        spec = synthetic_spec(cfg, n_train=n_train, n_test=n_test, seed=seed, difficulty=difficulty, n_val=n_val)
     check_spec(spec, cfg)
     key = json.dumps(spec, sort_keys=True)
     if key in _CACHE:
@@ -88,11 +113,14 @@ def check_spec(spec, cfg=None) -> dict:
     """A synthetic split spec with sane types and sizes (it may come from a checkpoint header)."""
     if not isinstance(spec, dict) or spec.get("kind") != "synthetic-split":
         raise BadInput(f"data spec must be a synthetic-split object, got {spec!r:.80}")
-    for k in ("n_train", "n_test", "seed"):
+    for k in ("n_train", "n_test", "seed", "n_val"):
         v = spec.get(k)
+        if k == "n_val" and "n_val" not in spec:
+            continue
         if isinstance(v, bool) or not isinstance(v, int) or not (0 <= v < 2 ** 32 if k == "seed" else 1 <= v):
             raise BadInput(f"data spec {k} must be a {'seed' if k == 'seed' else 'positive integer'}, got {v!r}")
-    check_n_samples(spec["n_train"] + spec["n_test"], cfg, what="data spec n_train + n_test")
+    check_n_samples(spec["n_train"] + spec["n_test"] + spec.get("n_val", 0), cfg,
+                    what="data spec n_train + n_val + n_test")
     size = spec.get("size")
     if not (isinstance(size, list) and len(size) == 2 and all(isinstance(v, int) and 1 <= v <= 4096 for v in size)):
         raise BadInput(f"data spec size must be [H, W], got {size!r}")
@@ -214,7 +242,7 @@ def normalization_stats(X: np.ndarray, cfg, chunk: int = 64) -> dict:
     return {"band_mean": bm, "band_std": bs, "ratio_mean": rm, "ratio_std": rs}
 
 
-__all__ = ["DEFAULT_SPLIT_SIZES", "MAX_N_SAMPLES", "Difficulty", "check_n_samples", "check_spec",
+__all__ = ["DEFAULT_SPLIT_SIZES", "DEFAULT_VAL_SIZES", "check_n_val", "default_val_size", "MAX_N_SAMPLES", "Difficulty", "check_n_samples", "check_spec",
            "checkpoint_split", "default_split_sizes", "generate", "load_captures", "load_dataset", "load_split",
            "normalization_stats", "side_view", "split_indices", "stratified_group_split", "synthetic_spec",
            "synthetic_split"]

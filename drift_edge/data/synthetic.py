@@ -39,6 +39,7 @@ The physics is modelled as described; the generator was not tuned to reproduce T
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
+from dataclasses import field as dataclass_field
 
 import numpy as np
 
@@ -652,7 +653,7 @@ def generate(sensor: str, n_samples: int, size=(32, 32), seed: int = 42, difficu
 
 # --- separate train and test sides -----------------------------------------------------------
 SESSIONS_PER_CHUNK = 6          # whole sessions (oil-on-soil) / (session, light) groups per chunk
-SIDES = {"train": 0, "test": 1}
+SIDES = {"train": 0, "test": 1, "val": 2}
 
 
 def chunk_size(difficulty=None) -> int:
@@ -663,9 +664,10 @@ def chunk_size(difficulty=None) -> int:
 
 @dataclass
 class SyntheticSplit:
-    """Train and test sides generated apart (:func:`generate_split`). ``x, y, sequences`` hold
-    both sides, train first; ``train_idx``/``test_idx`` index them; ``spec`` regenerates the
-    same data (:func:`regenerate`)."""
+    """Train, validation and test sides generated apart (:func:`generate_split`). ``x, y,
+    sequences`` hold the sides in that order; ``train_idx``/``val_idx``/``test_idx`` index them
+    (``val_idx`` empty when the spec has no validation side: validation is then carved from the
+    training side); ``spec`` regenerates the same data (:func:`regenerate`)."""
     x: np.ndarray
     y: np.ndarray
     sequences: np.ndarray
@@ -674,12 +676,14 @@ class SyntheticSplit:
     test_idx: np.ndarray
     extras: dict
     spec: dict
+    val_idx: np.ndarray = dataclass_field(default_factory=lambda: np.arange(0))
 
     @property
     def source(self) -> str:
         s = self.spec
         d = s["difficulty"] if isinstance(s["difficulty"], str) else "custom"
-        return (f"synthetic:{self.extras['scenario']}(train={s['n_train']},test={s['n_test']},seed={s['seed']},"
+        val = f"val={s['n_val']}," if s.get("n_val") else ""
+        return (f"synthetic:{self.extras['scenario']}(train={s['n_train']},{val}test={s['n_test']},seed={s['seed']},"
                 f"difficulty={d},v{s['generator_version']})")
 
 
@@ -707,7 +711,7 @@ def allocate(shape, dtype=np.float32) -> np.ndarray:
 
 def generate_side(sensor: str, side: str, n_samples: int, size=(32, 32), seed: int = 42,
                   difficulty: Difficulty | str | None = None, out: np.ndarray | None = None):
-    """One side (``"train"`` or ``"test"``) of :func:`generate_split` alone, e.g. the held-out
+    """One side (``"train"``, ``"val"`` or ``"test"``) of :func:`generate_split` alone, e.g. the held-out
     set without its training side: ``(X, y, sequences, class_names, extras)``.
 
     A side is a concatenation of chunks of whole sessions (:func:`chunk_size` samples), chunk
@@ -719,7 +723,7 @@ def generate_side(sensor: str, side: str, n_samples: int, size=(32, 32), seed: i
     fill, e.g. a slice of a larger one; default :func:`allocate`), so memory holds one chunk
     besides ``X``."""
     if side not in SIDES:
-        raise BadInput(f"side must be 'train' or 'test', got {side!r}")
+        raise BadInput(f"side must be one of {', '.join(SIDES)}, got {side!r}")
     if n_samples < 1:
         raise BadInput(f"n_samples must be >= 1, got {n_samples}")
     scenario, fn = _scenario(sensor)
@@ -750,37 +754,47 @@ def generate_side(sensor: str, side: str, n_samples: int, size=(32, 32), seed: i
 
 
 def generate_split(sensor: str, n_train: int, n_test: int, size=(32, 32), seed: int = 42,
-                   difficulty: Difficulty | str | None = None, train_only: bool = False) -> SyntheticSplit:
-    """Train and test sides of chosen sizes, generated from disjoint sessions (so no sequence,
-    and not even a session, straddles the sides) with independent random streams: the
-    training side does not depend on ``n_test`` and vice versa, and a larger side extends a
-    smaller one (:func:`generate_side`). Carve a validation split from the train side by
-    sequence as usual (``stratified_group_split``). Sizes are used as given: multiples of
-    ``6 * frames_per_sequence`` (24 hard, 48 easy) keep the classes exactly balanced.
+                   difficulty: Difficulty | str | None = None, train_only: bool = False,
+                   n_val: int = 0) -> SyntheticSplit:
+    """Train, validation and test sides of chosen sizes, generated from disjoint sessions (so no
+    sequence, and not even a session, straddles the sides) with independent random streams: no
+    side depends on another's size, and a larger side extends a smaller one
+    (:func:`generate_side`). ``n_val`` 0 (the default): no validation side; carve one from the
+    train side by sequence as usual (``stratified_group_split``). Sizes are used as given:
+    multiples of ``6 * frames_per_sequence`` (24 hard, 48 easy) keep the classes exactly balanced.
 
-    Both sides are written chunk by chunk into one array (:func:`allocate`), train first, so
-    ``x[train_idx]`` and ``x[test_idx]`` are contiguous ranges (:func:`side_view`).
-    ``train_only``: the training side alone; ``test_idx`` is empty and the spec still names
-    ``n_test`` (the training side does not depend on it)."""
+    The sides are written chunk by chunk into one array (:func:`allocate`), train, then
+    validation, then test, so each side is a contiguous range (:func:`side_view`).
+    ``train_only``: the training and validation sides alone (what training needs); ``test_idx``
+    is empty and the spec still names ``n_test`` (no other side depends on it)."""
     if n_train < 1 or n_test < 1:
         raise BadInput(f"n_train and n_test must be >= 1, got {n_train}, {n_test}")
+    if isinstance(n_val, bool) or not isinstance(n_val, (int, np.integer)) or n_val < 0:
+        raise BadInput(f"n_val must be an integer >= 0, got {n_val!r}")
     diff = resolve_difficulty(difficulty)
     size = tuple(int(v) for v in size)
     bands = len(get_sensor(sensor).band_names)
     n_made = 0 if train_only else n_test
-    x = allocate((n_train + n_made, bands) + size)
-    _, ya, qa, names, ea = generate_side(sensor, "train", n_train, size, seed, diff, out=x[:n_train])
-    if train_only:
-        yb, qb, eb = ya[:0], qa[:0], {k: (v[:0] if isinstance(v, np.ndarray) else v) for k, v in ea.items()}
-    else:
-        _, yb, qb, _, eb = generate_side(sensor, "test", n_test, size, seed, diff, out=x[n_train:])
-    extras = {k: (np.concatenate([ea[k], eb[k]]) if isinstance(ea[k], np.ndarray) else ea[k]) for k in ea}
+    x = allocate((n_train + n_val + n_made, bands) + size)
+    parts = [generate_side(sensor, "train", n_train, size, seed, diff, out=x[:n_train])[1:]]
+    if n_val:
+        parts.append(generate_side(sensor, "val", n_val, size, seed, diff, out=x[n_train:n_train + n_val])[1:])
+    if not train_only:
+        parts.append(generate_side(sensor, "test", n_test, size, seed, diff, out=x[n_train + n_val:])[1:])
+    names = parts[0][2]
+    first = parts[0][3]
+    extras = {k: (np.concatenate([p[3][k] for p in parts]) if isinstance(v, np.ndarray) else v)
+              for k, v in first.items()}
     spec = {"kind": "synthetic-split", "generator_version": GENERATOR_VERSION, "sensor": sensor,
             "n_train": int(n_train), "n_test": int(n_test), "size": list(size), "seed": int(seed),
             "difficulty": difficulty_record(diff)}
-    return SyntheticSplit(x=x, y=np.concatenate([ya, yb]), sequences=np.concatenate([qa, qb]),
-                          class_names=names, train_idx=np.arange(n_train),
-                          test_idx=np.arange(n_train, n_train + n_made), extras=extras, spec=spec)
+    if n_val:
+        spec["n_val"] = int(n_val)      # absent, not 0: specs written before the validation side still match
+    start = n_train + n_val
+    return SyntheticSplit(x=x, y=np.concatenate([p[0] for p in parts]),
+                          sequences=np.concatenate([p[1] for p in parts]), class_names=names,
+                          train_idx=np.arange(n_train), val_idx=np.arange(n_train, start),
+                          test_idx=np.arange(start, start + n_made), extras=extras, spec=spec)
 
 
 def side_view(x: np.ndarray, idx: np.ndarray) -> np.ndarray:
@@ -801,7 +815,7 @@ def regenerate(spec: dict, train_only: bool = False) -> SyntheticSplit:
         raise BadInput(f"spec was written by synthetic generator v{spec.get('generator_version')}, "
                        f"this is v{GENERATOR_VERSION}: the scenes differ")
     return generate_split(spec["sensor"], spec["n_train"], spec["n_test"], tuple(spec["size"]), spec["seed"],
-                          spec["difficulty"], train_only=train_only)
+                          spec["difficulty"], train_only=train_only, n_val=spec.get("n_val", 0))
 
 
 # --- single-ratio rule baselines -------------------------------------------------------------

@@ -39,7 +39,7 @@ def training_section(manifests: dict) -> Section | None:
                      f"{tr.get('epochs_run')} of {tr.get('epochs_max')}", str(tr.get("stop_reason") or "—"),
                      f"{_pct(tr.get('best_val_accuracy'))} (epoch {tr.get('best_epoch') or '—'})",
                      _plateau(tr.get("plateau_gain_last5_pts"), tr.get("n_val")),
-                     f"{tr.get('n_train')} / {tr.get('n_val')}",
+                     f"{tr.get('n_train')} / {tr.get('n_val')}" + (f" ({tr['val_side']})" if tr.get("val_side") else ""),
                      f"{_pct(acc)} (n = {(m.get('eval') or {}).get('n_samples')})"])
     if not rows:
         return None
@@ -50,6 +50,7 @@ def training_section(manifests: dict) -> Section | None:
         "The recipe of each checkpoint (`--recipe`: `paper` reproduces the paper's, `plateau` trains until "
         "validation accuracy stops improving). \"Last 5 epochs\" is how much they still raised the best "
         f"validation accuracy: under {PLATEAU_PTS} points the model had reached its plateau, so its accuracy "
-        "is not an artefact of where training stopped. The held-out accuracy is the export's, on the samples "
+        "is not an artefact of where training stopped; a validation side of its own sessions (edge) is generated "
+        "apart from the training side, as the held-out side is. The held-out accuracy is the export's, on the samples "
         "every variant's retention is measured on.")
     return sec
