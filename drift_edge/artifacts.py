@@ -45,6 +45,7 @@ __all__ = [
     "check_external_data",
     "find_exports",
     "open_export",
+    "parse_ir_xml",
     "read_metadata",
     "resolve",
     "runtime_of",
@@ -478,14 +479,61 @@ def _zip_member(path: Path, name: str) -> bytes:
         raise BadInput(f"{path}: corrupt or not a zip archive ({type(e).__name__})") from None
 
 
+class _DeclarationRefused(Exception):
+    pass
+
+
+class _RootReached(Exception):
+    pass
+
+
+def _refuse_declarations(path: Path) -> None:
+    """Scan the prolog of ``path`` with expat up to the root element: a document type or entity
+    declaration (only allowed there) raises :class:`_DeclarationRefused` as the parser meets it."""
+    from xml.parsers import expat
+
+    def refuse(*_):
+        raise _DeclarationRefused
+
+    def root(*_):
+        raise _RootReached
+
+    p = expat.ParserCreate()
+    p.StartDoctypeDeclHandler = refuse
+    p.EntityDeclHandler = refuse
+    p.StartElementHandler = root
+    try:
+        with open(path, "rb") as f:
+            p.ParseFile(f)
+    except _RootReached:
+        pass
+
+
+def parse_ir_xml(path: str | os.PathLike):
+    """The root ``<net>`` element of an OpenVINO IR ``.xml``, parsed without OpenVINO: the one
+    reader of IR XML (metadata, weights record). A document type or entity declaration (an IR
+    never has one; entities are how XML bombs expand) is refused as the parser meets it, however
+    long a comment precedes it, before the document is parsed. BadInput on anything not an IR."""
+    import xml.etree.ElementTree as ET
+    from xml.parsers import expat
+    path = Path(path)
+    if not path.is_file():
+        raise BadInput(f"OpenVINO IR {path} does not exist")
+    try:
+        _refuse_declarations(path)
+        root = ET.parse(path).getroot()
+    except _DeclarationRefused:
+        raise BadInput(f"{path}: declares a DTD/entities, which an OpenVINO IR never does; refused") from None
+    except (ET.ParseError, expat.ExpatError, OSError, UnicodeDecodeError) as e:
+        raise BadInput(f"{path}: corrupt or not an OpenVINO IR ({type(e).__name__})") from None
+    if root.tag != "net":
+        raise BadInput(f"{path}: not an OpenVINO IR (root element <{root.tag}>, expected <net>)")
+    return root
+
+
 def _openvino_rt_info(path: Path) -> str:
     """``<rt_info><drift_edge value="..."/></rt_info>`` of an IR ``.xml``, without OpenVINO."""
-    import xml.etree.ElementTree as ET
-    try:
-        root = ET.parse(path).getroot()
-    except (ET.ParseError, OSError) as e:
-        raise BadInput(f"{path}: corrupt or not an OpenVINO IR ({type(e).__name__})") from None
-    node = root.find(f"rt_info/{OPENVINO_RT_KEY}")
+    node = parse_ir_xml(path).find(f"rt_info/{OPENVINO_RT_KEY}")
     if node is None or node.get("value") is None:
         raise BadInput(f"{path}: no embedded drift-edge metadata (rt_info/{OPENVINO_RT_KEY})")
     return node.get("value")

@@ -1,7 +1,7 @@
 """What machine a number was measured on: CPU model, cores, ISA flags, host class, library versions.
 
 The **host class** names what a CPU's int8 and reduced-precision kernels can do, which decides how
-much int8 buys over fp32 there (README, "Host classes"); budgets, ``auto`` choices and claims are
+much int8 buys over fp32 there (docs/budgets.md, "Host classes"); budgets, ``auto`` choices and claims are
 stated per class. :func:`classify` is a pure function of ISA flags, so the logic is testable on
 any host from recorded or constructed results.
 """

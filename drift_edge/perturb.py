@@ -62,7 +62,7 @@ def shadow(x: np.ndarray, rng: np.random.Generator, strength: float) -> np.ndarr
 
 
 def standard_suite(band_names: list[str]) -> list[Perturbation]:
-    """The suite of ``drift-edge robustness`` (README, "Experiments"): gain x0.25..x2, band
+    """The suite of ``drift-edge robustness`` (docs/reports-and-studies.md, "Experiments"): gain x0.25..x2, band
     jitter, noise at SNRs, each band missing in turn, shadows."""
     suite = [Perturbation("clean", "none", 0, lambda x, r: x)]
     for f in (0.25, 0.5, 1.5, 2.0):

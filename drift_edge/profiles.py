@@ -1,7 +1,7 @@
 """Device profiles (``profiles/*.toml``): what to measure and the budgets it must hold.
 
 A profile is validated on load; every problem raises :class:`BadInput` (exit 2) naming the file
-and the field (``budgets[2].max_ratio``). Format: README, "Profiles (`profiles/*.toml`)".
+and the field (``budgets[2].max_ratio``). Format: docs/budgets.md, "Profiles (`profiles/*.toml`)".
 
 The built-in profiles are package data (``drift_edge/profile_data/*.toml``; the repository's
 ``profiles/`` is a link to that folder), so ``--profile ci`` works from any folder and in any

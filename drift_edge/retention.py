@@ -153,14 +153,19 @@ def kl_from_logits(ref_logits, logits) -> np.ndarray:
     return np.maximum((np.exp(la) * (la - lb)).sum(1), 0.0)
 
 
+def within_tolerance(drop: float, tolerance: float) -> bool:
+    """THE tolerance rule, for every runtime's verdict and accuracy-aware fallback: an accuracy
+    drop (a fraction, positive = worse) at most ``tolerance`` (a fraction)."""
+    return drop <= tolerance + 1e-12
+
+
 def verdict(n11, b, c, n00, tolerance: float, alpha: float = 0.05) -> str:
     """``"ok"``, ``"failed-tolerance"`` or ``"inconclusive"`` (module docstring) for a drop
     tolerance given as a fraction (0.01 = 1 point)."""
     n = n11 + b + c + n00
     if n <= 0:
         raise BadInput("a verdict needs at least one sample")
-    drop = (b - c) / n
-    if drop <= tolerance + 1e-12:
+    if within_tolerance((b - c) / n, tolerance):
         return "ok"
     lo, _ = paired_difference_ci(n11, b, c, n00, 1.0 - alpha)
     if lo > tolerance and mcnemar_exact(round(b), round(c)) < alpha:
@@ -173,7 +178,7 @@ def n_to_decide(n11, b, c, n00, tolerance: float, alpha: float = 0.05) -> int | 
     scaled to ``n'`` and rounded) would give ``failed-tolerance``; ``None`` where the observed
     drop is within tolerance (nothing to decide) or the answer exceeds ``N_DECIDE_MAX``."""
     n = n11 + b + c + n00
-    if n <= 0 or (b - c) / n <= tolerance + 1e-12:
+    if n <= 0 or within_tolerance((b - c) / n, tolerance):
         return None
 
     def fails(m: int) -> bool:

@@ -14,13 +14,13 @@ from __future__ import annotations
 import hashlib
 import json
 import sys
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable
 
 import numpy as np
 
 from . import mdtable
+from .deployed import Deployed, deployed_variants
 from .errors import BadInput
 from .metrics import accuracy
 from .perturb import Perturbation, standard_suite
@@ -35,33 +35,7 @@ RUNTIME_ORDER = {"torchscript": 0, "pt2": 1, "onnxruntime": 2, "openvino": 3}
 Predictor = Callable[[np.ndarray], np.ndarray]
 
 
-@dataclass
-class Variant:
-    """One deployed artifact: which model, which runtime and precision, where its file is."""
-    arch: str
-    runtime: str
-    precision: str
-    path: Path                      # artifact file
-    manifest_path: Path
-    status: str
-    weights: str                    # "trained" | "random-init"
-    manifest: dict = field(repr=False, default_factory=dict)
-    record: dict = field(repr=False, default_factory=dict)
-
-    @property
-    def key(self) -> tuple[str, str, str]:
-        return (self.arch, self.runtime, self.precision)
-
-    @property
-    def label(self) -> str:
-        return f"{self.arch} {self.runtime} {self.precision}"
-
-    @property
-    def is_int8(self) -> bool:
-        return self.precision.startswith("int8")
-
-
-def _sort_key(v: Variant):
+def _sort_key(v: Deployed):
     from .models import list_models
     order = list_models()
     return (order.index(v.arch) if v.arch in order else len(order), v.arch,
@@ -69,37 +43,19 @@ def _sort_key(v: Variant):
 
 
 def find_variants(exports: str | Path, preset: str, archs: Iterable[str] | None = None, *,
-                  allow_code: bool = False) -> tuple[list[Variant], list[dict]]:
-    """Artifacts of ``<exports>/<preset>/<arch>/manifest.json``, through
-    :mod:`drift_edge.artifacts` (schema, containment, sha256: a record that leaves its folder or
-    does not match its hash is refused, not skipped).
-
-    Returns ``(variants, skipped)``: variants with a status and a verified file to load, and one
-    ``{arch, runtime, precision, path, status, reason}`` per listed artifact that cannot be run.
-    TorchScript and .pt2 not made here are refused unless ``allow_code`` (drift_edge.trust).
+                  allow_code: bool = False) -> tuple[list[Deployed], list[dict]]:
+    """The variants of ``<exports>/<preset>/<arch>/manifest.json`` to evaluate
+    (:func:`drift_edge.deployed.deployed_variants`: schema, containment, sha256; a record that
+    leaves its folder or does not match its hash is refused, not skipped), in arch, runtime and
+    precision order, and one ``{arch, runtime, precision, path, status, reason}`` row per listed
+    artifact that cannot be run (no file, or a status with no predictions: skipped, failed to
+    build). TorchScript and .pt2 not made here are refused unless ``allow_code`` (drift_edge.trust).
     """
-    from .artifacts import find_exports
-    from .trust import require_trusted
-    variants, skipped = [], []
-    for e in find_exports(exports, preset, None if archs is None else list(archs)):
-        for rec in e.records:
-            status = rec.get("status", "ok")
-            row = {"arch": e.arch, "runtime": rec["runtime"], "precision": rec["precision"],
-                   "path": str(e.folder / rec["path"]), "status": status}
-            if status not in EVALUATED_STATUSES:
-                skipped.append({**row, "reason": rec.get("error") or rec.get("reason") or f"status {status}"})
-            elif rec.get("sha256") is None:
-                skipped.append({**row, "reason": "artifact file not written"})
-            else:
-                require_trusted(rec["runtime"], rec, str(e.folder / rec["path"]), allow_code)
-                art = e.verify(rec)
-                variants.append(Variant(e.arch, rec["runtime"], rec["precision"], art.path, e.manifest_path, status,
-                                        e.weights, e.manifest, rec))
-    variants.sort(key=_sort_key)
-    return variants, skipped
+    variants, skipped = deployed_variants(exports, preset, archs, statuses=EVALUATED_STATUSES, allow_code=allow_code)
+    return sorted(variants, key=_sort_key), skipped
 
 
-def load_predictor(variant: Variant, threads: int | None = None, allow_code: bool = False) -> Predictor:
+def load_predictor(variant: Deployed, threads: int | None = None, allow_code: bool = False) -> Predictor:
     """A numpy ``[N, B, H, W] -> logits [N, C]`` callable for the artifact, loaded by the
     deploy-side loader (:func:`drift_edge.runtime.load` on the manifest: contained and
     sha256-verified)."""
@@ -228,7 +184,7 @@ def retention_summary(results: list[dict]) -> list[dict]:
     return out
 
 
-def _weights_label(variants: list[Variant]) -> str:
+def _weights_label(variants: list[Deployed]) -> str:
     ws = sorted({v.weights for v in variants})
     return ws[0] if len(ws) == 1 else "mixed"
 
@@ -245,7 +201,7 @@ def _predict_all(variants, xs, batch, loader, jobs, progress, what, allow_code: 
     def one(item):
         n, v = item
         if progress:
-            print(f"[{n}/{len(variants)}] {v.label} ({v.status}): {what}", file=sys.stderr, flush=True)
+            print(f"[{n}/{len(variants)}] {v.name} ({v.status}): {what}", file=sys.stderr, flush=True)
         fn = load_predictor(v, threads, allow_code) if loader is load_predictor else loader(v)
         return v.key, [_batched(fn, xp, batch).argmax(1) for xp in xs]
 
@@ -258,10 +214,10 @@ def _predict_all(variants, xs, batch, loader, jobs, progress, what, allow_code: 
 def run_robustness(preset: str = "tiny", exports: str | Path = "exports", archs=None, *,
                    data: str = "synthetic", n_samples: int | None = None, seed: int = 42,
                    batch: int = 32, progress: bool = True,
-                   loader: Callable[[Variant], Predictor] = load_predictor, jobs: int | None = None,
+                   loader: Callable[[Deployed], Predictor] = load_predictor, jobs: int | None = None,
                    allow_code: bool = False) -> dict:
     """Evaluate every runnable artifact of the preset's exports under the standard suite and
-    return the report dict (schema in the README, "`drift-edge robustness`").
+    return the report dict (schema in docs/reports-and-studies.md, "`drift-edge robustness`").
 
     ``jobs`` variants are evaluated at a time (default: one per usable core), each session with
     the usable cores shared among them: the runtimes release the GIL while they compute, so two

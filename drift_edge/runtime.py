@@ -15,8 +15,8 @@ paths: no symlink out) and match the manifest's sha256 and size, else ``Integrit
 ``ContainmentError`` (exit 2). A bare artifact no manifest lists cannot be verified (its own
 metadata cannot hold its own hash): it is loaded from its embedded metadata with ``verified``
 False, for ad-hoc use only; ``bench``, ``check``, ``robustness`` and ``report`` never use one.
-The session (threads, options) is :func:`drift_edge.sessions.open_session`, the same one the
-benchmark times.
+The session (threads, options) is :func:`drift_edge.backends.open_session` (one backend per
+runtime), the same one the benchmark times.
 """
 from __future__ import annotations
 
@@ -38,7 +38,7 @@ from .artifacts import (  # noqa: F401
     runtime_of,
 )
 from .errors import BadInput
-from .sessions import Session, open_session
+from .backends import Session, open_session
 
 #: largest |normalised input| accepted: beyond it float32 arithmetic inside the model overflows
 MAX_NORMALISED = 1e30
@@ -176,10 +176,10 @@ def load(path: str | os.PathLike, *, runtime: str | None = None, precision: str 
 
     From a manifest, only artifacts with status ``ok`` are chosen unless ``allow_failed`` (e.g.
     timing an int8 variant that failed its accuracy tolerance); integrity is checked either way.
-    ``threads``: intra-op threads (the runtime's default when None), 1..``sessions.thread_limit()``.
+    ``threads``: intra-op threads (the runtime's default when None), 1..``backends.thread_limit()``.
     TorchScript and ``.pt2`` run code when loaded: they load only when made by this installation
     (drift_edge.trust: the record's signature) or with ``allow_code=True``."""
-    from .sessions import check_threads
+    from .backends import check_threads
     from .trust import require_trusted
     threads = check_threads(threads)
     art = resolve(path, runtime=runtime, precision=precision, allow_failed=allow_failed, verify=verify)

@@ -13,7 +13,8 @@ import torch
 from drift_edge import cli
 from drift_edge.checkpoint import load_checkpoint
 from drift_edge.export import export_arch, fold_batchnorm, validate_artifact
-from drift_edge.export import onnx_export, validate
+from drift_edge.backends.onnxruntime import export as onnx_export
+from drift_edge.export import validate
 from drift_edge.fileio import sha256_file
 from drift_edge.models import create_model, list_models
 

@@ -176,3 +176,17 @@ def test_choose_activation_evaluates_the_slower_type_only_when_the_faster_loses_
         assert drops[chosen] == 0.4 and "was not evaluated" in rec["how"]
     else:
         assert drops[chosen] == 0.2 and "not chosen" in rec["how"]
+
+
+def test_one_tolerance_rule_decides_the_verdict_and_every_runtimes_fallback():
+    """ONNX Runtime, TorchScript and PT2E fall back when ``passes`` fails; OpenVINO when the verdict
+    is not ``ok``: for every paired table they are the same rule (retention.within_tolerance)."""
+    from drift_edge.quantize.variants import passes
+    from drift_edge.retention import verdict
+    n = 400
+    for tol_pts in (0.5, 1.0, 2.0):
+        for b in range(0, 14):
+            for c in range(0, 6):
+                acc_ref, acc_var = (200 + b) / n, (200 + c) / n        # b: only fp32 right, c: only int8 right
+                ok = verdict(200, b, c, n - 200 - b - c, tol_pts / 100) == "ok"
+                assert passes(acc_var - acc_ref, tol_pts) == ok, (tol_pts, b, c)

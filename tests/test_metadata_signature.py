@@ -11,7 +11,7 @@ import pytest
 
 from drift_edge import runtime
 from drift_edge.errors import BadInput
-from drift_edge.sessions import Session
+from drift_edge.backends import Session
 
 
 @pytest.fixture

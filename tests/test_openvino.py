@@ -21,7 +21,7 @@ import pytest
 
 from drift_edge import telemetry
 from drift_edge.export.validate import edge_cases, tolerance_for, validate_artifact
-from drift_edge.ov import availability
+from drift_edge.backends.openvino import availability
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -71,7 +71,7 @@ def tiny(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def ir(tiny, tmp_path_factory):
-    from drift_edge.ov import convert_to_ir
+    from drift_edge.backends.openvino import convert_to_ir
     out = tmp_path_factory.mktemp("ov-ir")
     return convert_to_ir(tiny["onnx"], out, {**tiny["meta"], "precision": "fp32"})
 
@@ -83,7 +83,8 @@ def test_available_reports_a_reason():
 
 
 def test_not_installed_gives_skip_records_not_a_crash(monkeypatch, fresh_availability, tmp_path):
-    from drift_edge.ov import compiled, openvino_variants
+    from drift_edge.backends.openvino import compiled
+    from drift_edge.export.openvino import openvino_variants
     monkeypatch.setitem(sys.modules, "openvino", None)   # `import openvino` now raises ImportError
     ok, reason = availability.openvino_available(refresh=True)
     assert not ok and "not installed" in reason
@@ -100,7 +101,7 @@ def test_not_installed_gives_skip_records_not_a_crash(monkeypatch, fresh_availab
 
 
 def test_importing_the_package_imports_no_runtime():
-    code = ("import sys, drift_edge.ov, drift_edge.telemetry; "
+    code = ("import sys, drift_edge.backends, drift_edge.backends.openvino, drift_edge.telemetry; "
             "print(sorted(m for m in ('openvino', 'nncf', 'torch', 'onnxruntime') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          env={**os.environ, "PYTHONPATH": str(REPO)})
@@ -119,7 +120,7 @@ def test_no_cpu_plugin_is_a_reason(monkeypatch, fresh_availability):
 
 # ---------------------------------------------------------------- IR files
 def test_ir_round_trip_embeds_metadata(ir, tiny, monkeypatch):
-    from drift_edge.ov import read_ir_metadata, read_ir_weights_info
+    from drift_edge.backends.openvino import read_ir_metadata, read_ir_weights_info
     xml, binf = ir["xml"], ir["bin"]
     assert xml.name == "model.xml" and binf.name == "model.bin"
     assert sorted(p.name for p in xml.parent.iterdir()) == ["model.bin", "model.xml"]   # no temp files left
@@ -145,7 +146,7 @@ def test_ir_loaded_by_openvino_keeps_metadata(ir, tiny):
 def test_tampered_weights_are_refused(ir, tmp_path):
     import shutil
 
-    from drift_edge.ov import compile_ir, verify_ir_weights
+    from drift_edge.backends.openvino import compile_ir, verify_ir_weights
     from drift_edge.runtime import IntegrityError
     xml, binf = tmp_path / "model.xml", tmp_path / "model.bin"
     shutil.copy(ir["xml"], xml)
@@ -162,7 +163,7 @@ def test_tampered_weights_are_refused(ir, tmp_path):
 
 def test_not_an_ir_is_bad_input(tmp_path):
     from drift_edge.errors import BadInput
-    from drift_edge.ov import read_ir_metadata
+    from drift_edge.backends.openvino import read_ir_metadata
     p = tmp_path / "model.xml"
     p.write_text('<?xml version="1.0"?><!DOCTYPE x [<!ENTITY a "b">]><net/>')
     with pytest.raises(BadInput, match="DTD"):
@@ -172,9 +173,25 @@ def test_not_an_ir_is_bad_input(tmp_path):
         read_ir_metadata(p)
 
 
+@pytest.mark.parametrize("decl", ['<!DOCTYPE net [<!ENTITY a "b">]>', "<!DOCTYPE net>"])
+def test_both_ir_readers_refuse_a_declaration_however_far_in(tmp_path, decl):
+    """The manifest-side reader (artifacts.read_metadata) and the IR reader are one: a DTD after a
+    long comment (past any fixed-size head check) is refused as the parser meets it, before any
+    entity expands."""
+    from drift_edge.artifacts import read_metadata
+    from drift_edge.errors import BadInput
+    from drift_edge.backends.openvino import read_ir_metadata
+    p = tmp_path / "model.xml"
+    p.write_text('<?xml version="1.0"?><!--' + "x" * 10000 + "-->" + decl
+                 + '<net><rt_info><drift_edge value="{}"/></rt_info></net>')
+    for reader in (read_metadata, read_ir_metadata):
+        with pytest.raises(BadInput, match="DTD"):
+            reader(p)
+
+
 # ---------------------------------------------------------------- compile, precisions, threads
 def test_fp32_parity_as_tight_as_onnx(ir, tiny):
-    from drift_edge.ov import compile_ir
+    from drift_edge.backends.openvino import compile_ir
     c = compile_ir(ir["xml"], threads=1, precision="fp32")
     assert c.hint == "f32" and c.properties["INFERENCE_PRECISION_HINT"] == "f32"
     assert c.execution_precision == "f32"
@@ -187,7 +204,7 @@ def test_fp32_parity_as_tight_as_onnx(ir, tiny):
 def test_threads_read_back_equal_the_request(ir, threads):
     if threads > (os.cpu_count() or 1):
         pytest.skip(f"host has fewer than {threads} cores")
-    from drift_edge.ov import compile_ir
+    from drift_edge.backends.openvino import compile_ir
     c = compile_ir(ir["xml"], threads=threads, precision="fp32", batch=1)
     assert c.threads_in_force == threads and c.note is None
     p = c.properties
@@ -198,7 +215,7 @@ def test_threads_read_back_equal_the_request(ir, threads):
 
 
 def test_static_batch_still_runs_other_batch_sizes(ir, tiny):
-    from drift_edge.ov import compile_ir
+    from drift_edge.backends.openvino import compile_ir
     c = compile_ir(ir["xml"], threads=1, precision="fp32", batch=1)
     one = c(tiny["vx"][:1])
     seven = c(tiny["vx"][:7])
@@ -207,7 +224,7 @@ def test_static_batch_still_runs_other_batch_sizes(ir, tiny):
 
 
 def test_bf16_runs_where_supported_and_is_labelled_bf16(ir, tiny):
-    from drift_edge.ov import Unsupported, bf16_supported, compile_ir
+    from drift_edge.backends.openvino import Unsupported, bf16_supported, compile_ir
     ok, reason = bf16_supported()
     if not ok:
         with pytest.raises(Unsupported):
@@ -225,7 +242,8 @@ def test_bf16_runs_where_supported_and_is_labelled_bf16(ir, tiny):
 
 def test_host_without_bf16_skips_bf16_and_keeps_int8_float_layers_f32(tiny, ir, tmp_path, monkeypatch):
     pytest.importorskip("nncf")
-    from drift_edge.ov import compiled, openvino_variants
+    from drift_edge.backends.openvino import compiled
+    from drift_edge.export.openvino import openvino_variants
     real = compiled.host_precisions()
     monkeypatch.setattr(compiled, "host_precisions", lambda: {**real, "reduced": None, "device": "old CPU",
                                                               "optimization_capabilities": ["FP32", "INT8"]})
@@ -241,7 +259,7 @@ def test_host_without_bf16_skips_bf16_and_keeps_int8_float_layers_f32(tiny, ir, 
 
 
 def test_fp32_is_f32_even_where_the_default_is_reduced(ir):
-    from drift_edge.ov import compile_ir, host_precisions
+    from drift_edge.backends.openvino import compile_ir, host_precisions
     hp = host_precisions()
     assert hp["default_inference_precision"] in ("f32", "bf16", "f16")
     c = compile_ir(ir["xml"], threads=1, precision="fp32")
@@ -250,7 +268,7 @@ def test_fp32_is_f32_even_where_the_default_is_reduced(ir):
 
 def test_wrong_precision_for_the_ir_is_bad_input(ir):
     from drift_edge.errors import BadInput
-    from drift_edge.ov import compile_ir
+    from drift_edge.backends.openvino import compile_ir
     with pytest.raises(BadInput, match="int8"):
         compile_ir(ir["xml"], threads=1, precision="int8-static")
     with pytest.raises(BadInput, match="unknown"):
@@ -298,8 +316,8 @@ def test_front_end_stays_float(quantized, tiny):
 
 
 def test_int8_runs_int8_on_the_cpu(quantized, tmp_path, tiny):
-    from drift_edge.ov import compile_ir, save_ir
-    from drift_edge.ov.census import int8_mac_share
+    from drift_edge.backends.openvino import compile_ir, save_ir
+    from drift_edge.backends.openvino.census import int8_mac_share
     _, q, _ = quantized
     xml = tmp_path / "model.int8-static.xml"
     save_ir(q, xml, {**tiny["meta"], "precision": "int8-static", "openvino": {"inference_precision": "f32"}})
@@ -337,7 +355,7 @@ def test_accuracy_aware_quantisation_runs(quantized, tiny):
 
 # ---------------------------------------------------------------- records
 def test_missing_nncf_gives_an_int8_skip_record(tiny, tmp_path, monkeypatch):
-    from drift_edge.ov import openvino_variants
+    from drift_edge.export.openvino import openvino_variants
     monkeypatch.setitem(sys.modules, "nncf", None)
     (r,) = openvino_variants(tiny["onnx"], tmp_path, metadata=tiny["meta"], val_x=tiny["vx"], val_ref=tiny["ref"],
                              tolerance=tolerance_for("tiny"), n_cases=tiny["n_cases"], calib_x=tiny["calib"],
@@ -348,7 +366,7 @@ def test_missing_nncf_gives_an_int8_skip_record(tiny, tmp_path, monkeypatch):
 
 def test_records_have_the_manifest_shape(tiny, tmp_path):
     from drift_edge.fileio import sha256_file
-    from drift_edge.ov import openvino_variants
+    from drift_edge.export.openvino import openvino_variants
     pytest.importorskip("nncf")
     recs = openvino_variants(tiny["onnx"], tmp_path, metadata=tiny["meta"], val_x=tiny["vx"], val_ref=tiny["ref"],
                              tolerance=tolerance_for("tiny"), val_names=tiny["names"], n_cases=tiny["n_cases"],
@@ -374,10 +392,10 @@ def test_records_have_the_manifest_shape(tiny, tmp_path):
     assert q["path"] == "model.int8-static.xml" and q["n_calib"] == 32 and q["int8_mac_share"] > 0.99
     assert q["nncf"]["nncf_version"] and q["nncf"]["settings"]["preset"] == "performance"
     assert q["accuracy_note"]   # random weights: retention not judged
-    from drift_edge.ov import bf16_supported
+    from drift_edge.backends.openvino import bf16_supported
     want = "bf16" if bf16_supported()[0] else "f32"
     assert q["int8_float_precision"] == want == q["openvino"]["inference_precision_hint"]
-    from drift_edge.ov import read_ir_metadata
+    from drift_edge.backends.openvino import read_ir_metadata
     assert read_ir_metadata(tmp_path / q["path"])["quantization"]["n_calib"] == 32
     assert sorted(p.name for p in tmp_path.iterdir()) == ["model.bin", "model.int8-static.bin",
                                                           "model.int8-static.xml", "model.xml"]
@@ -387,7 +405,7 @@ def test_failed_tolerance_falls_back_to_accuracy_control(tiny, tmp_path, monkeyp
     """Control flow on trained weights: plain int8 that misses the tolerance is rebuilt with
     quantize_with_accuracy_control (a stand-in here, to keep the test fast)."""
     pytest.importorskip("nncf")
-    from drift_edge.ov import openvino_variants
+    from drift_edge.export.openvino import openvino_variants
     from drift_edge.quantize import nncf_int8
     calls = []
 

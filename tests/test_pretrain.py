@@ -67,10 +67,10 @@ def test_robustness_predictions_do_not_depend_on_how_many_run_at_once():
 
     class V:
         def __init__(self, i):
-            self.key, self.label, self.status = ("a", f"rt{i}", "fp32"), f"v{i}", "ok"
+            self.key, self.name, self.status = ("a", f"rt{i}", "fp32"), f"v{i}", "ok"
 
     def loader(v):
-        k = int(v.label[1:]) + 1
+        k = int(v.name[1:]) + 1
         return lambda x: np.stack([x.reshape(len(x), -1).sum(1) * k, -x.reshape(len(x), -1).mean(1)], 1)
 
     variants = [V(i) for i in range(5)]

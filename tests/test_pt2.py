@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from drift_edge.errors import BadInput
-from drift_edge.export import pt2
+from drift_edge.backends.pt2 import export as pt2
 from drift_edge.export.validate import tolerance_for, validate_artifact
 from drift_edge.models import create_model
 
@@ -183,7 +183,7 @@ def test_wrong_input_shape_is_refused_before_the_compiled_code(fp32_pkg):
 @pytest.mark.slow
 def test_package_for_a_missing_cpu_isa_is_refused(fp32_pkg, monkeypatch):
     _, path, _, _ = fp32_pkg
-    import drift_edge.pt2_runtime as pt2_runtime
+    import drift_edge.backends.pt2.runtime as pt2_runtime
     monkeypatch.setattr(pt2_runtime, "_host_isas", lambda: ["NOT-THIS-ISA"])
     with pytest.raises(ValueError, match="re-export"):
         pt2.load_pt2(path)

@@ -1,5 +1,5 @@
 """A .pt2 is a zip that torch extracts before it loads the shared library inside: every member is
-checked before torch sees the file (drift_edge.pt2_runtime.check_pt2_zip). Constructed archives,
+checked before torch sees the file (drift_edge.backends.pt2.runtime.check_pt2_zip). Constructed archives,
 no compiler needed."""
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import zipfile
 import pytest
 
 from drift_edge.errors import BadInput
-from drift_edge.pt2_runtime import load_pt2
+from drift_edge.backends.pt2.runtime import load_pt2
 
 
 def archive(members, **kw) -> bytes:

@@ -25,8 +25,10 @@ from drift_edge.quantize import (SENSITIVE_SCOPES, nodes_in_scopes, onnx_census,
 from drift_edge.quantize.calibration import NumpyCalibrationReader, select_calibration
 from drift_edge.quantize.census import float_module_macs
 from drift_edge.quantize.onnx_int8 import preprocess, quantize_onnx_static, run_onnx
-from drift_edge.quantize.torch_int8 import load_torchscript, run_torch
+from drift_edge.quantize.torch_int8 import run_torch
 from drift_edge.quantize.variants import QuantSettings
+from drift_edge.backends import run_batched
+from drift_edge.backends.torchscript.session import file_session as torchscript_file_session
 
 ARCHS = list_models()
 #: the single-stream and the two-stream + differential architectures in the fast set; the other
@@ -204,14 +206,15 @@ def test_artifacts_reload_run_and_carry_metadata(quantised, arch_name):
     d, recs = q["dir"], q["recs"]
     x_new = np.random.default_rng(5).uniform(0.02, 0.6, (3, *q["model"].config.input_shape[1:])).astype(np.float32)
     for path in ("model.int8-static.ts", "model.int8-dynamic.ts"):
-        ts, meta = load_torchscript(d / path)
+        ts = torchscript_file_session(d / path)
+        meta = json.loads(ts.info["embedded_metadata"])
         assert meta["arch"] == arch_name and meta["precision"] == recs[path]["precision"]
         assert meta["host_isa"] == recs[path]["host_isa"]
         for n in (1, 3):
-            out = run_torch(ts, x_new[:n])
+            out = ts.run(x_new[:n])
             assert out.shape == (n, q["model"].config.num_classes) and np.isfinite(out).all()
         # the recorded figures are those of this very file's predictions
-        again = retention(run_torch(q["model"], q["eval_x"]), run_torch(ts, q["eval_x"]), q["eval_y"], 2)
+        again = retention(run_torch(q["model"], q["eval_x"]), run_batched(ts.run, q["eval_x"]), q["eval_y"], 2)
         for k in ("accuracy", "f1", "top1_agreement"):
             assert recs[path][k] == pytest.approx(again[k])
     for path in ("model.int8-static.onnx", "model.int8-dynamic.onnx"):

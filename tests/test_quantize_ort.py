@@ -24,8 +24,9 @@ from drift_edge.models import create_model
 from drift_edge.quantize import QuantSettings, TimingPlan, ort_optimized_census, pick_activation, quantize_variants
 from drift_edge.quantize.census import in_scopes, module_path
 from drift_edge.quantize.onnx_int8 import HAS_CALIBRATION_CACHE, preprocess, quantize_onnx_static, run_onnx
-from drift_edge.quantize.torch_int8 import (FLOAT_FRONTEND, cat_consumers, fx_traceable, load_torchscript, run_torch,
+from drift_edge.quantize.torch_int8 import (FLOAT_FRONTEND, cat_consumers, fx_traceable, run_torch,
                                             torch_static)
+from drift_edge.backends.torchscript.session import file_session as torchscript_file_session
 from test_quantize import assert_op_counts, by_name, export_onnx, make_data
 
 CAT_WARNING = "All inputs of this cat operator must share the same quantization parameters"
@@ -296,10 +297,10 @@ def test_torch_static_descriptor_cat_raises_no_qparams_warning(tiny, arch):
 def test_saved_torchscript_static_drift_raises_no_qparams_warning(tiny):
     q = tiny("drift")
     assert not any(CAT_WARNING in w for w in q["recs"]["model.int8-static.ts"].get("warnings", []))
-    ts, _ = load_torchscript(q["dir"] / "model.int8-static.ts")
+    ts = torchscript_file_session(q["dir"] / "model.int8-static.ts")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        run_torch(ts, q["eval_x"][:4])
+        ts.run(q["eval_x"][:4])
     assert not [w for w in caught if CAT_WARNING in str(w.message)]
 
 

@@ -17,11 +17,11 @@ import numpy as np
 import pytest
 
 from drift_edge import retention as R
-from drift_edge.bench.discover import CARRIED, discover_variants
+from drift_edge.bench.discover import CARRIED, carried, discover_variants
 from drift_edge.quantize.variants import shown_stats, tolerance_status
 from drift_edge.report import build_report
 from drift_edge.report.summary import pytorch_advice
-from drift_edge.report.tables import Variant, fmt_ms
+from drift_edge.report.tables import MeasuredVariant, fmt_ms
 
 TOL = 1.0
 # paired tables (fp32 right & variant right, b, c, both wrong) of the trained tiny int8 variants
@@ -173,7 +173,7 @@ def test_discover_carries_retention_into_bench_variants(setup):
     man = json.loads((setup["exports"] / "tiny" / "drift" / "manifest.json").read_text())
     rec = next(a for a in man["artifacts"] if (a["runtime"], a["precision"]) == ("onnxruntime", "int8-static"))
     (v,) = vs
-    assert v.extra["retention"] == rec["retention"] and v.extra["retention"]["b"] == 5
+    assert carried(v)["retention"] == rec["retention"] and carried(v)["retention"]["b"] == 5
     # what the export writes (drift_edge.retention.compare(...).to_dict()) passes the results schema
     from drift_edge.bench.schema import validate_results
     doc = {**setup["doc"], "results": [{**r, "retention": rec["retention"]} for r in setup["doc"]["results"][:3]]}
@@ -274,11 +274,11 @@ def test_pytorch_artifact_paragraph_is_computed_from_the_run(setup):
 
 
 def V(runtime, precision, p50, status="ok", arch="drift", weights="trained", **kw):
-    return Variant(host="h", preset="tiny", arch=arch, runtime=runtime, precision=precision, status=status,
+    return MeasuredVariant(host="h", preset="tiny", arch=arch, runtime=runtime, precision=precision, status=status,
                    weights=weights, by_threads={1: {"p50_ms": p50, "status": "ok"}}, **kw)
 
 
-def _int8_decision(ts: Variant, pt: Variant) -> dict:
+def _int8_decision(ts: MeasuredVariant, pt: MeasuredVariant) -> dict:
     (entry,) = pytorch_advice([V("torch", "fp32", 20.0), ts, pt])[1]
     (d,) = entry["decisions"]
     return d

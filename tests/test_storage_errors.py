@@ -68,9 +68,9 @@ def test_a_wrapped_disk_error_is_no_reason_to_fall_back_to_the_legacy_exporter(i
 
     def dynamo_fails(*a, **k):
         raise RuntimeError("Failed to save model: [Errno 28] No space left on device")
-    monkeypatch.setattr("drift_edge.export.onnx_export._export_dynamo", dynamo_fails)
+    monkeypatch.setattr("drift_edge.backends.onnxruntime.export._export_dynamo", dynamo_fails)
     legacy = []
-    monkeypatch.setattr("drift_edge.export.onnx_export._export_legacy", lambda *a, **k: legacy.append(1))
+    monkeypatch.setattr("drift_edge.backends.onnxruntime.export._export_legacy", lambda *a, **k: legacy.append(1))
     assert export_again(out) == 2
     assert legacy == [] and "ENOSPC" in capsys.readouterr().err
     assert_untouched(out, before)

@@ -10,9 +10,10 @@ import sys
 from pathlib import Path
 
 from ..errors import BadInput
-from ..sessions import check_threads
+from ..backends import check_threads
 from . import SCHEMA_VERSION
-from .discover import CARRIED, Variant, discover_variants
+from ..deployed import Deployed
+from .discover import carried, discover_variants
 from .gemm import PRECISIONS as GEMM_PRECISIONS
 from .gemm import peak_precision
 from .schema import PRECISIONS, RUNTIMES, BenchRecord
@@ -130,7 +131,7 @@ def run_bench(*, exports="exports", preset: str = "tiny", archs="all", runtimes=
               threads=None, batch: int = 1, mode: str = "default", rule: StopRule | None = None,
               rounds: int | None = None, pin: bool = False, spin: bool = True, random_init: bool = False,
               progress: bool = True, select=None, gemm: bool = True, gemm_n: int = GEMM_N,
-              noisy_cv: float = NOISY_CV, variants: list[Variant] | None = None, log=_log,
+              noisy_cv: float = NOISY_CV, variants: list[Deployed] | None = None, log=_log,
               allow_code: bool = False) -> dict:
     """Benchmark and return the results document (schema in docs/interfaces.md).
 
@@ -200,7 +201,8 @@ def run_bench(*, exports="exports", preset: str = "tiny", archs="all", runtimes=
             for v, t in order:
                 bar.set_postfix_str(f"round {r + 1}/{rounds} {v.name} @{t}")
                 spec = {"runtime": v.runtime, "precision": v.precision, "arch": v.arch, "preset": v.preset,
-                        "manifest": v.manifest, "random_init": v.manifest is None, "threads": t,
+                        "manifest": None if v.manifest_path is None else str(v.manifest_path),
+                        "random_init": v.manifest_path is None, "threads": t,
                         "batch": batch, "input_shape": [batch, *v.input_shape], "rule": rule.to_dict(),
                         "pin": pin, "spin": spin, "seed": 0, "allow_code": allow_code}
                 results.setdefault((v.key, t), []).append(run_child("drift_edge.bench.worker", spec, t, timeout))
@@ -256,9 +258,9 @@ def provenance(variants) -> dict:
     from ..hostinfo import host_class
     manifests = {}
     for v in variants:
-        if v.manifest and f"{v.preset}/{v.arch}" not in manifests:
+        if v.manifest_path and f"{v.preset}/{v.arch}" not in manifests:
             try:
-                manifests[f"{v.preset}/{v.arch}"] = sha256_file(v.manifest)
+                manifests[f"{v.preset}/{v.arch}"] = sha256_file(v.manifest_path)
             except OSError:
                 manifests[f"{v.preset}/{v.arch}"] = None
     import platform
@@ -314,13 +316,14 @@ def hold_peaks(records: list[BenchRecord], peaks: dict[int, dict[str, dict]], lo
             r.peak_fraction = round(min(1.0, r.gflops_per_s / peak["gflops_per_s"]), 5)
 
 
-def _aggregate(v: Variant, t: int, batch: int, runs: list[dict], gemm: dict | None, usable: int,
+def _aggregate(v: Deployed, t: int, batch: int, runs: list[dict], gemm: dict | None, usable: int,
                pin: bool, spin: bool, noisy_cv: float) -> BenchRecord:
     rec = BenchRecord(arch=v.arch, preset=v.preset, runtime=v.runtime, precision=v.precision, threads=t,
-                      batch=batch, file_bytes=v.file_bytes, params=v.params, gflops=v.gflops,
-                      weights=v.weights, artifact=v.artifact, sha256=v.sha256, status=v.status,
+                      batch=batch, file_bytes=v.bytes, params=v.params, gflops=v.gflops,
+                      weights=v.weights, artifact=None if v.path is None else str(v.path), sha256=v.sha256,
+                      status=v.status,
                       oversubscribed=t > usable, pinned=pin, spin=spin if v.runtime == "onnxruntime" else None,
-                      **{k: v.extra.get(k) for k in (*CARRIED, "float_conv_unexpected")})
+                      **carried(v))
     for r in runs:     # a round that timed another file than the one discovered is not this variant's
         if r.get("ok") and v.sha256 and r.get("sha256") != v.sha256:
             r.update(ok=False, error=f"the artifact changed during the bench: this round loaded sha256 "

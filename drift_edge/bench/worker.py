@@ -96,13 +96,14 @@ def _input(shape, seed: int):
 
 def _eager(spec, threads: int):
     """Eager PyTorch fp32 (the reference), behind the same ``Classifier.predict`` as an artifact:
-    the checkpoint is contained and sha256-verified through the export's manifest."""
-    import torch
-
+    the checkpoint is contained and sha256-verified through the export's manifest, and opened by
+    the torch backend (:mod:`drift_edge.backends.torch_eager.session`)."""
     from drift_edge.artifacts import Artifact, open_export
+    from drift_edge.backends.torch_eager.session import module_session, open_artifact
     from drift_edge.runtime import Classifier
-    from drift_edge.sessions import Session, _torch_call
     if spec.get("random_init"):
+        import torch
+
         from drift_edge.models import create_model
         torch.manual_seed(spec.get("seed", 0))
         model = create_model(spec["arch"], spec["preset"]).eval()
@@ -111,19 +112,14 @@ def _eager(spec, threads: int):
                 "class_names": list(cfg.class_names),
                 "normalization": {"band_mean": cfg.band_mean, "band_std": cfg.band_std}}
         art = Artifact(path=Path("<random-init>"), runtime="torch", precision="fp32", verified=False)
-    else:
-        from drift_edge.checkpoint import load_checkpoint
-        export = open_export(spec["manifest"])
-        ck = export.checkpoint()
-        model, _ = load_checkpoint(ck)
-        m = export.manifest
-        meta = {"input": m["input"], "class_names": m["class_names"], "normalization": m.get("normalization")}
-        art = Artifact(path=ck, runtime="torch", precision="fp32", verified=True, export=export,
-                       record={"sha256": m["checkpoint"]["sha256"], "path": m["checkpoint"]["path"]})
-    session = Session(_torch_call(model.eval(), threads),
-                      {"threads_in_force": torch.get_num_threads(), "interop_threads": torch.get_num_interop_threads(),
-                       "execution_precision": "fp32"})
-    return Classifier(art, session, meta)
+        return Classifier(art, module_session(model, threads), meta)
+    export = open_export(spec["manifest"])
+    ck = export.checkpoint()
+    m = export.manifest
+    meta = {"input": m["input"], "class_names": m["class_names"], "normalization": m.get("normalization")}
+    art = Artifact(path=ck, runtime="torch", precision="fp32", verified=True, export=export,
+                   record={"sha256": m["checkpoint"]["sha256"], "path": m["checkpoint"]["path"]})
+    return Classifier(art, open_artifact(art, threads), meta)
 
 
 def eager_classifier(manifest, threads: int | None):
@@ -133,7 +129,7 @@ def eager_classifier(manifest, threads: int | None):
 
 def _load(spec: dict, threads: int):
     """What a robot runs: ``runtime.load`` (manifest lookup, containment, sha256 of the bytes that
-    are loaded, session options of :mod:`drift_edge.sessions`)."""
+    are loaded, the backend session of :mod:`drift_edge.backends`)."""
     if spec["runtime"] == "torch":
         return _eager(spec, threads)
     from drift_edge.runtime import load

@@ -2,7 +2,6 @@
 the profile's budgets. Exit 0 all hold, 1 a budget broken, 2 bad profile or input."""
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 

@@ -33,8 +33,6 @@ def add_arguments(p):
 
 def _check_results(paths) -> None:
     """Every results file readable and of the bench schema's types (one line naming the field)."""
-    import json
-
     from ..bench.schema import require_valid_results
     from ..errors import BadInput
     from ..fileio import read_json_file

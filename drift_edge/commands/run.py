@@ -16,7 +16,7 @@ from ._common import add_arch, add_force, add_preset, add_recipe, int_range, non
 NAME = "run"
 STUDY_RESULTS = "latest-latency-study.json"
 #: int8 modes per preset unless --quantize: at edge size ONNX Runtime's dynamic int8 (ConvInteger)
-#: runs 5-6x slower than fp32 and PyTorch's quantises only the head (README, "int8"), so the edge
+#: runs 5-6x slower than fp32 and PyTorch's quantises only the head (docs/export-and-int8.md, "Int8 quantisation"), so the edge
 #: study builds static int8 only; ask for dynamic with --quantize dynamic,static
 DEFAULT_QUANTIZE = {"edge": "static"}
 #: held-out samples of the robustness study per preset unless --robustness-samples: 18 perturbed

@@ -18,7 +18,7 @@ TEST_SIZE = 0.2
 SPLIT_RANDOM_STATE = 42
 #: default synthetic sizes per preset: (training side, held-out side), generated apart from
 #: disjoint sessions. The held-out side is far larger than 80/20 would give, so that accuracy
-#: retention can resolve a fraction of a point (README, "Data and training"); multiples of 24 keep
+#: retention can resolve a fraction of a point (docs/models-and-training.md, "Data and training"); multiples of 24 keep
 #: the classes balanced on the hard scenes. The edge held-out side (2016 x 6 x 128 x 128 float32,
 #: 793 MB) is generated chunk by chunk into a file-backed array (``synthetic.allocate``).
 DEFAULT_SPLIT_SIZES = {"tiny": (768, 2016), "edge": (384, 2016), "paper": (160, 96)}

@@ -1,17 +1,20 @@
-"""Export: fp32 TorchScript and ONNX artifacts, each validated against eager PyTorch, int8
-variants via ``drift_edge.quantize``, and a manifest per architecture (docs/interfaces.md).
+"""Export, backend-neutral: every format's artifact validated against eager PyTorch through the
+backend's session, int8 variants via ``drift_edge.quantize``, and a manifest per architecture
+(docs/interfaces.md). Each format's writer lives with its runtime
+(``drift_edge.backends.<runtime>.export``: TorchScript trace + freeze; ONNX dynamo exporter, legacy
+fallback, BatchNorm folding; AOTInductor packages).
 
-Modules: ``torchscript`` (trace + freeze), ``onnx_export`` (dynamo exporter, legacy fallback,
-BatchNorm folding), ``validate`` (tolerances per preset, parity at batch 1, 2, 7), ``manifest``
-(embedded metadata and manifest), ``pipeline`` (``export_arch``).
+Modules: ``validate`` (tolerances per preset, parity at batch 1, 2, 7), ``manifest`` (embedded
+metadata and manifest), ``openvino`` (the IR's fp32/bf16/int8 variants), ``pipeline``
+(``export_arch``).
 """
+from ..backends.onnxruntime.export import DEFAULT_OPSET, export_onnx, fold_batchnorm
+from ..backends.torchscript.export import export_torchscript
 from .manifest import ARTIFACT_NAMES, ONNX_METADATA_KEY, TS_EXTRA_FILE, model_metadata
-from .onnx_export import DEFAULT_OPSET, export_onnx, fold_batchnorm
 from .pipeline import FORMATS, QUANT_MODES, export_arch, parse_formats, parse_quantize, resolve_weights
-from .torchscript import export_torchscript, load_torchscript
 from .validate import TOLERANCES, edge_cases, tolerance_for, validate_artifact
 
 __all__ = ["ARTIFACT_NAMES", "DEFAULT_OPSET", "FORMATS", "ONNX_METADATA_KEY", "TS_EXTRA_FILE", "QUANT_MODES", "TOLERANCES",
            "edge_cases", "export_arch", "export_onnx", "export_torchscript", "fold_batchnorm",
-           "load_torchscript", "model_metadata", "parse_formats", "parse_quantize", "resolve_weights",
+           "model_metadata", "parse_formats", "parse_quantize", "resolve_weights",
            "tolerance_for", "validate_artifact"]

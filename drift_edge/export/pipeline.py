@@ -230,8 +230,9 @@ def _export_arch(arch, preset, out, *, checkpoint, formats, quantize, random_ini
     from ..complexity import count_gflops, count_params
     from ..hostinfo import isa_record
     from ..models import get_preset, resolve_archs
-    from .onnx_export import export_onnx, onnx_runner, onnx_session
-    from .torchscript import export_torchscript, load_torchscript, torchscript_runner
+    from ..backends.onnxruntime.export import export_onnx, onnx_runner, onnx_session
+    from ..backends.torchscript.session import file_session as torchscript_file_session
+    from ..backends.torchscript.export import export_torchscript
 
     get_preset(preset)
     if resolve_archs(arch) != [arch]:
@@ -240,7 +241,7 @@ def _export_arch(arch, preset, out, *, checkpoint, formats, quantize, random_ini
     if modes and "onnx" not in formats:
         raise BadInput("int8 variants are built from the fp32 ONNX export: add onnx to --formats or pass --quantize none")
     if "pt2" in formats:
-        from .pt2 import pt2_available
+        from ..backends.pt2.export import pt2_available
         ok, why = pt2_available()
         if not ok:
             _say(True, f"  {arch}: pt2 skipped: {why}")
@@ -294,8 +295,8 @@ def _export_arch(arch, preset, out, *, checkpoint, formats, quantize, random_ini
             _say(progress, f"  {arch}: exporting {fmt} fp32 -> {path.name}")
             if fmt == "torchscript":
                 rec = export_torchscript(model, path, example, meta_s)
-                module, embedded = load_torchscript(path)
-                fn = torchscript_runner(module)
+                ts = torchscript_file_session(path)     # the deploy session, as for ONNX below
+                fn, embedded = ts.run, ts.info["embedded_metadata"]
             else:
                 rec = export_onnx(model, path, example, meta_s, opset=opset)
                 fn = onnx_runner(onnx_session(path))
@@ -310,7 +311,7 @@ def _export_arch(arch, preset, out, *, checkpoint, formats, quantize, random_ini
             rec["parity"] = {k: par[k] for k in ("max_abs", "max_rel", "top1_agreement", "ties", "batches",
                                                  "n_samples", "tolerance", "per_batch")}
             rec["sha256"], rec["bytes"] = sha256_file(path), path.stat().st_size
-            rec.setdefault("int8_mac_share", None)
+            rec.setdefault("int8_mac_share", 0.0)      # fp32: no int8 multiply-adds (as OpenVINO and pt2 record)
             failures += [{"arch": arch, "artifact": path.name, **f} for f in par["failures"]]
             artifacts.append(_order(rec))
             _say(progress, f"  {arch}: {path.name} {rec['status']}: max_abs {_fmt(par['max_abs'])}, "
@@ -365,7 +366,7 @@ def _pt2_fp32(model, path: Path, example, meta_s: str, vx, ref, tol, names, ref_
               trained, progress, arch) -> dict:
     """The AOTInductor package, validated against eager like the other formats; a host without a
     C++ compiler gets a skip record."""
-    from .pt2 import export_pt2, load_pt2
+    from ..backends.pt2.export import export_pt2, load_pt2
     _say(progress, f"  {arch}: exporting pt2 fp32 -> {path.name} (torch.export + AOTInductor compile)")
     rec = export_pt2(model, path, example, meta_s)
     if rec.get("status") in ("skipped", "failed"):
@@ -391,7 +392,7 @@ def _openvino(stage: Path, meta, vx, ref, tol, names, n_cases, ey, num_classes, 
               progress, arch, fp32_subset=None) -> list[dict]:
     """OpenVINO IR from the validated fp32 ONNX: fp32 (f32 hint, same parity tolerance), the host's
     bf16 and NNCF int8 on the same calibration samples; a host without OpenVINO gets skip records."""
-    from ..ov import openvino_variants
+    from .openvino import openvino_variants
     precs = ("fp32", "bf16") + (("int8-static",) if "static" in modes else ())
     _say(progress, f"  {arch}: OpenVINO IR ({', '.join(precs)})")
     records = openvino_variants(stage / "model.onnx", stage, metadata=meta, val_x=vx, val_ref=ref, tolerance=tol,

@@ -10,11 +10,12 @@ tolerance) and is counted in ``ties``, not as a disagreement.
 """
 from __future__ import annotations
 
-from ..errors import storage_error
-
 from typing import Callable
 
 import numpy as np
+
+from ..errors import storage_error
+from ..backends import run_batched
 
 #: fp32 parity tolerances per preset (larger models accumulate more float reordering error).
 TOLERANCES: dict[str, dict[str, float]] = {
@@ -50,12 +51,6 @@ def edge_cases(n_bands: int, size: tuple[int, int], seed: int = 0) -> tuple[np.n
     xs.append(np.round(base * 65535.0) / np.float32(65535.0))
     names.append("dn-quantised")
     return np.stack(xs).astype(np.float32), names
-
-
-def run_batched(fn: Callable[[np.ndarray], np.ndarray], x: np.ndarray, batch: int) -> np.ndarray:
-    outs = [np.asarray(fn(np.ascontiguousarray(x[i:i + batch])), dtype=np.float32)
-            for i in range(0, len(x), batch)]
-    return np.concatenate(outs, axis=0)
 
 
 def compare(ref: np.ndarray, out: np.ndarray, tol: dict) -> dict:

@@ -1,4 +1,4 @@
-"""Presets fix backbone, width, input size, sensor and ratio pairs (README, "Models", "Presets").
+"""Presets fix backbone, width, input size, sensor and ratio pairs (docs/models-and-training.md, "Models", "Presets").
 
 - ``paper``: the published size. ResNet-50-style bottleneck encoders (3-4-6-3, D=2048) at
   224x224, all 30 ordered ratios, an MLP head with 384 hidden units and a *depthwise* 3x3

@@ -1,6 +1,6 @@
 """ONNX Runtime static int8: choose the activation type (U8S8 or S8S8) by measuring, not guessing.
 
-Why it matters (README, "Int8 quantisation"; re-measured here): with int8 activations (S8S8) ONNX
+Why it matters (docs/export-and-int8.md, "Int8 quantisation"; re-measured here): with int8 activations (S8S8) ONNX
 Runtime's x86 optimiser converts activations to uint8 only where a ``QuantizeLinear`` has one
 consumer, so every convolution whose input also feeds a shortcut stays float
 (``DequantizeLinear -> Conv -> QuantizeLinear``) and residual Adds stay float; with uint8
@@ -64,9 +64,9 @@ class TimingPlan:
 
 
 def _session(path: Path, threads: int, optimized_to: Path | None = None) -> ort.InferenceSession:
-    """A candidate timed with the options it would deploy with (:func:`drift_edge.sessions.ort_file_session`)."""
-    from ..sessions import ort_file_session
-    return ort_file_session(path, max(1, int(threads)), optimized_to=optimized_to, quiet=True)
+    """A candidate timed with the options it would deploy with (:func:`drift_edge.backends.onnxruntime.session.file_session`)."""
+    from ..backends.onnxruntime.session import file_session
+    return file_session(path, max(1, int(threads)), optimized_to=optimized_to, quiet=True)
 
 
 def time_interleaved(paths: Mapping[str, Path], x: np.ndarray, plan: TimingPlan,

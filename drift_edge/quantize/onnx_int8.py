@@ -1,7 +1,7 @@
 """ONNX Runtime int8: dynamic (ConvInteger / MatMulInteger) and static QDQ, per-channel.
 
 Static settings, from measurements on this project's DRIFT exports (x86 with AVX-512 VNNI and
-AMX, ORT 1.32; README, "Int8 quantisation"): QDQ, per-channel int8 weights, uint8 activations
+AMX, ORT 1.32; docs/export-and-int8.md, "Int8 quantisation"): QDQ, per-channel int8 weights, uint8 activations
 where measured faster (``activation.choose_activation``), ORT's default op types (every op it
 can quantise: Conv, Gemm, Add, Concat, MaxPool, ...), default ``extra_options``.
 ``ActivationSymmetric`` was slower (uint8 with zero point 128 keeps every ReLU as a float op),
@@ -99,9 +99,9 @@ def embed_metadata(src: Path, final: Path, metadata: dict) -> Path:
 
 
 def run_onnx(path: Path, x: np.ndarray, *, threads: int = 1, batch_size: int = 64) -> np.ndarray:
-    """Logits of ``x`` through a session with the deploy options (:func:`drift_edge.sessions.ort_file_session`)."""
-    from ..sessions import ort_file_session
-    sess = ort_file_session(path, max(1, int(threads)))
+    """Logits of ``x`` through a session with the deploy options (:func:`drift_edge.backends.onnxruntime.session.file_session`)."""
+    from ..backends.onnxruntime.session import file_session
+    sess = file_session(path, max(1, int(threads)))
     name = sess.get_inputs()[0].name
     outs = [sess.run(None, {name: np.ascontiguousarray(b, dtype=np.float32)})[0] for b in batches(x, batch_size)]
     return np.concatenate(outs, 0)

@@ -38,10 +38,10 @@ _WEIGHT_SUFFIXES = ("_DequantizeLinear_Output", "_quantized", "_dequantized")
 def optimized_graph(path: Path | str, level: str = "all") -> onnx.ModelProto:
     """The graph a CPU session with the deploy options builds from ``path`` at ``level``
     ('all', what deploys | 'extended')."""
-    from ..sessions import ort_file_session
+    from ..backends.onnxruntime.session import file_session
     with tempfile.TemporaryDirectory(prefix="ort-opt-") as d:
         out = Path(d) / "optimized.onnx"
-        ort_file_session(path, 1, optimized_to=out, level=level, quiet=True)
+        file_session(path, 1, optimized_to=out, level=level, quiet=True)
         return onnx.load(str(out), load_external_data=False)   # op types and names only
 
 

@@ -2,7 +2,7 @@
 
 ``torch.export`` -> ``prepare_pt2e`` with torchao's ``X86InductorQuantizer`` -> calibration on
 real samples -> ``convert_pt2e`` -> ``torch.export`` again -> AOTInductor package with
-``freezing`` on (:mod:`drift_edge.export.pt2`; freezing is what lets inductor fuse the
+``freezing`` on (:mod:`drift_edge.backends.pt2.export`; freezing is what lets inductor fuse the
 quantize/dequantize patterns into oneDNN ``qconv``/``qlinear``). Activations uint8 per-tensor
 affine (``reduce_range`` on hosts without VNNI), weights int8 per-channel symmetric, as the x86
 FX path in :mod:`.torch_int8`. The ratio/normalisation front end (``torch_int8.FLOAT_FRONTEND``)
@@ -68,7 +68,7 @@ def torchao_version() -> str | None:
 
 def pt2e_available() -> tuple[bool, str]:
     """``(True, detail)`` when torchao's PT2E and a C++ compiler for AOTInductor are both here."""
-    from ..export.pt2 import pt2_available
+    from ..backends.pt2.export import pt2_available
     ok, why = pt2_available()
     if not ok:
         return False, why
@@ -107,7 +107,7 @@ def quantize_pt2e(model, calib_x: np.ndarray, *, calibration: str = "minmax", re
     calibration runs in batches of ``batch_size``), not the package's."""
     from torchao.quantization.pt2e.quantize_pt2e import convert_pt2e, prepare_pt2e
 
-    from ..export.pt2 import export_program
+    from ..backends.pt2.export import export_program
     calib = select_calibration(calib_x)
     t0 = time.perf_counter()
     ep, info = export_program(model, torch.from_numpy(calib[:2].copy()), dynamic_batch=dynamic_batch)
@@ -215,7 +215,7 @@ def _run(model, x: np.ndarray, batch: int) -> np.ndarray:
 def _build_and_eval(model, final: Path, excluded, *, calib, eval_x, eval_y, ref, num_classes, float_macs,
                     metadata, calibration, reduce_range, weights, freezing, dynamic_batch, threads,
                     tolerance_pts: float | None = None) -> dict:
-    from ..export.pt2 import (
+    from ..backends.pt2.export import (
         compile_package,
         export_program,
         load_pt2,
@@ -273,7 +273,7 @@ def pt2e_static_variant(model, out_dir, *, calib_x: np.ndarray, eval_x: np.ndarr
     points is retried with ``SENSITIVE_SCOPES`` in float, then ``failed-tolerance``. No compiler
     or no torchao: ``status: "skipped"`` with ``reason``. An exception: ``status: "failed"``.
     ``dynamic_batch``/``threads``: the package's batch range and thread count, as in
-    :func:`drift_edge.export.pt2.export_pt2` (default: batch 1, the caller's thread count)."""
+    :func:`drift_edge.backends.pt2.export.export_pt2` (default: batch 1, the caller's thread count)."""
     from .variants import SENSITIVE_SCOPES, WEIGHTS
     calibration = check_method(calibration)
     if weights not in WEIGHTS:

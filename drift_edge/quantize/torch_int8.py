@@ -141,13 +141,6 @@ def save_torchscript(qmodel: nn.Module, example: np.ndarray, final: Path, metada
     return final
 
 
-def load_torchscript(path: Path) -> tuple[torch.jit.ScriptModule, dict]:
-    extra = {EXTRA_FILE: ""}
-    m = torch.jit.load(str(path), map_location="cpu", _extra_files=extra)
-    raw = extra[EXTRA_FILE]
-    return m.eval(), (json.loads(raw) if raw else {})
-
-
 def run_torch(module, x: np.ndarray, *, batch_size: int = 64) -> np.ndarray:
     outs = []
     prev = torch.backends.quantized.engine

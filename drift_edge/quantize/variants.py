@@ -7,6 +7,7 @@ file: :func:`build_variant`), *judge* (accuracy drop against the tolerance: :fun
 from __future__ import annotations
 
 import copy
+import json
 import shutil
 import tempfile
 import time
@@ -23,7 +24,9 @@ from onnxruntime.quantization import QuantType
 from ..errors import BadInput, storage_error
 from ..fileio import sha256_file
 from ..hostinfo import int8_saturates, isa_record
-from ..retention import retention
+from ..retention import retention, within_tolerance
+from ..backends import run_batched
+from ..backends.torchscript.session import file_session as torchscript_file_session
 from ..warninglines import warning_lines
 from . import onnx_int8, torch_int8
 from .activation import ACTIVATION_DTYPES, ACTIVATIONS, TimingPlan, check_activation, choose_activation
@@ -83,7 +86,10 @@ def shown_stats(stats: dict | None, judged: bool) -> dict | None:
 
 
 def passes(accuracy_delta: float, tolerance_pts: float) -> bool:
-    return accuracy_delta * 100.0 >= -float(tolerance_pts) - 1e-9
+    """Whether an accuracy change (a fraction, negative = a drop) is within ``tolerance_pts``: the
+    rule of the verdict (:func:`drift_edge.retention.within_tolerance`), which decides every
+    runtime's fallback (ONNX Runtime and TorchScript here, PT2E, OpenVINO through its verdict)."""
+    return within_tolerance(-float(accuracy_delta), float(tolerance_pts) / 100.0)
 
 
 def _parse_modes(modes) -> tuple[str, ...]:
@@ -463,10 +469,11 @@ def _build_torchscript(mode, dst, attempt: Attempt, job: QuantJob, settings: Qua
                 "weight_dtype": "qint8 per-channel"}
     census = torch_census(job.float_macs, qmodel)
     torch_int8.save_torchscript(qmodel, job.calib, dst, _embedded(mode, "torchscript", job, settings, attempt, meta))
-    loaded, embedded = torch_int8.load_torchscript(dst)
+    ts = torchscript_file_session(dst)          # evaluated through the session that deploys
+    embedded = json.loads(ts.info["embedded_metadata"] or "{}")
     if embedded.get("precision") != f"int8-{mode}":
         raise RuntimeError(f"{dst.name}: embedded metadata missing after save")
-    return census, extra, torch_int8.run_torch(loaded, job.eval_x)
+    return census, extra, run_batched(ts.run, job.eval_x)
 
 
 def _prepare_onnx(job: QuantJob, work: _OnnxWork) -> None:

@@ -23,8 +23,8 @@ from .recommend import (LATENCY_ONLY_LABEL, Candidate, Constraint, ProfileConstr
                         host_class_warnings, recommend, resolve_profiles)
 from .summary import int8_summary, pytorch_advice
 from .training import training_section
-from .tables import (PUBLISHED_LABEL, Table, Variant, arch_tables, collect_variants, flagged_records, fmt_ms,
-                     fmt_pts, fmt_x, host_table, index, p50_at, published_table, ranking_tables, retention_tables,
+from .tables import (PUBLISHED_LABEL, MeasuredVariant, Table, arch_tables, collect_variants, flagged_records, fmt_ms,
+                     fmt_pts, fmt_x, host_table, index, p50_at, p50_of, published_table, ranking_tables, retention_tables,
                      scaling_table, warnings_table, warnings_of)
 
 DEFAULT_RESULTS = "reports/latest-bench.json"
@@ -41,7 +41,7 @@ def _check_name(name: str) -> str:
     return name
 
 
-def candidates_for(variants: list[Variant], host: str, c: Constraint,
+def candidates_for(variants: list[MeasuredVariant], host: str, c: Constraint,
                    breaches: dict[tuple, list[str]] | None = None) -> list[Candidate]:
     """Every (variant, thread count) measured on ``host`` that the constraint's scope admits,
     with the budgets of its own that it breaks (``breaches``, keyed arch, runtime, precision, threads).
@@ -62,7 +62,7 @@ def candidates_for(variants: list[Variant], host: str, c: Constraint,
                 continue
             if c.batch and int(r.get("batch", 1) or 1) != c.batch:
                 continue
-            if r.get("status") == "failed-bench" or not isinstance(r.get("p50_ms"), (int, float)):
+            if p50_of(r, ok_only=False) is None:
                 continue
             if r.get("oversubscribed"):   # more threads than the host has: measured, never recommended
                 continue
@@ -78,7 +78,7 @@ def candidates_for(variants: list[Variant], host: str, c: Constraint,
     return out
 
 
-def make_recommendations(variants: list[Variant], merged: dict, constraints: list[Constraint],
+def make_recommendations(variants: list[MeasuredVariant], merged: dict, constraints: list[Constraint],
                          *, random_init) -> list[Recommendation]:
     """One recommendation per constraint and host. ``random_init``: the ``preset/arch`` keys with
     untrained weights (a bool applies to all): a constraint whose candidates include one is judged
@@ -124,7 +124,7 @@ def _choice_kept(r: Recommendation, variants_idx: dict) -> str:
     return acc.kept(v) if v is not None else fmt_pts(ch.accuracy_delta)
 
 
-def _rec_table(recs: list[Recommendation], variants: list[Variant] | None = None) -> Table:
+def _rec_table(recs: list[Recommendation], variants: list[MeasuredVariant] | None = None) -> Table:
     idx = index(variants or [])
     rows, classes = [], []
     for r in recs:
@@ -162,7 +162,7 @@ def _gap(r: Recommendation) -> str:
     return ", ".join(parts) or ("—" if r.meets else "?")
 
 
-def weights_banner(variants: list[Variant], random_init: set[str]) -> Banner | None:
+def weights_banner(variants: list[MeasuredVariant], random_init: set[str]) -> Banner | None:
     """The red banner: which presets (and architectures) have random-init weights, and which are
     trained, so a reader of a mixed results file knows which accuracy figures mean something."""
     if not random_init:
@@ -206,7 +206,7 @@ def _rec_bullet(r: Recommendation, idx: dict) -> str:
     return out
 
 
-def assemble(merged: dict, manifests: dict, variants: list[Variant], recs: list[Recommendation],
+def assemble(merged: dict, manifests: dict, variants: list[MeasuredVariant], recs: list[Recommendation],
              plots: list[tuple[str, str]], *, name: str, random_init: set[str], profile_notes: list[str],
              summaries: tuple | None = None, host_warnings: list[str] = ()) -> ReportDoc:
     """The report document. ``summaries``: ``(int8_summary(...), pytorch_advice(...))`` when the
@@ -352,7 +352,7 @@ def _fastest(variants, host):
     return best
 
 
-def random_init_set(merged: dict, manifests: dict, variants: list[Variant]) -> set[str]:
+def random_init_set(merged: dict, manifests: dict, variants: list[MeasuredVariant]) -> set[str]:
     s = set(weights_of(merged, manifests).get("random-init", set()))
     s |= {f"{v.preset}/{v.arch}" for v in variants if v.weights == "random-init"}
     return s

@@ -5,7 +5,6 @@ of the host it was measured on; results never mix across hosts.
 """
 from __future__ import annotations
 
-import json
 import re
 from datetime import datetime, timezone
 from pathlib import Path

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from ..figures import new_figure, png_bytes
 from .merge import PRECISION_ORDER, RUNTIME_ORDER, variant_key
-from .tables import Variant, thread_counts
+from .tables import MeasuredVariant, p50_of, thread_counts
 
 _MARKERS = {"torch": "o", "torchscript": "s", "pt2": "D", "onnxruntime": "^", "openvino": "v"}
 _LINESTYLES = ["-", "--", ":", "-."]
@@ -22,7 +22,7 @@ _COLORS = {("torch", "fp32"): "#555555", ("torchscript", "fp32"): "#1f77b4",
 _ARCH_COLORS = {"raw-only": "#1b9e77", "ratio-only": "#d95f02", "concat-fusion": "#7570b3", "drift": "#e7298a"}
 
 
-def _color(v: Variant) -> str:
+def _color(v: MeasuredVariant) -> str:
     return _COLORS.get((v.runtime, v.precision), "#2ca02c")
 
 
@@ -50,7 +50,7 @@ def _archs(variants):
     return seen
 
 
-def plot_latency_threads(variants: list[Variant], path: Path) -> Path:
+def plot_latency_threads(variants: list[MeasuredVariant], path: Path) -> Path:
     """p50 latency against threads, one panel per architecture, one line per variant (and host);
     whiskers reach the p90."""
     archs = _archs(variants)
@@ -103,7 +103,7 @@ def pareto_front(points: list[tuple[float, float]]) -> list[int]:
     return front
 
 
-def plot_pareto(variants: list[Variant], path: Path, *, random_init: bool) -> Path:
+def plot_pareto(variants: list[MeasuredVariant], path: Path, *, random_init: bool) -> Path:
     """Accuracy retention (Δ accuracy vs fp32, points; top-1 agreement with fp32 where no accuracy
     was measured, as with random-init weights) against p50 latency at each variant's fastest
     thread count, one panel per host and preset (latencies of two presets are not comparable);
@@ -160,7 +160,7 @@ def plot_pareto(variants: list[Variant], path: Path, *, random_init: bool) -> Pa
     return _save(fig, path)
 
 
-def plot_speedup(variants: list[Variant], path: Path) -> Path:
+def plot_speedup(variants: list[MeasuredVariant], path: Path) -> Path:
     """Speed-up of every variant over PyTorch eager fp32 (same host, arch, thread count)."""
     hosts = sorted({v.host for v in variants})
     panels = [(h, t) for h in hosts for t in thread_counts(variants, h)]
@@ -195,14 +195,14 @@ def plot_speedup(variants: list[Variant], path: Path) -> Path:
 
 def _p50(variants, host, arch, runtime, precision, threads):
     for v in variants:
-        if (v.host, v.arch, v.runtime, v.precision) == (host, arch, runtime, precision):
-            r = v.by_threads.get(threads)
-            if r and r.get("status", "ok") == "ok" and isinstance(r.get("p50_ms"), (int, float)) and r["p50_ms"] > 0:
-                return r["p50_ms"]
+        p = p50_of(v.by_threads.get(threads)) if (v.host, v.arch, v.runtime, v.precision) == (
+            host, arch, runtime, precision) else None
+        if p is not None:
+            return p
     return None
 
 
-def plot_size(variants: list[Variant], path: Path) -> Path:
+def plot_size(variants: list[MeasuredVariant], path: Path) -> Path:
     """Artifact size per architecture and variant (one host's view; sizes do not depend on it)."""
     host = sorted({v.host for v in variants})[0] if variants else None
     vs = [v for v in variants if v.host == host and isinstance(v.bytes, (int, float))]
@@ -237,7 +237,7 @@ PLOTS = (
 )
 
 
-def make_plots(variants: list[Variant], out_dir: Path, *, random_init: bool) -> list[tuple[str, str]]:
+def make_plots(variants: list[MeasuredVariant], out_dir: Path, *, random_init: bool) -> list[tuple[str, str]]:
     out_dir = Path(out_dir)
     plot_latency_threads(variants, out_dir / "latency_threads.png")
     plot_pareto(variants, out_dir / "pareto.png", random_init=random_init)

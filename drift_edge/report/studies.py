@@ -1,7 +1,6 @@
 """Sections for studies run beside the benchmark: robustness (``drift-edge robustness``)."""
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from ..errors import BadInput

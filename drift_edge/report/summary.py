@@ -16,7 +16,7 @@ import math
 
 from . import accuracy as acc
 from .document import Section
-from .tables import Table, Variant, _timed, fmt_ms, fmt_x, index, p50_at, status_label, thread_counts
+from .tables import MeasuredVariant, Table, fmt_ms, fmt_x, index, p50_at, p50_of, status_label, thread_counts
 
 LATENCY_ONLY = "LATENCY ONLY (random-init weights)"
 #: pt2 is deployed over TorchScript unless TorchScript is more than this much faster (p50 ratio)
@@ -28,14 +28,14 @@ PT2_TERMS = ("pt2 (torch.export + AOTInductor; int8 via PT2E in torchao) is PyTo
              "a C++ compiler")
 
 
-def _groups(variants: list[Variant]) -> dict[tuple, list[Variant]]:
-    out: dict[tuple, list[Variant]] = {}
+def _groups(variants: list[MeasuredVariant]) -> dict[tuple, list[MeasuredVariant]]:
+    out: dict[tuple, list[MeasuredVariant]] = {}
     for v in variants:
         out.setdefault((v.host, v.preset), []).append(v)
     return out
 
 
-def _archs(vs: list[Variant]) -> list[str]:
+def _archs(vs: list[MeasuredVariant]) -> list[str]:
     seen: list[str] = []
     for v in vs:
         if v.arch not in seen:
@@ -43,19 +43,18 @@ def _archs(vs: list[Variant]) -> list[str]:
     return seen
 
 
-def _p50(v: Variant, t: int) -> float | None:
-    r = v.by_threads.get(t)
-    return r["p50_ms"] if r is not None and _timed(r) else None
+def _p50(v: MeasuredVariant, t: int) -> float | None:
+    return p50_of(v.by_threads.get(t), ok_only=False)
 
 
-def preset_weights(vs: list[Variant]) -> str:
+def preset_weights(vs: list[MeasuredVariant]) -> str:
     """``random-init`` when any variant of the preset is untrained, ``trained`` when all are."""
     w = {v.weights for v in vs}
     return "random-init" if "random-init" in w else ("trained" if w == {"trained"} else "unknown")
 
 
 # ---------------------------------------------------------------- what int8 buys
-def int8_rows(vs: list[Variant]) -> list[dict]:
+def int8_rows(vs: list[MeasuredVariant]) -> list[dict]:
     """One row per (arch, thread count) of one host and preset."""
     idx = index(vs)
     rows = []
@@ -94,7 +93,7 @@ def _range(xs: list[float]) -> str:
     return fmt_x(xs[0]) if len(xs) == 1 or abs(xs[-1] - xs[0]) < 0.005 else f"{fmt_x(xs[0])}-{fmt_x(xs[-1])}"
 
 
-def int8_summary(variants: list[Variant]) -> tuple[Section, list[dict]]:
+def int8_summary(variants: list[MeasuredVariant]) -> tuple[Section, list[dict]]:
     """The "What int8 buys" section (tables per host and preset) and its rows."""
     sec = Section("What int8 buys", anchor="int8")
     multi_host = len({v.host for v in variants}) > 1
@@ -160,7 +159,7 @@ def int8_summary(variants: list[Variant]) -> tuple[Section, list[dict]]:
 
 
 # ---------------------------------------------------------------- which PyTorch artifact
-def _pair_rows(vs: list[Variant], precision: str) -> list[dict]:
+def _pair_rows(vs: list[MeasuredVariant], precision: str) -> list[dict]:
     idx = index(vs)
     rows = []
     for arch in _archs(vs):
@@ -237,12 +236,12 @@ def _decide(rows: list[dict], precision: str) -> dict:
     return out
 
 
-def _whys(vs: list[Variant]) -> str:
+def _whys(vs: list[MeasuredVariant]) -> str:
     bad = [v for v in vs if v.status != "ok"]
     return "; ".join(sorted({f"{v.arch} {acc.why_not(v)}" for v in bad})) or "ok"
 
 
-def pytorch_advice(variants: list[Variant]) -> tuple[Section, list[dict]]:
+def pytorch_advice(variants: list[MeasuredVariant]) -> tuple[Section, list[dict]]:
     """The "Which PyTorch artifact to deploy" section and its decisions (per host and preset)."""
     sec = Section("Which PyTorch artifact to deploy", anchor="pytorch")
     multi_host = len({v.host for v in variants}) > 1

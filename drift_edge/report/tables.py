@@ -25,7 +25,10 @@ class Table:
 
 
 @dataclass
-class Variant:
+class MeasuredVariant:
+    """One variant as the report sees it: its bench results per thread count on one host, and what
+    its manifest says of it (status, retention, census). Not an artifact to run: that is
+    :class:`drift_edge.deployed.Deployed`."""
     host: str
     preset: str
     arch: str
@@ -71,14 +74,25 @@ class Variant:
         return min(ok, key=lambda tr: (tr[1]["p50_ms"], tr[0])) if ok else None
 
 
-def _measured(r: dict) -> bool:
-    return r.get("status", "ok") == "ok" and isinstance(r.get("p50_ms"), (int, float))
-
-
 def _timed(r: dict) -> bool:
     """A latency was measured (the variant may still have failed its accuracy tolerance: its
-    latency is shown, so a user can weigh the speed against the loss)."""
-    return r.get("status") != "failed-bench" and isinstance(r.get("p50_ms"), (int, float))
+    latency is shown, so a user can weigh the speed against the loss). With :func:`_measured`, the
+    one rule by which every table, plot and summary of the report takes a p50 (:func:`p50_of`)."""
+    p = r.get("p50_ms")
+    return (r.get("status") != "failed-bench" and isinstance(p, (int, float)) and not isinstance(p, bool)
+            and p > 0)
+
+
+def _measured(r: dict) -> bool:
+    """A latency was measured and the variant holds its accuracy tolerance (status ``ok``)."""
+    return r.get("status", "ok") == "ok" and _timed(r)
+
+
+def p50_of(r: dict | None, *, ok_only: bool = True) -> float | None:
+    """The p50 of one bench result, where it was measured (``ok_only``: and the variant is ``ok``)."""
+    if r is None:
+        return None
+    return r["p50_ms"] if (_measured(r) if ok_only else _timed(r)) else None
 
 
 def _reference_accuracy(manifest: dict | None) -> float | None:
@@ -94,18 +108,18 @@ def _reference_accuracy(manifest: dict | None) -> float | None:
     return None
 
 
-def collect_variants(merged: dict, manifests: dict[str, dict]) -> list[Variant]:
-    """Join bench results with manifest artifacts into one :class:`Variant` per host and
+def collect_variants(merged: dict, manifests: dict[str, dict]) -> list[MeasuredVariant]:
+    """Join bench results with manifest artifacts into one :class:`MeasuredVariant` per host and
     (preset, arch, runtime, precision); manifest artifacts that were never benchmarked still
     appear (their latency cells stay empty), so a failed export is visible."""
-    variants: dict[tuple, Variant] = {}
+    variants: dict[tuple, MeasuredVariant] = {}
     hosts = list(merged["hosts"]) or ["unknown-host"]
     for r in merged["results"]:
         preset = r.get("preset") or _guess_preset(manifests, r["arch"])
         key = (r["host"], preset, r["arch"], r["runtime"], r["precision"])
         v = variants.get(key)
         if v is None:
-            v = variants[key] = Variant(host=r["host"], preset=preset, arch=r["arch"], runtime=r["runtime"],
+            v = variants[key] = MeasuredVariant(host=r["host"], preset=preset, arch=r["arch"], runtime=r["runtime"],
                                         precision=r["precision"])
             _fill_from_manifest(v, manifests.get(f"{preset}/{r['arch']}"), r.get("artifact"))
         v.by_threads[int(r["threads"])] = r
@@ -131,7 +145,7 @@ def collect_variants(merged: dict, manifests: dict[str, dict]) -> list[Variant]:
             for h in hosts:
                 key = (h, m["preset"], m["arch"], a.get("runtime"), a.get("precision"))
                 if key not in variants:
-                    v = variants[key] = Variant(host=h, preset=m["preset"], arch=m["arch"],
+                    v = variants[key] = MeasuredVariant(host=h, preset=m["preset"], arch=m["arch"],
                                                 runtime=a.get("runtime", "?"), precision=a.get("precision", "?"))
                     _fill_from_manifest(v, m, a.get("path"))
     for v in variants.values():
@@ -148,16 +162,15 @@ def collect_variants(merged: dict, manifests: dict[str, dict]) -> list[Variant]:
 RANDOM_SAFE = ("n", "top1_agreement", "kl_mean", "logit_cosine")
 
 
-def index(variants: list[Variant]) -> dict[tuple, Variant]:
-    """``{(host, preset, arch, runtime, precision): Variant}``."""
+def index(variants: list[MeasuredVariant]) -> dict[tuple, MeasuredVariant]:
+    """``{(host, preset, arch, runtime, precision): MeasuredVariant}``."""
     return {(v.host, v.preset, v.arch, v.runtime, v.precision): v for v in variants}
 
 
 def p50_at(idx: dict, host: str, preset: str, arch: str, runtime: str, precision: str, threads: int) -> float | None:
     """The p50 of one variant at one thread count, where it was measured successfully."""
     v = idx.get((host, preset, arch, runtime, precision))
-    r = None if v is None else v.by_threads.get(threads)
-    return r["p50_ms"] if r is not None and _measured(r) else None
+    return p50_of(None if v is None else v.by_threads.get(threads))
 
 
 def _guess_preset(manifests: dict, arch: str) -> str:
@@ -165,7 +178,7 @@ def _guess_preset(manifests: dict, arch: str) -> str:
     return presets[0] if len(presets) == 1 else "?"
 
 
-def _fill_from_manifest(v: Variant, manifest: dict | None, artifact_path) -> None:
+def _fill_from_manifest(v: MeasuredVariant, manifest: dict | None, artifact_path) -> None:
     if manifest:
         v.weights = str(manifest.get("weights", v.weights))
     if v.runtime == "torch" and v.precision == "fp32":
@@ -247,12 +260,12 @@ def status_label(s: str) -> str:
     return STATUS_LABEL.get(s, s)
 
 
-def thread_counts(variants: list[Variant], host: str | None = None) -> list[int]:
+def thread_counts(variants: list[MeasuredVariant], host: str | None = None) -> list[int]:
     return sorted({t for v in variants if host is None or v.host == host for t in v.by_threads})
 
 
 # ---------------------------------------------------------------- what runs, and what to watch
-def executes(v: Variant) -> str:
+def executes(v: MeasuredVariant) -> str:
     """The precision the runtime reports it executes (OpenVINO: its runtime precisions; bf16 on
     AMX/AVX512-BF16 hosts is bf16, never called fp32); for the other runtimes what the artifact is."""
     ex = v.execution_precision
@@ -264,7 +277,7 @@ def executes(v: Variant) -> str:
     return ex
 
 
-def precision_mismatch(v: Variant) -> str | None:
+def precision_mismatch(v: MeasuredVariant) -> str | None:
     """What the runtime executes when it is not what the variant is labelled (bf16 under an fp32
     label, or an int8 graph that runs in float), else None."""
     ex = v.execution_precision
@@ -288,14 +301,14 @@ def overhead(r: dict) -> str:
     return f"{fmt_ms(oh)} ms{share}"
 
 
-def thread_mismatch(v: Variant) -> list[int]:
+def thread_mismatch(v: MeasuredVariant) -> list[int]:
     """pt2: the measured thread counts other than the one the package was compiled for."""
     if v.runtime != "pt2" or v.compiled_for_threads is None:
         return []
     return sorted(t for t in v.by_threads if t != v.compiled_for_threads)
 
 
-def warnings_of(v: Variant) -> list[str]:
+def warnings_of(v: MeasuredVariant) -> list[str]:
     """Deployment warnings of one variant: ONNX Runtime float convolutions its optimiser kept,
     a precision other than the label, a pt2 package run at a thread count it was not compiled for."""
     out = []
@@ -312,7 +325,7 @@ def warnings_of(v: Variant) -> list[str]:
     return out
 
 
-def warnings_table(variants: list[Variant]) -> Table | None:
+def warnings_table(variants: list[MeasuredVariant]) -> Table | None:
     rows = [[v.host, v.preset, v.arch, v.label, w] for v in variants for w in warnings_of(v)]
     if not rows:
         return None
@@ -322,13 +335,13 @@ def warnings_table(variants: list[Variant]) -> Table | None:
 
 
 # ---------------------------------------------------------------- tables
-def arch_tables(variants: list[Variant]) -> list[Table]:
+def arch_tables(variants: list[MeasuredVariant]) -> list[Table]:
     """Per host and architecture: the runtime x precision matrix with what it executes, status,
     size, int8 MAC share, accuracy with its 95 % interval, the drop with its interval and McNemar
     p, the verdict, top-1 agreement, KL and cosine, p50 and p90 at each thread count, the predict
     overhead, throughput and peak RSS (at the fastest thread count), and warnings."""
     tables = []
-    groups: dict[tuple, list[Variant]] = {}
+    groups: dict[tuple, list[MeasuredVariant]] = {}
     for v in variants:
         groups.setdefault((v.host, v.preset, v.arch), []).append(v)
     multi_host = len({v.host for v in variants}) > 1
@@ -400,16 +413,16 @@ def arch_tables(variants: list[Variant]) -> list[Table]:
     return tables
 
 
-def retention_tables(variants: list[Variant]) -> list[Table]:
+def retention_tables(variants: list[MeasuredVariant]) -> list[Table]:
     """The "Accuracy retention" section: per preset one table of every bf16/int8 variant (one row
     per arch, runtime, precision; retention is measured at export, not per host). Trained: n,
     accuracy [CI], fp32 accuracy, drop [CI], b/c, McNemar p, agreement, KL, cosine, verdict.
     Random-init: n, agreement, KL and cosine only, labelled."""
-    seen: dict[tuple, Variant] = {}
+    seen: dict[tuple, MeasuredVariant] = {}
     for v in variants:
         if v.precision in acc.REDUCED and (v.preset, v.arch, v.runtime, v.precision) not in seen:
             seen[(v.preset, v.arch, v.runtime, v.precision)] = v
-    by_preset: dict[tuple, list[Variant]] = {}
+    by_preset: dict[tuple, list[MeasuredVariant]] = {}
     for (preset, *_), v in seen.items():
         by_preset.setdefault((preset, acc.is_random(v)), []).append(v)
     out = []
@@ -454,12 +467,12 @@ def retention_tables(variants: list[Variant]) -> list[Table]:
     return out
 
 
-def ranking_tables(variants: list[Variant]) -> list[Table]:
+def ranking_tables(variants: list[MeasuredVariant]) -> list[Table]:
     """Per host, preset and thread count: every (arch, runtime, precision) ranked by p50, with its
     speed-up over ONNX Runtime fp32 and over PyTorch eager fp32 of the same arch (same run, same
     threads) and the accuracy it keeps. The speed-ups are ratios of medians measured in one run."""
     out = []
-    groups: dict[tuple, list[Variant]] = {}
+    groups: dict[tuple, list[MeasuredVariant]] = {}
     for v in variants:
         groups.setdefault((v.host, v.preset), []).append(v)
     multi_host = len({v.host for v in variants}) > 1
@@ -493,7 +506,7 @@ def ranking_tables(variants: list[Variant]) -> list[Table]:
     return out
 
 
-def scaling_table(variants: list[Variant]) -> Table | None:
+def scaling_table(variants: list[MeasuredVariant]) -> Table | None:
     """Thread scaling per variant: speed-up over its own 1-thread p50 and efficiency
     (speed-up / threads); oversubscribed counts are marked, never read as scaling."""
     rows = []

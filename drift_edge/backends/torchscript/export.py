@@ -11,10 +11,9 @@ import copy
 import warnings
 from pathlib import Path
 
-import numpy as np
 import torch
 
-from .manifest import TS_EXTRA_FILE
+from ...artifacts import TS_EXTRA_FILE
 
 
 def _record_warnings(caught) -> list[str]:
@@ -43,19 +42,3 @@ def export_torchscript(model: torch.nn.Module, path: Path, example: torch.Tensor
         torch.jit.save(traced, str(path), _extra_files={TS_EXTRA_FILE: metadata})
     return {"path": Path(path).name, "runtime": "torchscript", "precision": "fp32",
             "frozen": freeze, "deprecations": _record_warnings(caught)}
-
-
-def load_torchscript(path: Path):
-    """Load an artifact and its embedded metadata: ``(module, metadata_json)``."""
-    extra = {TS_EXTRA_FILE: ""}
-    module = torch.jit.load(str(path), map_location="cpu", _extra_files=extra)
-    module.eval()
-    raw = extra[TS_EXTRA_FILE]
-    return module, raw.decode("utf-8") if isinstance(raw, bytes) else raw
-
-
-def torchscript_runner(module):
-    def run(x: np.ndarray) -> np.ndarray:
-        with torch.no_grad():
-            return module(torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))).numpy()
-    return run

@@ -1,5 +1,6 @@
-"""OpenVINO as a third runtime: IR export with embedded metadata, CPU compilation with honest
-precision labels and thread settings, NNCF int8 (``drift_edge.quantize.nncf_int8``), manifest records.
+"""OpenVINO: IR writing and reading with embedded metadata, CPU compilation with honest precision
+labels and thread settings, the executed-graph census and the deploy session. Its variants (fp32,
+bf16, NNCF int8) are built by ``drift_edge.export.openvino``, with ``drift_edge.quantize.nncf_int8``.
 
 Importing this package imports neither openvino nor nncf; every function that needs them calls
 ``drift_edge.telemetry.disable_telemetry()`` first and imports them then.
@@ -8,7 +9,7 @@ Importing this package imports neither openvino nor nncf; every function that ne
 - ``ir``: ``convert_to_ir``, ``save_ir``, ``read_ir_metadata`` (stdlib only), ``verify_ir_weights``
 - ``compiled``: ``compile_ir(xml, threads=, precision=)`` -> ``CompiledIR`` (callable, read-back record)
 - ``census``: int8 MAC share from the executed graph
-- ``variants``: ``openvino_variants(...)`` -> manifest records (fp32, bf16, int8-static)
+- ``session``: ``open_artifact`` (the deploy session of a verified IR)
 """
 from .availability import nncf_available, openvino_available, skip_record, versions
 from .compiled import (
@@ -28,7 +29,6 @@ from .ir import (
            save_ir,
            verify_ir_weights,
 )
-from .variants import openvino_variants
 
 __all__ = [
            "IR_NAMES",
@@ -42,7 +42,6 @@ __all__ = [
            "host_precisions",
            "nncf_available",
            "openvino_available",
-           "openvino_variants",
            "read_ir_metadata",
            "read_ir_weights_info",
            "save_ir",

@@ -21,17 +21,17 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import BadInput, storage_error
-from ..fileio import sha256_file
-from .availability import (
+from ..backends.openvino.availability import (
     RUNTIME,
     nncf_available,
     openvino_available,
     skip_record,
     versions,
 )
-from .compiled import PRECISIONS, Unsupported, bf16_supported, compile_ir
-from .ir import IR_NAMES, bin_path, convert_onnx, save_ir
+from ..backends.openvino.compiled import PRECISIONS, Unsupported, bf16_supported, compile_ir
+from ..backends.openvino.ir import IR_NAMES, bin_path, convert_onnx, save_ir
+from ..errors import BadInput, storage_error
+from ..fileio import sha256_file
 
 RANDOM_NOTE = "random weights: retention not meaningful"
 #: precision of an int8 IR's non-quantised layers (front end, pooling, eltwise glue). Measured on a
@@ -167,7 +167,7 @@ def _finish(rec: dict, xml: Path, c, ctx: dict, logits_eval) -> dict:
 
 def _parity_ctx(ctx: dict) -> dict:
     """``ctx`` restricted to the edge cases and ``ctx["fp32_subset"]`` of the held-out samples."""
-    from ..export.validate import with_cases_subset
+    from .validate import with_cases_subset
     pick = ctx.get("fp32_subset")
     if pick is None:
         return ctx
@@ -177,7 +177,7 @@ def _parity_ctx(ctx: dict) -> dict:
 
 
 def _fp32(rec: dict, xml: Path, ctx: dict) -> dict:
-    from ..export.validate import validate_artifact
+    from .validate import validate_artifact
     ctx = _parity_ctx(ctx)
     if ctx.get("fp32_subset") is not None:
         rec["accuracy_n_samples"] = rec["n_samples"] = ctx["n_eval"]
@@ -199,7 +199,8 @@ def _fp32(rec: dict, xml: Path, ctx: dict) -> dict:
 
 def _reduced(rec: dict, xml: Path, c, ctx: dict) -> dict:
     """Shared by bf16 and int8: parity figures for information, accuracy retention decides."""
-    from ..export.validate import compare, run_batched
+    from .validate import compare
+    from ..backends import run_batched
     out = run_batched(c, ctx["val_x"], 7)
     cmp = compare(ctx["val_ref"], out, ctx["tolerance"])
     rec["parity"] = {"max_abs": cmp["max_abs"], "max_rel": cmp["max_rel"], "top1_agreement": cmp["top1_agreement"],
@@ -236,7 +237,7 @@ def _int8(rec, fp32_model, calib_x, settings, float_precision, accuracy_aware, c
         quantize_ir,
         quantize_ir_accuracy_aware,
     )
-    from .census import int8_mac_share
+    from ..backends.openvino.census import int8_mac_share
     ok, reason = nncf_available()
     if not ok:
         raise Unsupported(reason)

@@ -23,9 +23,9 @@ import tempfile
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-from ..errors import BadInput, reason_line
-from ..fileio import sha256_file
-from ..telemetry import disable_telemetry
+from ...errors import BadInput, reason_line
+from ...fileio import sha256_file
+from ...telemetry import disable_telemetry
 
 METADATA_KEY = "drift_edge"
 WEIGHTS_KEY = "drift_edge_weights"
@@ -44,7 +44,7 @@ def convert_onnx(onnx_path: str | os.PathLike):
     onnx_path = Path(onnx_path)
     if not onnx_path.is_file():
         raise FileNotFoundError(f"ONNX model not found: {onnx_path}")
-    from ..artifacts import check_external_data
+    from ...artifacts import check_external_data
     check_external_data(onnx_path)  # refuse external data outside the model's folder before OpenVINO reads it
     try:
         return ov.convert_model(str(onnx_path))
@@ -97,17 +97,8 @@ def save_ir(model, xml_path: str | os.PathLike, metadata: dict) -> dict:
 def _rt_info(xml_path: Path) -> ET.Element:
     if not xml_path.is_file():
         raise FileNotFoundError(f"OpenVINO IR {xml_path} does not exist")
-    with open(xml_path, "rb") as f:
-        head = f.read(4096)
-    if b"<!DOCTYPE" in head or b"<!ENTITY" in head:
-        raise BadInput(f"{xml_path}: declares a DTD/entities, which an OpenVINO IR never does; refused")
-    try:
-        root = ET.parse(xml_path).getroot()
-    except (ET.ParseError, OSError, UnicodeDecodeError) as e:
-        raise BadInput(f"{xml_path}: corrupt or not an OpenVINO IR ({type(e).__name__})") from None
-    if root.tag != "net":
-        raise BadInput(f"{xml_path}: not an OpenVINO IR (root element <{root.tag}>, expected <net>)")
-    rt = root.find("rt_info")
+    from ...artifacts import parse_ir_xml      # the one IR XML reader (refuses DTDs and entities)
+    rt = parse_ir_xml(xml_path).find("rt_info")
     if rt is None:
         raise BadInput(f"{xml_path}: no rt_info section; not written by drift-edge")
     return rt
@@ -146,7 +137,7 @@ def verify_ir_weights(xml_path: str | os.PathLike) -> Path:
 
     Raises ``artifacts.IntegrityError`` on a size/sha256 mismatch, ``BadInput`` if the ``.xml``
     carries no weights record or they resolve outside its folder."""
-    from ..artifacts import IntegrityError
+    from ...artifacts import IntegrityError
     xml_path = Path(xml_path)
     info = read_ir_weights_info(xml_path)
     weights = bin_path(xml_path)  # what OpenVINO will read; a renamed pair is fine, the hash decides

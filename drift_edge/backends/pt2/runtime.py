@@ -1,5 +1,5 @@
 """Deploy side of AOTInductor packages (``.pt2``): load one and run it, with torch only (no
-compiler, no drift-edge model or export code). Written by :mod:`drift_edge.export.pt2`.
+compiler, no drift-edge model or export code). Written by :mod:`drift_edge.backends.pt2.export`.
 
 A ``.pt2`` is compiled for one CPU vector ISA and one batch range; a package compiled for an ISA
 this CPU lacks is refused instead of crashing on an illegal instruction.
@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .errors import BadInput
+from ...errors import BadInput
 
 __all__ = ["AOTI_METADATA_KEY", "MAX_BATCH", "PT2_METADATA_FILE", "Pt2Model", "load_pt2", "read_pt2_metadata"]
 

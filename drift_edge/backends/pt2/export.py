@@ -47,7 +47,7 @@
 """
 from __future__ import annotations
 
-from ..errors import storage_error
+from ...errors import storage_error
 
 import copy
 import os
@@ -78,8 +78,8 @@ __all__ = [
     "skipped_record",
 ]
 
-from ..warninglines import warning_lines
-from ..pt2_runtime import (  # noqa: F401 - the deploy side reads what this side writes
+from ...warninglines import warning_lines
+from .runtime import (  # noqa: F401 - the deploy side reads what this side writes
     AOTI_BATCH_KEY,
     AOTI_METADATA_KEY,
     AOTI_THREADS_KEY,
@@ -134,7 +134,7 @@ def pt2_available() -> tuple[bool, str]:
 
 
 def skipped_record(path, precision: str, reason: str) -> dict:
-    from ..records import skipped_artifact
+    from ...records import skipped_artifact
     return skipped_artifact(Path(path).name, "pt2", precision, reason)
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from functools import lru_cache
 
-from ..telemetry import disable_telemetry
+from ...telemetry import disable_telemetry
 
 RUNTIME = "openvino"
 DEVICE = "CPU"
@@ -71,10 +71,10 @@ def versions() -> dict:
 
 def skip_record(path: str, precision: str, reason: str, **extra) -> dict:
     """The manifest/bench record of an OpenVINO artifact that could not be built or run here."""
-    from ..records import skipped_artifact
+    from ...records import skipped_artifact
     return skipped_artifact(path, RUNTIME, precision, reason, **extra)
 
 
 def _first_line(e: BaseException) -> str:
-    from ..errors import reason_line
+    from ...errors import reason_line
     return reason_line(e) if str(e).strip() else ""

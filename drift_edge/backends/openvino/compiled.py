@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import BadInput, reason_line
+from ...errors import BadInput, reason_line
 from .availability import DEVICE, openvino_available
 
 PRECISIONS = ("fp32", "bf16", "int8-static")

@@ -11,7 +11,7 @@ TorchScript-based exporter only as a recorded fallback.
 """
 from __future__ import annotations
 
-from ..errors import storage_error
+from ...errors import storage_error
 
 import copy
 import logging
@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .manifest import ONNX_METADATA_KEY
+from ...artifacts import ONNX_METADATA_KEY
 
 DEFAULT_OPSET = 20
 LEGACY_MAX_OPSET = 20
@@ -178,9 +178,9 @@ def _check_io(proto, cfg) -> None:
 
 
 def onnx_session(path: Path, threads: int = 1):
-    """The deploy session's options (:func:`drift_edge.sessions.ort_file_session`) on a staged file."""
-    from ..sessions import ort_file_session
-    return ort_file_session(path, threads)
+    """The deploy session's options (:func:`drift_edge.backends.onnxruntime.session.file_session`) on a staged file."""
+    from .session import file_session
+    return file_session(path, threads)
 
 
 def onnx_runner(session):

@@ -1,0 +1,1 @@
+"""ONNX Runtime: ``session`` (the deploy session, its options, file sessions for export and int8)."""

@@ -1,0 +1,1 @@
+"""AOTInductor packages (``.pt2``): ``runtime`` (the loader, torch only) and ``session``."""

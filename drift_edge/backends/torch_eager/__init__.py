@@ -1,0 +1,1 @@
+"""Eager PyTorch fp32 from the checkpoint: the reference, as a ``session``."""

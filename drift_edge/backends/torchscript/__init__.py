@@ -1,0 +1,1 @@
+"""TorchScript: ``session`` (a traced archive, loaded with its embedded metadata)."""
