@@ -66,3 +66,19 @@ def test_a_bad_validation_size_on_the_command_line_exits_2_before_any_work(tmp_p
     assert main(["train", "--preset", "tiny", "--arch", "raw-only", "--n-val", "-1",
                  "--out", str(tmp_path / "ck"), "--no-progress"]) == 2
     assert "--n-val" in capsys.readouterr().err and not (tmp_path / "ck").exists()
+
+
+def test_the_validation_split_export_controls_int8_on_is_the_one_training_validated_on():
+    """``load_split(..., "val")``: the side of its own where there is one, else exactly the split
+    training carved; never a sample of the held-out side (accuracy control must not see it)."""
+    from drift_edge.data import load_split
+    cfg = make_config("raw-only", "tiny")
+    for n_val in (48, 0):
+        d = TrainData(n_samples=96, n_test=48, n_val=n_val)
+        prep = prepare(d, cfg)
+        x, y, info = load_split("synthetic", cfg, "val", spec=prep.spec)
+        assert np.array_equal(np.asarray(x), np.asarray(prep.x[prep.val])) and np.array_equal(y, prep.y[prep.val])
+        held_out = set(load_split("synthetic", cfg, "test", spec=prep.spec)[2]["sequences"])
+        assert not set(info["sequences"]) & held_out
+    with pytest.raises(BadInput, match="'val'"):
+        load_split("synthetic", cfg, "validation")

@@ -128,11 +128,14 @@ def _spread(n_total: int, n: int) -> np.ndarray:
 
 
 def load_eval_data(cfg, data: str, *, need_calib: bool, weights: str, train_info: dict | None = None):
-    """Held-out (test split) samples for parity/accuracy and train samples for calibration.
+    """Held-out (test split) samples for parity/accuracy, train samples for calibration and, on
+    trained weights, the validation split for accuracy control.
 
-    Returns ``(eval_x, eval_y, calib_x, calib_y, info)``; the calibration samples (and their labels,
-    OpenVINO's accuracy-control set) come from the training split, never the test split. With
-    random-init weights and no
+    Returns ``(eval_x, eval_y, calib_x, calib_y, control, info)``: the calibration samples come from
+    the training split, never the test split; ``control`` ``(x, y)`` is the checkpoint's validation
+    split (its own sessions at edge, else the split training carved: samples the model was neither
+    trained nor calibrated on, and not the held-out side that retention is reported on), OpenVINO's
+    accuracy-control set; None for random-init weights. With random-init weights and no
     ``drift_edge.data`` module, uniform noise stands in (recorded as such in the manifest)."""
     preset = cfg.preset
     try:
@@ -142,8 +145,8 @@ def load_eval_data(cfg, data: str, *, need_calib: bool, weights: str, train_info
             raise BadInput(f"held-out data needs drift_edge.data, which is unavailable ({e})") from None
         rng = np.random.default_rng(42)
         x = rng.uniform(0.0, 1.0, size=(16, cfg.n_bands, *cfg.input_size)).astype(np.float32)
-        return x, None, None, None, {"data": "uniform-noise (drift_edge.data unavailable)", "split": None,
-                                     "n_samples": int(len(x))}
+        return x, None, None, None, None, {"data": "uniform-noise (drift_edge.data unavailable)", "split": None,
+                                           "n_samples": int(len(x))}
     from ..data import checkpoint_split, load_split
     if weights == "random-init" and data == "synthetic" and not (train_info or {}).get("data_spec"):
         def side(split):   # small sides: only parity and calibration need them
@@ -158,14 +161,19 @@ def load_eval_data(cfg, data: str, *, need_calib: bool, weights: str, train_info
     else:
         idx = _spread(len(x), n_eval)
         ex, ey = np.ascontiguousarray(x[idx], np.float32), np.asarray(y)[idx].astype(np.int64)
-    cx = cy = None
+    cx = cy = control = None
     if need_calib:
         tx, ty, _ = side("train")
         pick = _spread(len(tx), N_CALIB.get(preset, 32))
         cx, cy = np.ascontiguousarray(tx[pick], np.float32), np.asarray(ty)[pick].astype(np.int64)
-    return ex, ey, cx, cy, {"data": str(data), "split": "test", "n_samples": int(len(ex)),
-                            "n_test_side": int(len(x)), "source": info.get("source"), "data_spec": info.get("spec"),
-                            "n_calib": None if cx is None else int(len(cx)), "calibration_split": "train"}
+        if weights == "trained":
+            qx, qy, _ = side("val")
+            control = np.ascontiguousarray(qx, np.float32), np.asarray(qy).astype(np.int64)
+    return ex, ey, cx, cy, control, {
+        "data": str(data), "split": "test", "n_samples": int(len(ex)), "n_test_side": int(len(x)),
+        "source": info.get("source"), "data_spec": info.get("spec"), "n_calib": None if cx is None else int(len(cx)),
+        "calibration_split": "train", "n_accuracy_control": None if control is None else int(len(control[1])),
+        "accuracy_control_split": None if control is None else "val"}
 
 
 def _with_cases(cases: np.ndarray, ex: np.ndarray) -> np.ndarray:
@@ -250,8 +258,8 @@ def _export_arch(arch, preset, out, *, checkpoint, formats, quantize, random_ini
     model, weights, source, ck_meta = resolve_weights(arch, preset, checkpoint=checkpoint, random_init=random_init,
                                                       checkpoints_root=checkpoints_root, progress=progress)
     cfg = model.config
-    ex, ey, cx, cy, eval_info = load_eval_data(cfg, data, need_calib=bool(modes), weights=weights,
-                                               train_info=ck_meta.get("train_info"))
+    ex, ey, cx, cy, control, eval_info = load_eval_data(cfg, data, need_calib=bool(modes), weights=weights,
+                                                        train_info=ck_meta.get("train_info"))
     cases, case_names = edge_cases(cfg.n_bands, cfg.input_size)
     vx = _with_cases(cases, ex)
     ex = vx[len(cases):]
@@ -323,7 +331,7 @@ def _export_arch(arch, preset, out, *, checkpoint, formats, quantize, random_ini
             artifacts.append(_order(rec))
         if "openvino" in formats:
             ov = _openvino(stage, embedded_meta, vx, ref, tol, names, len(cases), ey, cfg.num_classes, cx, cy,
-                           weights, modes, progress, arch, fp32_subset=par_idx)
+                           weights, modes, progress, arch, fp32_subset=par_idx, control=control)
             artifacts += ov
             failures += [{"arch": arch, "artifact": f"{r['path']} (openvino)", **f}
                          for r in ov if r["precision"] == "fp32" and r["status"] == "failed-validation"
@@ -389,15 +397,19 @@ def _pt2_fp32(model, path: Path, example, meta_s: str, vx, ref, tol, names, ref_
 
 
 def _openvino(stage: Path, meta, vx, ref, tol, names, n_cases, ey, num_classes, cx, cy, weights, modes,
-              progress, arch, fp32_subset=None) -> list[dict]:
+              progress, arch, fp32_subset=None, control=None) -> list[dict]:
     """OpenVINO IR from the validated fp32 ONNX: fp32 (f32 hint, same parity tolerance), the host's
-    bf16 and NNCF int8 on the same calibration samples; a host without OpenVINO gets skip records."""
+    bf16 and NNCF int8 on the same calibration samples, its accuracy control on ``control`` (the
+    validation split; the calibration samples where there is none); a host without OpenVINO gets
+    skip records."""
     from .openvino import openvino_variants
     precs = ("fp32", "bf16") + (("int8-static",) if "static" in modes else ())
     _say(progress, f"  {arch}: OpenVINO IR ({', '.join(precs)})")
     records = openvino_variants(stage / "model.onnx", stage, metadata=meta, val_x=vx, val_ref=ref, tolerance=tol,
                                 val_names=names, n_cases=n_cases, eval_y=ey, num_classes=num_classes, calib_x=cx,
-                                weights=weights, precisions=precs, control_x=cx, control_y=cy,
+                                weights=weights, precisions=precs,
+                                control_x=cx if control is None else control[0],
+                                control_y=cy if control is None else control[1],
                                 fp32_subset=fp32_subset)
     for r in records:
         _say(progress, f"  {arch}: {r['path']} openvino {r['precision']} {r.get('status')}"
