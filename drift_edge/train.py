@@ -265,14 +265,21 @@ def prepare_arrays(x: np.ndarray, y: np.ndarray, sequences: np.ndarray, class_na
     if not len(x) == len(y) == len(seqs):
         raise BadInput(f"training data: {len(x)} samples, {len(y)} labels, {len(seqs)} sequence ids")
     tr, te = split_indices(y, seqs, "train"), split_indices(y, seqs, "test")
-    try:
-        fit_rel, val_rel = split_indices(y[tr], seqs[tr], "train"), split_indices(y[tr], seqs[tr], "test")
-    except ValueError as e:
-        raise BadInput(f"cannot carve a validation split from {len(np.unique(seqs[tr]))} training "
-                       f"sequences ({e}); use more data (--n-samples)") from None
-    return Prepared(x=x, y=y, sequences=seqs, class_names=tuple(names), source=source, fit=tr[fit_rel],
-                    val=tr[val_rel], test=te, stats=normalization_stats(x[tr], cfg), inputs=_inputs_of(cfg),
+    fit, val = _carve(y, seqs, tr)
+    return Prepared(x=x, y=y, sequences=seqs, class_names=tuple(names), source=source, fit=fit,
+                    val=val, test=te, stats=normalization_stats(x[tr], cfg), inputs=_inputs_of(cfg),
                     data=data)
+
+
+def _carve(y, seqs, tr) -> tuple[np.ndarray, np.ndarray]:
+    """``(fit, val)`` of the training side ``tr`` (:func:`drift_edge.data.carve_validation`), a
+    side too small to carve a BadInput that says what to do."""
+    from .data import carve_validation
+    try:
+        return carve_validation(y, seqs, tr)
+    except ValueError as e:
+        raise BadInput(f"cannot carve a validation split from {len(np.unique(np.asarray(seqs)[tr]))} training "
+                       f"sequences ({e}); use more data (--n-samples)") from None
 
 
 def prepare(data: TrainData, cfg, *, with_test: bool = True) -> Prepared:
@@ -281,7 +288,7 @@ def prepare(data: TrainData, cfg, *, with_test: bool = True) -> Prepared:
     side by sequence) and the whole held-out side of :func:`drift_edge.data.synthetic_split`
     (``with_test=False``: no held-out side generated, only recorded in the spec); captures:
     :func:`prepare_arrays` (80/20)."""
-    from .data import _align_classes, load_dataset, normalization_stats, side_view, split_indices, synthetic_split
+    from .data import _align_classes, load_dataset, normalization_stats, side_view, synthetic_split
     if data.source != "synthetic":
         x, y, seqs, names, source = load_dataset(data.source, cfg, seed=data.seed, n_total=data.n_samples)
         return prepare_arrays(x, y, seqs, names, cfg, source=source, data=data)
@@ -289,17 +296,10 @@ def prepare(data: TrainData, cfg, *, with_test: bool = True) -> Prepared:
                          train_only=not with_test, n_val=data.n_val)
     y, names = _align_classes(np.asarray(sp.y, np.int64), list(sp.class_names), cfg)
     tr = sp.train_idx
-    if len(sp.val_idx):        # a validation side of its own: the whole training side trains
-        return Prepared(x=sp.x, y=y, sequences=sp.sequences, class_names=tuple(names), source=sp.source, fit=tr,
-                        val=sp.val_idx, test=sp.test_idx, stats=normalization_stats(side_view(sp.x, tr), cfg),
-                        inputs=_inputs_of(cfg), data=data, spec=sp.spec)
-    try:
-        fit_rel, val_rel = split_indices(y[tr], sp.sequences[tr], "train"), split_indices(y[tr], sp.sequences[tr], "test")
-    except ValueError as e:
-        raise BadInput(f"cannot carve a validation split from {len(np.unique(sp.sequences[tr]))} training "
-                       f"sequences ({e}); use more data (--n-samples)") from None
-    return Prepared(x=sp.x, y=y, sequences=sp.sequences, class_names=tuple(names), source=sp.source, fit=tr[fit_rel],
-                    val=tr[val_rel], test=sp.test_idx, stats=normalization_stats(side_view(sp.x, tr), cfg),
+    # a validation side of its own: the whole training side trains; else the carve
+    fit, val = (tr, sp.val_idx) if len(sp.val_idx) else _carve(y, sp.sequences, tr)
+    return Prepared(x=sp.x, y=y, sequences=sp.sequences, class_names=tuple(names), source=sp.source, fit=fit,
+                    val=val, test=sp.test_idx, stats=normalization_stats(side_view(sp.x, tr), cfg),
                     inputs=_inputs_of(cfg), data=data, spec=sp.spec)
 
 

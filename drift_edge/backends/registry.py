@@ -19,8 +19,9 @@ def register(runtime: str, module: str) -> None:
     _MODULES[runtime] = module
 
 
-for _name in ("onnxruntime", "torchscript", "openvino", "pt2", "torch_eager"):
-    register("torch" if _name == "torch_eager" else _name, f"drift_edge.backends.{_name}.session")
+for _runtime, _package in (("onnxruntime", "onnxruntime"), ("torchscript", "torchscript"), ("openvino", "openvino"),
+                           ("pt2", "pt2"), ("torch", "torch_eager")):
+    register(_runtime, f"drift_edge.backends.{_package}.session")
 
 
 def runtimes() -> tuple[str, ...]:

@@ -162,11 +162,24 @@ def split_indices(y, sequences, split: str, test_size: float = TEST_SIZE,
     return tr if split == "train" else te
 
 
-def val_indices(y, sequences, train_idx) -> np.ndarray:
-    """The validation split training carves from the training side ``train_idx`` when there is
-    no validation side of its own: the sequence-level, stratified 20 % (random_state 42)."""
+def carve_validation(y, sequences, train_idx) -> tuple[np.ndarray, np.ndarray]:
+    """``(fit, val)``: the validation split carved from the training side ``train_idx`` where
+    there is no validation side of its own (the sequence-level, stratified 20 %, random_state 42)
+    and the rest, which trains. The one definition training and the export's accuracy control
+    share; BadInput when the side has too few sequences to carve."""
     train_idx = np.asarray(train_idx)
-    return train_idx[split_indices(np.asarray(y)[train_idx], np.asarray(sequences)[train_idx], "test")]
+    fit, val = stratified_group_split(np.asarray(y)[train_idx], np.asarray(sequences)[train_idx],
+                                      test_size=TEST_SIZE, random_state=SPLIT_RANDOM_STATE)
+    return train_idx[fit], train_idx[val]
+
+
+def _sequence_split(y, sequences, split: str) -> np.ndarray:
+    """One side of the sequence-level 80/20 split of a whole dataset (captures, legacy synthetic),
+    ``"val"`` carved from its training side."""
+    tr, te = stratified_group_split(y, sequences, test_size=TEST_SIZE, random_state=SPLIT_RANDOM_STATE)
+    if split == "test":
+        return te
+    return tr if split == "train" else carve_validation(y, sequences, tr)[1]
 
 
 def load_split(data: str, cfg, split: str, *, seed: int = 42, n_samples: int | None = None,
@@ -177,7 +190,7 @@ def load_split(data: str, cfg, split: str, *, seed: int = 42, n_samples: int | N
     Synthetic data: the train, validation or held-out side of :func:`synthetic_split`
     (``n_samples`` the training side, ``n_test`` the held-out side, default per preset; or exactly
     ``spec``); ``"val"`` is the validation side where the spec has one, else the split training
-    carves from the training side by sequence (:func:`val_indices`), and ``"train"`` is the whole
+    carves from the training side by sequence (:func:`carve_validation`), and ``"train"`` is the whole
     training side either way.
     Captures: the sequence-level, stratified 80/20 split (random_state 42), ``n_samples`` at most
     this many samples of the side (a deterministic subset drawn with ``seed``). ``info`` holds
@@ -190,15 +203,16 @@ def load_split(data: str, cfg, split: str, *, seed: int = 42, n_samples: int | N
     if data == "synthetic":
         sp = synthetic_split(cfg, n_train=n_samples, n_test=n_test, seed=seed, difficulty=difficulty, spec=spec)
         y, names = _align_classes(sp.y, sp.class_names, cfg)
-        idx = {"train": sp.train_idx, "test": sp.test_idx}.get(split)
-        if idx is None:
-            idx = sp.val_idx if len(sp.val_idx) else val_indices(y, sp.sequences, sp.train_idx)
+        if split != "val":
+            idx = sp.train_idx if split == "train" else sp.test_idx
+        else:
+            idx = sp.val_idx if len(sp.val_idx) else carve_validation(y, sp.sequences, sp.train_idx)[1]
         info = {"class_names": names, "sequences": sp.sequences[idx], "source": sp.source, "split": split,
                 "n_total": int(len(sp.y)), "spec": sp.spec}
         return side_view(sp.x, idx), y[idx], info      # a view: the sides are contiguous ranges
     x, y, seqs, names, source = load_dataset(data, cfg, seed=seed)
     y, names = _align_classes(y, names, cfg)
-    idx = val_indices(y, seqs, split_indices(y, seqs, "train")) if split == "val" else split_indices(y, seqs, split)
+    idx = _sequence_split(y, seqs, split)
     if n_samples is not None and n_samples < idx.size:
         idx = np.sort(np.random.default_rng(seed).choice(idx, n_samples, replace=False))
     info = {"class_names": names, "sequences": seqs[idx], "source": source, "split": split,
@@ -221,7 +235,7 @@ def checkpoint_split(data: str, cfg, split: str, train_info: dict | None):
         seed = int(ti.get("data_seed", 42))
         x, y, seqs, names, source = load_dataset(data, cfg, seed=seed, n_total=n, difficulty="easy")
         y, names = _align_classes(y, names, cfg)
-        idx = val_indices(y, seqs, split_indices(y, seqs, "train")) if split == "val" else split_indices(y, seqs, split)
+        idx = _sequence_split(y, seqs, split)
         return (np.ascontiguousarray(x[idx]), y[idx],
                 {"class_names": names, "sequences": seqs[idx], "source": source, "split": split, "n_total": n})
     return load_split(data, cfg, split)
@@ -255,7 +269,7 @@ def normalization_stats(X: np.ndarray, cfg, chunk: int = 64) -> dict:
     return {"band_mean": bm, "band_std": bs, "ratio_mean": rm, "ratio_std": rs}
 
 
-__all__ = ["DEFAULT_SPLIT_SIZES", "DEFAULT_VAL_SIZES", "check_n_val", "default_val_size", "MAX_N_SAMPLES", "Difficulty", "check_n_samples", "check_spec",
-           "checkpoint_split", "default_split_sizes", "generate", "load_captures", "load_dataset", "load_split",
-           "normalization_stats", "side_view", "split_indices", "stratified_group_split", "synthetic_spec", "val_indices",
+__all__ = ["DEFAULT_SPLIT_SIZES", "DEFAULT_VAL_SIZES", "MAX_N_SAMPLES", "Difficulty", "carve_validation",
+           "check_n_samples", "check_n_val", "check_spec", "checkpoint_split", "default_val_size", "default_split_sizes", "generate", "load_captures", "load_dataset", "load_split",
+           "normalization_stats", "side_view", "split_indices", "stratified_group_split", "synthetic_spec",
            "synthetic_split"]

@@ -11,8 +11,6 @@ TorchScript-based exporter only as a recorded fallback.
 """
 from __future__ import annotations
 
-from ...errors import storage_error
-
 import copy
 import logging
 import warnings
@@ -24,6 +22,7 @@ import torch
 from torch import nn
 
 from ...artifacts import ONNX_METADATA_KEY
+from ...errors import storage_error
 
 DEFAULT_OPSET = 20
 LEGACY_MAX_OPSET = 20

@@ -35,7 +35,7 @@ ORT_LEVELS = ("all", "extended")
 
 
 def file_session(model, threads: int | None = None, *, spin: bool = True, optimized_to=None,
-                     level: str = "all", quiet: bool = False):
+                 level: str = "all", quiet: bool = False):
     """An ONNX Runtime CPU session on ``model`` (a path or the model's bytes) with the session
     options that deploy (:func:`session_options`): what export validation, the int8
     evaluation, the activation choice and the optimised-graph census open on a file that is not
