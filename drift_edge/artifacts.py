@@ -27,7 +27,10 @@ import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .catalog import info as backend_info
+from .catalog import suffix_runtime
 from .errors import BadInput
+from .records import PRECISIONS, RUNTIMES, ArtifactRecord, file_problems, plain_relative, record_problems
 
 __all__ = [
     "MANIFEST",
@@ -58,13 +61,6 @@ TS_EXTRA_FILE = "drift_edge.json"        # TorchScript ``_extra_files`` name
 ONNX_METADATA_KEY = "drift_edge"         # ONNX ``metadata_props`` key
 OPENVINO_RT_KEY = "drift_edge"           # OpenVINO IR ``rt_info`` key
 PT2_METADATA_FILE = "drift_edge.json"    # file inside an AOTInductor ``.pt2`` package (a zip)
-#: runtimes of artifact files (the bench adds ``torch``: eager PyTorch from the checkpoint)
-RUNTIMES = ("torchscript", "onnxruntime", "openvino", "pt2")
-PRECISIONS = ("fp32", "bf16", "int8-dynamic", "int8-static")
-SUFFIX_RUNTIME = {".onnx": "onnxruntime", ".ts": "torchscript", ".pt": "torchscript",
-                  ".torchscript": "torchscript", ".xml": "openvino", ".pt2": "pt2"}
-#: statuses of a record whose file may exist (``failed``/``skipped`` records usually have none)
-STATUSES = ("ok", "failed-validation", "failed-tolerance", "inconclusive", "failed", "skipped")
 _SHA = re.compile(r"^[0-9a-f]{64}$")
 _CHUNK = 1 << 20
 
@@ -85,18 +81,21 @@ def sha256_file(path: str | os.PathLike) -> str:
     return h.hexdigest()
 
 
-def artifact_bytes(rec: dict) -> int:
+def artifact_bytes(rec: ArtifactRecord | dict) -> int:
     """What a manifest's artifact record weighs on disk: its file plus its companions (OpenVINO's
     ``.bin``, which holds the weights of the ``.xml``)."""
+    if isinstance(rec, ArtifactRecord):
+        return rec.total_bytes
     return int(rec["bytes"]) + sum(int(c.get("bytes") or 0) for c in rec.get("companions") or [])
 
 
 def runtime_of(path: str | os.PathLike) -> str:
-    suffix = Path(path).suffix
-    if suffix not in SUFFIX_RUNTIME:
+    """The runtime of an artifact file, by its suffix (:func:`drift_edge.catalog.suffix_runtime`)."""
+    suffix, known = Path(path).suffix, suffix_runtime()
+    if suffix not in known:
         raise BadInput(f"{path}: unknown artifact type {suffix or '(no suffix)'!r}; expected one of "
-                       + ", ".join(sorted(SUFFIX_RUNTIME)))
-    return SUFFIX_RUNTIME[suffix]
+                       + ", ".join(sorted(known)))
+    return known[suffix]
 
 
 # ---------------------------------------------------------------- manifest schema
@@ -104,31 +103,13 @@ def _is_int(v) -> bool:
     return isinstance(v, int) and not isinstance(v, bool)
 
 
-def _file_problems(rec, where: str, *, need_file: bool) -> list[str]:
-    errs = []
-    p = rec.get("path")
-    if not isinstance(p, str) or not p:
-        return [f"{where}.path must be a non-empty relative path"]
-    if not _plain_relative(p):
-        errs.append(f"{where}.path {p!r} is not a plain relative path inside the export folder; refused")
-    sha, size = rec.get("sha256"), rec.get("bytes")
-    if need_file or sha is not None or size is not None:
-        if not isinstance(sha, str) or not _SHA.match(sha):
-            errs.append(f"{where}.sha256 must be 64 hex digits (got {sha!r}); an artifact without its hash "
-                        "cannot be verified")
-        if not _is_int(size) or size < 0:
-            errs.append(f"{where}.bytes must be a non-negative integer (got {size!r})")
-    return errs
-
-
 #: an export writes one record per (runtime, precision): 5 runtimes x 4 precisions at the most
 MAX_ARTIFACTS = 32
-#: record fields that are fractions (a share, an agreement, an accuracy)
-SHARES = ("int8_mac_share", "top1_agreement", "accuracy", "f1")
 
 
 def validate_manifest(m, where: str = "manifest") -> list[str]:
-    """Problems with a manifest document (empty when it follows the schema)."""
+    """Problems with a manifest document (empty when it follows the schema); each artifact record
+    is checked by :func:`drift_edge.records.record_problems`, the checks of its fields."""
     if not isinstance(m, dict):
         return [f"{where}: not a JSON object"]
     errs = []
@@ -147,7 +128,7 @@ def validate_manifest(m, where: str = "manifest") -> list[str]:
         if not isinstance(ck, dict):
             errs.append(f"{where}: checkpoint must be an object")
         else:
-            errs += _file_problems(ck, f"{where}: checkpoint", need_file=True)
+            errs += file_problems(ck, f"{where}: checkpoint", need_file=True)
     arts = m.get("artifacts")
     if not isinstance(arts, list):
         return errs + [f"{where}: artifacts must be a list"]
@@ -157,33 +138,12 @@ def validate_manifest(m, where: str = "manifest") -> list[str]:
     seen: set = set()
     for i, a in enumerate(arts):
         w = f"{where}: artifacts[{i}]"
-        if not isinstance(a, dict):
-            errs.append(f"{w} is not an object")
-            continue
-        key = (a.get("runtime"), a.get("precision"))
-        if key in seen:
-            errs.append(f"{w}: a second record of {key[0]}:{key[1]} (each runtime and precision is exported once)")
-        seen.add(key)
-        for f in SHARES:
-            v = a.get(f)
-            if v is not None and not (isinstance(v, (int, float)) and not isinstance(v, bool) and 0.0 <= v <= 1.0):
-                errs.append(f"{w}.{f} must be a fraction in [0, 1] or null, got {v!r}")
-        if a.get("runtime") not in RUNTIMES:
-            errs.append(f"{w}.runtime {a.get('runtime')!r} is not one of {', '.join(RUNTIMES)}")
-        if a.get("precision") not in PRECISIONS:
-            errs.append(f"{w}.precision {a.get('precision')!r} is not one of {', '.join(PRECISIONS)}")
-        if a.get("status", "ok") not in STATUSES:
-            errs.append(f"{w}.status {a.get('status')!r} is not one of {', '.join(STATUSES)}")
-        errs += _file_problems(a, w, need_file=a.get("status", "ok") == "ok")
-        comps = a.get("companions", [])
-        if not isinstance(comps, list):
-            errs.append(f"{w}.companions must be a list")
-            continue
-        for j, c in enumerate(comps):
-            if not isinstance(c, dict):
-                errs.append(f"{w}.companions[{j}] is not an object")
-            else:
-                errs += _file_problems(c, f"{w}.companions[{j}]", need_file=a.get("sha256") is not None)
+        if isinstance(a, dict):
+            key = (a.get("runtime"), a.get("precision"))
+            if key in seen:
+                errs.append(f"{w}: a second record of {key[0]}:{key[1]} (each runtime and precision is exported once)")
+            seen.add(key)
+        errs += record_problems(a, w)
     return errs
 
 
@@ -201,14 +161,9 @@ def _read_manifest(path: Path) -> dict:
 
 
 # ---------------------------------------------------------------- containment
-def _plain_relative(rel) -> bool:
-    return (isinstance(rel, str) and bool(rel) and not os.path.isabs(rel) and not rel.startswith(("/", "\\"))
-            and ".." not in Path(rel).parts and "\x00" not in rel and Path(rel).parts != ())
-
-
 def _inside(folder_real: str, rel: str, manifest_path: Path) -> Path:
     """The real path of ``rel`` (from a manifest), refused unless it lies inside the folder."""
-    if not _plain_relative(rel):
+    if not plain_relative(rel):
         raise ContainmentError(f"{manifest_path}: path {rel!r} is not a plain relative path inside the export "
                                "folder; refused (re-run `drift-edge export`)")
     real = os.path.realpath(os.path.join(folder_real, rel))
@@ -218,20 +173,20 @@ def _inside(folder_real: str, rel: str, manifest_path: Path) -> Path:
     return Path(real)
 
 
-def _verify_file(real: Path, rec: dict, shown: str) -> None:
+def _verify_file(real: Path, sha256, size_recorded, shown: str) -> None:
     if not real.is_file():
         raise BadInput(f"{shown} is listed in the manifest but does not exist; re-run `drift-edge export`")
-    if not isinstance(rec.get("sha256"), str) or not _SHA.match(rec["sha256"]):
+    if not isinstance(sha256, str) or not _SHA.match(sha256):
         raise IntegrityError(f"{shown}: the manifest records no valid sha256 for it; cannot verify, refused")
     size = real.stat().st_size
-    if size != rec.get("bytes"):
-        raise IntegrityError(f"{shown}: size {size} != {rec.get('bytes')} bytes in the manifest; the file was "
+    if size != size_recorded:
+        raise IntegrityError(f"{shown}: size {size} != {size_recorded} bytes in the manifest; the file was "
                              "modified or truncated, re-export it")
 
 
-def _check_digest(got: str, rec: dict, shown: str) -> None:
-    if got != rec["sha256"]:
-        raise IntegrityError(f"{shown}: sha256 {got[:12]}... does not match the manifest's {rec['sha256'][:12]}...; "
+def _check_digest(got: str, sha256: str, shown: str) -> None:
+    if got != sha256:
+        raise IntegrityError(f"{shown}: sha256 {got[:12]}... does not match the manifest's {sha256[:12]}...; "
                              "the file was modified after export, refusing to use it")
 
 
@@ -246,13 +201,15 @@ class Artifact:
     runtime: str
     precision: str
     verified: bool
-    record: dict | None = field(default=None, repr=False)
+    record: ArtifactRecord | None = field(default=None, repr=False)
     export: Export | None = field(default=None, repr=False)
     companions: tuple[Path, ...] = ()   # real paths of companion files (OpenVINO .bin)
+    #: what the file must hash to (the record's, or the checkpoint's for eager torch); None: unverified
+    sha256: str | None = None
 
     @property
     def status(self) -> str:
-        return (self.record or {}).get("status", "ok")
+        return "ok" if self.record is None else self.record.status
 
     @property
     def manifest(self) -> dict | None:
@@ -263,14 +220,13 @@ class Artifact:
         that was checked (a verified artifact is re-checked here, not trusted from before)."""
         data = self.path.read_bytes()
         if self.verified:
-            _check_digest(hashlib.sha256(data).hexdigest(), self.record, str(self.path))
+            _check_digest(hashlib.sha256(data).hexdigest(), self.sha256, str(self.path))
         return data
 
     def read_companion(self, i: int = 0) -> bytes:
         data = self.companions[i].read_bytes()
         if self.verified:
-            rec = self.record["companions"][i]
-            _check_digest(hashlib.sha256(data).hexdigest(), rec, str(self.companions[i]))
+            _check_digest(hashlib.sha256(data).hexdigest(), self.record.companions[i].sha256, str(self.companions[i]))
         return data
 
     def metadata(self) -> dict:
@@ -284,6 +240,8 @@ class Export:
     real: str             # os.path.realpath of the folder: the containment root
     manifest_path: Path
     manifest: dict = field(repr=False)
+    #: the manifest's artifact records, read once when the export is opened
+    records: tuple[ArtifactRecord, ...] = field(default=(), repr=False)
 
     @property
     def arch(self) -> str:
@@ -302,50 +260,46 @@ class Export:
         """``[bands, H, W]`` (no batch)."""
         return [int(s) for s in self.manifest["input"]["shape"][1:]]
 
-    @property
-    def records(self) -> list[dict]:
-        return list(self.manifest["artifacts"])
-
     def path_of(self, rel: str) -> Path:
         return _inside(self.real, rel, self.manifest_path)
 
     def select(self, runtime: str | None = None, precision: str | None = None,
-               allow_failed: bool = False) -> dict:
+               allow_failed: bool = False) -> ArtifactRecord:
         """The record to load: status ``ok`` (any status with a file when ``allow_failed``),
         matching runtime/precision; ONNX Runtime fp32 first, then TorchScript fp32."""
         recs = [r for r in self.records
-                if (r.get("status", "ok") == "ok" or (allow_failed and r.get("sha256")))
-                and (runtime is None or r.get("runtime") == runtime)
-                and (precision is None or r.get("precision") == precision)]
+                if (r.status == "ok" or (allow_failed and r.has_file))
+                and (runtime is None or r.runtime == runtime)
+                and (precision is None or r.precision == precision)]
         if not recs:
-            have = ", ".join(f"{r.get('runtime')}/{r.get('precision')} ({r.get('status', 'ok')})" for r in self.records)
+            have = ", ".join(f"{r.runtime}/{r.precision} ({r.status})" for r in self.records)
             raise BadInput(f"{self.manifest_path}: no usable artifact for runtime={runtime or 'any'} "
                            f"precision={precision or 'any'}; the manifest has: {have or 'none'}")
         for pref in (("onnxruntime", "fp32"), ("torchscript", "fp32")):
             for r in recs:
-                if (r.get("runtime"), r.get("precision")) == pref:
+                if r.key == pref:
                     return r
         return recs[0]
 
-    def artifact(self, rec: dict) -> Artifact:
+    def artifact(self, rec: ArtifactRecord) -> Artifact:
         """Contain and verify (size now, sha256 when read) one record of this manifest."""
-        if rec.get("sha256") is None:
-            raise BadInput(f"{self.manifest_path}: {rec.get('path')} ({rec.get('status')}) has no file to load")
-        real = self.path_of(rec["path"])
-        _verify_file(real, rec, str(self.folder / rec["path"]))
+        if not rec.has_file:
+            raise BadInput(f"{self.manifest_path}: {rec.path} ({rec.status}) has no file to load")
+        real = self.path_of(rec.path)
+        _verify_file(real, rec.sha256, rec.bytes, str(self.folder / rec.path))
         comps = []
-        for c in rec.get("companions", []):
-            cr = self.path_of(c["path"])
-            _verify_file(cr, c, str(self.folder / c["path"]))
+        for c in rec.companions:
+            cr = self.path_of(c.path)
+            _verify_file(cr, c.sha256, c.bytes, str(self.folder / c.path))
             comps.append(cr)
-        return Artifact(real, rec["runtime"], rec["precision"], True, rec, self, tuple(comps))
+        return Artifact(real, rec.runtime, rec.precision, True, rec, self, tuple(comps), rec.sha256)
 
-    def verify(self, rec: dict) -> Artifact:
+    def verify(self, rec: ArtifactRecord) -> Artifact:
         """:meth:`artifact` plus a full sha256 of the file (and its companions) now."""
         art = self.artifact(rec)
-        _check_digest(sha256_file(art.path), rec, str(art.path))
-        for c, cr in zip(rec.get("companions", []), art.companions):
-            _check_digest(sha256_file(cr), c, str(cr))
+        _check_digest(sha256_file(art.path), rec.sha256, str(art.path))
+        for c, cr in zip(rec.companions, art.companions):
+            _check_digest(sha256_file(cr), c.sha256, str(cr))
         return art
 
     def checkpoint(self) -> Path:
@@ -355,8 +309,8 @@ class Export:
             raise BadInput(f"{self.manifest_path} records no checkpoint; re-run `drift-edge export`")
         real = self.path_of(ck["path"])
         shown = str(self.folder / ck["path"])
-        _verify_file(real, ck, shown)
-        _check_digest(sha256_file(real), ck, shown)
+        _verify_file(real, ck.get("sha256"), ck.get("bytes"), shown)
+        _check_digest(sha256_file(real), ck["sha256"], shown)
         return real
 
 
@@ -373,7 +327,8 @@ def open_export(path: str | os.PathLike) -> Export:
     real = os.path.realpath(folder)
     if os.path.dirname(os.path.realpath(p)) != real:
         raise ContainmentError(f"{p} is a symlink to a manifest outside its folder; refused")
-    return Export(folder, real, p, _read_manifest(p))
+    m = _read_manifest(p)
+    return Export(folder, real, p, m, tuple(ArtifactRecord.from_dict(a) for a in m["artifacts"]))
 
 
 def find_exports(root: str | os.PathLike, preset: str, archs=None) -> list[Export]:
@@ -423,10 +378,10 @@ def resolve(path: str | os.PathLike, *, runtime: str | None = None, precision: s
     beside = p.parent / MANIFEST
     if verify and beside.is_file():
         e = open_export(beside)
-        rec = next((r for r in e.records if os.path.normpath(str(r.get("path"))) == p.name), None)
+        rec = next((r for r in e.records if os.path.normpath(r.path) == p.name), None)
         if rec is not None:
-            if precision is not None and rec["precision"] != precision:
-                raise BadInput(f"{path} is {rec['precision']}, not {precision}")
+            if precision is not None and rec.precision != precision:
+                raise BadInput(f"{path} is {rec.precision}, not {precision}")
             return e.artifact(rec)
     meta = read_metadata(p)
     prec = meta.get("precision", "fp32")
@@ -447,6 +402,9 @@ def read_metadata(path: str | os.PathLike) -> dict:
         raw = _zip_member(path, TS_EXTRA_FILE if rt == "torchscript" else PT2_METADATA_FILE)
     elif rt == "openvino":
         raw = _openvino_rt_info(path)
+    elif not backend_info(rt).builtin:     # a plugin reads its own format (drift_edge.catalog)
+        import importlib
+        raw = importlib.import_module(backend_info(rt).module).read_metadata(path)
     else:
         props = {p.key: p.value for p in load_onnx_proto(path).metadata_props}
         if ONNX_METADATA_KEY not in props:

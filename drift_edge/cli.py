@@ -65,6 +65,12 @@ def main(argv=None) -> int:
     traceback and a line asking to report it), 130 interrupted."""
     from .telemetry import disable_telemetry
     disable_telemetry()   # before anything imports onnxruntime, openvino or nncf: nothing is ever sent
+    from . import catalog
+    try:
+        catalog.load_plugins()   # backend plugins first: every list of runtimes below includes them
+    except BadInput as e:
+        print(f"drift-edge: error: {_one_line(e)}", file=sys.stderr)
+        return BadInput.exit_code
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

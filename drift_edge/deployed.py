@@ -12,7 +12,8 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .artifacts import artifact_bytes, find_exports
+from .artifacts import find_exports
+from .records import ArtifactRecord
 
 #: eager PyTorch fp32 from the export's checkpoint: the reference every artifact is compared with
 EAGER = ("torch", "fp32")
@@ -22,7 +23,7 @@ EAGER = ("torch", "fp32")
 class Deployed:
     """One variant of an export that can be run: which model, which runtime and precision, and the
     verified file (the checkpoint for eager torch; ``None`` for a random-init model built in
-    memory). ``record``: the artifact's manifest record (empty for the checkpoint)."""
+    memory). ``record``: the artifact's manifest record (None for the checkpoint)."""
     arch: str
     preset: str
     runtime: str
@@ -36,7 +37,7 @@ class Deployed:
     input_shape: tuple[int, ...] = ()    # (bands, H, W), no batch
     params: int | None = None
     gflops: float | None = None
-    record: Mapping = field(default_factory=dict, repr=False, compare=False)
+    record: ArtifactRecord | None = field(default=None, repr=False, compare=False)
     manifest: Mapping = field(default_factory=dict, repr=False, compare=False)
 
     @property
@@ -76,20 +77,19 @@ def deployed_variants(exports, preset: str, archs: Iterable[str] | None = None, 
             variants.append(Deployed(runtime=EAGER[0], precision=EAGER[1], status="ok", path=e.checkpoint(),
                                      sha256=ck["sha256"], bytes=ck["bytes"], **common))
         for rec in e.records:
-            rt, prec = rec["runtime"], rec["precision"]
+            rt, prec, status = rec.runtime, rec.precision, rec.status
             if (rts is not None and rt not in rts) or (prs is not None and prec not in prs):
                 continue
-            status = rec.get("status", "ok")
-            row = {"arch": e.arch, "runtime": rt, "precision": prec, "path": str(e.folder / rec["path"]),
-                   "status": status, "error": rec.get("error")}
+            row = {"arch": e.arch, "runtime": rt, "precision": prec, "path": str(e.folder / rec.path),
+                   "status": status, "error": rec.error}
             if sts is not None and status not in sts:
-                skipped.append({**row, "reason": rec.get("error") or rec.get("reason") or f"status {status}"})
+                skipped.append({**row, "reason": rec.error or rec.reason or f"status {status}"})
                 continue
-            if rec.get("sha256") is None:
-                skipped.append({**row, "reason": rec.get("reason") or "artifact file not written"})
+            if not rec.has_file:
+                skipped.append({**row, "reason": rec.reason or "artifact file not written"})
                 continue
-            require_trusted(rt, rec, str(e.folder / rec["path"]), allow_code)
+            require_trusted(rt, rec, str(e.folder / rec.path), allow_code)
             art = e.verify(rec)
-            variants.append(Deployed(runtime=rt, precision=prec, status=status, path=art.path, sha256=rec["sha256"],
-                                     bytes=artifact_bytes(rec), record=rec, **common))
+            variants.append(Deployed(runtime=rt, precision=prec, status=status, path=art.path, sha256=rec.sha256,
+                                     bytes=rec.total_bytes, record=rec, **common))
     return variants, skipped

@@ -75,5 +75,5 @@ def measure_retention(manifest_path, runtime: str, precision: str, *, tolerance_
     out["measured_by"] = "drift-edge check: the deploy session on the export's held-out samples"
     out["eval_seconds"] = round(seconds, 3)
     out["eval_ms_per_sample"] = round(1000 * seconds / max(len(x), 1), 3)
-    out["artifact_sha256"] = (clf.artifact.record or {}).get("sha256")
+    out["artifact_sha256"] = clf.artifact.sha256
     return out

@@ -1,18 +1,318 @@
 """Records that cross seams (DESIGN.md section 4): one shape per kind, built in one place.
 
-For now: the manifest record of an artifact the host cannot build or run (OpenVINO bf16 on a
-host without bf16, a ``.pt2`` without a C++ compiler, a runtime that does not install). It has
-every field of a built record, with nothing measured, so consumers read it like any other and
-report it as skipped (with its reason), never as failed.
+:class:`ArtifactRecord` is one artifact of an export's manifest: identity (path, runtime,
+precision), integrity (sha256, bytes, companion files), status, its :class:`Parity` with eager
+PyTorch (fp32 artifacts), its :class:`Retention` against fp32 (accuracy, agreement and the
+paired statistics of :mod:`drift_edge.retention`), its int8 multiply-add share, and a read-only
+``extras`` mapping for what one runtime records of its own (OpenVINO's execution precision,
+ONNX Runtime's optimised-graph census, pt2's compile ISA, a fallback's attempts).
+
+- :meth:`ArtifactRecord.to_dict` is the manifest contract (docs/interfaces.md): the same keys a
+  record has always had, in the same places.
+- :func:`record_problems` is the manifest's per-record validator; its checks follow the fields.
+- :meth:`ArtifactRecord.from_dict` reads a record of any manifest drift-edge wrote (one written
+  before this class existed included: fp32 records used to keep their statistics under
+  ``stats``, now under ``retention`` like every other record).
+- :meth:`ArtifactRecord.from_producer` is where the export turns what each runtime's exporter or
+  quantiser returned into the record it writes: defaults filled one way (fp32 runs no int8
+  multiply-add), accuracy redacted once for random-init weights, and a producer that wrote a
+  broken record is an internal error, not a manifest.
+
+Only the standard library is imported here: the deploy path reads records without torch.
 """
 from __future__ import annotations
 
-#: fields a skipped record leaves empty: nothing was built, measured or judged
-_EMPTY = ("sha256", "bytes", "parity", "accuracy", "f1", "accuracy_delta", "top1_agreement", "logit_cosine",
+import os
+import re
+from dataclasses import dataclass, field, replace
+from pathlib import PurePath
+from types import MappingProxyType
+from typing import Any, Mapping
+
+from . import catalog
+from .errors import InternalError
+
+#: the built-in runtimes of artifact files (a plugin adds its own: :func:`drift_edge.catalog.artifact_runtimes`)
+RUNTIMES = ("torchscript", "onnxruntime", "openvino", "pt2")
+PRECISIONS = ("fp32", "bf16", "int8-dynamic", "int8-static")
+#: statuses of a record whose file may exist (``failed``/``skipped`` records usually have none)
+STATUSES = ("ok", "failed-validation", "failed-tolerance", "inconclusive", "failed", "skipped")
+#: record fields that are fractions (a share, an agreement, an accuracy)
+SHARES = ("int8_mac_share", "top1_agreement", "accuracy", "f1")
+#: what a retention's statistics may show on random-init weights: nothing that needs labels
+RANDOM_SAFE = ("n", "top1_agreement", "kl_mean", "logit_cosine")
+#: the point figures of a retention, stored flat in the record
+RETENTION_FIELDS = ("accuracy", "f1", "accuracy_delta", "top1_agreement", "logit_cosine")
+PARITY_FIELDS = ("max_abs", "max_rel", "top1_agreement", "ties", "batches", "n_samples", "tolerance", "per_batch")
+#: the manifest's key order: identity, integrity, status, then what was measured
+_ORDER = ("path", "runtime", "precision", "sha256", "bytes", "status", "parity", *RETENTION_FIELDS,
           "int8_mac_share")
+_TYPED = frozenset(_ORDER) | {"retention", "stats", "companions", "reason", "error", "failure"}
+_SHA = re.compile(r"^[0-9a-f]{64}$")
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def plain_relative(rel) -> bool:
+    """A path that stays inside the folder it is relative to, by its spelling alone."""
+    return (isinstance(rel, str) and bool(rel) and not os.path.isabs(rel) and not rel.startswith(("/", "\\"))
+            and ".." not in PurePath(rel).parts and "\x00" not in rel and PurePath(rel).parts != ())
+
+
+def file_problems(rec: Mapping, where: str, *, need_file: bool) -> list[str]:
+    """Problems with a file reference (``path``, ``sha256``, ``bytes``) of a manifest."""
+    errs = []
+    p = rec.get("path")
+    if not isinstance(p, str) or not p:
+        return [f"{where}.path must be a non-empty relative path"]
+    if not plain_relative(p):
+        errs.append(f"{where}.path {p!r} is not a plain relative path inside the export folder; refused")
+    sha, size = rec.get("sha256"), rec.get("bytes")
+    if need_file or sha is not None or size is not None:
+        if not isinstance(sha, str) or not _SHA.match(sha):
+            errs.append(f"{where}.sha256 must be 64 hex digits (got {sha!r}); an artifact without its hash "
+                        "cannot be verified")
+        if not _is_int(size) or size < 0:
+            errs.append(f"{where}.bytes must be a non-negative integer (got {size!r})")
+    return errs
+
+
+def record_problems(a, where: str) -> list[str]:
+    """Problems with one artifact record of a manifest (empty when :meth:`ArtifactRecord.from_dict`
+    can read it): the checks of its fields."""
+    if not isinstance(a, Mapping):
+        return [f"{where} is not an object"]
+    errs = []
+    for f in SHARES:
+        v = a.get(f)
+        if v is not None and not (_is_number(v) and 0.0 <= v <= 1.0):
+            errs.append(f"{where}.{f} must be a fraction in [0, 1] or null, got {v!r}")
+    for f in ("accuracy_delta", "logit_cosine"):
+        v = a.get(f)
+        if v is not None and not _is_number(v):
+            errs.append(f"{where}.{f} must be a number or null, got {v!r}")
+    known = catalog.artifact_runtimes()
+    if a.get("runtime") not in known:
+        errs.append(f"{where}.runtime {a.get('runtime')!r} is not one of {', '.join(known)}")
+    if a.get("precision") not in PRECISIONS:
+        errs.append(f"{where}.precision {a.get('precision')!r} is not one of {', '.join(PRECISIONS)}")
+    status = a.get("status", "ok")
+    if status not in STATUSES:
+        errs.append(f"{where}.status {status!r} is not one of {', '.join(STATUSES)}")
+    errs += file_problems(a, where, need_file=status == "ok")
+    for f in ("parity", "retention", "stats"):
+        if a.get(f) is not None and not isinstance(a.get(f), Mapping):
+            errs.append(f"{where}.{f} must be an object or null")
+    for f in ("reason", "error", "failure"):
+        if a.get(f) is not None and not isinstance(a.get(f), str):
+            errs.append(f"{where}.{f} must be a string or null")
+    comps = a.get("companions", [])
+    if not isinstance(comps, list):
+        errs.append(f"{where}.companions must be a list")
+        return errs
+    for j, c in enumerate(comps):
+        if not isinstance(c, Mapping):
+            errs.append(f"{where}.companions[{j}] is not an object")
+        else:
+            errs += file_problems(c, f"{where}.companions[{j}]", need_file=a.get("sha256") is not None)
+    return errs
+
+
+def _frozen(d: Mapping | None) -> Mapping | None:
+    return None if d is None else MappingProxyType(dict(d))
+
+
+@dataclass(frozen=True)
+class FileRef:
+    """A file of an export: where it is (relative to the folder) and what it must hash to."""
+    path: str
+    sha256: str | None = None
+    bytes: int | None = None
+
+    def to_dict(self) -> dict:
+        return {"path": self.path, "sha256": self.sha256, "bytes": self.bytes}
+
+
+@dataclass(frozen=True)
+class Parity:
+    """An fp32 artifact against eager PyTorch on the same inputs (drift_edge.export.validate)."""
+    max_abs: float | None = None
+    max_rel: float | None = None
+    top1_agreement: float | None = None
+    ties: int | None = None
+    batches: tuple = ()
+    n_samples: int | None = None
+    tolerance: Any = None
+    per_batch: Any = None
+    more: Mapping = field(default_factory=dict)     # a key this class does not name, kept as written
+    keys: tuple[str, ...] = PARITY_FIELDS           # the keys written, in order (a runtime may write fewer)
+
+    @classmethod
+    def from_dict(cls, d: Mapping) -> Parity:
+        known = {k: d[k] for k in PARITY_FIELDS if k in d}
+        if isinstance(known.get("batches"), list):
+            known["batches"] = tuple(known["batches"])
+        return cls(**known, more=_frozen({k: v for k, v in d.items() if k not in PARITY_FIELDS}), keys=tuple(d))
+
+    def to_dict(self) -> dict:
+        out = {}
+        for k in self.keys:
+            out[k] = self.more[k] if k in self.more else getattr(self, k)
+        if "batches" in out and isinstance(out["batches"], tuple):
+            out["batches"] = list(out["batches"])
+        return out
+
+
+@dataclass(frozen=True)
+class Retention:
+    """A variant against its fp32 reference on the same held-out samples: the point figures and,
+    in ``stats``, :func:`drift_edge.retention.compare`'s intervals, paired table and verdict."""
+    accuracy: float | None = None
+    f1: float | None = None
+    accuracy_delta: float | None = None
+    top1_agreement: float | None = None
+    logit_cosine: float | None = None
+    stats: Mapping | None = None
+
+    @property
+    def verdict(self) -> str | None:
+        return (self.stats or {}).get("verdict")
+
+    @property
+    def empty(self) -> bool:
+        return self.stats is None and all(getattr(self, k) is None for k in RETENTION_FIELDS)
+
+    def redacted(self) -> Retention:
+        """What random-init weights may show: agreement and cosine, never an accuracy (their
+        labels mean nothing)."""
+        stats = None if self.stats is None else {k: self.stats[k] for k in RANDOM_SAFE if k in self.stats}
+        return replace(self, accuracy=None, f1=None, accuracy_delta=None, stats=_frozen(stats))
+
+
+@dataclass(frozen=True)
+class ArtifactRecord:
+    """One artifact of a manifest. Build it with :meth:`from_producer` (export),
+    :meth:`from_dict` (a manifest read back) or :meth:`skipped`; read it by attribute."""
+    path: str
+    runtime: str
+    precision: str
+    status: str = "ok"
+    sha256: str | None = None
+    bytes: int | None = None
+    companions: tuple[FileRef, ...] = ()
+    parity: Parity | None = None
+    retention: Retention = field(default_factory=Retention)
+    int8_mac_share: float | None = None
+    reason: str | None = None          # why it was skipped
+    error: str | None = None           # why it failed to build
+    failure: str | None = None         # why it failed its tolerance, or is inconclusive
+    extras: Mapping = field(default_factory=dict, repr=False)   # per runtime, as written
+
+    # ------------------------------------------------------------ reading
+    @classmethod
+    def from_dict(cls, d: Mapping, where: str = "record") -> ArtifactRecord:
+        """A manifest record; BadInput naming the first problem (:func:`record_problems`)."""
+        errs = record_problems(d, where)
+        if errs:
+            from .errors import BadInput
+            raise BadInput(errs[0] + (f" (+{len(errs) - 1} more problems)" if len(errs) > 1 else ""))
+        return cls._parse(d)
+
+    @classmethod
+    def _parse(cls, d: Mapping) -> ArtifactRecord:
+        # one home for the statistics: ``retention`` (an older fp32 record kept them under
+        # ``stats``; a pt2 int8 record wrote both, the same table twice)
+        stats = d.get("retention") if d.get("retention") is not None else d.get("stats")
+        extras = {k: v for k, v in d.items() if k not in _TYPED}
+        return cls(path=d["path"], runtime=d["runtime"], precision=d["precision"], status=d.get("status", "ok"),
+                   sha256=d.get("sha256"), bytes=d.get("bytes"),
+                   companions=tuple(FileRef(c["path"], c.get("sha256"), c.get("bytes"))
+                                    for c in d.get("companions") or ()),
+                   parity=None if d.get("parity") is None else Parity.from_dict(d["parity"]),
+                   retention=Retention(**{k: d.get(k) for k in RETENTION_FIELDS}, stats=_frozen(stats)),
+                   int8_mac_share=d.get("int8_mac_share"), reason=d.get("reason"), error=d.get("error"),
+                   failure=d.get("failure"), extras=MappingProxyType(extras))
+
+    @classmethod
+    def from_producer(cls, d: Mapping, *, weights: str) -> ArtifactRecord:
+        """The record the export writes from what a runtime's exporter or quantiser returned: an
+        fp32 artifact with a file runs no int8 multiply-add (0.0, as every fp32 record says), and
+        random-init weights never carry an accuracy. InternalError when the producer's record is
+        not one a manifest may hold: that is a bug in the producer."""
+        errs = record_problems(d, f"{d.get('runtime', '?')}:{d.get('precision', '?')} record")
+        if errs:
+            raise InternalError(f"an exporter returned a malformed artifact record: {errs[0]}")
+        rec = cls._parse(d)
+        if rec.precision == "fp32" and rec.int8_mac_share is None and rec.has_file:
+            rec = replace(rec, int8_mac_share=0.0)
+        if weights == "random-init":
+            rec = replace(rec, retention=rec.retention.redacted())
+        return rec
+
+    @classmethod
+    def skipped(cls, path: str, runtime: str, precision: str, reason: str, **extra) -> ArtifactRecord:
+        """An artifact this host cannot build or run (OpenVINO bf16 without bf16, a ``.pt2``
+        without a C++ compiler, a runtime that does not install): nothing built, measured or
+        judged, and reported as skipped with ``reason``, never as failed."""
+        return cls(path=path, runtime=runtime, precision=precision, status="skipped", reason=reason,
+                   extras=MappingProxyType(dict(extra)))
+
+    # ------------------------------------------------------------ the contract
+    def to_dict(self) -> dict:
+        """The manifest record (docs/interfaces.md)."""
+        r = self.retention
+        out = {"path": self.path, "runtime": self.runtime, "precision": self.precision, "sha256": self.sha256,
+               "bytes": self.bytes, "status": self.status}
+        if self.parity is not None:
+            out["parity"] = self.parity.to_dict()
+        out.update({k: getattr(r, k) for k in RETENTION_FIELDS})
+        out["int8_mac_share"] = self.int8_mac_share
+        if r.stats is not None:
+            out["retention"] = dict(r.stats)
+        for k in ("reason", "error", "failure"):
+            if getattr(self, k) is not None:
+                out[k] = getattr(self, k)
+        if self.companions:
+            out["companions"] = [c.to_dict() for c in self.companions]
+        out.update(self.extras)
+        return out
+
+    # ------------------------------------------------------------ what consumers ask
+    @property
+    def key(self) -> tuple[str, str]:
+        return (self.runtime, self.precision)
+
+    @property
+    def has_file(self) -> bool:
+        """A file was written (and is listed with its hash)."""
+        return self.sha256 is not None
+
+    @property
+    def is_int8(self) -> bool:
+        return self.precision.startswith("int8")
+
+    @property
+    def total_bytes(self) -> int:
+        """The file plus its companions (OpenVINO's ``.bin`` holds the weights of the ``.xml``)."""
+        return int(self.bytes or 0) + sum(int(c.bytes or 0) for c in self.companions)
+
+    @property
+    def why_not_ok(self) -> str | None:
+        """The one line that says why the status is not ``ok`` (None when it is)."""
+        if self.status == "ok":
+            return None
+        return self.error or self.failure or (self.reason if self.status == "skipped" else None)
+
+    def extra(self, key: str, default=None):
+        return self.extras.get(key, default)
 
 
 def skipped_artifact(path: str, runtime: str, precision: str, reason: str, **extra) -> dict:
-    """``status: "skipped"`` with ``reason``; ``extra`` adds runtime-specific fields."""
-    return {"path": path, "runtime": runtime, "precision": precision, **{k: None for k in _EMPTY},
-            "status": "skipped", "reason": reason, **extra}
+    """The manifest dict of :meth:`ArtifactRecord.skipped` (for producers that still return dicts)."""
+    return ArtifactRecord.skipped(path, runtime, precision, reason, **extra).to_dict()

@@ -26,10 +26,10 @@ from .errors import BadInput
 def expected_variants(formats, modes) -> set[tuple[str, str]]:
     """``{(runtime, precision)}`` an export of ``formats`` with int8 ``modes`` records (bf16
     included where OpenVINO is asked: a host without it writes a skip record)."""
+    from .catalog import runtime_of_format
     want = set()
-    fmt_rt = {"torchscript": "torchscript", "onnx": "onnxruntime", "openvino": "openvino", "pt2": "pt2"}
     for f in formats:
-        rt = fmt_rt[f]
+        rt = runtime_of_format(f)
         want.add((rt, "fp32"))
         if rt == "openvino":
             want.add((rt, "bf16"))
@@ -62,12 +62,12 @@ def reusable_export(folder: str | Path, checkpoint: str | Path, formats, modes) 
             return False, f"its weights are {m.get('weights')}"
         if (m.get("checkpoint") or {}).get("sha256") != sha256_file(checkpoint):
             return False, f"made from another checkpoint than {checkpoint}"
-        have = {(r["runtime"], r["precision"]) for r in export.records}
+        have = {r.key for r in export.records}
         missing = sorted(expected_variants(formats, modes) - have)
         if missing:
             return False, "it lacks " + ", ".join(f"{rt}:{p}" for rt, p in missing)
         for rec in export.records:
-            if rec.get("sha256"):
+            if rec.has_file:
                 export.verify(rec)
         export.checkpoint()
     except BadInput as e:

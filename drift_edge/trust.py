@@ -26,8 +26,6 @@ from pathlib import Path
 
 from .errors import BadInput
 
-#: the runtimes whose artifacts run code when loaded
-CODE_RUNTIMES = ("torchscript", "pt2")
 SCHEME = "hmac-sha256/v1"
 KEY_ENV = "DRIFT_EDGE_KEY_FILE"
 TRUST_HINT = ("load it only if you trust where it came from: pass --trust-code (CLI) or allow_code=True "
@@ -75,7 +73,16 @@ def load_key(create: bool = False) -> bytes | None:
     return _read_key(path)
 
 
-def _message(rec: dict) -> bytes:
+def _fields(rec) -> dict:
+    """The signed fields of a record (an ArtifactRecord, or its manifest dict while it is built)."""
+    if isinstance(rec, dict):
+        return rec
+    return {"sha256": rec.sha256, "runtime": rec.runtime, "precision": rec.precision, "path": rec.path,
+            "signature": rec.extra("signature")}
+
+
+def _message(rec) -> bytes:
+    rec = _fields(rec)
     return "\n".join([SCHEME, str(rec.get("sha256")), str(rec.get("runtime")), str(rec.get("precision")),
                       str(rec.get("path"))]).encode("utf-8")
 
@@ -91,7 +98,7 @@ def sign(rec: dict) -> dict | None:
 
 def made_here(rec: dict | None) -> bool:
     """Whether a record's signature verifies with this installation's key."""
-    sig = (rec or {}).get("signature")
+    sig = None if rec is None else _fields(rec).get("signature")
     key = load_key()
     if not isinstance(sig, dict) or key is None or sig.get("scheme") != SCHEME or not isinstance(sig.get("mac"), str):
         return False
@@ -100,7 +107,8 @@ def made_here(rec: dict | None) -> bool:
 
 def require_trusted(runtime: str, rec: dict | None, label: str, allow_code: bool) -> None:
     """BadInput unless ``runtime`` is not code, the caller allows code, or ``rec`` was made here."""
-    if runtime not in CODE_RUNTIMES or allow_code or made_here(rec):
+    from .catalog import code_runtimes
+    if runtime not in code_runtimes() or allow_code or made_here(rec):
         return
     what = ("a TorchScript module (it can read and write files when it runs)" if runtime == "torchscript" else
             "a .pt2 package (its shared library runs code when it is loaded)")

@@ -241,5 +241,5 @@ def test_every_record_of_a_fresh_export_verifies(tiny_exports):
     for e in artifacts.find_exports(tiny_exports, "tiny"):
         assert e.checkpoint().is_file()
         for rec in e.records:
-            if rec.get("sha256"):
+            if rec.has_file:
                 assert e.verify(rec).verified

@@ -7,24 +7,31 @@ from __future__ import annotations
 
 from ..deployed import Deployed, deployed_variants
 from ..errors import BadInput
+from ..records import ArtifactRecord
 
 #: per-artifact manifest fields carried into bench records (``retention``: the export's paired
 #: comparison with fp32, drift_edge.retention, so ``check --results`` judges from the results alone)
 CARRIED = ("accuracy", "accuracy_delta", "top1_agreement", "int8_mac_share", "retention")
 
 
-def _float_convs(rec: dict) -> int | None:
+def _float_convs(rec: ArtifactRecord | None) -> int | None:
     """Float convolutions ONNX Runtime's optimised graph keeps that no fallback asked for (its
     census), None when the export recorded none (OpenVINO's census, ``int8_mac_share`` from the
     executed graph, counts multiply-adds instead)."""
-    c = rec.get("ort_optimized_census")
+    c = None if rec is None else rec.extra("ort_optimized_census")
     return c["float_conv_unexpected"] if isinstance(c, dict) and isinstance(c.get("float_conv_unexpected"), int) else None
 
 
 def carried(v: Deployed) -> dict:
     """The manifest fields a bench record of ``v`` carries (:data:`CARRIED`, and the float
     convolutions ONNX Runtime's optimiser kept)."""
-    return {**{k: v.record.get(k) for k in CARRIED}, "float_conv_unexpected": _float_convs(v.record)}
+    rec = v.record
+    if rec is None:
+        return {**{k: None for k in CARRIED}, "float_conv_unexpected": None}
+    r = rec.retention
+    return {"accuracy": r.accuracy, "accuracy_delta": r.accuracy_delta, "top1_agreement": r.top1_agreement,
+            "int8_mac_share": rec.int8_mac_share, "retention": None if r.stats is None else dict(r.stats),
+            "float_conv_unexpected": _float_convs(rec)}
 
 
 def discover_variants(exports, preset: str, archs: list[str], runtimes: list[str], precisions: list[str],

@@ -13,10 +13,11 @@ from dataclasses import asdict, dataclass, field, fields
 from . import SCHEMA_VERSION
 
 from ..artifacts import PRECISIONS as _ARTIFACT_PRECISIONS
-from ..artifacts import RUNTIMES as _ARTIFACT_RUNTIMES
+from ..catalog import runtimes as _runtimes
 
-#: ``torch`` is eager PyTorch from the checkpoint; the others run an exported artifact
-RUNTIMES = ("torch", *_ARTIFACT_RUNTIMES)
+#: ``torch`` is eager PyTorch from the checkpoint; the others run an exported artifact (the
+#: built-in ones and any backend plugin of this process, drift_edge.catalog)
+RUNTIMES = _runtimes()
 PRECISIONS = _ARTIFACT_PRECISIONS
 
 

@@ -15,6 +15,7 @@ real measurements; records carry ``injected_delay_ms`` when it applied.
 """
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import sys
@@ -118,7 +119,7 @@ def _eager(spec, threads: int):
     m = export.manifest
     meta = {"input": m["input"], "class_names": m["class_names"], "normalization": m.get("normalization")}
     art = Artifact(path=ck, runtime="torch", precision="fp32", verified=True, export=export,
-                   record={"sha256": m["checkpoint"]["sha256"], "path": m["checkpoint"]["path"]})
+                   sha256=m["checkpoint"]["sha256"])
     return Classifier(art, open_artifact(art, threads), meta)
 
 
@@ -161,15 +162,19 @@ def run(spec: dict) -> dict:
     delay_ms = injected_delay_ms(spec["arch"], spec["runtime"], spec["precision"])
     t_imp = time.perf_counter()
     rt = spec["runtime"]
-    if rt in ("torch", "torchscript", "pt2"):
+    from drift_edge import catalog
+    backend = catalog.info(rt)
+    if backend is None:
+        raise BadInput(f"unknown runtime {rt!r}")
+    if backend.torch_threads:
         import torch  # noqa: F401
         _torch_threads(threads)
     elif rt == "onnxruntime":
         import onnxruntime  # noqa: F401
     elif rt == "openvino":
         import openvino  # noqa: F401
-    else:
-        raise BadInput(f"unknown runtime {rt!r}")
+    else:                 # a plugin: its backend module imports its runtime (timed as the import)
+        importlib.import_module(backend.module)
     import_s = time.perf_counter() - t_imp
     x = _input(spec["input_shape"], spec.get("seed", 0))
     # cold start: load (verification included) + first predict, as a robot starting up pays it
@@ -208,7 +213,7 @@ def run(spec: dict) -> dict:
         "verified": clf.verified, "artifact": str(clf.path),
         # the bytes this process loaded (verified against the manifest it read): the parent refuses a
         # round whose file is not the one it discovered (an export replaced during the bench)
-        "sha256": (clf.artifact.record or {}).get("sha256"),
+        "sha256": clf.artifact.sha256,
         "weights": (clf.manifest or {}).get("weights"),
         "env": {k: os.environ.get(k) for k in THREAD_ENV},
         "import_ms": import_s * 1e3, "load_ms": load_s * 1e3, "first_ms": first_s * 1e3,

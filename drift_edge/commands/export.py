@@ -3,10 +3,14 @@ from __future__ import annotations
 
 import sys
 
-from ..artifacts import artifact_bytes
 from ..errors import BadInput, CheckFailed
 from ..models import get_preset, resolve_archs
+from ..records import ArtifactRecord
 from ._common import add_arch, add_force, add_preset
+
+
+def _records(m: dict) -> list[ArtifactRecord]:
+    return [ArtifactRecord.from_dict(a) for a in m["artifacts"]]
 
 NAME = "export"
 HELP = "export TorchScript and ONNX artifacts (fp32 validated against PyTorch, int8) with a manifest"
@@ -86,13 +90,13 @@ def run(args) -> int:
             failed.append((arch, str(e)))
             print(f"{arch}: FAILED validation; previous export (if any) left untouched", file=sys.stderr)
     _summary(manifests)
-    if any(r.get("runtime") == "torchscript" for m in manifests for r in m["artifacts"]):
+    if any(r.runtime == "torchscript" for m in manifests for r in _records(m)):
         print("note: torch.jit.trace/freeze/save are deprecated in torch 2.13 but supported; the warnings are "
               "recorded in each manifest (artifacts[].deprecations)")
-    weak = [f"{m['arch']}/{r['path']} {r['precision']} ({r.get('status')})" for m in manifests for r in m["artifacts"]
-            if r.get("status") not in ("ok", "skipped")]
-    skipped = [f"{m['arch']} {r['runtime']}:{r['precision']} ({r.get('reason') or 'skipped'})" for m in manifests
-               for r in m["artifacts"] if r.get("status") == "skipped"]
+    weak = [f"{m['arch']}/{r.path} {r.precision} ({r.status})" for m in manifests for r in _records(m)
+            if r.status not in ("ok", "skipped")]
+    skipped = [f"{m['arch']} {r.runtime}:{r.precision} ({r.reason or 'skipped'})" for m in manifests
+               for r in _records(m) if r.status == "skipped"]
     if skipped:
         print(f"note: {len(skipped)} variant(s) skipped: this host cannot build or run them: {'; '.join(skipped)}")
     if weak:
@@ -113,17 +117,16 @@ def _summary(manifests) -> None:
     print(hdr)
     print("-" * len(hdr))
     for m in manifests:
-        for r in m["artifacts"]:
-            par = r.get("parity") or {}
-            acc = r.get("accuracy")
-            top1 = r.get("top1_agreement")
-            exp = r.get("exporter") or ""
-            if r.get("fallback_reason"):
-                exp += f" (fallback: {r['fallback_reason'][:60]})"
-            if r.get("opset"):
-                exp += f" opset {r['opset']}"
-            print(f"{m['arch']:<14} {r['path']:<24} {r['runtime']:<12} {r['precision']:<13} {r.get('status')!s:<18} "
-                  f"{artifact_bytes(r) if r.get('bytes') else 0:>10,} {_g(par.get('max_abs')):>9} {_g(par.get('max_rel')):>9} "
+        for r in _records(m):
+            par = r.parity
+            acc, top1 = r.retention.accuracy, r.retention.top1_agreement
+            exp = r.extra("exporter") or ""
+            if r.extra("fallback_reason"):
+                exp += f" (fallback: {r.extra('fallback_reason')[:60]})"
+            if r.extra("opset"):
+                exp += f" opset {r.extra('opset')}"
+            print(f"{m['arch']:<14} {r.path:<24} {r.runtime:<12} {r.precision:<13} {r.status:<18} "
+                  f"{r.total_bytes:>10,} {_g(par and par.max_abs):>9} {_g(par and par.max_rel):>9} "
                   f"{'-' if top1 is None else f'{top1:.3f}':>6} {'-' if acc is None else f'{acc:.3f}':>6}  {exp}")
     for m in manifests:
         e = m["eval"]

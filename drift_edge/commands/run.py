@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 from ..errors import BadInput
+from ..records import ArtifactRecord
 from ._common import add_arch, add_force, add_preset, add_recipe, int_range, non_negative_float, positive_float
 
 NAME = "run"
@@ -195,10 +196,10 @@ def run(args) -> int:
             manifest = export_arch(arch, args.preset, args.exports, quantize=args.quantize,
                                    random_init=args.random_init, data=args.data,
                                    checkpoints_root=args.checkpoints_root, force=args.force)
-        failed += [f"{arch} {a['runtime']}:{a['precision']} ({a['status']})"
-                   for a in manifest["artifacts"] if a.get("status") not in ("ok", "skipped")]
-        skipped += [f"{arch} {a['runtime']}:{a['precision']} ({a.get('reason') or 'skipped'})"
-                    for a in manifest["artifacts"] if a.get("status") == "skipped"]
+        records = [ArtifactRecord.from_dict(a) for a in manifest["artifacts"]]
+        failed += [f"{arch} {a.runtime}:{a.precision} ({a.status})" for a in records if a.status not in ("ok", "skipped")]
+        skipped += [f"{arch} {a.runtime}:{a.precision} ({a.reason or 'skipped'})" for a in records
+                    if a.status == "skipped"]
     stage("bench")
     doc = run_bench(exports=args.exports, preset=args.preset, archs=archs, threads=threads,
                     mode="thorough" if args.thorough else "quick", allow_code=True)   # made by this run

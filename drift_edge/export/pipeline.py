@@ -14,10 +14,12 @@ import torch
 
 from ..artifacts import check_external_data
 from ..errors import BadInput, CheckFailed, InternalError, StorageError, storage_error, storage_message
+from ..records import ArtifactRecord
 from ..fileio import atomic_write_json, check_output_dir, replace_dir, sha256_file, staging_dir
 from .manifest import ARTIFACT_NAMES, CHECKPOINT_NAME, ONNX_METADATA_KEY, build_manifest, metadata_json, model_metadata
 from .validate import edge_cases, failure_table, tolerance_for, validate_artifact, with_cases_subset
 
+#: the built-in formats; a backend plugin adds its own (drift_edge.catalog.formats)
 FORMATS = ("torchscript", "onnx", "openvino", "pt2")
 #: what ``drift-edge export`` writes without --formats: ``pt2`` (an AOTInductor package: a C++
 #: compile per model, tied to this CPU's ISA) is opt-in
@@ -53,10 +55,12 @@ def _say(progress: bool, msg: str, *, loud: bool = False) -> None:
 
 
 def parse_formats(formats) -> tuple[str, ...]:
+    from ..catalog import formats as known_formats
+    known = known_formats()
     items = [f.strip() for f in (formats.split(",") if isinstance(formats, str) else formats) if f.strip()]
-    bad = [f for f in items if f not in FORMATS]
+    bad = [f for f in items if f not in known]
     if bad or not items:
-        raise BadInput(f"unknown format(s) {', '.join(bad) or '(none)'}; valid: {', '.join(FORMATS)}")
+        raise BadInput(f"unknown format(s) {', '.join(bad) or '(none)'}; valid: {', '.join(known)}")
     if "openvino" in items and "onnx" not in items:
         raise BadInput("--formats openvino converts the validated fp32 ONNX: add onnx to --formats")
     return tuple(dict.fromkeys(items))
@@ -319,16 +323,20 @@ def _export_arch(arch, preset, out, *, checkpoint, formats, quantize, random_ini
             rec["parity"] = {k: par[k] for k in ("max_abs", "max_rel", "top1_agreement", "ties", "batches",
                                                  "n_samples", "tolerance", "per_batch")}
             rec["sha256"], rec["bytes"] = sha256_file(path), path.stat().st_size
-            rec.setdefault("int8_mac_share", 0.0)      # fp32: no int8 multiply-adds (as OpenVINO and pt2 record)
             failures += [{"arch": arch, "artifact": path.name, **f} for f in par["failures"]]
-            artifacts.append(_order(rec))
+            artifacts.append(rec)
             _say(progress, f"  {arch}: {path.name} {rec['status']}: max_abs {_fmt(par['max_abs'])}, "
                            f"max_rel {_fmt(par['max_rel'])}, top-1 {par['top1_agreement']:.3f}, {rec['bytes']:,} bytes")
         if "pt2" in formats:
             rec = _pt2_fp32(model, stage / ARTIFACT_NAMES[("pt2", "fp32")], example, meta_s, par_x, par_ref, tol,
                             par_names, par_ref_eval, len(cases), par_ey, cfg.num_classes, trained, progress, arch)
             failures += [{"arch": arch, "artifact": rec["path"], **f} for f in rec.pop("_failures", [])]
-            artifacts.append(_order(rec))
+            artifacts.append(rec)
+        for fmt in (f for f in formats if f not in FORMATS):      # backend plugins (drift_edge.catalog)
+            rec = _plugin_fp32(fmt, model, stage, example, meta_s, par_x, par_ref, tol, par_names, par_ref_eval,
+                               len(cases), par_ey, cfg.num_classes, trained, progress, arch)
+            failures += [{"arch": arch, "artifact": rec["path"], **f} for f in rec.pop("_failures", [])]
+            artifacts.append(rec)
         if "openvino" in formats:
             ov = _openvino(stage, embedded_meta, vx, ref, tol, names, len(cases), ey, cfg.num_classes, cx, cy,
                            weights, modes, progress, arch, fp32_subset=par_idx, control=control)
@@ -348,13 +356,15 @@ def _export_arch(arch, preset, out, *, checkpoint, formats, quantize, random_ini
             rec = pt2e_static_variant(model, stage, calib_x=cx, eval_x=ex, eval_y=ey, metadata=embedded_meta,
                                       weights=weights)
             _say(progress, f"  {arch}: {rec['path']} pt2 int8-static {rec.get('status')}")
-            artifacts.append(_order(rec))
+            artifacts.append(rec)
         for rec in artifacts:
             if rec["runtime"] == "onnxruntime" and rec.get("sha256"):
                 rec["external_data"] = check_external_data(stage / rec["path"])
         _sign_code(artifacts, progress)
-        manifest = build_manifest(meta, checkpoint=checkpoint_rec, eval_info=eval_info, artifacts=artifacts,
-                                  host_isa=isa_record(), exported_with=library_versions())
+        records = [ArtifactRecord.from_producer(r, weights=weights) for r in artifacts]   # the one place
+        manifest = build_manifest(meta, checkpoint=checkpoint_rec, eval_info=eval_info,
+                                  artifacts=[r.to_dict() for r in records], host_isa=isa_record(),
+                                  exported_with=library_versions())
         atomic_write_json(stage / "manifest.json", manifest)
         _reopen(stage)
         _publishable(stage)
@@ -389,10 +399,39 @@ def _pt2_fp32(model, path: Path, example, meta_s: str, vx, ref, tol, names, ref_
     rec["parity"] = {k: par[k] for k in ("max_abs", "max_rel", "top1_agreement", "ties", "batches",
                                          "n_samples", "tolerance", "per_batch")}
     rec["sha256"], rec["bytes"] = sha256_file(path), path.stat().st_size
-    rec.setdefault("int8_mac_share", 0.0)
     rec["_failures"] = par["failures"]
     _say(progress, f"  {arch}: {path.name} {rec['status']}: max_abs {_fmt(par['max_abs'])}, top-1 "
                    f"{par['top1_agreement']:.3f}, compile {rec.get('compile_s', 0):.0f} s")
+    return rec
+
+
+def _plugin_fp32(fmt: str, model, stage: Path, example, meta_s: str, vx, ref, tol, names, ref_eval, n_cases, ey,
+                 num_classes, trained, progress, arch) -> dict:
+    """A backend plugin's fp32 artifact: its exporter writes the file, its own session runs it,
+    and it is validated against eager like every built-in format (parity, accuracy, sha256)."""
+    import importlib
+
+    from ..catalog import info, runtime_of_format
+    backend = info(runtime_of_format(fmt))
+    mod = importlib.import_module(backend.module)
+    path = stage / backend.artifacts["fp32"]
+    _say(progress, f"  {arch}: exporting {fmt} fp32 -> {path.name} (backend {backend.module})")
+    extra = dict(mod.export_fp32(model, path, example, meta_s) or {})
+    if not path.is_file():
+        raise InternalError(f"backend {backend.runtime}: export_fp32 wrote no {path.name}")
+    if mod.read_metadata(path) != meta_s:
+        raise CheckFailed(f"{arch}: {path.name} lost its embedded metadata on reload")
+    session = mod.file_session(path)
+    par = validate_artifact(session.run, vx, ref, tol, names)
+    rec = {"path": path.name, "runtime": backend.runtime, "precision": "fp32", **extra}
+    rec.update(_artifact_accuracy(ref_eval, par["logits"], n_cases, ey, num_classes, trained))
+    rec["status"] = "ok" if par["ok"] else "failed-validation"
+    rec["parity"] = {k: par[k] for k in ("max_abs", "max_rel", "top1_agreement", "ties", "batches",
+                                         "n_samples", "tolerance", "per_batch")}
+    rec["sha256"], rec["bytes"] = sha256_file(path), path.stat().st_size
+    rec["_failures"] = par["failures"]
+    _say(progress, f"  {arch}: {path.name} {rec['status']}: max_abs {_fmt(par['max_abs'])}, top-1 "
+                   f"{par['top1_agreement']:.3f}")
     return rec
 
 
@@ -414,7 +453,7 @@ def _openvino(stage: Path, meta, vx, ref, tol, names, n_cases, ey, num_classes, 
     for r in records:
         _say(progress, f"  {arch}: {r['path']} openvino {r['precision']} {r.get('status')}"
                        + (f" ({r.get('reason')})" if r.get("reason") else ""))
-    return [_order(r) for r in records]
+    return records
 
 
 def _quantize(model, stage: Path, modes, cx, ex, ey, embedded_meta, weights, progress, arch,
@@ -469,10 +508,11 @@ def _keep_what_the_old_export_has(final: Path, manifest: dict) -> None:
 def _sign_code(artifacts: list[dict], progress: bool) -> None:
     """Sign every TorchScript and .pt2 record with this installation's key (drift_edge.trust), so
     they load without --trust-code here and nowhere else."""
-    from ..trust import CODE_RUNTIMES, key_path, sign
+    from ..catalog import code_runtimes
+    from ..trust import key_path, sign
     unsigned = []
     for rec in artifacts:
-        if rec["runtime"] in CODE_RUNTIMES and rec.get("sha256"):
+        if rec["runtime"] in code_runtimes() and rec.get("sha256"):
             sig = sign(rec)
             if sig is None:
                 unsigned.append(rec["path"])
@@ -489,7 +529,7 @@ def _reopen(stage: Path) -> None:
     from ..artifacts import open_export
     export = open_export(stage)
     for rec in export.records:
-        if rec.get("sha256") is not None:
+        if rec.has_file:
             export.verify(rec)
     export.checkpoint()
 
@@ -519,14 +559,6 @@ def _artifact_accuracy(ref_eval, logits, n_cases, ey, num_classes, trained) -> d
         r.update(accuracy=None, f1=None, accuracy_delta=None)
     r.pop("n_samples", None)
     return r
-
-
-_ORDER = ("path", "runtime", "precision", "sha256", "bytes", "status", "parity", "accuracy", "f1",
-          "accuracy_delta", "top1_agreement", "logit_cosine", "int8_mac_share", "exporter", "fallback_reason", "opset")
-
-
-def _order(rec: dict) -> dict:
-    return {**{k: rec[k] for k in _ORDER if k in rec}, **{k: v for k, v in rec.items() if k not in _ORDER}}
 
 
 def _fmt(v) -> str:

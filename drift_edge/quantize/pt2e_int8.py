@@ -309,9 +309,9 @@ def pt2e_static_variant(model, out_dir, *, calib_x: np.ndarray, eval_x: np.ndarr
             if judged and not good and sensitive:
                 attempts.append(_build_and_eval(fp32, final, sensitive, **kw))
                 good = _passes(attempts[-1]["accuracy_delta"], tolerance_pts)
-            result = attempts[-1]
             from .variants import shown_stats, tolerance_status
-            result = {**result, "retention": shown_stats(result.pop("stats", None), judged)}
+            result = dict(attempts[-1])
+            result["retention"] = shown_stats(result.pop("stats", None), judged)   # one copy, redacted
             rec.update({k: v for k, v in result.items() if k != "n_samples"})
             if len(attempts) > 1:
                 rec["attempts"] = [{k: a[k] for k in ("excluded", "accuracy", "accuracy_delta", "top1_agreement",

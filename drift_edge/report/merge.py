@@ -9,7 +9,9 @@ import re
 from datetime import datetime, timezone
 from pathlib import Path
 
+from .. import catalog
 from ..errors import BadInput
+from ..records import ArtifactRecord
 
 SCHEMA_VERSION = 1
 RUNTIME_LABEL = {"torch": "PyTorch eager", "torchscript": "TorchScript", "pt2": "PyTorch AOTInductor (.pt2)",
@@ -27,7 +29,7 @@ def variant_key(runtime: str, precision: str) -> tuple:
 
 
 def variant_label(runtime: str, precision: str) -> str:
-    return f"{RUNTIME_LABEL.get(runtime, runtime)} {precision}"
+    return f"{RUNTIME_LABEL.get(runtime) or catalog.label(runtime)} {precision}"
 
 
 def _read_json(path: Path, what: str) -> dict:
@@ -117,7 +119,7 @@ def load_manifests(exports_dir: str | Path | None) -> dict[str, dict]:
     for p in paths:
         e = open_export(p)          # schema and containment of the manifest itself
         for rec in e.records:       # a report never describes a file outside its export folder
-            if rec.get("sha256") is not None:
+            if rec.has_file:
                 e.verify(rec)
         m = dict(e.manifest)
         m["_dir"] = str(e.folder)
@@ -125,22 +127,29 @@ def load_manifests(exports_dir: str | Path | None) -> dict[str, dict]:
     return out
 
 
-def find_artifact(manifest: dict | None, runtime: str, precision: str, artifact_path: str | None = None) -> dict | None:
+def records_of(manifest: dict | None) -> list[ArtifactRecord]:
+    """The artifact records of a manifest the report read (:func:`load_manifests` validated it)."""
+    if not manifest:
+        return []
+    where = f"{manifest.get('preset')}/{manifest.get('arch')} manifest: artifacts"
+    return [ArtifactRecord.from_dict(a, f"{where}[{i}]") for i, a in enumerate(manifest.get("artifacts", []))]
+
+
+def find_artifact(manifest: dict | None, runtime: str, precision: str,
+                  artifact_path: str | None = None) -> ArtifactRecord | None:
     """The manifest's artifact record for one bench result: matched on runtime, precision and the
     artifact's file name, else on runtime and precision, else on the file name alone. (One file can
     back two records: OpenVINO's fp32 and bf16 variants are one IR compiled with two precision hints.)"""
-    if not manifest:
-        return None
-    arts = manifest.get("artifacts", [])
+    arts = records_of(manifest)
     name = Path(str(artifact_path)).name if artifact_path else None
-    same = [a for a in arts if a.get("runtime") == runtime and a.get("precision") == precision]
+    same = [a for a in arts if a.key == (runtime, precision)]
     for a in same:
-        if name is None or Path(str(a.get("path", ""))).name == name:
+        if name is None or Path(a.path).name == name:
             return a
     if same:
         return same[0]
     for a in arts:
-        if name is not None and Path(str(a.get("path", ""))).name == name:
+        if name is not None and Path(a.path).name == name:
             return a
     return None
 
@@ -157,7 +166,7 @@ def stale_measurements(merged: dict, manifests: dict[str, dict]) -> list[str]:
             now = (m.get("checkpoint") or {}).get("sha256")
         else:
             a = find_artifact(m, r["runtime"], r["precision"], r.get("artifact"))
-            now = (a or {}).get("sha256")
+            now = None if a is None else a.sha256
         label = f"{r['arch']} {r['runtime']}:{r['precision']}"
         if now and now != r["sha256"] and label not in out:
             out.append(label)

@@ -7,10 +7,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from ..artifacts import artifact_bytes
 from ..models import PUBLISHED, list_models
 from . import accuracy as acc
-from .merge import STATUS_LABEL, find_artifact, variant_key, variant_label
+from .merge import STATUS_LABEL, find_artifact, records_of, variant_key, variant_label
 
 PUBLISHED_LABEL = f"published, {PUBLISHED.get('cpu', 'Intel i7-10700')}, not measured here"
 
@@ -102,9 +101,10 @@ def _reference_accuracy(manifest: dict | None) -> float | None:
         ref = manifest.get(k)
         if isinstance(ref, dict) and isinstance(ref.get("accuracy"), (int, float)):
             return float(ref["accuracy"])
-    for a in manifest.get("artifacts", []):
-        if isinstance(a.get("accuracy"), (int, float)) and isinstance(a.get("accuracy_delta"), (int, float)):
-            return float(a["accuracy"]) - float(a["accuracy_delta"])
+    for a in records_of(manifest):
+        r = a.retention
+        if _number(r.accuracy) and _number(r.accuracy_delta):
+            return float(r.accuracy) - float(r.accuracy_delta)
     return None
 
 
@@ -141,13 +141,13 @@ def collect_variants(merged: dict, manifests: dict[str, dict]) -> list[MeasuredV
             v.status = r["status"]
             v.error = r.get("error")
     for mkey, m in manifests.items():
-        for a in m.get("artifacts", []):
+        for a in records_of(m):
             for h in hosts:
-                key = (h, m["preset"], m["arch"], a.get("runtime"), a.get("precision"))
+                key = (h, m["preset"], m["arch"], a.runtime, a.precision)
                 if key not in variants:
                     v = variants[key] = MeasuredVariant(host=h, preset=m["preset"], arch=m["arch"],
-                                                runtime=a.get("runtime", "?"), precision=a.get("precision", "?"))
-                    _fill_from_manifest(v, m, a.get("path"))
+                                                        runtime=a.runtime, precision=a.precision)
+                    _fill_from_manifest(v, m, a.path)
     for v in variants.values():
         if v.int8_mac_share is None and v.precision == "fp32":
             v.int8_mac_share = 0.0
@@ -191,33 +191,36 @@ def _fill_from_manifest(v: MeasuredVariant, manifest: dict | None, artifact_path
     a = find_artifact(manifest, v.runtime, v.precision, artifact_path)
     if a is None:
         return
-    v.status = a.get("status", v.status)
-    v.error = a.get("error") or a.get("failure") or (a.get("reason") if v.status == "skipped" else None)
-    v.bytes = artifact_bytes(a) if a.get("bytes") is not None else v.bytes
-    for k in ("int8_mac_share", "accuracy", "accuracy_delta", "top1_agreement"):
-        if isinstance(a.get(k), (int, float)):
-            setattr(v, k, float(a[k]))
+    v.status = a.status
+    v.error = a.why_not_ok
+    v.bytes = a.total_bytes if a.bytes is not None else v.bytes
+    r = a.retention
+    for k, x in (("int8_mac_share", a.int8_mac_share), ("accuracy", r.accuracy),
+                 ("accuracy_delta", r.accuracy_delta), ("top1_agreement", r.top1_agreement)):
+        if _number(x):
+            setattr(v, k, float(x))
     if v.int8_mac_share is None and v.precision == "fp32":
         v.int8_mac_share = 0.0
-    # bf16/int8 records carry ``retention``; fp32 ones their parity comparison as ``stats`` (same shape)
-    for k in ("retention", "stats"):
-        if isinstance(a.get(k), dict):
-            v.retention = dict(a[k])
-            break
-    ov = a.get("openvino")
+    if r.stats is not None:
+        v.retention = dict(r.stats)
+    ov = a.extra("openvino")
     if isinstance(ov, dict) and isinstance(ov.get("execution_precision"), str):
         v.execution_precision = ov["execution_precision"]
-    if isinstance(a.get("int8_float_precision"), str):
-        v.int8_float_precision = a["int8_float_precision"]
-    census = a.get("ort_optimized_census")
+    if isinstance(a.extra("int8_float_precision"), str):
+        v.int8_float_precision = a.extra("int8_float_precision")
+    census = a.extra("ort_optimized_census")
     if isinstance(census, dict) and isinstance(census.get("float_conv_unexpected"), int):
         v.float_conv_unexpected = census["float_conv_unexpected"]
-    if isinstance(a.get("compiled_for_threads"), int):
-        v.compiled_for_threads = a["compiled_for_threads"]
-    if isinstance(a.get("cpu_isa"), str):
-        v.cpu_isa = a["cpu_isa"]
-    if isinstance(a.get("compile_s"), (int, float)):
-        v.compile_s = float(a["compile_s"])
+    if isinstance(a.extra("compiled_for_threads"), int):
+        v.compiled_for_threads = a.extra("compiled_for_threads")
+    if isinstance(a.extra("cpu_isa"), str):
+        v.cpu_isa = a.extra("cpu_isa")
+    if _number(a.extra("compile_s")):
+        v.compile_s = float(a.extra("compile_s"))
+
+
+def _number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
 # ---------------------------------------------------------------- formatting helpers

@@ -62,8 +62,7 @@ def open_artifact(art: Artifact, threads: int | None = None, spin: bool = True) 
     disable_telemetry()   # ONNX Runtime's own telemetry reads it when its environment is created
     import onnxruntime as ort
     data = art.read_verified()
-    rec = art.record or {}
-    external = rec.get("external_data")
+    external = None if art.record is None else art.record.extra("external_data")
     if external is None:   # not recorded by the exporter (or a bare file): look inside
         external = check_external_data(art.path, load_onnx_proto(art.path, data))
     if external:

@@ -1,0 +1,175 @@
+"""Which runtimes this drift-edge knows: one :class:`BackendInfo` per runtime, the data every layer
+asks instead of a list of its own (manifest schema, file suffixes, ``--formats``, ``--runtime``,
+profiles, code trust, report labels). Standard library only: the manifest reader and the deploy
+path consult it without importing any runtime.
+
+The five built-in backends are registered here. A runtime from outside (ExecuTorch, a vendor
+runtime) is one module that defines ``BACKEND = BackendInfo(...)`` and the functions of the
+``Backend`` protocol (``drift_edge.backends.base``); it is found
+
+- by the ``DRIFT_EDGE_BACKENDS`` environment variable (comma-separated module names), which every
+  process drift-edge starts inherits (the bench's workers included), or
+- by an installed package's entry point in the group ``drift_edge.backends``.
+
+A plugin that cannot be imported, or whose ``BACKEND`` is not a BackendInfo, is a clear error
+(exit 2) naming the module: a backend that silently disappears would make a budget vanish.
+"""
+from __future__ import annotations
+
+import importlib
+import os
+from dataclasses import dataclass, field
+
+from .errors import BadInput
+
+PLUGINS_ENV = "DRIFT_EDGE_BACKENDS"
+ENTRY_POINT_GROUP = "drift_edge.backends"
+
+
+@dataclass(frozen=True)
+class BackendInfo:
+    """What the layers above need to know of one runtime without importing it.
+
+    ``module``: the backend module (``open_artifact``; for a plugin also ``read_metadata(path)
+    -> str`` and, where ``format`` is set, ``export_fp32(model, path, example, metadata) -> dict``
+    and ``file_session(path, threads=None) -> Session``). ``format``: the ``export --formats``
+    name that builds it, None where the export builds it from another format or not at all.
+    ``artifacts``: precision -> file name in an export folder. ``runs_code``: loading a file runs
+    code (TorchScript, ``.pt2``): only files signed by this installation load without
+    ``--trust-code``. ``torch_threads``: the bench worker sets torch's thread count for it."""
+    runtime: str
+    module: str
+    precisions: tuple[str, ...]
+    label: str
+    suffixes: tuple[str, ...] = ()
+    format: str | None = None
+    artifacts: dict = field(default_factory=dict)
+    runs_code: bool = False
+    torch_threads: bool = False
+    builtin: bool = False
+
+    @property
+    def is_artifact(self) -> bool:
+        """It runs a file of an export (eager ``torch`` runs the checkpoint)."""
+        return bool(self.suffixes)
+
+
+_B = "drift_edge.backends"
+_BUILTIN = (
+    BackendInfo("torch", f"{_B}.torch_eager.session", ("fp32",), "PyTorch eager", torch_threads=True, builtin=True),
+    BackendInfo("torchscript", f"{_B}.torchscript.session", ("fp32", "int8-dynamic", "int8-static"), "TorchScript",
+                suffixes=(".ts", ".pt", ".torchscript"), format="torchscript", runs_code=True, torch_threads=True,
+                artifacts={"fp32": "model.ts", "int8-dynamic": "model.int8-dynamic.ts",
+                           "int8-static": "model.int8-static.ts"}, builtin=True),
+    BackendInfo("onnxruntime", f"{_B}.onnxruntime.session", ("fp32", "int8-dynamic", "int8-static"), "ONNX Runtime",
+                suffixes=(".onnx",), format="onnx",
+                artifacts={"fp32": "model.onnx", "int8-dynamic": "model.int8-dynamic.onnx",
+                           "int8-static": "model.int8-static.onnx"}, builtin=True),
+    BackendInfo("openvino", f"{_B}.openvino.session", ("fp32", "bf16", "int8-static"), "OpenVINO",
+                suffixes=(".xml",), format="openvino",
+                artifacts={"fp32": "model.xml", "bf16": "model.xml", "int8-static": "model.int8-static.xml"},
+                builtin=True),
+    BackendInfo("pt2", f"{_B}.pt2.session", ("fp32", "int8-static"), "PyTorch AOTInductor (.pt2)",
+                suffixes=(".pt2",), format="pt2", runs_code=True, torch_threads=True,
+                artifacts={"fp32": "model.pt2", "int8-static": "model.int8-static.pt2"}, builtin=True),
+)
+
+_INFOS: dict[str, BackendInfo] = {}
+_LOADED: list[str] = []       # plugin modules read so far (each once)
+
+
+def register(info: BackendInfo) -> BackendInfo:
+    """Add a runtime; a name, a suffix or a format taken twice raises ValueError."""
+    if not isinstance(info, BackendInfo):
+        raise ValueError(f"a backend is registered with a BackendInfo, got {type(info).__name__}")
+    if info.runtime in _INFOS:
+        raise ValueError(f"backend {info.runtime!r} is already registered ({_INFOS[info.runtime].module})")
+    for other in _INFOS.values():
+        clash = set(info.suffixes) & set(other.suffixes)
+        if clash:
+            raise ValueError(f"backend {info.runtime!r}: suffix {sorted(clash)[0]} is {other.runtime!r}'s")
+        if info.format is not None and info.format == other.format:
+            raise ValueError(f"backend {info.runtime!r}: format {info.format!r} is {other.runtime!r}'s")
+    _INFOS[info.runtime] = info
+    return info
+
+
+def _plugin_modules() -> list[str]:
+    names = [m.strip() for m in os.environ.get(PLUGINS_ENV, "").split(",") if m.strip()]
+    try:
+        from importlib.metadata import entry_points
+        names += [ep.value for ep in entry_points(group=ENTRY_POINT_GROUP)]
+    except Exception:  # noqa: BLE001 - a broken distribution's metadata must not stop drift-edge
+        pass
+    return list(dict.fromkeys(names))
+
+
+def load_plugins() -> None:
+    """Register the backends named by ``DRIFT_EDGE_BACKENDS`` and the entry points (each once)."""
+    for name in _plugin_modules():
+        if name in _LOADED:
+            continue
+        _LOADED.append(name)
+        try:
+            mod = importlib.import_module(name)
+        except Exception as e:  # noqa: BLE001 - any failure of a plugin's import is the plugin's
+            raise BadInput(f"backend plugin {name!r} ({PLUGINS_ENV} or entry point {ENTRY_POINT_GROUP}) cannot be "
+                           f"imported: {type(e).__name__}: {e}; fix or unset it") from None
+        info = getattr(mod, "BACKEND", None)
+        if not isinstance(info, BackendInfo):
+            raise BadInput(f"backend plugin {name!r} defines no BACKEND = drift_edge.catalog.BackendInfo(...)")
+        if info.runtime not in _INFOS or _INFOS[info.runtime] != info:
+            try:
+                register(info)
+            except ValueError as e:
+                raise BadInput(f"backend plugin {name!r}: {e}") from None
+
+
+def infos() -> tuple[BackendInfo, ...]:
+    load_plugins()
+    return tuple(_INFOS.values())
+
+
+def info(runtime: str) -> BackendInfo | None:
+    load_plugins()
+    return _INFOS.get(runtime)
+
+
+def runtimes() -> tuple[str, ...]:
+    """Every runtime, eager ``torch`` first."""
+    return tuple(i.runtime for i in infos())
+
+
+def artifact_runtimes() -> tuple[str, ...]:
+    """The runtimes of artifact files (what a manifest's record may name)."""
+    return tuple(i.runtime for i in infos() if i.is_artifact)
+
+
+def formats() -> tuple[str, ...]:
+    return tuple(i.format for i in infos() if i.format)
+
+
+def runtime_of_format(fmt: str) -> str:
+    return next(i.runtime for i in infos() if i.format == fmt)
+
+
+def suffix_runtime() -> dict[str, str]:
+    return {s: i.runtime for i in infos() for s in i.suffixes}
+
+
+def code_runtimes() -> tuple[str, ...]:
+    return tuple(i.runtime for i in infos() if i.runs_code)
+
+
+def label(runtime: str) -> str:
+    i = info(runtime)
+    return runtime if i is None else i.label
+
+
+def plugins() -> tuple[BackendInfo, ...]:
+    """The backends registered from outside drift-edge."""
+    return tuple(i for i in infos() if not i.builtin)
+
+
+for _info in _BUILTIN:
+    register(_info)
