@@ -25,6 +25,7 @@ from typing import Callable
 from .bench.stats import StopRule, get_mode, median
 from .errors import BadInput
 from .profiles import Budget, Profile
+from .records import Verdict
 
 PASS, FAIL, MISSING, NA = "pass", "FAIL", "missing", "n/a"
 #: a budget stated for other host classes only: measured and shown, never judged (exit 0)
@@ -67,7 +68,7 @@ def _verdict(b: Budget, arch, variant, threads, metric, limit, measured, unit, *
             "margin": margin, "verdict": status, "source": b.source, **extra}
 
 
-def evaluate(profile: Profile, doc: dict) -> list[dict]:
+def evaluate(profile: Profile, doc: dict) -> list[Verdict]:
     """One verdict per (budget, arch, variant, threads) the profile asks for, on the host class of
     the results (``doc["host"]``). A budget that names host classes holds only for those; where
     every budget of one name is stated for other classes, the measurement is still shown, as
@@ -90,7 +91,7 @@ def evaluate(profile: Profile, doc: dict) -> list[dict]:
                 out.append(v)
     for v in out:
         v.setdefault("host_class", cls)
-    return out
+    return [Verdict.from_dict(v) for v in out]
 
 
 def _budget_verdicts(b: Budget, doc: dict) -> list[dict]:
@@ -233,16 +234,16 @@ def _with_status(v: dict, r: dict | None) -> dict:
     return v
 
 
-def breached_keys(verdicts: list[dict]) -> set[tuple]:
+def breached_keys(verdicts: list[Verdict]) -> set[tuple]:
     """(arch, runtime, precision, threads) to re-measure: the breached latency variants and their
     references (the GEMM reference is re-run with them anyway)."""
     keys = set()
     for v in verdicts:
-        if v["verdict"] != FAIL or v["kind"] in ("accuracy", "coverage"):   # not a timing: nothing to re-measure
+        if v.verdict != FAIL or v.kind in ("accuracy", "coverage"):   # not a timing: nothing to re-measure
             continue
-        keys.add((v["arch"], *v["variant"].split(":"), v["threads"]))
-        if v.get("reference") and v["reference"] != "gemm":
-            keys.add((v["arch"], *v["reference"].split(":"), v["threads"]))
+        keys.add((v.arch, *v.runtime_precision, v.threads))
+        if v.reference and v.reference != "gemm":
+            keys.add((v.arch, *v.reference.split(":"), v.threads))
     return keys
 
 
@@ -290,26 +291,24 @@ def check(profile: Profile, doc: dict, remeasure: Callable[[set], dict] | None =
         if log:
             log(f"{len(keys)} variant(s) breached or involved in a breach; re-measuring them before failing: "
                 + ", ".join(f"{a} {rt}:{pr} @{t}" for a, rt, pr, t in sorted(keys)))
-        failed_once |= {_vkey(v) for v in verdicts if v["verdict"] == FAIL}
+        failed_once |= {v.key for v in verdicts if v.verdict == FAIL}
         doc = merge(doc, remeasure(keys))
         done |= keys
         verdicts = evaluate(profile, doc)
+    out = []
     for v in verdicts:
-        if _vkey(v) in failed_once:
-            v["remeasured"] = True
-            if v["verdict"] == PASS:
-                v["note"] = "breached in the first rounds, held on re-measure (median over all rounds)"
-    return verdicts, doc
+        if v.key in failed_once:
+            v = v.updated(remeasured=True)
+            if v.verdict == PASS:
+                v = v.updated(note="breached in the first rounds, held on re-measure (median over all rounds)")
+        out.append(v)
+    return out, doc
 
 
-def _vkey(v: dict) -> tuple:
-    return (v["budget"], v["arch"], v["variant"], v["threads"], v["metric"])
-
-
-def exit_code(verdicts: list[dict]) -> int:
-    if any(v["verdict"] == MISSING for v in verdicts):
+def exit_code(verdicts: list[Verdict]) -> int:
+    if any(v.verdict == MISSING for v in verdicts):
         return 2
-    return 1 if any(v["verdict"] == FAIL for v in verdicts) else 0
+    return 1 if any(v.verdict == FAIL for v in verdicts) else 0
 
 
 def _fmt(v, unit):
@@ -322,29 +321,29 @@ def _fmt(v, unit):
     return f"{v:.3f} ms" if unit == "ms" else f"{v:.3f}x" if unit == "x" else f"{v:.2f} pts"
 
 
-def format_verdicts(verdicts: list[dict]) -> str:
+def format_verdicts(verdicts: list[Verdict]) -> str:
     """The verdict table, then one line per accuracy verdict that needs its reason: inconclusive
     (the interval, McNemar p, the samples that would decide) or FAIL."""
     from .console import verdict_table
     lines = [verdict_table(verdicts, _fmt)]
     for v in verdicts:
-        if v.get("kind") == "accuracy" and v.get("note") and v["verdict"] in (INCONCLUSIVE, FAIL):
-            lines.append(f"{v['verdict']}: {v['budget']} {v['arch']} {v['variant']}: {v['note']}")
+        if v.kind == "accuracy" and v.note and v.verdict in (INCONCLUSIVE, FAIL):
+            lines.append(f"{v.verdict}: {v.budget} {v.arch} {v.variant}: {v.note}")
     return "\n".join(lines)
 
 
-def inconclusive_summary(verdicts: list[dict]) -> str | None:
+def inconclusive_summary(verdicts: list[Verdict]) -> str | None:
     """One line on the inconclusive accuracy verdicts (None when there is none): they do not fail
     the check, but the held-out set is too small to say the drop is within the budget."""
-    inc = [v for v in verdicts if v["verdict"] == INCONCLUSIVE]
+    inc = [v for v in verdicts if v.verdict == INCONCLUSIVE]
     if not inc:
         return None
     return (f"{len(inc)} accuracy budget(s) inconclusive (drop beyond the budget, not significantly; not a "
-            "failure): " + "; ".join(f"{v['budget']} {v['arch']} {v['variant']}" for v in inc[:4])
+            "failure): " + "; ".join(f"{v.budget} {v.arch} {v.variant}" for v in inc[:4])
             + (f" (+{len(inc) - 4} more)" if len(inc) > 4 else ""))
 
 
-def host_class_notes(profile: Profile, doc: dict, verdicts: list[dict]) -> list[str]:
+def host_class_notes(profile: Profile, doc: dict, verdicts: list[Verdict]) -> list[str]:
     """What the reader must know about the host class: the class that measured, a profile whose
     target class differs from it, and the budgets stated for other classes only (not judged)."""
     from .hostinfo import HOST_CLASS_INFO, host_class_of
@@ -353,32 +352,32 @@ def host_class_notes(profile: Profile, doc: dict, verdicts: list[dict]) -> list[
     if profile.host_class and profile.host_class != cls:
         lines.append(f"WARNING: profile {profile.name} targets host class {profile.host_class}, but these results "
                      f"were measured on a {cls} host; its budgets describe another CPU class")
-    nob = sorted({v["budget"] for v in verdicts if v["verdict"] == NO_BUDGET})
+    nob = sorted({v.budget for v in verdicts if v.verdict == NO_BUDGET})
     if nob:
         lines.append(f"{len(nob)} budget(s) have no value for host class {cls} (measured and shown, not judged): "
                      + "; ".join(nob[:6]) + (f" (+{len(nob) - 6} more)" if len(nob) > 6 else ""))
     return lines
 
 
-def failure_summary(verdicts: list[dict]) -> str:
-    bad = [v for v in verdicts if v["verdict"] == FAIL]
+def failure_summary(verdicts: list[Verdict]) -> str:
+    bad = [v for v in verdicts if v.verdict == FAIL]
     parts = []
     for v in bad[:4]:
-        ref = f" of {v['reference']}" if v.get("reference") else ""
-        parts.append(f"{v['budget']} {v['arch']} {v['variant']}"
-                     f"{' @' + str(v['threads']) if v['threads'] else ''} {v['metric']}{ref}: "
-                     f"measured {_fmt(v['measured'], v['unit'])} > budget {_fmt(v['budget_value'], v['unit'])}"
-                     f"{' (' + v['note'] + ')' if v.get('note') else ''}")
+        ref = f" of {v.reference}" if v.reference else ""
+        parts.append(f"{v.budget} {v.arch} {v.variant}"
+                     f"{' @' + str(v.threads) if v.threads else ''} {v.metric}{ref}: "
+                     f"measured {_fmt(v.measured, v.unit)} > budget {_fmt(v.budget_value, v.unit)}"
+                     f"{' (' + v.note + ')' if v.note else ''}")
     more = f" (+{len(bad) - 4} more)" if len(bad) > 4 else ""
     return f"{len(bad)} budget(s) broken: " + "; ".join(parts) + more
 
 
-def missing_summary(verdicts: list[dict]) -> str:
-    miss = [v for v in verdicts if v["verdict"] == MISSING]
+def missing_summary(verdicts: list[Verdict]) -> str:
+    miss = [v for v in verdicts if v.verdict == MISSING]
     v = miss[0]
-    return (f"{len(miss)} budget(s) could not be evaluated, first: {v['budget']} {v['arch']} {v['variant']}"
-            f"{' @' + str(v['threads']) if v['threads'] else ''} {v['metric']} has no measurement"
-            f"{' (' + v['note'] + ')' if v.get('note') else ''}")
+    return (f"{len(miss)} budget(s) could not be evaluated, first: {v.budget} {v.arch} {v.variant}"
+            f"{' @' + str(v.threads) if v.threads else ''} {v.metric} has no measurement"
+            f"{' (' + v.note + ')' if v.note else ''}")
 
 
 # ---------------------------------------------------------------- measuring what a profile asks

@@ -62,22 +62,22 @@ def bench_table(doc: dict) -> str:
         "as a share of the GEMM peak of the record's own precision"])
 
 
-def verdict_table(verdicts: list[dict], fmt) -> str:
+def verdict_table(verdicts, fmt) -> str:
     """One row per verdict; ``fmt(value, unit)`` formats budget and measured values. An accuracy
     drop (measured by check) shows its 95 % interval."""
     rows = []
     for v in verdicts:
-        ref = v.get("reference")
-        same_rt = ref and ref != "gemm" and ref.split(":")[0] == v["variant"].split(":")[0]
-        what = v["metric"] + (f"/{ref.split(':')[-1] if same_rt else ref}" if ref else "")
-        verdict = v["verdict"] + (" (re-measured)" if v.get("remeasured") else "") + \
-            (f" vs {ref}" if ref and v["verdict"] == "FAIL" else "")
-        measured = fmt(v["measured"], v["unit"])
-        ci = v.get("drop_ci_pts")
-        if ci and v["measured"] is not None:        # an accuracy drop judged on its interval
+        ref = v.reference
+        same_rt = ref and ref != "gemm" and ref.split(":")[0] == v.runtime_precision[0]
+        what = v.metric + (f"/{ref.split(':')[-1] if same_rt else ref}" if ref else "")
+        verdict = v.verdict + (" (re-measured)" if v.remeasured else "") + \
+            (f" vs {ref}" if ref and v.verdict == "FAIL" else "")
+        measured = fmt(v.measured, v.unit)
+        ci = v.drop_ci_pts
+        if ci and v.measured is not None:        # an accuracy drop judged on its interval
             measured += f" [{ci[0]:.2f}, {ci[1]:.2f}]"
-        rows.append([v["budget"][:28], v["arch"], v["variant"], v["threads"] or "-", what,
-                     fmt(v["budget_value"], v["unit"]), measured,
-                     None if v["margin"] is None else format(v["margin"] * 100, "+.0f") + "%", verdict])
+        rows.append([v.budget[:28], v.arch, v.variant, v.threads or "-", what,
+                     fmt(v.budget_value, v.unit), measured,
+                     None if v.margin is None else format(v.margin * 100, "+.0f") + "%", verdict])
     return mdtable.console(["budget", "arch", "variant", "thr", "metric", "budget", "measured", "margin", "verdict"],
                            rows, align="lllrlrrrl")

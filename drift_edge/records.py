@@ -316,3 +316,85 @@ class ArtifactRecord:
 def skipped_artifact(path: str, runtime: str, precision: str, reason: str, **extra) -> dict:
     """The manifest dict of :meth:`ArtifactRecord.skipped` (for producers that still return dicts)."""
     return ArtifactRecord.skipped(path, runtime, precision, reason, **extra).to_dict()
+
+
+# ---------------------------------------------------------------- check verdicts
+#: what every verdict says (``drift-edge check --json``: ``verdicts[]``, docs/interfaces.md)
+VERDICT_FIELDS = ("budget", "kind", "arch", "variant", "threads", "metric", "budget_value", "measured", "unit",
+                  "margin", "verdict", "source")
+#: what a verdict says where it applies: a relative budget's reference, the bench record's status
+#: and rounds, an accuracy budget's paired test, the host class, a note
+VERDICT_DETAILS = ("reference", "measured_ms", "reference_ms", "status", "noisy", "rounds", "rule", "n", "b", "c",
+                   "drop_ci_pts", "mcnemar_p", "claimed_drop_pts", "n_to_decide", "host_class", "host_classes",
+                   "remeasured", "note")
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """One budget judged for one (arch, variant, thread count): built by
+    :func:`drift_edge.check.evaluate` from its working rows, read by attribute by the console
+    table, the summaries, the exit code and the report. ``to_dict`` is the JSON contract: the
+    fields of :data:`VERDICT_FIELDS` always, each of :data:`VERDICT_DETAILS` where it was stated."""
+    budget: str
+    kind: str
+    arch: str
+    variant: str                      # "runtime:precision"
+    threads: int | None
+    metric: str
+    budget_value: float | None
+    measured: float | None
+    unit: str
+    margin: float | None
+    verdict: str                      # pass | FAIL | missing | n/a | inconclusive | no budget for host class
+    source: str | None = None
+    reference: str | None = None
+    measured_ms: float | None = None
+    reference_ms: float | None = None
+    status: str | None = None
+    noisy: bool | None = None
+    rounds: int | None = None
+    rule: str | None = None
+    n: int | None = None
+    b: int | None = None
+    c: int | None = None
+    drop_ci_pts: tuple | None = None
+    mcnemar_p: float | None = None
+    claimed_drop_pts: float | None = None
+    n_to_decide: int | None = None
+    host_class: str | None = None
+    host_classes: tuple | None = None
+    remeasured: bool | None = None
+    note: str | None = None
+    stated: frozenset = field(default=frozenset(), repr=False)   # the details this verdict states
+
+    @classmethod
+    def from_dict(cls, d: Mapping) -> Verdict:
+        unknown = set(d) - set(VERDICT_FIELDS) - set(VERDICT_DETAILS)
+        if unknown:
+            raise InternalError(f"a verdict with fields no Verdict has: {', '.join(sorted(unknown))}")
+        kw = {k: d.get(k) for k in (*VERDICT_FIELDS, *VERDICT_DETAILS) if k in d}
+        for k in ("drop_ci_pts", "host_classes"):
+            if isinstance(kw.get(k), list):
+                kw[k] = tuple(kw[k])
+        return cls(**kw, stated=frozenset(k for k in VERDICT_DETAILS if k in d))
+
+    def updated(self, **kw) -> Verdict:
+        """This verdict with ``kw`` changed (a detail given is stated from now on)."""
+        return replace(self, **kw, stated=self.stated | {k for k in kw if k in VERDICT_DETAILS})
+
+    def to_dict(self) -> dict:
+        out = {k: getattr(self, k) for k in VERDICT_FIELDS}
+        for k in VERDICT_DETAILS:
+            if k in self.stated:
+                v = getattr(self, k)
+                out[k] = list(v) if isinstance(v, tuple) else v
+        return out
+
+    @property
+    def key(self) -> tuple:
+        return (self.budget, self.arch, self.variant, self.threads, self.metric)
+
+    @property
+    def runtime_precision(self) -> tuple[str, str]:
+        rt, _, prec = self.variant.partition(":")
+        return rt, prec

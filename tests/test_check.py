@@ -96,16 +96,16 @@ def measured_as(monkeypatch):
 
 
 def by(verdicts, budget, metric=None):
-    return [v for v in verdicts if v["budget"] == budget and (metric is None or v["metric"] == metric)]
+    return [v for v in verdicts if v.budget == budget and (metric is None or v.metric == metric)]
 
 
 def test_all_within(profile):
     v = evaluate(profile, doc())
-    assert exit_code(v) == 0 and all(x["verdict"] == "pass" for x in v)
+    assert exit_code(v) == 0 and all(x.verdict == "pass" for x in v)
     r = by(v, "int8/fp32")[0]
-    assert r["measured"] == pytest.approx(0.4) and r["margin"] == pytest.approx(0.2)
-    assert by(v, "gemm")[0]["measured"] == pytest.approx(4.0 / 25.0)
-    assert by(v, "acc")[0]["measured"] == pytest.approx(0.5)  # 0.5 pts drop
+    assert r.measured == pytest.approx(0.4) and r.margin == pytest.approx(0.2)
+    assert by(v, "gemm")[0].measured == pytest.approx(4.0 / 25.0)
+    assert by(v, "acc")[0].measured == pytest.approx(0.5)  # 0.5 pts drop
     assert len(by(v, "abs")) == 2
 
 
@@ -113,13 +113,13 @@ def test_breached_named(profile):
     d = doc(int8=(3.0, 3.0, 3.0), delta=-0.03)
     v = evaluate(profile, d)
     assert exit_code(v) == 1
-    assert by(v, "int8/fp32")[0]["verdict"] == "FAIL" and by(v, "acc")[0]["verdict"] == "FAIL"
-    assert by(v, "gemm")[0]["verdict"] == "pass"
+    assert by(v, "int8/fp32")[0].verdict == "FAIL" and by(v, "acc")[0].verdict == "FAIL"
+    assert by(v, "gemm")[0].verdict == "pass"
 
 
 def test_median_over_rounds_ignores_one_bad_round(profile):
     v = evaluate(profile, doc(int8=(1.6, 40.0, 1.6)))
-    assert by(v, "int8/fp32")[0]["verdict"] == "pass"
+    assert by(v, "int8/fp32")[0].verdict == "pass"
 
 
 def test_breached_then_recovered_on_remeasure(profile):
@@ -135,7 +135,7 @@ def test_breached_then_recovered_on_remeasure(profile):
     # only the breached variant and its reference are re-measured
     assert asked == [{("drift", "onnxruntime", "int8-static", 2), ("drift", "onnxruntime", "fp32", 2)}]
     r = by(v, "int8/fp32")[0]
-    assert r["verdict"] == "pass" and r["remeasured"] and r["rounds"] == 5
+    assert r.verdict == "pass" and r.remeasured and r.rounds == 5
     assert exit_code(v) == 0
     rec8 = [x for x in merged["results"] if x["precision"] == "int8-static"][0]
     assert rec8["round_p50_ms"] == [3.0, 3.0, 1.5, 1.5, 1.5] and rec8["remeasured"]
@@ -143,21 +143,21 @@ def test_breached_then_recovered_on_remeasure(profile):
 
 def test_breached_and_confirmed_on_remeasure(profile):
     v, _ = check(profile, doc(int8=(3.0, 3.0)), remeasure=lambda keys: doc(int8=(3.1, 3.1, 3.1)))
-    assert exit_code(v) == 1 and by(v, "int8/fp32")[0]["remeasured"]
+    assert exit_code(v) == 1 and by(v, "int8/fp32")[0].remeasured
 
 
 def test_relative_budgets_unchanged_when_all_latencies_scale(profile):
     base = doc()
-    v0 = {(x["budget"], x["metric"]): (x["verdict"], x["measured"]) for x in evaluate(profile, base)
-          if x["kind"] == "relative"}
+    v0 = {(x.budget, x.metric): (x.verdict, x.measured) for x in evaluate(profile, base)
+          if x.kind == "relative"}
     for k in (0.25, 3.0, 17.0):
         d = copy.deepcopy(base)
         for r in d["results"]:
             for f in ("p50_ms", "p90_ms", "round_p50_ms", "round_p90_ms"):
                 r[f] = [x * k for x in r[f]] if isinstance(r[f], list) else r[f] * k
         d["host"]["gemm_unit_ms"] = {t: x * k for t, x in d["host"]["gemm_unit_ms"].items()}
-        vk = {(x["budget"], x["metric"]): (x["verdict"], x["measured"]) for x in evaluate(profile, d)
-              if x["kind"] == "relative"}
+        vk = {(x.budget, x.metric): (x.verdict, x.measured) for x in evaluate(profile, d)
+              if x.kind == "relative"}
         assert vk.keys() == v0.keys()
         for key, (verdict, measured) in v0.items():
             assert vk[key][0] == verdict and vk[key][1] == pytest.approx(measured)
@@ -279,7 +279,7 @@ def test_coverage_budget_catches_a_fall_back_to_float_kernels_without_timing(tmp
     p.write_text(COVERAGE)
     d = doc()
     d["results"][1].update(int8_mac_share=share, float_conv_unexpected=convs)
-    got = [v["verdict"] for v in evaluate(load_profile(str(p)), d)]
+    got = [v.verdict for v in evaluate(load_profile(str(p)), d)]
     assert got == verdicts
     assert exit_code(evaluate(load_profile(str(p)), d)) == (0 if verdicts == ["pass", "pass"] else 1)
 
@@ -288,7 +288,7 @@ def test_coverage_budget_without_a_census_cannot_pass(tmp_path):
     p = tmp_path / "cov.toml"
     p.write_text(COVERAGE)
     vs = evaluate(load_profile(str(p)), doc())      # no int8_mac_share / float_conv_unexpected recorded
-    assert {v["verdict"] for v in vs} == {"missing"} and exit_code(vs) == 2
+    assert {v.verdict for v in vs} == {"missing"} and exit_code(vs) == 2
 
 
 def test_coverage_budget_needs_a_threshold(tmp_path):
@@ -328,16 +328,16 @@ def test_accuracy_budget_is_judged_on_the_paired_interval(profile, cells, verdic
     n11, b, c, n00 = cells
     vs = evaluate(profile, acc_doc(cells))
     v = by(vs, "acc")[0]
-    assert v["verdict"] == verdict and v["rule"] == "interval"
-    assert v["measured"] == pytest.approx(100 * (b - c) / sum(cells))
+    assert v.verdict == verdict and v.rule == "interval"
+    assert v.measured == pytest.approx(100 * (b - c) / sum(cells))
     lo, hi = R.paired_difference_ci(*cells)
-    assert v["drop_ci_pts"] == pytest.approx([100 * lo, 100 * hi])
-    assert v["mcnemar_p"] == pytest.approx(R.mcnemar_exact(b, c)) and (v["n"], v["b"], v["c"]) == (sum(cells), b, c)
+    assert list(v.drop_ci_pts) == pytest.approx([100 * lo, 100 * hi])
+    assert v.mcnemar_p == pytest.approx(R.mcnemar_exact(b, c)) and (v.n, v.b, v.c) == (sum(cells), b, c)
     assert exit_code(vs) == code
     if verdict == "inconclusive":
-        assert v["n_to_decide"] == R.n_to_decide(*cells, tolerance=0.01) and v["n_to_decide"] > sum(cells)
-        assert f"about {v['n_to_decide']} held-out samples would decide" in v["note"]
-        assert f"McNemar p={v['mcnemar_p']:.3g}" in v["note"] and "does not fail the check" in v["note"]
+        assert v.n_to_decide == R.n_to_decide(*cells, tolerance=0.01) and v.n_to_decide > sum(cells)
+        assert f"about {v.n_to_decide} held-out samples would decide" in v.note
+        assert f"McNemar p={v.mcnemar_p:.3g}" in v.note and "does not fail the check" in v.note
 
 
 def test_a_measurement_that_comes_with_the_results_is_not_taken(profile, tmp_path):
@@ -345,7 +345,7 @@ def test_a_measurement_that_comes_with_the_results_is_not_taken(profile, tmp_pat
     d = acc_doc((1900, 10, 5, 85))                                  # a results file "measured" elsewhere
     measure_accuracy(profile, d, tmp_path / "no-exports")
     assert "retention_measured" not in d["results"][1]
-    assert by(evaluate(profile, d), "acc")[0]["verdict"] == "missing"
+    assert by(evaluate(profile, d), "acc")[0].verdict == "missing"
 
 
 def test_an_accuracy_budget_is_never_judged_on_the_manifest_claim(profile):
@@ -356,16 +356,16 @@ def test_an_accuracy_budget_is_never_judged_on_the_manifest_claim(profile):
     d["results"][1]["retention"] = retention(1900, 5, 5, 90)       # claims 0.00 pts
     vs = evaluate(profile, d)
     v = by(vs, "acc")[0]
-    assert v["verdict"] == "missing" and v["measured"] is None and exit_code(vs) == 2
-    assert "not measured by check" in v["note"] and "which says 0.00 pts" in v["note"]
+    assert v.verdict == "missing" and v.measured is None and exit_code(vs) == 2
+    assert "not measured by check" in v.note and "which says 0.00 pts" in v.note
     v = by(evaluate(profile, acc_doc((1000, 500, 10, 490), claimed=(1900, 5, 5, 90))), "acc")[0]
-    assert v["verdict"] == "FAIL" and v["source"] == "measured by check" and v["claimed_drop_pts"] == 0.0
+    assert v.verdict == "FAIL" and v.source == "measured by check" and v.claimed_drop_pts == 0.0
 
 
 def test_random_init_accuracy_budget_is_na_even_with_counts(profile):
     vs = evaluate(profile, acc_doc((1800, 100, 10, 90), weights="random-init"))
     v = by(vs, "acc")[0]
-    assert v["verdict"] == "n/a" and v["measured"] is None and exit_code(vs) == 0
+    assert v.verdict == "n/a" and v.measured is None and exit_code(vs) == 0
 
 
 def test_check_results_cli_prints_and_explains_an_inconclusive_budget(profile, tmp_path, capsys, measured_as):

@@ -63,7 +63,7 @@ def slowed(doc: dict, arch: str, variant: str, factor: float, threads: int = 2) 
 
 
 def verdict(verdicts, budget, arch="drift", threads=2):
-    return next(v for v in verdicts if v["budget"] == budget and v["arch"] == arch and v["threads"] == threads)
+    return next(v for v in verdicts if v.budget == budget and v.arch == arch and v.threads == threads)
 
 
 # --------------------------------------------------------------------------- classification
@@ -102,8 +102,8 @@ def test_ci_budgets_are_stated_per_host_class_for_int8_speed_ups():
 def test_ci_judges_the_recorded_avx2_run_by_the_avx2_budget():
     v = evaluate(load_profile("ci"), study())
     ov = verdict(v, "openvino int8/fp32 drift")
-    assert ov["host_class"] == "avx2" and ov["host_classes"] == ["avx2"] and ov["metric"] == "best"
-    assert ov["budget_value"] == 0.65 and ov["measured"] == pytest.approx(17.039682 / 24.428139)
+    assert ov.host_class == "avx2" and ov.host_classes == ("avx2",) and ov.metric == "best"
+    assert ov.budget_value == 0.65 and ov.measured == pytest.approx(17.039682 / 24.428139)
 
 
 def test_ci_holds_on_avx2_numbers_and_fails_a_1_7x_slowdown_of_drift_fastest_int8():
@@ -112,9 +112,9 @@ def test_ci_holds_on_avx2_numbers_and_fails_a_1_7x_slowdown_of_drift_fastest_int
     p = load_profile("ci")
     doc = with_ratio(study(), "drift", "openvino:int8-static", "openvino:fp32", 0.511)
     v = evaluate(p, doc)
-    assert verdict(v, "openvino int8/fp32 drift")["verdict"] == "pass"
+    assert verdict(v, "openvino int8/fp32 drift").verdict == "pass"
     v = evaluate(p, slowed(doc, "drift", "openvino:int8-static", 1.7))
-    assert verdict(v, "openvino int8/fp32 drift")["verdict"] == "FAIL"
+    assert verdict(v, "openvino int8/fp32 drift").verdict == "FAIL"
 
 
 def test_ci_passes_and_fails_on_amx_numbers_by_the_amx_budget():
@@ -122,20 +122,20 @@ def test_ci_passes_and_fails_on_amx_numbers_by_the_amx_budget():
     p = load_profile("ci")
     doc = with_ratio(study("amx"), "drift", "openvino:int8-static", "openvino:fp32", 0.142)
     ov = verdict(evaluate(p, doc), "openvino int8/fp32 drift")
-    assert ov["verdict"] == "pass" and ov["host_classes"] == ["amx"]
+    assert ov.verdict == "pass" and ov.host_classes == ("amx",)
     ov = verdict(evaluate(p, slowed(doc, "drift", "openvino:int8-static", 1.7)), "openvino int8/fp32 drift")
-    assert ov["verdict"] == "FAIL"
+    assert ov.verdict == "FAIL"
     # an AVX2 host's ratio is never judged by the AMX budget
-    assert verdict(evaluate(p, study()), "openvino int8/fp32 drift")["budget_value"] != 0.185
+    assert verdict(evaluate(p, study()), "openvino int8/fp32 drift").budget_value != 0.185
 
 
 def test_a_class_without_a_budget_is_measured_and_reported_not_judged():
     p = load_profile("ci")
     v = evaluate(p, study("avx512_vnni"))
     ov = verdict(v, "openvino int8/fp32 drift")
-    assert ov["verdict"] == NO_BUDGET and ov["budget_value"] is None and ov["measured"] == pytest.approx(0.6976, 1e-3)
-    assert "no budget for host class avx512_vnni" in ov["note"]
-    assert exit_code([x for x in v if x["verdict"] != "missing"]) == 0      # never a failure
+    assert ov.verdict == NO_BUDGET and ov.budget_value is None and ov.measured == pytest.approx(0.6976, 1e-3)
+    assert "no budget for host class avx512_vnni" in ov.note
+    assert exit_code([x for x in v if x.verdict != "missing"]) == 0      # never a failure
     notes = host_class_notes(p, study("avx512_vnni"), v)
     assert notes[0].startswith("host class avx512_vnni") and any("openvino int8/fp32 drift" in n for n in notes)
 
@@ -144,7 +144,7 @@ def test_budgets_for_every_class_still_hold_on_every_class():
     p = load_profile("ci")
     for cls in FLAGS:
         v = evaluate(p, study(cls))
-        assert verdict(v, "ort fp32/eager")["verdict"] == "pass", cls       # no host_class: every class
+        assert verdict(v, "ort fp32/eager").verdict == "pass", cls       # no host_class: every class
 
 
 # --------------------------------------------------------------------------- profiles naming classes

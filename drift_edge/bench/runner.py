@@ -16,6 +16,7 @@ from ..deployed import Deployed
 from .discover import carried, discover_variants
 from .gemm import PRECISIONS as GEMM_PRECISIONS
 from .gemm import peak_precision
+from .rounds import Round
 from .schema import PRECISIONS, RUNTIMES, BenchRecord
 from .stats import NOISY_CV, StopRule, get_mode, median, percentile, summarize
 from .worker import MARK, THREAD_ENV
@@ -205,7 +206,8 @@ def run_bench(*, exports="exports", preset: str = "tiny", archs="all", runtimes=
                         "random_init": v.manifest_path is None, "threads": t,
                         "batch": batch, "input_shape": [batch, *v.input_shape], "rule": rule.to_dict(),
                         "pin": pin, "spin": spin, "seed": 0, "allow_code": allow_code}
-                results.setdefault((v.key, t), []).append(run_child("drift_edge.bench.worker", spec, t, timeout))
+                results.setdefault((v.key, t), []).append(
+                    Round.parse(run_child("drift_edge.bench.worker", spec, t, timeout)))
                 bar.update(1)
     finally:
         bar.close()
@@ -316,7 +318,7 @@ def hold_peaks(records: list[BenchRecord], peaks: dict[int, dict[str, dict]], lo
             r.peak_fraction = round(min(1.0, r.gflops_per_s / peak["gflops_per_s"]), 5)
 
 
-def _aggregate(v: Deployed, t: int, batch: int, runs: list[dict], gemm: dict | None, usable: int,
+def _aggregate(v: Deployed, t: int, batch: int, runs: list[Round], gemm: dict | None, usable: int,
                pin: bool, spin: bool, noisy_cv: float) -> BenchRecord:
     rec = BenchRecord(arch=v.arch, preset=v.preset, runtime=v.runtime, precision=v.precision, threads=t,
                       batch=batch, file_bytes=v.bytes, params=v.params, gflops=v.gflops,
@@ -324,44 +326,43 @@ def _aggregate(v: Deployed, t: int, batch: int, runs: list[dict], gemm: dict | N
                       status=v.status,
                       oversubscribed=t > usable, pinned=pin, spin=spin if v.runtime == "onnxruntime" else None,
                       **carried(v))
-    for r in runs:     # a round that timed another file than the one discovered is not this variant's
-        if r.get("ok") and v.sha256 and r.get("sha256") != v.sha256:
-            r.update(ok=False, error=f"the artifact changed during the bench: this round loaded sha256 "
-                                     f"{str(r.get('sha256'))[:12]}..., the bench started on {v.sha256[:12]}... "
-                                     "(an export replaced the folder?); its timing is not kept")
-    ok = [r for r in runs if r.get("ok")]
-    rss = [r["peak_rss_mb"] for r in runs if r.get("peak_rss_mb") is not None]
+    runs = [r.refused(f"the artifact changed during the bench: this round loaded sha256 {str(r.sha256)[:12]}..., "
+                      f"the bench started on {v.sha256[:12]}... (an export replaced the folder?); its timing is "
+                      "not kept")
+            if r.ok and v.sha256 and r.sha256 != v.sha256 else r
+            for r in runs]   # a round that timed another file than the one discovered is not this variant's
+    ok = [r for r in runs if r.ok]
+    rss = [r.peak_rss_mb for r in runs if r.peak_rss_mb is not None]
     rec.peak_rss_mb = round(max(rss), 2) if rss else None
     if not ok:
         rec.status = "failed-bench"
-        rec.error = runs[-1].get("error") if runs else "not run"
+        rec.error = runs[-1].error if runs else "not run"
         return rec
     if len(ok) < len(runs):
-        rec.error = f"{len(runs) - len(ok)} of {len(runs)} rounds failed: " + \
-            next(r.get("error") for r in runs if not r.get("ok"))
-    pooled = [s / 1e3 for r in ok for s in r["samples_ms"]]
+        rec.error = f"{len(runs) - len(ok)} of {len(runs)} rounds failed: " + next(r.error for r in runs if not r.ok)
+    pooled = [s / 1e3 for r in ok for s in r.samples_ms]
     st = summarize(pooled, batch=batch, noisy_cv=noisy_cv)
     for k, val in st.items():
         setattr(rec, k, val if isinstance(val, (bool, int)) else round(val, 6))
-    rec.round_p50_ms = [round(median(r["samples_ms"]), 6) for r in ok]
-    rec.round_p90_ms = [round(percentile(r["samples_ms"], 90), 6) for r in ok]
+    rec.round_p50_ms = [round(median(r.samples_ms), 6) for r in ok]
+    rec.round_p90_ms = [round(percentile(r.samples_ms, 90), 6) for r in ok]
     rec.rounds = len(ok)
-    rec.stopped_by = [r.get("stopped_by") for r in ok]
-    rec.cold_start_ms = round(median([r["cold_start_ms"] for r in ok]), 3)
-    rec.load_ms = round(median([r["load_ms"] for r in ok]), 3)
-    tif = {r.get("threads_in_force") for r in ok}
-    rec.threads_in_force = ok[-1].get("threads_in_force") if len(tif) == 1 else sorted(tif)[0]
-    rec.interop_threads = ok[-1].get("interop_threads")
-    rec.execution_precision = ok[-1].get("execution_precision")
-    rec.verified = all(r.get("verified") for r in ok)
-    bare = [s for r in ok for s in r.get("bare_samples_ms") or []]
+    rec.stopped_by = [r.stopped_by for r in ok]
+    rec.cold_start_ms = round(median([r.cold_start_ms for r in ok]), 3)
+    rec.load_ms = round(median([r.load_ms for r in ok]), 3)
+    tif = {r.threads_in_force for r in ok}
+    rec.threads_in_force = ok[-1].threads_in_force if len(tif) == 1 else sorted(tif, key=lambda x: (x is None, x))[0]
+    rec.interop_threads = ok[-1].interop_threads
+    rec.execution_precision = ok[-1].execution_precision
+    rec.verified = all(r.verified for r in ok)
+    bare = [s for r in ok for s in r.bare_samples_ms]
     if bare:
         rec.bare_p50_ms = round(median(bare), 6)
         rec.bare_p90_ms = round(percentile(bare, 90), 6)
-    wrap = [s for r in ok for s in r.get("wrapper_samples_ms") or []]
+    wrap = [s for r in ok for s in r.wrapper_samples_ms]
     if wrap:   # timed on its own (the wrapper's checks and softmax), so not the difference of two noisy p50s
         rec.overhead_ms = round(median(wrap), 6)
-    rec.injected_delay_ms = ok[-1].get("injected_delay_ms")
+    rec.injected_delay_ms = ok[-1].injected_delay_ms
     if rec.gflops and rec.p50_ms:
         rec.gflops_per_s = round(2 * rec.gflops * batch / (rec.p50_ms / 1e3), 4)
         peak = (gemm or {}).get(peak_precision(rec.precision))

@@ -232,14 +232,15 @@ def main(argv=None) -> int:
     p.add_argument("--spec", required=True, help="JSON measurement spec (written by the bench runner)")
     args = p.parse_args(argv)
     spec = json.loads(args.spec)
+    from drift_edge.bench.rounds import Round
     try:
-        res = run(spec)
-        code = 0
+        res = Round.parse(run(spec))
+        code = 0 if res.ok else 3
     except Exception as e:  # noqa: BLE001 - reported to the parent as a failed record
         msg = str(e).strip().splitlines()[0] if str(e).strip() else ""
-        res = {"ok": False, "error": f"{type(e).__name__}: {msg}"[:500], "peak_rss_mb": peak_rss_mb()}
+        res = Round.failed(f"{type(e).__name__}: {msg}"[:500], peak_rss_mb=peak_rss_mb())
         code = 3
-    sys.stdout.write(MARK + " " + json.dumps(res) + "\n")
+    sys.stdout.write(MARK + " " + json.dumps(res.to_dict()) + "\n")
     sys.stdout.flush()
     return code
 

@@ -122,7 +122,7 @@ def run(args) -> int:
     print(format_verdicts(verdicts))
     for line in host_class_notes(profile, doc, verdicts):
         (_log if line.startswith("WARNING") else print)(line)
-    doc["verdicts"] = verdicts
+    doc["verdicts"] = [v.to_dict() for v in verdicts]
     doc["profile"] = {"name": profile.name, "path": str(profile.path)}
     code = exit_code(verdicts)
     doc["check_exit_code"] = code

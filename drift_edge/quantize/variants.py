@@ -24,6 +24,7 @@ from onnxruntime.quantization import QuantType
 from ..errors import BadInput, storage_error
 from ..fileio import sha256_file
 from ..hostinfo import int8_saturates, isa_record
+from ..records import RANDOM_SAFE
 from ..retention import retention, within_tolerance
 from ..backends import run_batched
 from ..backends.torchscript.session import file_session as torchscript_file_session
@@ -82,7 +83,7 @@ def shown_stats(stats: dict | None, judged: bool) -> dict | None:
         return None
     if judged:
         return stats
-    return {k: stats.get(k) for k in ("n", "top1_agreement", "kl_mean", "logit_cosine")}
+    return {k: stats.get(k) for k in RANDOM_SAFE}
 
 
 def passes(accuracy_delta: float, tolerance_pts: float) -> bool:

@@ -408,9 +408,8 @@ def profile_breaches(profile, host_doc: dict) -> dict[tuple, list[str]]:
 
     out: dict[tuple, list[str]] = {}
     for v in evaluate(profile, host_doc):
-        if v.get("kind") != "relative" or v.get("verdict") != FAIL or v.get("measured") is None:
+        if v.kind != "relative" or v.verdict != FAIL or v.measured is None:
             continue
-        rt, pr = v["variant"].split(":")
-        out.setdefault((v["arch"], rt, pr, v["threads"]), []).append(
-            f"{v['budget']} {v['measured']:.2f}x > {v['budget_value']:.2f}x (vs {v.get('reference')})")
+        out.setdefault((v.arch, *v.runtime_precision, v.threads), []).append(
+            f"{v.budget} {v.measured:.2f}x > {v.budget_value:.2f}x (vs {v.reference})")
     return out

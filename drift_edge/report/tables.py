@@ -8,6 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from ..models import PUBLISHED, list_models
+from ..records import RANDOM_SAFE
 from . import accuracy as acc
 from .merge import STATUS_LABEL, find_artifact, records_of, variant_key, variant_label
 
@@ -158,8 +159,6 @@ def collect_variants(merged: dict, manifests: dict[str, dict]) -> list[MeasuredV
     return sorted(variants.values(), key=lambda v: v.sort_key)
 
 
-#: what a retention record may show on random-init weights (drift_edge.quantize.variants.shown_stats)
-RANDOM_SAFE = ("n", "top1_agreement", "kl_mean", "logit_cosine")
 
 
 def index(variants: list[MeasuredVariant]) -> dict[tuple, MeasuredVariant]:
