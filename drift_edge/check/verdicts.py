@@ -1,0 +1,221 @@
+"""Budgets against bench results, one :class:`~drift_edge.records.Verdict` per (budget, arch,
+variant, thread count): latency on the median over rounds, accuracy on the paired counts check
+measured itself, int8 coverage from the export's census, and host classes (a budget stated for
+other classes is measured and shown, never judged)."""
+from __future__ import annotations
+
+from ..bench.stats import median
+from ..profiles import Budget, Profile
+from ..records import Verdict
+
+PASS, FAIL, MISSING, NA = "pass", "FAIL", "missing", "n/a"
+#: a budget stated for other host classes only: measured and shown, never judged (exit 0)
+NO_BUDGET = "no budget for host class"
+#: an accuracy drop beyond the budget that the held-out set cannot establish: printed and
+#: explained, never a failed check (exit 0)
+INCONCLUSIVE = "inconclusive"
+PAIRED = ("both_right", "b", "c", "both_wrong")     # the 2x2 table of drift_edge.retention
+
+
+def _index(doc: dict) -> dict:
+    return {(r["arch"], r["runtime"], r["precision"], r["threads"]): r for r in doc.get("results", [])}
+
+
+def round_metric(rec: dict, metric: str) -> float | None:
+    """Median over rounds of p50 or p90 (falls back to the pooled value); ``best``: the lowest
+    round p50 (profiles.RELATIVE_METRICS)."""
+    if metric == "best":
+        rounds = rec.get("round_p50_ms") or []
+        return min(rounds) if rounds else rec.get("p50_ms")
+    rounds = rec.get(f"round_{metric}_ms") or []
+    if rounds:
+        return median(rounds)
+    return rec.get(f"{metric}_ms")
+
+
+def _v(variant) -> str:
+    return ":".join(variant)
+
+
+def _verdict(b: Budget, arch, variant, threads, metric, limit, measured, unit, **extra) -> dict:
+    if measured is None:
+        status = MISSING
+        margin = None
+    else:
+        status = PASS if measured <= limit else FAIL
+        margin = (limit - measured) / limit if limit else None
+    return {"budget": b.label, "kind": b.kind, "arch": arch, "variant": _v(variant), "threads": threads,
+            "metric": metric, "budget_value": limit, "measured": measured, "unit": unit,
+            "margin": margin, "verdict": status, "source": b.source, **extra}
+
+
+def evaluate(profile: Profile, doc: dict) -> list[Verdict]:
+    """One verdict per (budget, arch, variant, threads) the profile asks for, on the host class of
+    the results (``doc["host"]``). A budget that names host classes holds only for those; where
+    every budget of one name is stated for other classes, the measurement is still shown, as
+    :data:`NO_BUDGET` (not judged by another class's numbers, never a failure)."""
+    from ..hostinfo import host_class_of
+    cls = host_class_of(doc.get("host"))
+    out = []
+    groups: dict[str, list[Budget]] = {}
+    for b in profile.budgets:
+        groups.setdefault(b.label, []).append(b)
+    for b in profile.budgets:
+        if b.holds_for(cls):
+            out += _budget_verdicts(b, doc)
+        elif groups[b.label][0] is b and not any(o.holds_for(cls) for o in groups[b.label]):
+            stated = sorted({c for o in groups[b.label] for c in (o.host_classes or ())})
+            for v in _budget_verdicts(b, doc):
+                v.update(verdict=NO_BUDGET, budget_value=None, margin=None, host_class=cls,
+                         note=f"no budget for host class {cls}: stated for {', '.join(stated)} only; "
+                              "measured, not judged")
+                out.append(v)
+    for v in out:
+        v.setdefault("host_class", cls)
+    return [Verdict.from_dict(v) for v in out]
+
+
+def _budget_verdicts(b: Budget, doc: dict) -> list[dict]:
+    idx = _index(doc)
+    host = doc.get("host", {})
+    out = []
+    for arch in b.archs:
+        for var in b.variants:
+            if b.kind == "coverage":
+                out += _coverage_verdicts(b, arch, var, idx)
+                continue
+            if b.kind == "accuracy":
+                recs = [r for (a, rt, pr, _), r in idx.items() if (a, rt, pr) == (arch, *var)]
+                out.append(_accuracy_verdict(b, arch, var, recs[0] if recs else None))
+                continue
+            for t in b.threads:
+                r = idx.get((arch, *var, t))
+                if b.kind == "absolute":
+                    for metric in ("p50", "p90"):
+                        limit = getattr(b, f"{metric}_ms")
+                        if limit is None:
+                            continue
+                        out.append(_with_status(_verdict(b, arch, var, t, metric, limit,
+                                                         None if r is None else round_metric(r, metric),
+                                                         "ms"), r))
+                else:
+                    ratio, ref_val, meas = None, None, None
+                    if r is not None:
+                        meas = round_metric(r, b.metric)
+                        if b.reference == "gemm":
+                            ref_val = (host.get("gemm_unit_ms") or {}).get(str(t))
+                        else:
+                            rr = idx.get((arch, *b.reference.split(":"), t))
+                            ref_val = None if rr is None else round_metric(rr, b.metric)
+                        if meas is not None and ref_val:
+                            ratio = meas / ref_val
+                    v = _with_status(_verdict(b, arch, var, t, b.metric, b.max_ratio, ratio, "x",
+                                              reference=b.reference, measured_ms=meas,
+                                              reference_ms=ref_val), r)
+                    out.append(v)
+    if b.host_classes is not None:
+        for v in out:
+            v["host_classes"] = list(b.host_classes)
+    return out
+
+
+def paired_counts(retention) -> tuple[int, int, int, int] | None:
+    """``(both_right, b, c, both_wrong)`` of a record's ``retention`` (drift_edge.retention), or
+    None where it has no complete table (random-init weights, an older results file)."""
+    if not isinstance(retention, dict):
+        return None
+    cells = tuple(retention.get(k) for k in PAIRED)
+    if not all(isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in cells) or sum(cells) == 0:
+        return None
+    return cells
+
+
+def _accuracy_verdict(b: Budget, arch: str, var, r: dict | None) -> dict:
+    """An accuracy budget judged like the export judges its tolerance (drift_edge.retention.verdict)
+    on the paired counts check measured (``retention_measured``): within the budget -> pass;
+    beyond it and significantly so (the 95 % interval of the drop above the budget and exact
+    McNemar p < 0.05) -> FAIL; beyond it but not significantly -> inconclusive (exit 0,
+    explained). Not measured: missing (exit 2), with the manifest's claim in the note."""
+    from ..retention import mcnemar_exact, n_to_decide, paired_difference_ci, verdict
+    tol = float(b.max_drop_pts)
+    status = None if r is None else r.get("status")
+    if r is not None and r.get("weights") == "random-init":
+        v = _verdict(b, arch, var, None, "accuracy_drop", tol, None, "pts", status=status)
+        v.update(verdict=NA, note="random-init weights: accuracy retention is not meaningful")
+        return v
+    cells = None if r is None else paired_counts(r.get("retention_measured"))
+    claimed = None if r is None else paired_counts(r.get("retention"))
+    if cells is None:
+        v = _verdict(b, arch, var, None, "accuracy_drop", tol, None, "pts", status=status, rule="measured")
+        if r is not None:
+            v["note"] = ("not measured by check: accuracy budgets are judged on the variant's own predictions on the "
+                         "export's held-out samples (give --exports DIR with this export), never on the manifest's "
+                         "claim" + (f" (which says {100.0 * (claimed[1] - claimed[2]) / sum(claimed):.2f} pts)"
+                                    if claimed else ""))
+        return v
+    n11, nb, nc, n00 = cells
+    n = sum(cells)
+    lo, hi = paired_difference_ci(n11, nb, nc, n00, 0.95)
+    p = mcnemar_exact(nb, nc)
+    drop = 100.0 * (nb - nc) / n
+    v = _verdict(b, arch, var, None, "accuracy_drop", tol, drop, "pts", status=status, rule="interval")
+    v.update(n=n, b=nb, c=nc, drop_ci_pts=[100.0 * lo, 100.0 * hi], mcnemar_p=p, source="measured by check")
+    if claimed is not None:
+        v["claimed_drop_pts"] = 100.0 * (claimed[1] - claimed[2]) / sum(claimed)
+    what = (f"drop {drop:.2f} pts, 95 % interval [{100 * lo:.2f}, {100 * hi:.2f}], McNemar p={p:.3g} "
+            f"(n={n}, b={nb}, c={nc})")
+    ver = verdict(n11, nb, nc, n00, tolerance=tol / 100.0)
+    if ver == "ok":
+        v["verdict"] = PASS
+    elif ver == "failed-tolerance":
+        v["verdict"] = FAIL
+        v["note"] = f"{what}: significantly beyond the {tol:g} pts budget"
+    else:
+        nd = n_to_decide(n11, nb, nc, n00, tolerance=tol / 100.0)
+        v.update(verdict=INCONCLUSIVE, n_to_decide=nd)
+        v["note"] = (f"{what}: beyond the {tol:g} pts budget but not significantly, so it does not fail the check; "
+                     + (f"about {nd} held-out samples would decide if the drop is real" if nd else
+                        "no practical sample count would decide it"))
+    return v
+
+
+def _coverage_verdicts(b: Budget, arch: str, var, idx: dict) -> list[dict]:
+    """How much of the graph really runs in int8, from the export's census (carried on every bench
+    record of the variant): the int8 share of the MACs, and the float convolutions ONNX Runtime's
+    optimised graph keeps that the accuracy fallback did not ask for."""
+    recs = [r for (a, rt, pr, _), r in idx.items() if (a, rt, pr) == (arch, *var)]
+    r = recs[0] if recs else None
+    out = []
+    if b.min_int8_mac_share is not None:
+        share = None if r is None else r.get("int8_mac_share")
+        # judged as the float share <= 1 - min, so "measured <= budget" holds for every verdict
+        v = _verdict(b, arch, var, None, "float_mac_share", 1.0 - b.min_int8_mac_share,
+                     None if share is None else 1.0 - share, "share")
+        out.append(v)
+    if b.max_float_convs is not None:
+        n = None if r is None else r.get("float_conv_unexpected")
+        out.append(_verdict(b, arch, var, None, "float_convs", float(b.max_float_convs),
+                            None if n is None else float(n), "convs"))
+    for v in out:
+        if r is None:
+            v["note"] = "no bench record of this variant"
+        elif v["measured"] is None:
+            v["note"] = "the export records no int8 census for this artifact"
+    return out
+
+
+def _with_status(v: dict, r: dict | None) -> dict:
+    if r is not None:
+        v["status"] = r.get("status")
+        v["noisy"] = r.get("noisy")
+        v["rounds"] = len(r.get("round_p50_ms") or [])
+        if r.get("status") == "failed-bench":
+            v["verdict"] = FAIL
+            v["note"] = f"could not be measured: {r.get('error')}"
+    return v
+
+
+def exit_code(verdicts: list[Verdict]) -> int:
+    if any(v.verdict == MISSING for v in verdicts):
+        return 2
+    return 1 if any(v.verdict == FAIL for v in verdicts) else 0
