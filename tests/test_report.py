@@ -15,7 +15,7 @@ import torch
 from drift_edge.cli import main
 from drift_edge.errors import BadInput
 from drift_edge.report import build_report, default_name
-from drift_edge.report.tables import fmt_ms
+from drift_edge.report.formatting import fmt_ms
 
 ARCHS = ("raw-only", "drift")
 VARIANTS = ["torch:fp32", "torchscript:fp32", "onnxruntime:fp32", "torchscript:int8-static", "onnxruntime:int8-static"]
@@ -234,7 +234,7 @@ def test_merge_two_hosts(bench, tmp_path):
 
 
 def test_failed_build_keeps_previous_report(report, bench, tmp_path, monkeypatch):
-    import drift_edge.report as rep
+    import drift_edge.report.build as rep      # where the report is put together
     d = tmp_path / "keep"
     shutil.copytree(report, d)                       # a report drift-edge wrote (its marker included)
     before = (d / "report.md").read_text()

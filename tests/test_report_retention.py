@@ -21,7 +21,8 @@ from drift_edge.bench.discover import CARRIED, carried, discover_variants
 from drift_edge.quantize.variants import shown_stats, tolerance_status
 from drift_edge.report import build_report
 from drift_edge.report.summary import pytorch_advice
-from drift_edge.report.tables import MeasuredVariant, fmt_ms
+from drift_edge.report.formatting import fmt_ms
+from drift_edge.report.variants import MeasuredVariant
 
 TOL = 1.0
 # paired tables (fp32 right & variant right, b, c, both wrong) of the trained tiny int8 variants

@@ -57,7 +57,7 @@ def run(args) -> int:
         resolve_profiles(profiles)
     if args.name is not None:
         from ..fileio import check_output_dir
-        from ..report import _check_name
+        from ..report.build import _check_name
         check_output_dir(Path(args.out) / _check_name(args.name), force=args.force, flag="--out/--name")
     out = build_report(results, exports, args.out, args.name, profiles=profiles, robustness=args.robustness,
                        force=args.force)

@@ -4,7 +4,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from .tables import Table
+
+@dataclass
+class Table:
+    """Plain data (title, columns, rows of strings, per-row CSS class, note), rendered the same way
+    to markdown and HTML, so the two reports never disagree."""
+    title: str
+    columns: list[str]
+    rows: list[list[str]]
+    row_classes: list[str] = field(default_factory=list)
+    note: str | None = None
 
 
 @dataclass

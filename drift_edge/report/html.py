@@ -8,7 +8,7 @@ from pathlib import Path
 
 from .. import mdtable
 from .document import ReportDoc
-from .tables import Table
+from .document import Table
 
 CSS = """
 body{font-family:system-ui,-apple-system,"Segoe UI",Roboto,"DejaVu Sans",sans-serif;margin:0;background:#f5f6f8;color:#1d2330}

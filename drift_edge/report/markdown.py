@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from .. import mdtable
 from .document import ReportDoc
-from .tables import Table
+from .document import Table
 
 
 def table_md(t: Table) -> str:

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from ..figures import new_figure, png_bytes
 from .merge import PRECISION_ORDER, RUNTIME_ORDER, variant_key
-from .tables import MeasuredVariant, p50_of, thread_counts
+from .variants import MeasuredVariant, p50_of, thread_counts
 
 _MARKERS = {"torch": "o", "torchscript": "s", "pt2": "D", "onnxruntime": "^", "openvino": "v"}
 _LINESTYLES = ["-", "--", ":", "-."]

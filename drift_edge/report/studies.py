@@ -5,7 +5,7 @@ from pathlib import Path
 
 from ..errors import BadInput
 from .document import Section
-from .tables import Table
+from .document import Table
 
 
 def load_robustness(path, presets: list[str]) -> dict | None:

@@ -16,7 +16,9 @@ import math
 
 from . import accuracy as acc
 from .document import Section
-from .tables import MeasuredVariant, Table, fmt_ms, fmt_x, index, p50_at, p50_of, status_label, thread_counts
+from .document import Table
+from .formatting import fmt_ms, fmt_x, status_label
+from .variants import MeasuredVariant, index, p50_at, p50_of, thread_counts
 
 LATENCY_ONLY = "LATENCY ONLY (random-init weights)"
 #: pt2 is deployed over TorchScript unless TorchScript is more than this much faster (p50 ratio)

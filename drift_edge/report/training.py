@@ -3,7 +3,7 @@ whether it had reached its plateau (from the export manifests' ``checkpoint.trai
 from __future__ import annotations
 
 from .document import Section
-from .tables import Table
+from .document import Table
 
 #: the last five epochs raising the best validation accuracy by less than this (points) is a plateau
 PLATEAU_PTS = 0.5

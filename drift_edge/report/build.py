@@ -1,0 +1,424 @@
+"""Putting the report together: merge the inputs, collect the variants, recommend per profile,
+assemble the document and write reports/<name>/ atomically (report.md, index.html, results.json,
+PNG plots)."""
+from __future__ import annotations
+
+import os
+from datetime import date
+from pathlib import Path
+
+from ..errors import BadInput
+from ..fileio import atomic_write_json, atomic_write_text, check_output_dir, replace_dir, staging_dir
+from . import accuracy as acc
+from .document import Banner, Image, ReportDoc, Section
+from .html import render_html
+from .markdown import render_markdown
+from .studies import load_robustness, robustness_section
+from .merge import (load_manifests, load_results_file, merge_results, stale_measurements, variant_label,
+                    weights_of)
+from .plots import make_plots
+from .recommend import (LATENCY_ONLY_LABEL, Candidate, Constraint, ProfileConstraint, Recommendation, profile_breaches,
+                        host_class_warnings, recommend, resolve_profiles)
+from .summary import int8_summary, pytorch_advice
+from .training import training_section
+from .document import Table
+from .formatting import fmt_ms, fmt_pts, fmt_x
+from .tables import (PUBLISHED_LABEL, arch_tables, flagged_records, host_table, published_table, ranking_tables,
+                     retention_tables, scaling_table, warnings_table, warnings_of)
+from .variants import MeasuredVariant, collect_variants, index, p50_at, p50_of
+
+DEFAULT_RESULTS = "reports/latest-bench.json"
+
+
+def default_name(merged: dict, today: date | None = None) -> str:
+    presets = sorted({str(r.get("preset")) for r in merged["results"] if r.get("preset")}) or ["report"]
+    return f"{'+'.join(presets)}-{(today or date.today()).isoformat()}"
+
+
+def _check_name(name: str) -> str:
+    if not name or name in (".", "..") or "/" in name or os.sep in name or name.startswith("."):
+        raise BadInput(f"report name {name!r} must be a plain folder name (no '/', not starting with '.')")
+    return name
+
+
+def candidates_for(variants: list[MeasuredVariant], host: str, c: Constraint,
+                   breaches: dict[tuple, list[str]] | None = None) -> list[Candidate]:
+    """Every (variant, thread count) measured on ``host`` that the constraint's scope admits,
+    with the budgets of its own that it breaks (``breaches``, keyed arch, runtime, precision, threads).
+
+    A variant whose status is not ok (inconclusive, failed tolerance, failed validation...) is a
+    candidate too, with ``note`` saying why: :func:`~.recommend.decide` never picks it, and the
+    wording names it where it is faster than the choice. Oversubscribed thread counts (more
+    threads than the host has) are measured but never candidates."""
+    breaches = breaches or {}
+    out = []
+    for v in variants:
+        if v.host != host or (c.arch and v.arch != c.arch) or (c.preset and v.preset != c.preset):
+            continue
+        if not c.admits(v.runtime, v.precision):
+            continue
+        for t, r in sorted(v.by_threads.items()):
+            if c.threads and t not in c.threads:
+                continue
+            if c.batch and int(r.get("batch", 1) or 1) != c.batch:
+                continue
+            if p50_of(r, ok_only=False) is None:
+                continue
+            if r.get("oversubscribed"):   # more threads than the host has: measured, never recommended
+                continue
+            status = v.status if v.status != "ok" else r.get("status", "ok")
+            ci = acc.drop_ci(v)
+            out.append(Candidate(name=f"{v.arch} {variant_label(v.runtime, v.precision)} @{t}t",
+                                 p50_ms=float(r["p50_ms"]), p90_ms=r.get("p90_ms"),
+                                 accuracy_delta=v.accuracy_delta, status=status, arch=v.arch,
+                                 runtime=v.runtime, precision=v.precision, threads=t, host=host,
+                                 breaches=tuple(breaches.get((v.arch, v.runtime, v.precision, t), ())),
+                                 preset=v.preset, drop_ci_pts=ci,
+                                 note=None if status == "ok" else acc.why_not(v)))
+    return out
+
+
+def make_recommendations(variants: list[MeasuredVariant], merged: dict, constraints: list[Constraint],
+                         *, random_init) -> list[Recommendation]:
+    """One recommendation per constraint and host. ``random_init``: the ``preset/arch`` keys with
+    untrained weights (a bool applies to all): a constraint whose candidates include one is judged
+    on latency only. Each recommendation carries its choice's speed-up over ONNX Runtime fp32
+    and PyTorch eager fp32 (same host, run and thread count)."""
+    recs = []
+    cache: dict[tuple, dict] = {}
+    idx = index(variants)
+    for c in constraints:
+        for h in merged["hosts"]:
+            br = {}
+            if isinstance(c, ProfileConstraint) and c.source is not None:
+                key = (id(c.source), h)
+                if key not in cache:
+                    doc = {"host": merged["hosts"][h], "results": [r for r in merged["results"] if r["host"] == h]}
+                    cache[key] = profile_breaches(c.source, doc)
+                br = cache[key]
+            cands = candidates_for(variants, h, c, br)
+            if isinstance(random_init, bool):
+                unknown = random_init
+            else:
+                unknown = any(f"{x.preset}/{x.arch}" in random_init for x in cands)
+            rec = recommend(cands, latency_budget_ms=c.latency_budget_ms,
+                            accuracy_tolerance_pts=c.accuracy_tolerance_pts, accuracy_known=not unknown,
+                            metric=c.metric)
+            rec.profile, rec.host, rec.scope = c.profile, h, c.scope_label()
+            ch = rec.choice
+            if ch is not None:
+                for attr, rt in (("speedup_vs_ort_fp32", "onnxruntime"), ("speedup_vs_eager", "torch")):
+                    ref = p50_at(idx, h, ch.preset, ch.arch, rt, "fp32", ch.threads)
+                    setattr(rec, attr, ref / ch.p50_ms if ref and ch.p50_ms else None)
+            recs.append(rec)
+    return recs
+
+
+def _choice_kept(r: Recommendation, variants_idx: dict) -> str:
+    ch = r.choice
+    if ch is None:
+        return "—"
+    if r.latency_only:
+        return "n/a (random-init)"
+    v = variants_idx.get((ch.host, ch.preset, ch.arch, ch.runtime, ch.precision))
+    return acc.kept(v) if v is not None else fmt_pts(ch.accuracy_delta)
+
+
+def _rec_table(recs: list[Recommendation], variants: list[MeasuredVariant] | None = None) -> Table:
+    idx = index(variants or [])
+    rows, classes = [], []
+    for r in recs:
+        ch = r.choice
+        verdict = "meets" if r.meets else ("closest (misses)" if ch else "none")
+        if r.latency_only:
+            verdict += " [latency only]"
+        tol = "ignored (random-init)" if r.latency_only else (
+            "none" if r.accuracy_tolerance_pts is None else f"{r.accuracy_tolerance_pts:.2f} pts")
+        lat = (f"{r.metric[:3]} ≤ {fmt_ms(r.latency_budget_ms)} ms" if r.latency_budget_ms is not None
+               else "relative budgets only")
+        rows.append([r.profile or "?", r.host or "?", r.scope or "any", lat,
+                     tol, ch.name if ch else "—", fmt_ms(ch.latency(r.metric)) if ch else "—",
+                     fmt_x(r.speedup_vs_ort_fp32), fmt_x(r.speedup_vs_eager), _choice_kept(r, idx),
+                     verdict, _gap(r), str(len(r.excluded)) if r.excluded else "—"])
+        classes.append("meets" if r.meets else "misses")
+    return Table("Recommended variant per profile and host",
+                 ["profile", "host", "scope", "latency budget", "accuracy tolerance", "recommended", "latency (ms)",
+                  "vs ONNX Runtime fp32", "vs PyTorch eager", "accuracy kept (drop [95 % CI])", "verdict",
+                  "missed by", "not eligible (status not ok)"], rows, classes,
+                 "The fastest (variant, thread count) with status ok meeting both the latency budget and the accuracy "
+                 "tolerance; where none does, the closest and by how much. Speed-ups: p50 ratios in the same run at "
+                 "the same thread count. Inconclusive and failed variants are never recommended: the reasons above "
+                 "name the faster ones passed over and why.")
+
+
+def _gap(r: Recommendation) -> str:
+    parts = []
+    if r.over_budget_ms is not None and r.over_budget_ms > 0 and r.latency_budget_ms:
+        parts.append(f"+{fmt_ms(r.over_budget_ms)} ms ({100 * r.over_budget_ms / r.latency_budget_ms:.0f} %)")
+    if r.over_tolerance_pts is not None and r.over_tolerance_pts > 0:
+        parts.append(f"+{r.over_tolerance_pts:.2f} pts")
+    if r.choice and r.choice.breaches and not r.meets:
+        parts.append(f"breaks {len(r.choice.breaches)} relative budget(s)")
+    return ", ".join(parts) or ("—" if r.meets else "?")
+
+
+def weights_banner(variants: list[MeasuredVariant], random_init: set[str]) -> Banner | None:
+    """The red banner: which presets (and architectures) have random-init weights, and which are
+    trained, so a reader of a mixed results file knows which accuracy figures mean something."""
+    if not random_init:
+        return None
+    by_preset: dict[str, list[str]] = {}
+    for key in sorted(random_init):
+        preset, _, arch = key.partition("/")
+        by_preset.setdefault(preset, []).append(arch)
+    parts = []
+    for preset, archs in by_preset.items():
+        n_all = len({v.arch for v in variants if v.preset == preset})
+        parts.append(f"preset {preset} (" + ("every architecture: " if len(archs) >= n_all > 1 else "")
+                     + ", ".join(archs) + ")")
+    presets = sorted({v.preset for v in variants})
+    trained = [p for p in presets if p not in by_preset and all(v.weights == "trained" for v in variants
+                                                                if v.preset == p)]
+    unknown = [p for p in presets if p not in by_preset and p not in trained]
+    text = (f"RANDOM-INIT WEIGHTS in {'; '.join(parts)}: exported or benchmarked with random, untrained weights. "
+            "Their latencies, sizes and MAC shares are real; their accuracy cannot be judged, their tables show "
+            "agreement with fp32 only, and their recommendations are on latency only.")
+    if trained:
+        text += (f" Trained weights: preset {', '.join(trained)} — its accuracy, retention verdicts and "
+                 "recommendations are real.")
+    if unknown:
+        text += f" Weights not recorded: preset {', '.join(unknown)}."
+    if not trained and not unknown:
+        text += " No preset in this report has trained weights."
+    return Banner("danger", text)
+
+
+def _rec_bullet(r: Recommendation, idx: dict) -> str:
+    head = f"{r.profile} on {r.host}" + (f" ({r.scope})" if r.scope else "")
+    out = f"{head}: {'USE' if r.meets else 'NONE MEETS'} — {r.reason}"
+    ch = r.choice
+    if ch is not None:
+        sp = [f"{fmt_x(x)} {what}" for x, what in ((r.speedup_vs_ort_fp32, "ONNX Runtime fp32"),
+                                                  (r.speedup_vs_eager, "PyTorch eager fp32")) if x]
+        if sp:
+            out += f". Speed: {' and '.join(sp)} (p50 ratios, same run, {ch.threads} thread(s))"
+        out += f". Keeps: {_choice_kept(r, idx)}"
+    return out
+
+
+def assemble(merged: dict, manifests: dict, variants: list[MeasuredVariant], recs: list[Recommendation],
+             plots: list[tuple[str, str]], *, name: str, random_init: set[str], profile_notes: list[str],
+             summaries: tuple | None = None, host_warnings: list[str] = ()) -> ReportDoc:
+    """The report document. ``summaries``: ``(int8_summary(...), pytorch_advice(...))`` when the
+    caller computed them already (their data also goes to results.json)."""
+    hosts = merged["hosts"]
+    presets = sorted({v.preset for v in variants})
+    archs = []
+    for v in variants:
+        if v.arch not in archs:
+            archs.append(v.arch)
+    idx = index(variants)
+    doc = ReportDoc(title=f"drift-edge deployment report: {name}",
+                    subtitle=(f"preset {', '.join(presets)}; {len(merged['results'])} measurements on "
+                              f"{len(hosts)} host(s) ({', '.join(hosts)}); {len(manifests)} export manifest(s); "
+                              f"generated {merged['created']}"))
+    wb = weights_banner(variants, random_init)
+    if wb:
+        doc.banners.append(wb)
+    for w in host_warnings:
+        doc.banners.append(Banner("warning", w))
+    stale = stale_measurements(merged, manifests)
+    if stale:
+        doc.banners.append(Banner("danger", (
+            f"{len(stale)} variant(s) were measured on files their export no longer holds (the sha256 in the "
+            "results differs from the manifest's; the export changed after the bench): " + ", ".join(stale[:6])
+            + (" ..." if len(stale) > 6 else "") + ". Their latencies describe other files: re-run the bench.")))
+    flagged = flagged_records(merged)
+    if flagged:
+        doc.banners.append(Banner("warning", (
+            f"{len(flagged)} of {len(merged['results'])} measurements are flagged noisy or oversubscribed (marked '~'); "
+            "treat them as rough.")))
+    if not manifests:
+        doc.banners.append(Banner("warning", "No export manifests were found: status, size, int8 MAC share and "
+                                             "accuracy come from the bench results alone."))
+    failed = [v for v in variants if v.status not in ("ok", "inconclusive", "skipped")]
+    skipped = [v for v in variants if v.status == "skipped"]
+    if skipped:
+        doc.banners.append(Banner("info", f"{len(skipped)} variant(s) skipped, not failed: this host cannot build or "
+                                          "run them: " + "; ".join(
+            f"{v.arch} {v.label}" + (f" ({v.error})" if v.error else "") for v in skipped[:6])
+            + (" ..." if len(skipped) > 6 else "")))
+    if failed:
+        doc.banners.append(Banner("warning", f"{len(failed)} variant(s) failed: " + ", ".join(
+            f"{v.arch} {v.label} ({v.status})" for v in failed[:8]) + (" ..." if len(failed) > 8 else "")))
+    inconclusive = [v for v in variants if v.status == "inconclusive"]
+    if inconclusive:
+        doc.banners.append(Banner("warning", (
+            f"{len(inconclusive)} variant(s) inconclusive (accuracy drop beyond the export tolerance, but not "
+            "significantly on its held-out set; shown, never recommended): " + ", ".join(
+                f"{v.arch} {v.label}" + (f" (n ≈ {acc.n_to_decide(v):,} would decide)" if acc.n_to_decide(v) else "")
+                for v in inconclusive[:6]) + (" ..." if len(inconclusive) > 6 else ""))))
+    warns = [(v, w) for v in variants for w in warnings_of(v)]
+    if warns:
+        doc.banners.append(Banner("warning", f"{len(warns)} deployment warning(s) (float convolutions left by ONNX "
+                                             "Runtime, execution precision other than the label, pt2 thread "
+                                             "mismatch): see Results per architecture."))
+
+    (int8_sec, _), (pt_sec, _) = summaries or (int8_summary(variants), pytorch_advice(variants))
+    doc.sections.append(int8_sec)
+
+    summary = Section("Recommendation", anchor="recommendation")
+    if recs:
+        for r in recs:
+            summary.bullets.append(_rec_bullet(r, idx))
+        summary.tables.append(_rec_table(recs, variants))
+    else:
+        summary.paragraphs.append("No profile was given (pass --profiles ci,...): no recommendation was made. "
+                                  "The fastest measured variant per host is listed below.")
+        for h in hosts:
+            best = _fastest(variants, h)
+            if best:
+                summary.bullets.append(f"{h}: fastest measured is {best[0]} at p50 {fmt_ms(best[1])} ms")
+    if any(r.latency_only for r in recs) or (not recs and random_init):
+        summary.paragraphs.insert(0, f"Labelled: {LATENCY_ONLY_LABEL} (presets with random-init weights).")
+    summary.paragraphs.append("Only a variant whose status is ok is recommended: an inconclusive accuracy "
+                              "(a drop beyond the export tolerance that its held-out samples cannot establish) or a "
+                              "failed one is shown in the tables, never chosen; oversubscribed thread counts are "
+                              "never chosen either.")
+    summary.paragraphs += profile_notes
+    doc.sections.append(summary)
+    doc.sections.append(pt_sec)
+
+    ret = Section("Accuracy retention", anchor="retention", tables=retention_tables(variants))
+    ret.paragraphs.append("Every bf16 and int8 variant against the fp32 PyTorch model on the same held-out samples "
+                          "of its export: accuracy with its 95 % Wilson interval, the paired drop with its 95 % "
+                          "interval, the discordant counts and exact McNemar p, top-1 agreement, KL divergence and "
+                          "logit cosine, and the tolerance verdict.")
+    if not ret.tables:
+        ret.paragraphs.append("No bf16 or int8 variant was exported or benchmarked.")
+    doc.sections.append(ret)
+    trained = training_section(manifests)
+    if trained is not None:
+        doc.sections.append(trained)
+
+    rank = Section("All runtimes ranked", anchor="ranking", tables=ranking_tables(variants))
+    rank.paragraphs.append("Every variant of every runtime at each thread count, fastest first, with what it keeps of "
+                           "the fp32 model's accuracy. Variants whose status is not ok (inconclusive, failed "
+                           "tolerance) are listed (their latency is real) but never recommended.")
+    doc.sections.append(rank)
+    wt = warnings_table(variants)
+    res = Section("Results per architecture", anchor="results", tables=([wt] if wt else []) + arch_tables(variants))
+    res.paragraphs.append("Status: ok, inconclusive (int8/bf16 accuracy drop beyond the export tolerance, not "
+                          "significantly), failed validation (fp32 parity against eager PyTorch), failed tolerance "
+                          "(a significant accuracy loss beyond the tolerance) or failed. int8 MACs: the share of the "
+                          "model's multiply-adds that really run in int8. Executes: the precision the runtime reports "
+                          "it runs (OpenVINO runs bf16 by default on AMX/AVX512-BF16 hosts: that is bf16, not fp32).")
+    doc.sections.append(res)
+    scaling = scaling_table(variants)
+    if scaling is not None:
+        doc.sections.append(Section("Thread scaling", anchor="scaling", tables=[scaling]))
+    doc.sections.append(Section("Plots", anchor="plots", images=[Image(f, c) for f, c in plots]))
+    doc.sections.append(Section("Paper figures", anchor="published",
+                                paragraphs=[f"Figures from the DRIFT paper ({PUBLISHED_LABEL})."],
+                                tables=[published_table(manifests, archs)]))
+
+    trust = Section("Host and trust", anchor="trust", tables=[host_table(hosts)])
+    for s in merged["sources"]:
+        st = s.get("settings") or {}
+        st_s = ", ".join(f"{k}={st[k]}" for k in ("mode", "rounds", "batch", "threads") if k in st)
+        trust.bullets.append(f"{s['path']}: {s['n_results']} results from {s['host']}" + (f" ({st_s})" if st_s else ""))
+    if merged.get("superseded"):
+        trust.bullets.append(f"{merged['superseded']} measurement(s) repeated on the same host were replaced by the "
+                             "later file's copy.")
+    for r in flagged:
+        why = [w for w in ("noisy", "oversubscribed") if r.get(w)]
+        trust.bullets.append(f"flagged {'+'.join(why)}: {r['host']} {r['arch']} {variant_label(r['runtime'], r['precision'])} "
+                             f"@{r['threads']}t (cv {r.get('cv', float('nan')):.2f}, n={r.get('n_runs')})")
+    if not flagged:
+        trust.bullets.append("no measurement is flagged noisy or oversubscribed")
+    w = weights_of(merged, manifests)
+    trust.bullets.append("weights: " + "; ".join(f"{k}: {', '.join(sorted(v))}" for k, v in sorted(w.items())))
+    doc.sections.append(trust)
+    return doc
+
+
+def _fastest(variants, host):
+    best = None
+    for v in variants:
+        if v.host == host and v.status == "ok":
+            b = v.best()
+            if b and (best is None or b[1]["p50_ms"] < best[1]):
+                best = (f"{v.arch} {v.label} @{b[0]}t", b[1]["p50_ms"])
+    return best
+
+
+def random_init_set(merged: dict, manifests: dict, variants: list[MeasuredVariant]) -> set[str]:
+    s = set(weights_of(merged, manifests).get("random-init", set()))
+    s |= {f"{v.preset}/{v.arch}" for v in variants if v.weights == "random-init"}
+    return s
+
+
+def build_report(results_paths, exports_dir, out_dir, name=None, profiles=None, robustness=None, *,
+                 force: bool = False) -> Path:
+    """Merge bench result file(s) with the export manifests under ``exports_dir`` (``None``: no
+    manifests) and write ``<out_dir>/<name>/`` atomically: report.md, index.html, results.json and
+    the PNG plots. ``profiles``: names or paths read by ``drift_edge.profiles``, or
+    :class:`Constraint` objects / dicts with ``latency_budget_ms`` and ``accuracy_tolerance_pts``;
+    ``None`` makes no recommendation. ``robustness``: a ``drift-edge robustness`` JSON, included
+    when it is for a benchmarked preset. An existing ``<out_dir>/<name>/`` is replaced only when
+    drift-edge wrote it (``drift_edge.fileio.check_output_dir``) or ``force``; a file there is
+    never deleted. Returns the report folder."""
+    if isinstance(results_paths, (str, os.PathLike)):
+        results_paths = [results_paths]
+    paths = [Path(p) for p in results_paths]
+    if not paths:
+        raise BadInput("no bench results given")
+    docs = [(str(p), load_results_file(p)) for p in paths]
+    merged = merge_results(docs)
+    manifests = load_manifests(exports_dir)
+    # only the manifests of the presets that were benchmarked: an export root usually holds
+    # several presets, and an unbenchmarked one would only add empty rows
+    benched = {r.get("preset") for r in merged.get("results", []) if r.get("preset")}
+    if benched:
+        manifests = {k: m for k, m in manifests.items() if m.get("preset") in benched}
+    variants = collect_variants(merged, manifests)
+    if not variants:
+        raise BadInput("the bench results hold no measurement to report")
+    name = _check_name(name or default_name(merged))
+    final = check_output_dir(Path(out_dir) / name, force=force, flag="--out/--name")
+    ri = random_init_set(merged, manifests, variants)
+    presets = sorted({v.preset for v in variants})
+    constraints, notes = resolve_profiles(profiles, presets=presets)
+    rob = load_robustness(robustness, presets) if robustness else None    # validated before any work
+    recs = make_recommendations(variants, merged, constraints, random_init=ri)
+    summaries = (int8_summary(variants), pytorch_advice(variants))
+
+    stage = staging_dir(final, kind="report")
+    try:
+        plots = make_plots(variants, stage, random_init=False)   # per panel, from each preset's weights
+        doc = assemble(merged, manifests, variants, recs, plots, name=name, random_init=ri, profile_notes=notes,
+                       summaries=summaries, host_warnings=host_class_warnings(constraints, merged["hosts"]))
+        if rob is not None:
+            doc.sections.insert(len(doc.sections) - 1, robustness_section(rob, str(robustness)))
+        out = dict(merged)
+        out["report"] = {"name": name, "random_init": sorted(ri), "plots": [f for f, _ in plots]}
+        out["manifests"] = {k: {kk: vv for kk, vv in m.items() if kk != "_dir"} for k, m in manifests.items()}
+        out["recommendations"] = [r.to_dict() for r in recs]
+        out["int8_summary"] = summaries[0][1]
+        out["pytorch_artifact"] = summaries[1][1]
+        atomic_write_json(stage / "results.json", out)
+        atomic_write_text(stage / "report.md", render_markdown(doc))
+        atomic_write_text(stage / "index.html", render_html(doc, stage))
+        for f in stage.iterdir():
+            os.chmod(f, 0o644)
+        os.chmod(stage, 0o755)
+        replace_dir(stage, final, force=force, flag="--out/--name")
+    except BaseException:
+        import shutil
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    return final
+
+
+__all__ = ["DEFAULT_RESULTS", "Candidate", "Constraint", "Recommendation", "build_report", "collect_variants",
+           "default_name", "load_manifests", "load_results_file", "merge_results", "recommend"]
