@@ -421,8 +421,16 @@ def test_failed_tolerance_falls_back_to_accuracy_control(tiny, tmp_path, monkeyp
     (r,) = recs
     assert calls == [(len(tiny["eval_x"]), -1000.0)]
     assert r["status"] in ("failed-tolerance", "inconclusive") and "vs tolerance -1000 pts" in r["failure"]
-    assert [a["engine"] for a in r["attempts"]] == ["nncf.quantize", "nncf.quantize_with_accuracy_control"]
-    assert not (tmp_path / "model.xml").exists()   # the float IR was only an intermediate here
+    # the shared ladder: NNCF's accuracy control, then the named scopes in float through plain NNCF
+    assert [a["engine"] for a in r["attempts"]] == ["nncf.quantize", "nncf.quantize_with_accuracy_control",
+                                                    "nncf.quantize"]
+    assert [a["stage"] for a in r["attempts"]] == ["default", "accuracy-control", "named-scopes"]
+    # the named scopes that hold a weighted op of the IR (ignored_scope keeps those float)
+    assert "head" in r["attempts"][2]["excluded"] and set(r["attempts"][2]["excluded"]) <= {"enc_r.stem.0", "diff", "head"}
+    assert r["fallback"]["n_attempts"] == 3 and "no attempt within the tolerance" in r["fallback"]["why"]
+    kept = min(r["attempts"], key=lambda a: a["drop_pts"])      # none passes: the smallest drop is kept
+    assert r["fallback"]["chosen"] == kept["label"] and r["accuracy_delta"] == kept["accuracy_delta"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["model.int8-static.bin", "model.int8-static.xml"]
 
 
 # ---------------------------------------------------------------- telemetry

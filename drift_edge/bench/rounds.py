@@ -86,6 +86,8 @@ class Round:
             if f.name in ("ok", "info"):
                 continue
             v = getattr(self, f.name)
+            if f.name == "error" and v is None:      # a round that went well says no error at all
+                continue
             out[f.name] = list(v) if isinstance(v, tuple) else v
         out.update(self.info)
         return out

@@ -16,7 +16,10 @@ in one variant gives ``status: "failed"`` with ``error`` and the others go on.
 """
 from __future__ import annotations
 
+import shutil
+import tempfile
 import traceback
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -230,13 +233,32 @@ def _bf16(rec: dict, xml: Path, ctx: dict) -> dict:
     return rec
 
 
+#: OpenVINO's stage of the fallback ladder (drift_edge.quantize.fallback): NNCF's own accuracy
+#: control, which returns the layers it ranks most harmful to float on the validation split
+ACCURACY_CONTROL = "accuracy-control"
+
+
+@dataclass
+class _Built:
+    """One NNCF build: its attempt (drift_edge.quantize.fallback.Attempt) and its record."""
+    attempt: object
+    rec: dict
+
+
 def _int8(rec, fp32_model, calib_x, settings, float_precision, accuracy_aware, control_x, control_y, ctx) -> dict:
+    """NNCF int8 of the fp32 IR, judged like every runtime's int8 (drift_edge.quantize.variants:
+    ``passes``, ``tolerance_status``) and, on trained weights beyond the tolerance, rebuilt along
+    the shared fallback ladder (``fallback.climb``): NNCF's accuracy control on the validation
+    split first, then the named sensitive scopes kept in float (NNCF ``ignored_scope``), the
+    first attempt within the tolerance kept, else the smallest drop."""
+    import time
+    from dataclasses import replace
+
     from ..hostinfo import isa_record
-    from ..quantize.nncf_int8 import (
-        NNCFSettings,
-        quantize_ir,
-        quantize_ir_accuracy_aware,
-    )
+    from ..quantize.fallback import FALLBACK_BUDGET_S, Attempt, climb, ladder
+    from ..quantize.nncf_int8 import NNCFSettings
+    from ..quantize import nncf_int8
+    from ..quantize.variants import SENSITIVE_SCOPES, passes
     from ..backends.openvino.census import int8_mac_share
     ok, reason = nncf_available()
     if not ok:
@@ -248,10 +270,20 @@ def _int8(rec, fp32_model, calib_x, settings, float_precision, accuracy_aware, c
     if float_precision == "bf16" and not bf16_supported()[0]:
         float_precision = "f32"
     settings = settings or NNCFSettings()
-    xml = ctx["out_dir"] / IR_NAMES["int8-static"]
-    attempts = []
+    final = ctx["out_dir"] / IR_NAMES["int8-static"]
+    tmp = Path(tempfile.mkdtemp(prefix=".ov-int8-", dir=ctx["out_dir"]))   # one folder per attempt, the kept one moved
+    cx = control_x if control_x is not None else ctx["val_x"][ctx["n_cases"]:]
+    cy = control_y if control_y is not None else ctx["eval_y"]
 
-    def build(qmodel, info):
+    def build(att: Attempt) -> _Built:
+        t0 = time.perf_counter()
+        xml = Path(tempfile.mkdtemp(dir=tmp)) / final.name
+        s = replace(settings, excluded_scopes=list(dict.fromkeys((*settings.excluded_scopes, *att.excluded))))
+        if att.stage == ACCURACY_CONTROL:
+            qmodel, info = nncf_int8.quantize_ir_accuracy_aware(fp32_model, calib_x, cx, cy,
+                                                               max_drop_pts=ctx["tolerance_pts"], settings=s)
+        else:
+            qmodel, info = nncf_int8.quantize_ir(fp32_model, calib_x, s)
         meta = {**ctx["metadata"], "precision": "int8-static", "host_isa": isa_record(),
                 "openvino": {"version": ctx["ver"].get("openvino"), "inference_precision": float_precision},
                 "quantization": {"precision": "int8-static", "runtime": RUNTIME, "engine": info["engine"],
@@ -270,16 +302,47 @@ def _int8(rec, fp32_model, calib_x, settings, float_precision, accuracy_aware, c
         r["n_calib"] = info["n_calib"]
         r["calibration"] = "nncf (min-max activations, per-channel weights)"
         r["int8_float_precision"] = float_precision
-        attempts.append({k: r.get(k) for k in ("status", "accuracy", "accuracy_delta", "top1_agreement",
-                                               "int8_mac_share")} | {"engine": info["engine"]})
-        return r
+        r["excluded"] = list(s.excluded_scopes)
+        r["_seconds"] = time.perf_counter() - t0
+        r["_xml"] = xml
+        return _Built(att, r)
 
-    r = build(*quantize_ir(fp32_model, calib_x, settings))
-    if r["status"] in ("failed-tolerance", "inconclusive") and accuracy_aware:
-        cx = control_x if control_x is not None else ctx["val_x"][ctx["n_cases"]:]
-        cy = control_y if control_y is not None else ctx["eval_y"]
-        r = build(*quantize_ir_accuracy_aware(fp32_model, calib_x, cx, cy, max_drop_pts=ctx["tolerance_pts"],
-                                              settings=settings))
-        r["attempts"] = attempts
+    def drop(b: _Built) -> float:
+        d = b.rec.get("accuracy_delta")
+        return float("inf") if d is None else -100.0 * float(d)
+
+    try:
+        first = build(Attempt())
+        chosen, builds, why = first, [first], None
+        if ctx["trained"] and accuracy_aware and not passes(first.rec.get("accuracy_delta") or 0.0,
+                                                            ctx["tolerance_pts"]):
+            def accuracy_control(best: Attempt) -> list[Attempt]:
+                return [best.but(f"NNCF accuracy control on {len(cy)} validation samples", ACCURACY_CONTROL)]
+            # then the named scopes in float through plain NNCF (ignored_scope), as every runtime's last stage
+            present = tuple(sc for sc in SENSITIVE_SCOPES if nncf_int8.ops_in_scopes(fp32_model, [sc]))
+            named_scopes = ladder(RUNTIME, saturates=False, ranked=lambda best: [], named_scopes=present)[-1]
+            chosen, builds, why = climb(first, build, lambda b: passes(b.rec.get("accuracy_delta") or 0.0,
+                                                                        ctx["tolerance_pts"]),
+                                        drop, [accuracy_control, named_scopes], budget_s=FALLBACK_BUDGET_S)
+        kept = chosen.rec["_xml"]
+        for src, dst in ((kept, final), (bin_path(kept), bin_path(final))):
+            shutil.copyfile(src, dst)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    r = chosen.rec
+    if len(builds) > 1:
+        r["attempts"] = [{"label": b.attempt.label, "stage": b.attempt.stage, "engine": b.rec["nncf"]["engine"],
+                          "excluded": list(b.attempt.excluded), "seconds": round(b.rec["_seconds"], 2),
+                          **{k: b.rec.get(k) for k in ("status", "accuracy", "accuracy_delta", "top1_agreement",
+                                                       "int8_mac_share")},
+                          "drop_pts": round(drop(b), 4), "bought_back_pts": round(drop(first) - drop(b), 4)}
+                         for b in builds]
+        r["fallback"] = {"why": why, "chosen": chosen.attempt.label, "n_attempts": len(builds),
+                         "stages": [ACCURACY_CONTROL, "named-scopes"],
+                         "selection": "judged on the held-out samples this record reports; the attempts are tried "
+                                      "cheapest first and the first within the tolerance is kept"}
+    for b in builds:
+        b.rec.pop("_seconds", None)
+        b.rec.pop("_xml", None)
     r.update({"host_isa": isa_record()})
     return r

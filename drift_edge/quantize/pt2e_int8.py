@@ -30,6 +30,8 @@ import copy
 import dataclasses
 import json
 import time
+import shutil
+import tempfile
 import traceback
 import warnings
 from pathlib import Path
@@ -258,6 +260,14 @@ def _build_and_eval(model, final: Path, excluded, *, calib, eval_x, eval_y, ref,
     return out
 
 
+@dataclasses.dataclass
+class _Built:
+    """One PT2E build: its fallback attempt, what it measured and the package it wrote."""
+    attempt: object
+    result: dict
+    path: Path
+
+
 def _passes(delta: float, tolerance_pts: float) -> bool:
     from .variants import passes
     return passes(delta, tolerance_pts)
@@ -300,22 +310,44 @@ def pt2e_static_variant(model, out_dir, *, calib_x: np.ndarray, eval_x: np.ndarr
           "reduce_range": reduce_range, "weights": weights, "freezing": freezing, "dynamic_batch": dynamic_batch,
           "threads": threads, "tolerance_pts": tolerance_pts}
     t0 = time.perf_counter()
+    tmp = Path(tempfile.mkdtemp(prefix=".pt2e-", dir=out_dir))   # one folder per attempt, the kept one copied
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            attempts = [_build_and_eval(fp32, final, [], **kw)]
+            from .fallback import Attempt, climb, ladder
+
+            def build(att: Attempt) -> _Built:
+                dst = Path(tempfile.mkdtemp(dir=tmp)) / ARTIFACT_NAME
+                return _Built(att, _build_and_eval(fp32, dst, list(att.excluded), **kw), dst)
+
+            def drop(b: _Built) -> float:
+                return -100.0 * float(b.result["accuracy_delta"])
+
+            first = build(Attempt())
+            chosen, builds, why = first, [first], None
             judged = weights == "trained"
-            good = _passes(attempts[-1]["accuracy_delta"], tolerance_pts)
-            if judged and not good and sensitive:
-                attempts.append(_build_and_eval(fp32, final, sensitive, **kw))
-                good = _passes(attempts[-1]["accuracy_delta"], tolerance_pts)
+            if judged and sensitive and not _passes(first.result["accuracy_delta"], tolerance_pts):
+                # the shared ladder (drift_edge.quantize.fallback), the stage this runtime has: the
+                # named sensitive scopes kept in float; first within the tolerance, else the smallest drop
+                named = ladder("pt2", saturates=reduce_range, ranked=lambda best: [],
+                               named_scopes=tuple(sensitive))[-1]
+                chosen, builds, why = climb(first, build, lambda b: _passes(b.result["accuracy_delta"], tolerance_pts),
+                                            drop, [named])
+            shutil.copyfile(chosen.path, final)
             from .variants import shown_stats, tolerance_status
-            result = dict(attempts[-1])
+            result = dict(chosen.result)
             result["retention"] = shown_stats(result.pop("stats", None), judged)   # one copy, redacted
             rec.update({k: v for k, v in result.items() if k != "n_samples"})
-            if len(attempts) > 1:
-                rec["attempts"] = [{k: a[k] for k in ("excluded", "accuracy", "accuracy_delta", "top1_agreement",
-                                                      "int8_mac_share", "compile_s")} for a in attempts]
+            if len(builds) > 1:
+                rec["attempts"] = [{"label": x.attempt.label, "stage": x.attempt.stage,
+                                    **{k: x.result[k] for k in ("excluded", "accuracy", "accuracy_delta",
+                                                                "top1_agreement", "int8_mac_share", "compile_s")},
+                                    "drop_pts": round(drop(x), 4), "bought_back_pts": round(drop(first) - drop(x), 4)}
+                                   for x in builds]
+                rec["fallback"] = {"why": why, "chosen": chosen.attempt.label, "n_attempts": len(builds),
+                                   "stages": ["named-scopes"],
+                                   "selection": "judged on the held-out samples this record reports; the attempts "
+                                                "are tried cheapest first and the first within the tolerance is kept"}
             if not judged:   # random weights: no accuracy is meaningful, agreement and cosine stay
                 rec.update(status="ok", accuracy_note=RANDOM_NOTE, accuracy=None, f1=None, accuracy_delta=None)
                 for a in rec.get("attempts", []):
@@ -334,6 +366,8 @@ def pt2e_static_variant(model, out_dir, *, calib_x: np.ndarray, eval_x: np.ndarr
             rec["traceback"] = traceback.format_exc(limit=6)
             if final.exists():
                 rec["sha256"], rec["bytes"] = sha256_file(final), final.stat().st_size
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
     rec["total_s"] = round(time.perf_counter() - t0, 3)
     lines = warning_lines(caught)
     if any(CAT_WARNING in str(w.message) for w in caught):
