@@ -91,7 +91,8 @@ def artifact_bytes(rec: ArtifactRecord | dict) -> int:
 
 def runtime_of(path: str | os.PathLike) -> str:
     """The runtime of an artifact file, by its suffix (:func:`drift_edge.catalog.suffix_runtime`)."""
-    suffix, known = Path(path).suffix, suffix_runtime()
+    suffix = Path(path).suffix
+    known = suffix_runtime(suffix)
     if suffix not in known:
         raise BadInput(f"{path}: unknown artifact type {suffix or '(no suffix)'!r}; expected one of "
                        + ", ".join(sorted(known)))
@@ -328,7 +329,7 @@ def open_export(path: str | os.PathLike) -> Export:
     if os.path.dirname(os.path.realpath(p)) != real:
         raise ContainmentError(f"{p} is a symlink to a manifest outside its folder; refused")
     m = _read_manifest(p)
-    return Export(folder, real, p, m, tuple(ArtifactRecord.from_dict(a) for a in m["artifacts"]))
+    return Export(folder, real, p, m, tuple(ArtifactRecord.from_valid(a) for a in m["artifacts"]))   # validated
 
 
 def find_exports(root: str | os.PathLike, preset: str, archs=None) -> list[Export]:

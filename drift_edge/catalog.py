@@ -75,7 +75,11 @@ _BUILTIN = (
 )
 
 _INFOS: dict[str, BackendInfo] = {}
-_LOADED: list[str] = []       # plugin modules read so far (each once)
+_LOADED: set[str] = set()       # plugin modules registered (each once)
+_LOADING: set[str] = set()      # being imported now (a plugin that imports drift-edge asks again)
+_FAILED: dict[str, str] = {}    # plugin module -> why it cannot be used (raised on every ask)
+_ENTRY_POINTS: list[str] = []   # the installed entry points, scanned once per process
+_SCANNED: list[bool] = []
 
 
 def register(info: BackendInfo) -> BackendInfo:
@@ -96,33 +100,49 @@ def register(info: BackendInfo) -> BackendInfo:
 
 def _plugin_modules() -> list[str]:
     names = [m.strip() for m in os.environ.get(PLUGINS_ENV, "").split(",") if m.strip()]
-    try:
-        from importlib.metadata import entry_points
-        names += [ep.value for ep in entry_points(group=ENTRY_POINT_GROUP)]
-    except Exception:  # noqa: BLE001 - a broken distribution's metadata must not stop drift-edge
-        pass
-    return list(dict.fromkeys(names))
+    if not _SCANNED:              # entry points cost milliseconds a scan: once per process
+        _SCANNED.append(True)
+        try:
+            from importlib.metadata import entry_points
+            _ENTRY_POINTS.extend(ep.module for ep in entry_points(group=ENTRY_POINT_GROUP))   # "pkg.mod[:attr]"
+        except Exception:  # noqa: BLE001 - a broken distribution's metadata must not stop drift-edge
+            pass
+    return list(dict.fromkeys(names + _ENTRY_POINTS))
 
 
 def load_plugins() -> None:
-    """Register the backends named by ``DRIFT_EDGE_BACKENDS`` and the entry points (each once)."""
+    """Register the backends named by ``DRIFT_EDGE_BACKENDS`` and the entry points (each once);
+    a plugin that cannot be used is BadInput every time it is asked for, never silently dropped."""
     for name in _plugin_modules():
-        if name in _LOADED:
+        if name in _FAILED:
+            raise BadInput(_FAILED[name])
+        if name in _LOADED or name in _LOADING:
             continue
-        _LOADED.append(name)
+        _LOADING.add(name)
         try:
-            mod = importlib.import_module(name)
-        except Exception as e:  # noqa: BLE001 - any failure of a plugin's import is the plugin's
-            raise BadInput(f"backend plugin {name!r} ({PLUGINS_ENV} or entry point {ENTRY_POINT_GROUP}) cannot be "
-                           f"imported: {type(e).__name__}: {e}; fix or unset it") from None
-        info = getattr(mod, "BACKEND", None)
-        if not isinstance(info, BackendInfo):
-            raise BadInput(f"backend plugin {name!r} defines no BACKEND = drift_edge.catalog.BackendInfo(...)")
-        if info.runtime not in _INFOS or _INFOS[info.runtime] != info:
-            try:
-                register(info)
-            except ValueError as e:
-                raise BadInput(f"backend plugin {name!r}: {e}") from None
+            _register_plugin(name)
+        except BadInput as e:
+            _FAILED[name] = str(e)
+            raise
+        finally:
+            _LOADING.discard(name)
+        _LOADED.add(name)
+
+
+def _register_plugin(name: str) -> None:
+    try:
+        mod = importlib.import_module(name)
+    except Exception as e:  # noqa: BLE001 - any failure of a plugin's import is the plugin's
+        raise BadInput(f"backend plugin {name!r} ({PLUGINS_ENV} or entry point {ENTRY_POINT_GROUP}) cannot be "
+                       f"imported: {type(e).__name__}: {e}; fix or unset it") from None
+    info = getattr(mod, "BACKEND", None)
+    if not isinstance(info, BackendInfo):
+        raise BadInput(f"backend plugin {name!r} defines no BACKEND = drift_edge.catalog.BackendInfo(...)")
+    if info.runtime not in _INFOS or _INFOS[info.runtime] != info:
+        try:
+            register(info)
+        except ValueError as e:
+            raise BadInput(f"backend plugin {name!r}: {e}") from None
 
 
 def infos() -> tuple[BackendInfo, ...]:
@@ -131,8 +151,22 @@ def infos() -> tuple[BackendInfo, ...]:
 
 
 def info(runtime: str) -> BackendInfo | None:
+    """The backend of ``runtime``; plugins are only looked for when the name is not a built-in
+    (the deploy path of a built-in runtime imports no plugin)."""
+    found = _INFOS.get(runtime)
+    if found is not None and found.builtin:
+        return found
     load_plugins()
     return _INFOS.get(runtime)
+
+
+def is_artifact_runtime(runtime) -> bool:
+    """Whether a manifest record may name ``runtime`` (built-ins first: no plugin is loaded for them)."""
+    found = _INFOS.get(runtime) if isinstance(runtime, str) else None
+    if found is not None and found.builtin:
+        return found.is_artifact
+    found = info(runtime) if isinstance(runtime, str) else None
+    return found is not None and found.is_artifact
 
 
 def runtimes() -> tuple[str, ...]:
@@ -153,7 +187,12 @@ def runtime_of_format(fmt: str) -> str:
     return next(i.runtime for i in infos() if i.format == fmt)
 
 
-def suffix_runtime() -> dict[str, str]:
+def suffix_runtime(suffix: str | None = None) -> dict[str, str]:
+    """``{suffix: runtime}``; given a built-in ``suffix``, without loading any plugin."""
+    if suffix is not None:
+        hit = {s: i.runtime for i in _INFOS.values() if i.builtin for s in i.suffixes}
+        if suffix in hit:
+            return hit
     return {s: i.runtime for i in infos() for s in i.suffixes}
 
 

@@ -19,7 +19,8 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-from .bench.schema import PRECISIONS, RUNTIMES
+from .bench.schema import PRECISIONS
+from .catalog import runtimes
 from .bench.stats import PRESETS as MODES
 from .errors import BadInput
 
@@ -176,8 +177,8 @@ def _variant(v, path, f) -> tuple[str, str]:
     if not isinstance(v, str) or v.count(":") != 1:
         raise _err(path, f, f"must be 'runtime:precision' (e.g. onnxruntime:int8-static), got {v!r}")
     rt, pr = v.split(":")
-    if rt not in RUNTIMES:
-        raise _err(path, f, f"runtime {rt!r} is not one of {', '.join(RUNTIMES)}")
+    if rt not in runtimes():
+        raise _err(path, f, f"runtime {rt!r} is not one of {', '.join(runtimes())}")
     if pr not in PRECISIONS:
         raise _err(path, f, f"precision {pr!r} is not one of {', '.join(PRECISIONS)}")
     if rt == "torch" and pr != "fp32":

@@ -47,6 +47,7 @@ PARITY_FIELDS = ("max_abs", "max_rel", "top1_agreement", "ties", "batches", "n_s
 #: the manifest's key order: identity, integrity, status, then what was measured
 _ORDER = ("path", "runtime", "precision", "sha256", "bytes", "status", "parity", *RETENTION_FIELDS,
           "int8_mac_share")
+_OPTIONAL = ("parity", "retention", "companions", "reason", "error", "failure")
 _TYPED = frozenset(_ORDER) | {"retention", "stats", "companions", "reason", "error", "failure"}
 _SHA = re.compile(r"^[0-9a-f]{64}$")
 
@@ -97,9 +98,8 @@ def record_problems(a, where: str) -> list[str]:
         v = a.get(f)
         if v is not None and not _is_number(v):
             errs.append(f"{where}.{f} must be a number or null, got {v!r}")
-    known = catalog.artifact_runtimes()
-    if a.get("runtime") not in known:
-        errs.append(f"{where}.runtime {a.get('runtime')!r} is not one of {', '.join(known)}")
+    if not catalog.is_artifact_runtime(a.get("runtime")):
+        errs.append(f"{where}.runtime {a.get('runtime')!r} is not one of {', '.join(catalog.artifact_runtimes())}")
     if a.get("precision") not in PRECISIONS:
         errs.append(f"{where}.precision {a.get('precision')!r} is not one of {', '.join(PRECISIONS)}")
     status = a.get("status", "ok")
@@ -213,6 +213,9 @@ class ArtifactRecord:
     error: str | None = None           # why it failed to build
     failure: str | None = None         # why it failed its tolerance, or is inconclusive
     extras: Mapping = field(default_factory=dict, repr=False)   # per runtime, as written
+    #: the optional keys (parity, retention, companions, reason, error, failure) the record was
+    #: written with even where empty (``"parity": null``): to_dict writes them back the same way
+    written: frozenset = field(default=frozenset(), repr=False)
 
     # ------------------------------------------------------------ reading
     @classmethod
@@ -222,6 +225,12 @@ class ArtifactRecord:
         if errs:
             from .errors import BadInput
             raise BadInput(errs[0] + (f" (+{len(errs) - 1} more problems)" if len(errs) > 1 else ""))
+        return cls._parse(d)
+
+    @classmethod
+    def from_valid(cls, d: Mapping) -> ArtifactRecord:
+        """A record :func:`record_problems` has already passed (``artifacts.validate_manifest``
+        checks every record of a manifest before it is read): not checked twice."""
         return cls._parse(d)
 
     @classmethod
@@ -237,7 +246,8 @@ class ArtifactRecord:
                    parity=None if d.get("parity") is None else Parity.from_dict(d["parity"]),
                    retention=Retention(**{k: d.get(k) for k in RETENTION_FIELDS}, stats=_frozen(stats)),
                    int8_mac_share=d.get("int8_mac_share"), reason=d.get("reason"), error=d.get("error"),
-                   failure=d.get("failure"), extras=MappingProxyType(extras))
+                   failure=d.get("failure"), extras=MappingProxyType(extras),
+                   written=frozenset(k for k in _OPTIONAL if k in d) | ({"retention"} if "stats" in d else set()))
 
     @classmethod
     def from_producer(cls, d: Mapping, *, weights: str) -> ArtifactRecord:
@@ -261,7 +271,7 @@ class ArtifactRecord:
         without a C++ compiler, a runtime that does not install): nothing built, measured or
         judged, and reported as skipped with ``reason``, never as failed."""
         return cls(path=path, runtime=runtime, precision=precision, status="skipped", reason=reason,
-                   extras=MappingProxyType(dict(extra)))
+                   extras=MappingProxyType(dict(extra)), written=frozenset({"parity"}))
 
     # ------------------------------------------------------------ the contract
     def to_dict(self) -> dict:
@@ -269,16 +279,16 @@ class ArtifactRecord:
         r = self.retention
         out = {"path": self.path, "runtime": self.runtime, "precision": self.precision, "sha256": self.sha256,
                "bytes": self.bytes, "status": self.status}
-        if self.parity is not None:
-            out["parity"] = self.parity.to_dict()
+        if self.parity is not None or "parity" in self.written:
+            out["parity"] = None if self.parity is None else self.parity.to_dict()
         out.update({k: getattr(r, k) for k in RETENTION_FIELDS})
         out["int8_mac_share"] = self.int8_mac_share
-        if r.stats is not None:
-            out["retention"] = dict(r.stats)
+        if r.stats is not None or "retention" in self.written:
+            out["retention"] = None if r.stats is None else dict(r.stats)
         for k in ("reason", "error", "failure"):
-            if getattr(self, k) is not None:
+            if getattr(self, k) is not None or k in self.written:
                 out[k] = getattr(self, k)
-        if self.companions:
+        if self.companions or "companions" in self.written:
             out["companions"] = [c.to_dict() for c in self.companions]
         out.update(self.extras)
         return out

@@ -74,3 +74,22 @@ def test_a_plugin_backend_goes_through_export_bench_check_and_report(tmp_path):
 def test_a_plugin_that_cannot_be_imported_is_bad_input():
     cp = _cli("models", "--preset", "tiny", env=_env(DRIFT_EDGE_BACKENDS="no_such_backend_module"), check_rc=2)
     assert "no_such_backend_module" in cp.stderr and "DRIFT_EDGE_BACKENDS" in cp.stderr
+
+
+def test_a_broken_plugin_is_refused_every_time_and_never_loaded_for_a_built_in(monkeypatch):
+    """In one process: asked twice, a plugin that cannot be imported is BadInput twice (never
+    silently dropped); a built-in runtime, a built-in suffix and a manifest record of one are
+    answered without looking for plugins at all (the deploy path of a built-in imports none)."""
+    from drift_edge import catalog
+    from drift_edge.errors import BadInput
+    from drift_edge.records import record_problems
+    monkeypatch.setattr(catalog, "_FAILED", {})
+    monkeypatch.setenv("DRIFT_EDGE_BACKENDS", "no_such_backend_module_2")
+    for _ in range(2):
+        with pytest.raises(BadInput, match="no_such_backend_module_2"):
+            catalog.runtimes()
+    assert catalog.info("onnxruntime").label == "ONNX Runtime"
+    assert catalog.is_artifact_runtime("openvino") and not catalog.is_artifact_runtime("torch")
+    assert catalog.suffix_runtime(".onnx")[".onnx"] == "onnxruntime"
+    assert record_problems({"path": "model.onnx", "runtime": "onnxruntime", "precision": "fp32", "status": "failed"},
+                           "r") == []

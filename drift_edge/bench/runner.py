@@ -17,7 +17,8 @@ from .discover import carried, discover_variants
 from .gemm import PRECISIONS as GEMM_PRECISIONS
 from .gemm import peak_precision
 from .rounds import Round
-from .schema import PRECISIONS, RUNTIMES, BenchRecord
+from ..catalog import runtimes as known_runtimes
+from .schema import PRECISIONS, BenchRecord
 from .stats import NOISY_CV, StopRule, get_mode, median, percentile, summarize
 from .worker import MARK, THREAD_ENV
 
@@ -143,7 +144,7 @@ def run_bench(*, exports="exports", preset: str = "tiny", archs="all", runtimes=
 
     get_preset(preset)
     arch_list = resolve_archs(archs)
-    rt_list = parse_choice(runtimes, RUNTIMES, "--runtime")
+    rt_list = parse_choice(runtimes, known_runtimes(), "--runtime")
     pr_list = parse_choice(precisions, PRECISIONS, "--precision")
     thr = parse_threads(threads) if threads is not None else default_threads()
     if not isinstance(batch, int) or batch < 1:

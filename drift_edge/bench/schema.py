@@ -13,11 +13,11 @@ from dataclasses import asdict, dataclass, field, fields
 from . import SCHEMA_VERSION
 
 from ..artifacts import PRECISIONS as _ARTIFACT_PRECISIONS
-from ..catalog import runtimes as _runtimes
+from ..catalog import runtimes
 
-#: ``torch`` is eager PyTorch from the checkpoint; the others run an exported artifact (the
-#: built-in ones and any backend plugin of this process, drift_edge.catalog)
-RUNTIMES = _runtimes()
+#: ``torch`` is eager PyTorch from the checkpoint; the others run an exported artifact. The
+#: built-in ones: a backend plugin adds its own, so checks ask :func:`drift_edge.catalog.runtimes`
+RUNTIMES = ("torch", "torchscript", "onnxruntime", "openvino", "pt2")
 PRECISIONS = _ARTIFACT_PRECISIONS
 
 
@@ -196,8 +196,8 @@ def _result_problems(r: dict, at: str, complete: bool) -> list[str]:
     for k in _STR_OR_NULL:
         if r.get(k) is not None and not isinstance(r[k], str):
             errs.append(f"{at}.{k} must be a string or null, got {r[k]!r}")
-    if isinstance(r.get("runtime"), str) and r["runtime"] not in RUNTIMES:
-        errs.append(f"{at}.runtime {r['runtime']!r} not one of {', '.join(RUNTIMES)}")
+    if isinstance(r.get("runtime"), str) and r["runtime"] not in RUNTIMES and r["runtime"] not in runtimes():
+        errs.append(f"{at}.runtime {r['runtime']!r} not one of {', '.join(runtimes())}")
     if isinstance(r.get("precision"), str) and r["precision"] not in PRECISIONS:
         errs.append(f"{at}.precision {r['precision']!r} not one of {', '.join(PRECISIONS)}")
     for k, hi in (("threads", MAX_THREADS), ("batch", MAX_BATCH)):

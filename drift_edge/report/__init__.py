@@ -9,8 +9,10 @@ model and the p50 rule), ``tables``, ``summary``, ``accuracy``, ``recommend``, `
 ``formatting``, ``markdown`` and ``html`` (how it is written), ``build`` (putting it together).
 """
 from .build import DEFAULT_RESULTS, assemble, build_report, default_name, make_recommendations
-from .merge import merge_results
-from .recommend import Candidate, Constraint, recommend
+from .merge import load_manifests, load_results_file, merge_results
+from .recommend import Candidate, Constraint, Recommendation, recommend
+from .variants import MeasuredVariant, collect_variants
 
-__all__ = ["DEFAULT_RESULTS", "Candidate", "Constraint", "assemble", "build_report", "default_name",
+__all__ = ["DEFAULT_RESULTS", "Candidate", "Constraint", "MeasuredVariant", "Recommendation", "assemble",
+           "build_report", "collect_variants", "default_name", "load_manifests", "load_results_file",
            "make_recommendations", "merge_results", "recommend"]
