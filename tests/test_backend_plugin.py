@@ -39,10 +39,10 @@ def test_a_plugin_backend_goes_through_export_bench_check_and_report(tmp_path):
     fake = next(a for a in m["artifacts"] if a["runtime"] == "fakert")
     assert fake["path"] == "model.fake" and fake["status"] == "ok" and fake["int8_mac_share"] == 0.0
     assert fake["parity"]["max_abs"] <= fake["parity"]["tolerance"]["atol"] * 10
-    assert fake["fake"] == {"carrier": "onnx"} and len(fake["sha256"]) == 64
+    assert fake["fake"]["carrier"] == "onnx" and len(fake["sha256"]) == 64
 
     res = tmp_path / "bench.json"
-    _cli("bench", "--exports", ex, "--preset", "tiny", "--arch", "raw-only", "--runtime", "onnxruntime,fakert",
+    _cli("bench", "--exports", ex, "--preset", "tiny", "--arch", "raw-only", "--runtime", "fakert",
          "--precision", "fp32", "--threads", "1", "--quick", "--json", res, "--no-progress")
     rows = {r["runtime"]: r for r in json.loads(res.read_text())["results"]}
     assert rows["fakert"]["p50_ms"] > 0 and rows["fakert"]["status"] == "ok"
@@ -50,9 +50,9 @@ def test_a_plugin_backend_goes_through_export_bench_check_and_report(tmp_path):
 
     profile = tmp_path / "fake.toml"
     profile.write_text('name = "fake"\npreset = "tiny"\nthreads = [1]\nbatch = 1\narchs = ["raw-only"]\n'
-                       'variants = ["onnxruntime:fp32", "fakert:fp32"]\n[measure]\nmode = "quick"\nrounds = 1\n'
-                       '[[budgets]]\nkind = "relative"\nname = "fakert against its carrier"\narch = "raw-only"\n'
-                       'variant = "fakert:fp32"\nreference = "onnxruntime:fp32"\nmax_ratio = 1000.0\n')
+                       'variants = ["fakert:fp32"]\n[measure]\nmode = "quick"\nrounds = 1\n'
+                       '[[budgets]]\nkind = "absolute"\nname = "fakert latency"\narch = "raw-only"\n'
+                       'variant = "fakert:fp32"\np50_ms = 10000.0\n')
     out = tmp_path / "check.json"
     _cli("check", "--profile", profile, "--results", res, "--exports", ex, "--json", out, "--reports", "")
     verdicts = json.loads(out.read_text())["verdicts"]

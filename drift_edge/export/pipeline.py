@@ -393,16 +393,25 @@ def _pt2_fp32(model, path: Path, example, meta_s: str, vx, ref, tol, names, ref_
     fn = load_pt2(path)
     if fn.metadata_json != meta_s:
         raise CheckFailed(f"{arch}: {path.name} lost its embedded metadata on reload")
-    par = validate_artifact(fn, vx, ref, tol, names)
+    par = _validated(rec, path, fn, vx, ref, tol, names, ref_eval, n_cases, ey, num_classes, trained)
+    _say(progress, f"  {arch}: {path.name} {rec['status']}: max_abs {_fmt(par['max_abs'])}, top-1 "
+                   f"{par['top1_agreement']:.3f}, compile {rec.get('compile_s', 0):.0f} s")
+    return rec
+
+
+def _validated(rec: dict, path: Path, run, vx, ref, tol, names, ref_eval, n_cases, ey, num_classes,
+               trained) -> dict:
+    """Fill ``rec`` with what validating ``path`` through ``run`` (its session) against eager gave:
+    parity, accuracy, status, sha256 and size, the failures (popped by the caller). Returns the
+    parity result."""
+    par = validate_artifact(run, vx, ref, tol, names)
     rec.update(_artifact_accuracy(ref_eval, par["logits"], n_cases, ey, num_classes, trained))
     rec["status"] = "ok" if par["ok"] else "failed-validation"
     rec["parity"] = {k: par[k] for k in ("max_abs", "max_rel", "top1_agreement", "ties", "batches",
                                          "n_samples", "tolerance", "per_batch")}
     rec["sha256"], rec["bytes"] = sha256_file(path), path.stat().st_size
     rec["_failures"] = par["failures"]
-    _say(progress, f"  {arch}: {path.name} {rec['status']}: max_abs {_fmt(par['max_abs'])}, top-1 "
-                   f"{par['top1_agreement']:.3f}, compile {rec.get('compile_s', 0):.0f} s")
-    return rec
+    return par
 
 
 def _plugin_fp32(fmt: str, model, stage: Path, example, meta_s: str, vx, ref, tol, names, ref_eval, n_cases, ey,
@@ -421,15 +430,9 @@ def _plugin_fp32(fmt: str, model, stage: Path, example, meta_s: str, vx, ref, to
         raise InternalError(f"backend {backend.runtime}: export_fp32 wrote no {path.name}")
     if mod.read_metadata(path) != meta_s:
         raise CheckFailed(f"{arch}: {path.name} lost its embedded metadata on reload")
-    session = mod.file_session(path)
-    par = validate_artifact(session.run, vx, ref, tol, names)
     rec = {"path": path.name, "runtime": backend.runtime, "precision": "fp32", **extra}
-    rec.update(_artifact_accuracy(ref_eval, par["logits"], n_cases, ey, num_classes, trained))
-    rec["status"] = "ok" if par["ok"] else "failed-validation"
-    rec["parity"] = {k: par[k] for k in ("max_abs", "max_rel", "top1_agreement", "ties", "batches",
-                                         "n_samples", "tolerance", "per_batch")}
-    rec["sha256"], rec["bytes"] = sha256_file(path), path.stat().st_size
-    rec["_failures"] = par["failures"]
+    par = _validated(rec, path, mod.file_session(path).run, vx, ref, tol, names, ref_eval, n_cases, ey,
+                     num_classes, trained)
     _say(progress, f"  {arch}: {path.name} {rec['status']}: max_abs {_fmt(par['max_abs'])}, top-1 "
                    f"{par['top1_agreement']:.3f}")
     return rec
