@@ -74,6 +74,10 @@ _BUILTIN = (
                 artifacts={"fp32": "model.pt2", "int8-static": "model.int8-static.pt2"}, builtin=True),
 )
 
+#: the built-in runtime names: every runtime, and those of artifact files (eager ``torch`` runs the checkpoint)
+BUILTIN_RUNTIMES = tuple(i.runtime for i in _BUILTIN)
+BUILTIN_ARTIFACT_RUNTIMES = tuple(i.runtime for i in _BUILTIN if i.is_artifact)
+
 _INFOS: dict[str, BackendInfo] = {}
 _LOADED: set[str] = set()       # plugin modules registered (each once)
 _LOADING: set[str] = set()      # being imported now (a plugin that imports drift-edge asks again)
@@ -161,12 +165,15 @@ def info(runtime: str) -> BackendInfo | None:
 
 
 def is_artifact_runtime(runtime) -> bool:
-    """Whether a manifest record may name ``runtime`` (built-ins first: no plugin is loaded for them)."""
-    found = _INFOS.get(runtime) if isinstance(runtime, str) else None
-    if found is not None and found.builtin:
-        return found.is_artifact
+    """Whether a manifest record may name ``runtime`` (built-ins answered without any plugin)."""
     found = info(runtime) if isinstance(runtime, str) else None
     return found is not None and found.is_artifact
+
+
+def runs_code(runtime: str) -> bool:
+    """Whether loading a file of ``runtime`` runs code (built-ins answered without any plugin)."""
+    found = info(runtime)
+    return found is not None and found.runs_code
 
 
 def runtimes() -> tuple[str, ...]:
@@ -194,10 +201,6 @@ def suffix_runtime(suffix: str | None = None) -> dict[str, str]:
         if suffix in hit:
             return hit
     return {s: i.runtime for i in infos() for s in i.suffixes}
-
-
-def code_runtimes() -> tuple[str, ...]:
-    return tuple(i.runtime for i in infos() if i.runs_code)
 
 
 def label(runtime: str) -> str:

@@ -20,6 +20,7 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 from .bench.schema import PRECISIONS
+from .catalog import info as backend_info
 from .catalog import runtimes
 from .bench.stats import PRESETS as MODES
 from .errors import BadInput
@@ -177,7 +178,7 @@ def _variant(v, path, f) -> tuple[str, str]:
     if not isinstance(v, str) or v.count(":") != 1:
         raise _err(path, f, f"must be 'runtime:precision' (e.g. onnxruntime:int8-static), got {v!r}")
     rt, pr = v.split(":")
-    if rt not in runtimes():
+    if backend_info(rt) is None:
         raise _err(path, f, f"runtime {rt!r} is not one of {', '.join(runtimes())}")
     if pr not in PRECISIONS:
         raise _err(path, f, f"precision {pr!r} is not one of {', '.join(PRECISIONS)}")

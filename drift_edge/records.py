@@ -33,7 +33,7 @@ from . import catalog
 from .errors import InternalError
 
 #: the built-in runtimes of artifact files (a plugin adds its own: :func:`drift_edge.catalog.artifact_runtimes`)
-RUNTIMES = ("torchscript", "onnxruntime", "openvino", "pt2")
+RUNTIMES = catalog.BUILTIN_ARTIFACT_RUNTIMES
 PRECISIONS = ("fp32", "bf16", "int8-dynamic", "int8-static")
 #: statuses of a record whose file may exist (``failed``/``skipped`` records usually have none)
 STATUSES = ("ok", "failed-validation", "failed-tolerance", "inconclusive", "failed", "skipped")

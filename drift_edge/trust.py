@@ -107,8 +107,8 @@ def made_here(rec: dict | None) -> bool:
 
 def require_trusted(runtime: str, rec: dict | None, label: str, allow_code: bool) -> None:
     """BadInput unless ``runtime`` is not code, the caller allows code, or ``rec`` was made here."""
-    from .catalog import code_runtimes
-    if runtime not in code_runtimes() or allow_code or made_here(rec):
+    from .catalog import runs_code
+    if not runs_code(runtime) or allow_code or made_here(rec):
         return
     what = ("a TorchScript module (it can read and write files when it runs)" if runtime == "torchscript" else
             "a .pt2 package (its shared library runs code when it is loaded)")

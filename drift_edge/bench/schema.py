@@ -13,11 +13,12 @@ from dataclasses import asdict, dataclass, field, fields
 from . import SCHEMA_VERSION
 
 from ..artifacts import PRECISIONS as _ARTIFACT_PRECISIONS
-from ..catalog import runtimes
+from ..catalog import BUILTIN_RUNTIMES, runtimes
+from ..catalog import info as backend_info
 
 #: ``torch`` is eager PyTorch from the checkpoint; the others run an exported artifact. The
-#: built-in ones: a backend plugin adds its own, so checks ask :func:`drift_edge.catalog.runtimes`
-RUNTIMES = ("torch", "torchscript", "onnxruntime", "openvino", "pt2")
+#: built-in ones: a backend plugin adds its own, so checks ask :func:`drift_edge.catalog.info`
+RUNTIMES = BUILTIN_RUNTIMES
 PRECISIONS = _ARTIFACT_PRECISIONS
 
 
@@ -196,7 +197,7 @@ def _result_problems(r: dict, at: str, complete: bool) -> list[str]:
     for k in _STR_OR_NULL:
         if r.get(k) is not None and not isinstance(r[k], str):
             errs.append(f"{at}.{k} must be a string or null, got {r[k]!r}")
-    if isinstance(r.get("runtime"), str) and r["runtime"] not in RUNTIMES and r["runtime"] not in runtimes():
+    if isinstance(r.get("runtime"), str) and backend_info(r["runtime"]) is None:
         errs.append(f"{at}.runtime {r['runtime']!r} not one of {', '.join(runtimes())}")
     if isinstance(r.get("precision"), str) and r["precision"] not in PRECISIONS:
         errs.append(f"{at}.precision {r['precision']!r} not one of {', '.join(PRECISIONS)}")

@@ -315,15 +315,11 @@ def _export_arch(arch, preset, out, *, checkpoint, formats, quantize, random_ini
                 embedded = _onnx_embedded(path)
             if embedded != meta_s:
                 raise CheckFailed(f"{arch}: {path.name} lost its embedded metadata on reload")
-            par = validate_artifact(fn, par_x, par_ref, tol, par_names)
-            rec.update(_artifact_accuracy(par_ref_eval, par["logits"], len(cases), par_ey, cfg.num_classes, trained))
+            par = _validated(rec, path, fn, par_x, par_ref, tol, par_names, par_ref_eval, len(cases), par_ey,
+                             cfg.num_classes, trained)
             if par_idx is not None:
                 rec["accuracy_n_samples"] = int(len(par_idx))
-            rec["status"] = "ok" if par["ok"] else "failed-validation"
-            rec["parity"] = {k: par[k] for k in ("max_abs", "max_rel", "top1_agreement", "ties", "batches",
-                                                 "n_samples", "tolerance", "per_batch")}
-            rec["sha256"], rec["bytes"] = sha256_file(path), path.stat().st_size
-            failures += [{"arch": arch, "artifact": path.name, **f} for f in par["failures"]]
+            failures += [{"arch": arch, "artifact": path.name, **f} for f in rec.pop("_failures")]
             artifacts.append(rec)
             _say(progress, f"  {arch}: {path.name} {rec['status']}: max_abs {_fmt(par['max_abs'])}, "
                            f"max_rel {_fmt(par['max_rel'])}, top-1 {par['top1_agreement']:.3f}, {rec['bytes']:,} bytes")
@@ -511,11 +507,11 @@ def _keep_what_the_old_export_has(final: Path, manifest: dict) -> None:
 def _sign_code(artifacts: list[dict], progress: bool) -> None:
     """Sign every TorchScript and .pt2 record with this installation's key (drift_edge.trust), so
     they load without --trust-code here and nowhere else."""
-    from ..catalog import code_runtimes
+    from ..catalog import runs_code
     from ..trust import key_path, sign
     unsigned = []
     for rec in artifacts:
-        if rec["runtime"] in code_runtimes() and rec.get("sha256"):
+        if runs_code(rec["runtime"]) and rec.get("sha256"):
             sig = sign(rec)
             if sig is None:
                 unsigned.append(rec["path"])
