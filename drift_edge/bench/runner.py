@@ -122,6 +122,21 @@ def run_child(module: str, spec: dict, threads: int, timeout: float) -> dict:
     return {"ok": False, "error": f"worker exited {cp.returncode}: {tail[-1] if tail else 'no output'}"[:500]}
 
 
+def gemm_peaks(threads: int, *, pin: bool = False, repeats: int = 5, timeout: float = 300) -> dict:
+    """The host's GEMM peaks per precision at ``threads`` threads (:mod:`.gemm`, in a child
+    process), measured once per process and (threads, pin) like the bench's own."""
+    sizes = sorted({GEMM_N, 2 * GEMM_N})
+    key = (threads, pin, tuple(sizes))
+    if key not in _GEMM_CACHE:
+        spec = {"threads": threads, "pin": pin, "sizes": sizes, "precisions": list(GEMM_PRECISIONS),
+                "repeats": repeats}
+        res = run_child("drift_edge.bench.gemm", spec, threads, timeout)
+        if not res.get("ok"):
+            return res
+        _GEMM_CACHE[key] = res
+    return _GEMM_CACHE[key]
+
+
 def _loadavg():
     try:
         return [round(x, 2) for x in os.getloadavg()]

@@ -88,7 +88,7 @@ def peak_rss_mb() -> float | None:
     return rss / (1024 * 1024) if sys.platform == "darwin" else rss / 1024
 
 
-def _input(shape, seed: int):
+def sample_input(shape, seed: int):
     import numpy as np
     rng = np.random.default_rng(seed)
     # reflectance-scaled (DN / 65535); typical scene reflectances sit well below 1
@@ -128,7 +128,7 @@ def eager_classifier(manifest, threads: int | None):
     return _eager({"manifest": str(manifest), "random_init": False}, threads)
 
 
-def _load(spec: dict, threads: int):
+def load_variant(spec: dict, threads: int):
     """What a robot runs: ``runtime.load`` (manifest lookup, containment, sha256 of the bytes that
     are loaded, the backend session of :mod:`drift_edge.backends`)."""
     if spec["runtime"] == "torch":
@@ -138,13 +138,33 @@ def _load(spec: dict, threads: int):
                 allow_failed=True, spin=spec.get("spin", True), allow_code=bool(spec.get("allow_code")))
 
 
-def _torch_threads(threads: int) -> None:
+def torch_threads(threads: int) -> None:
     import torch
     torch.set_num_threads(threads)
     try:
         torch.set_num_interop_threads(1)
     except RuntimeError:  # already set (cannot happen in a fresh process)
         pass
+
+
+def import_runtime(rt: str, threads: int) -> float:
+    """Import ``rt``'s runtime (torch with its thread counts set, before anything runs); the
+    seconds it took."""
+    t0 = time.perf_counter()
+    from drift_edge import catalog
+    backend = catalog.info(rt)
+    if backend is None:
+        raise BadInput(f"unknown runtime {rt!r}")
+    if backend.torch_threads:
+        import torch  # noqa: F401
+        torch_threads(threads)
+    elif rt == "onnxruntime":
+        import onnxruntime  # noqa: F401
+    elif rt == "openvino":
+        import openvino  # noqa: F401
+    else:                 # a plugin: its backend module imports its runtime (timed as the import)
+        importlib.import_module(backend.module)
+    return time.perf_counter() - t0
 
 
 def run(spec: dict) -> dict:
@@ -160,26 +180,12 @@ def run(spec: dict) -> dict:
 
     rule = StopRule(**spec["rule"])
     delay_ms = injected_delay_ms(spec["arch"], spec["runtime"], spec["precision"])
-    t_imp = time.perf_counter()
     rt = spec["runtime"]
-    from drift_edge import catalog
-    backend = catalog.info(rt)
-    if backend is None:
-        raise BadInput(f"unknown runtime {rt!r}")
-    if backend.torch_threads:
-        import torch  # noqa: F401
-        _torch_threads(threads)
-    elif rt == "onnxruntime":
-        import onnxruntime  # noqa: F401
-    elif rt == "openvino":
-        import openvino  # noqa: F401
-    else:                 # a plugin: its backend module imports its runtime (timed as the import)
-        importlib.import_module(backend.module)
-    import_s = time.perf_counter() - t_imp
-    x = _input(spec["input_shape"], spec.get("seed", 0))
+    import_s = import_runtime(rt, threads)
+    x = sample_input(spec["input_shape"], spec.get("seed", 0))
     # cold start: load (verification included) + first predict, as a robot starting up pays it
     t0 = time.perf_counter()
-    clf = _load(spec, threads)
+    clf = load_variant(spec, threads)
     load_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     clf.predict(x)

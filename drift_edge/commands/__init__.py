@@ -1,3 +1,3 @@
 """One module per ``drift-edge`` subcommand, discovered by ``drift_edge.cli``."""
-ORDER = ["run", "models", "train", "evaluate", "export", "bench", "check", "report",
+ORDER = ["run", "models", "train", "evaluate", "export", "bench", "profile", "check", "report",
          "robustness", "explain", "ratios", "paper"]

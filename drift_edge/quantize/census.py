@@ -183,6 +183,16 @@ def onnx_census(model: onnx.ModelProto | str) -> dict:
             "float_island_modules": island_modules, "unknown_mac_nodes": unknown}
 
 
+def compute_nodes(model: onnx.ModelProto) -> dict[str, dict]:
+    """Every compute node of an ONNX graph (Conv, MatMul, Gemm and their integer forms) by name:
+    its op type, module path and multiply-adds at batch 1 (None where shapes do not say)."""
+    inferred = _pin_batch(model)
+    shapes = _shapes(inferred)
+    producers = {o: n for n in inferred.graph.node for o in n.output}
+    return {n.name: {"op_type": n.op_type, "path": module_path(n), "macs": _node_macs(n, shapes, producers)}
+            for n in inferred.graph.node if n.op_type in _ONNX_COMPUTE}
+
+
 def qdq_unwrapped_convs(model: onnx.ModelProto) -> list[str]:
     """Conv/Gemm/MatMul nodes whose activation or weight does NOT come from DequantizeLinear."""
     producers = {o: n for n in model.graph.node for o in n.output}

@@ -1,0 +1,84 @@
+"""fp32 against int8, layer group by layer group, and why int8 buys what it buys on this host.
+
+For one architecture, runtime and thread count: each group's fp32 and int8 time (ms, the median
+per run of its nodes), the speed-up, its share of the int8 total, the precision and kernels its
+convolutions ran, what it spends in reorders and quantise/dequantise nodes, its float compute
+layers and (ONNX Runtime) the SQNR of its output.
+
+The host's int8 peak (the best rate it reached in the same run: drift_edge.bench.gemm's GEMM
+calibration, or a profiled layer group where a convolution kernel beat it) bounds what int8 can buy:
+at the same efficiency as fp32, a group would take ``fp32_ms * peak_fp32 / peak_int8``. What a
+group spends above that is its share of the gap between the measured speed-up and the one the
+peak allows; the three largest shares are the groups that explain the gap.
+"""
+from __future__ import annotations
+
+from .layers import group_key
+
+#: a group gets flags when it spends this share of its int8 time in reorders / quantise nodes
+FLAG_SHARE = 0.10
+
+
+def _peak(peaks: dict | None, precision: str) -> float | None:
+    p = (peaks or {}).get(precision) or {}
+    v = p.get("gflops_per_s")
+    return float(v) if isinstance(v, (int, float)) and v > 0 else None
+
+
+def flags(g: dict) -> list[str]:
+    out = []
+    if g["float_compute"]:
+        out.append(f"float island x{len(g['float_compute'])}")
+    if g["ms"] and g["reorder_ms"] / g["ms"] >= FLAG_SHARE:
+        out.append("reorders")
+    if g["ms"] and g["qdq_ms"] / g["ms"] >= FLAG_SHARE:
+        out.append("Q/DQ")
+    return out
+
+
+def compare(fp32: dict, int8: dict, peaks: dict | None = None, sqnr: dict | None = None) -> dict:
+    """The group table and the gap analysis of one (arch, runtime, threads)."""
+    pf, pi = _peak(peaks, "fp32"), _peak(peaks, "int8")
+    scale = pf / pi if pf and pi else None
+    total_f = sum(g["ms"] for g in fp32["groups"].values())
+    total_i = sum(g["ms"] for g in int8["groups"].values())
+    sq = (sqnr or {}).get("layers", {})
+    rows = []
+    for name in sorted(set(fp32["groups"]) | set(int8["groups"]), key=group_key):
+        f, i = fp32["groups"].get(name), int8["groups"].get(name)
+        f_ms, i_ms = (f or {}).get("ms", 0.0), (i or {}).get("ms", 0.0)
+        floor = f_ms * scale if scale is not None else None
+        group_sq = [v["sqnr_db"] for k, v in sq.items() if k == name or k.startswith(name + " ")]
+        achieved = (2 * i["macs"] / (i["compute_ms"] / 1e3) / 1e9) if i and i["macs"] and i["compute_ms"] else None
+        rows.append({
+            "group": name, "fp32_ms": f_ms, "int8_ms": i_ms, "speedup": (f_ms / i_ms) if i_ms else None,
+            "int8_share": i_ms / total_i if total_i else None,
+            "int8_precisions": (i or {}).get("precisions", {}), "int8_kernels": (i or {}).get("kernels", {}),
+            "fp32_kernels": (f or {}).get("kernels", {}),
+            "reorder_ms": (i or {}).get("reorder_ms", 0.0), "qdq_ms": (i or {}).get("qdq_ms", 0.0),
+            "float_compute": (i or {}).get("float_compute", []), "macs": (i or f or {}).get("macs", 0),
+            "int8_gflops_per_s": achieved, "int8_peak_fraction": achieved / pi if achieved and pi else None,
+            "peak_floor_ms": floor, "excess_ms": (i_ms - floor) if floor is not None else None,
+            "sqnr_db": group_sq[-1] if group_sq else None, "flags": flags(i) if i else [],
+        })
+    gap = [r for r in rows if (r["excess_ms"] or 0) > 0]
+    gap.sort(key=lambda r: -r["excess_ms"])
+    excess_total = sum(r["excess_ms"] for r in gap)
+    float_layers = [{"group": r["group"], "layers": r["float_compute"], "int8_ms": r["int8_ms"]}
+                    for r in rows if r["float_compute"]]
+    return {
+        "arch": fp32["arch"], "runtime": fp32["runtime"], "threads": fp32["threads"],
+        "int8_precision": int8["precision"],
+        "fp32_ms": total_f, "int8_ms": total_i, "speedup": (total_f / total_i) if total_i else None,
+        "bench_speedup": (fp32["bench_p50_ms"] / int8["bench_p50_ms"])
+        if fp32.get("bench_p50_ms") and int8.get("bench_p50_ms") else None,
+        "peak_fp32_gflops_per_s": pf, "peak_int8_gflops_per_s": pi,
+        "peak_allowed_speedup": (pi / pf) if pf and pi else None,
+        "peak_sources": {k: (peaks or {}).get(k, {}).get("source") for k in ("fp32", "int8")},
+        "groups": rows,
+        "top_int8": [r["group"] for r in sorted(rows, key=lambda r: -r["int8_ms"])[:3]],
+        "gap_groups": [{"group": r["group"], "excess_ms": r["excess_ms"],
+                        "share_of_gap": r["excess_ms"] / excess_total if excess_total else None} for r in gap[:3]],
+        "float_layers": float_layers,
+        "sqnr_samples": (sqnr or {}).get("n_samples"),
+    }

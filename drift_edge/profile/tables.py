@@ -1,0 +1,98 @@
+"""The profile's tables and sentences, built once and printed as console or markdown
+(:mod:`drift_edge.mdtable`): the console of ``drift-edge profile`` and the report's section
+"Why int8 buys N x here" use the same builders."""
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from ..mdtable import console, markdown
+
+GROUP_COLUMNS = ["layer group", "fp32 ms", "int8 ms", "speed-up", "int8 share", "int8 ran", "int8 kernel",
+                 "% int8 peak", "SQNR dB", "flags"]
+
+
+def _f(v, fmt="{:.2f}") -> str | None:
+    return None if v is None else fmt.format(v)
+
+
+def _ran(precisions: dict) -> str | None:
+    if not precisions:
+        return None
+    return ", ".join(f"{k} x{n}" for k, n in sorted(precisions.items(), key=lambda kv: -kv[1]))
+
+
+def _kernel(kernels: dict) -> str | None:
+    if not kernels:
+        return None
+    top = sorted(kernels.items(), key=lambda kv: -kv[1])
+    return top[0][0] + (f" (+{len(top) - 1})" if len(top) > 1 else "")
+
+
+def group_rows(c: dict) -> list[list]:
+    rows = [[g["group"], _f(g["fp32_ms"]), _f(g["int8_ms"]), _f(g["speedup"], "{:.2f}x"),
+             _f(None if g["int8_share"] is None else 100 * g["int8_share"], "{:.1f} %"), _ran(g["int8_precisions"]),
+             _kernel(g["int8_kernels"]),
+             _f(None if g["int8_peak_fraction"] is None else 100 * g["int8_peak_fraction"], "{:.0f} %"),
+             _f(g["sqnr_db"], "{:.1f}"), ", ".join(g["flags"]) or None] for g in c["groups"]]
+    rows.append(["total (per-node sum)", _f(c["fp32_ms"]), _f(c["int8_ms"]), _f(c["speedup"], "{:.2f}x"),
+                 "100.0 %", None, None, None, None, None])
+    return rows
+
+
+def why_lines(c: dict) -> list[str]:
+    """The sentences of one comparison: what int8 buys, what the peak allows, which groups explain
+    the gap, which layers stayed float."""
+    out = []
+    bench = c.get("bench_speedup")
+    out.append(f"int8 buys {c['speedup']:.2f}x by the per-layer sum"
+               + (f" ({bench:.2f}x by bench p50 in the same processes)" if bench else "")
+               + f": {c['fp32_ms']:.2f} ms fp32 -> {c['int8_ms']:.2f} ms int8.")
+    if c.get("peak_allowed_speedup"):
+        src = c.get("peak_sources") or {}
+        out.append(f"The best int8 rate this host reached in this run, {c['peak_int8_gflops_per_s']:.0f} GFLOP/s "
+                   f"({src.get('int8')}), is {c['peak_allowed_speedup']:.2f}x its best fp32 rate, "
+                   f"{c['peak_fp32_gflops_per_s']:.0f} GFLOP/s ({src.get('fp32')}): at fp32's efficiency every "
+                   "layer would be that much faster in int8.")
+    if c.get("gap_groups"):
+        parts = [f"{g['group']} ({g['excess_ms']:.2f} ms over its peak-scaled time, "
+                 f"{100 * (g['share_of_gap'] or 0):.0f} % of the gap)" for g in c["gap_groups"]]
+        out.append("Most of the gap: " + "; ".join(parts) + ".")
+    out.append("Most int8 time: " + ", ".join(c.get("top_int8") or []) + ".")
+    if c.get("float_layers"):
+        fl = "; ".join(f"{f['group']}: {', '.join(f['layers'])} ({f['int8_ms']:.2f} ms)" for f in c["float_layers"])
+        out.append(f"Still in float in the int8 model: {fl}.")
+    else:
+        out.append("Every convolution and linear layer ran in int8.")
+    return out
+
+
+def variant_rows(doc: dict) -> list[list]:
+    return [[p["arch"], p["runtime"], p["precision"], p["threads"], _f(p["bench_p50_ms"]),
+             _f(p["node_sum_p50_ms"]), _f(None if p["node_sum_vs_bench"] is None else 100 * p["node_sum_vs_bench"],
+                                          "{:.0f} %"),
+             _f(None if p["profiler_overhead"] is None else 100 * p["profiler_overhead"], "{:+.0f} %"),
+             _f(None if p["mapped_share"] is None else 100 * p["mapped_share"], "{:.0f} %"),
+             None if not p.get("census_check") else ("agree" if p["census_check"]["agree"] else "DIFFER")]
+            for p in doc["profiles"]]
+
+
+VARIANT_COLUMNS = ["arch", "runtime", "precision", "threads", "bench p50 ms", "node sum ms", "sum / p50",
+                   "profiler overhead", "mapped", "census"]
+
+
+def render(doc: dict, fmt: Callable = console) -> str:
+    """Every table of a profile document, ``fmt`` :func:`console` or :func:`markdown`."""
+    parts = [fmt(VARIANT_COLUMNS, variant_rows(doc))]
+    for c in doc["comparisons"]:
+        parts.append(f"\n{c['arch']} {c['runtime']} fp32 vs {c['int8_precision']}, {c['threads']} thread(s)")
+        parts.append(fmt(GROUP_COLUMNS, group_rows(c)))
+        parts += [f"- {line}" for line in why_lines(c)]
+    for s in doc.get("skipped", []):
+        parts.append(f"skipped {s['arch']} {s['runtime']}:{s['precision']}: {s['reason']}")
+    for s in doc.get("failed", []):
+        parts.append(f"FAILED {s['arch']} {s['runtime']}:{s['precision']} @{s['threads']}: {s['error']}")
+    return "\n".join(parts)
+
+
+def render_markdown(doc: dict) -> str:
+    return render(doc, lambda cols, rows: markdown(cols, rows))

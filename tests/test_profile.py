@@ -1,0 +1,163 @@
+"""drift-edge profile: nodes mapped to the model's layers, fp32 and int8 lined up per group, the
+precision every convolution ran in, SQNR, the census cross-check, and the bad-input rules.
+No timing is asserted: the per-layer sums against bench's p50 are what the command reports."""
+from __future__ import annotations
+
+import json
+
+import onnx
+import pytest
+
+from drift_edge.cli import main
+from drift_edge.profile.compare import compare
+from drift_edge.profile.layers import UNMAPPED, LayerMap, group_of, layer_of
+from drift_edge.profile.run import effective_peaks
+
+
+@pytest.mark.parametrize("path,layer,group", [
+    ("enc_x.stem.0", "raw stem", "raw stem"),
+    ("enc_r.stages.1.0.residual.3", "ratio stage 2 block 1", "ratio stage 2"),
+    ("enc_x.stages.3.1.shortcut.0", "raw stage 4 block 2", "raw stage 4"),
+    ("ratios", "front-end ratios", "front-end"),
+    ("norm_raw", "front-end norm_raw", "front-end"),
+    ("diff", "differential", "differential"),
+    ("head.0", "head", "head"),
+    ("", UNMAPPED, UNMAPPED),
+])
+def test_layer_and_group_of_module_paths(path, layer, group):
+    assert layer_of(path) == layer
+    assert group_of(layer) == group
+
+
+def _fp32_graph(tiny_exports):
+    return onnx.load(str(tiny_exports / "tiny" / "drift" / "model.onnx"))
+
+
+def test_layer_map_resolves_runtime_renamings(tiny_exports):
+    g = _fp32_graph(tiny_exports)
+    lm = LayerMap.from_onnx(g)
+    conv = next(n for n in g.graph.node if n.op_type == "Conv")
+    path = lm.nodes[conv.name]
+    assert path.startswith(("enc_x", "enc_r"))
+    # ONNX Runtime: quantised node names carry _token_N, NCHWc nodes are named after their output
+    assert lm.resolve(f"{conv.name}_token_12") == path
+    assert lm.resolve(f"{conv.output[0]}_nchwc") == path
+    # OpenVINO: a fused or decomposed node keeps the IR name before '/', or lists what it fused
+    assert lm.resolve(f"{conv.name}/WithoutBiases/DequantizationMultiply") == path
+    assert lm.resolve("Reorder_17", names=("nothing", conv.name)) == path
+    assert lm.resolve("Constant_99") == ""
+    assert lm.macs_of(f"{conv.name}_token_3") == lm.compute[conv.name]["macs"] > 0
+    layers = lm.layer_macs()
+    assert sum(layers.values()) == sum(c["macs"] for c in lm.compute.values())
+    assert any(k.startswith("ratio stem") for k in layers)
+
+
+def _group(name, ms, macs=0, compute_ms=0.0, precisions=None, float_compute=(), reorder_ms=0.0, qdq_ms=0.0):
+    return name, {"ms": ms, "compute_ms": compute_ms, "reorder_ms": reorder_ms, "qdq_ms": qdq_ms, "macs": macs,
+                  "precisions": precisions or {}, "kernels": {}, "float_compute": list(float_compute), "fused": 0,
+                  "nodes": 1}
+
+
+def _prof(precision, groups, p50):
+    return {"arch": "drift", "runtime": "onnxruntime", "precision": precision, "threads": 1, "bench_p50_ms": p50,
+            "groups": dict(groups)}
+
+
+def test_compare_ranks_the_groups_above_the_peak_scaled_time():
+    f = _prof("fp32", [_group("ratio stem", 20.0, 10**9, 20.0, {"fp32": 1}),
+                       _group("raw stage 1", 10.0, 10**9, 10.0, {"fp32": 4}),
+                       _group("front-end", 1.0)], 31.0)
+    i = _prof("int8-static", [_group("ratio stem", 12.0, 10**9, 12.0, {"int8": 1}),
+                              _group("raw stage 1", 4.0, 10**9, 3.0, {"int8": 3, "fp32": 1}, ["enc_x.stages.0.0"],
+                                     qdq_ms=1.0),
+                              _group("front-end", 2.0, reorder_ms=0.5)], 18.0)
+    c = compare(f, i, {"fp32": {"gflops_per_s": 100.0}, "int8": {"gflops_per_s": 200.0}})
+    assert c["peak_allowed_speedup"] == pytest.approx(2.0)
+    assert c["speedup"] == pytest.approx(31.0 / 18.0)
+    by = {g["group"]: g for g in c["groups"]}
+    assert by["ratio stem"]["excess_ms"] == pytest.approx(12.0 - 10.0)
+    assert by["front-end"]["excess_ms"] == pytest.approx(2.0 - 0.5)
+    assert by["raw stage 1"]["excess_ms"] == pytest.approx(4.0 - 5.0)     # under its floor: not in the gap
+    assert [g["group"] for g in c["gap_groups"]] == ["ratio stem", "front-end"]
+    assert c["gap_groups"][0]["share_of_gap"] == pytest.approx(2.0 / 3.5)
+    assert "float island x1" in by["raw stage 1"]["flags"] and "Q/DQ" in by["raw stage 1"]["flags"]
+    assert "reorders" in by["front-end"]["flags"]
+    assert c["float_layers"] == [{"group": "raw stage 1", "layers": ["enc_x.stages.0.0"], "int8_ms": 4.0}]
+
+
+def test_effective_peak_is_the_best_rate_reached_in_the_run():
+    gemm = {"fp32": {"gflops_per_s": 50.0, "kernel": "torch.mm"}, "int8": {"gflops_per_s": 60.0, "kernel": "x"}}
+    p = {"runtime": "openvino", "precision": "int8-static",
+         "groups": dict([_group("raw stage 2", 2.0, 10**8, 2.0, {"int8": 5}),          # 100 GFLOP/s
+                         _group("head", 0.1, 10**8, 0.1, {"int8": 1}),                 # too short to count
+                         _group("raw stage 1", 2.0, 10**9, 2.0, {"int8": 3, "fp32": 1})])}  # mixed: not a peak
+    out = effective_peaks(gemm, [p])
+    assert out["int8"]["gflops_per_s"] == pytest.approx(100.0)
+    assert "raw stage 2" in out["int8"]["source"]
+    assert out["fp32"]["gflops_per_s"] == 50.0 and "GEMM" in out["fp32"]["source"]
+    assert effective_peaks(None, [p]) is None
+
+
+@pytest.fixture(scope="module")
+def profiled(tiny_exports, tmp_path_factory):
+    out = tmp_path_factory.mktemp("profile") / "profile.json"
+    code = main(["profile", "--exports", str(tiny_exports), "--preset", "tiny", "--arch", "drift",
+                 "--runtime", "onnxruntime,openvino,torchscript", "--runs", "3", "--no-peaks", "--no-progress",
+                 "--reports", "", "--json", str(out)])
+    assert code == 0
+    return json.loads(out.read_text())
+
+
+@pytest.mark.slow
+def test_profile_maps_every_node_and_every_convolution_has_a_precision(profiled):
+    doc = profiled
+    assert doc["kind"] == "drift-edge-profile" and doc["schema_version"] == 1
+    keys = {(p["runtime"], p["precision"]) for p in doc["profiles"]}
+    assert keys == {("onnxruntime", "fp32"), ("onnxruntime", "int8-static"), ("openvino", "fp32"),
+                    ("openvino", "int8-static")}
+    for p in doc["profiles"]:
+        assert p["mapped_share"] > 0.95, (p["runtime"], p["precision"])
+        assert p["bench_p50_ms"] > 0 and p["node_sum_p50_ms"] > 0 and p["runs"] == 3
+        convs = [r for r in p["rows"] if r["kind"] == "compute"]
+        assert convs and all(r["exec_precision"] in ("int8", "fp32") for r in convs)
+        if p["precision"] == "fp32":
+            assert all(r["exec_precision"] == "fp32" for r in convs)
+        else:
+            assert p["census_check"]["agree"], p["census_check"]
+        assert {"ratio stem", "differential", "head", "front-end"} <= set(p["groups"])
+
+
+@pytest.mark.slow
+def test_profile_lines_fp32_and_int8_up_with_sqnr_and_skips_what_it_cannot(profiled):
+    doc = profiled
+    comps = {c["runtime"]: c for c in doc["comparisons"]}
+    assert set(comps) == {"onnxruntime", "openvino"}
+    ort = comps["onnxruntime"]
+    assert ort["peak_allowed_speedup"] is None           # --no-peaks: no peak claim made
+    assert any(g["sqnr_db"] is not None for g in ort["groups"])
+    assert all(g["sqnr_db"] is None for g in comps["openvino"]["groups"])
+    assert doc["sqnr"]["drift"]["n_samples"] == 16 and doc["sqnr"]["drift"]["layers"]
+    ts = [s for s in doc["skipped"] if s["runtime"] == "torchscript"]
+    assert ts and all("no per-layer profiler" in s["reason"] for s in ts)
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--runs", "0"], "--runs"),
+    (["--threads", "0"], "--threads"),
+    (["--arch", "nope"], "nope"),
+    (["--runtime", "tensorrt"], "tensorrt"),
+    (["--precision", "int4"], "int4"),
+])
+def test_profile_bad_flags_exit_2_and_write_nothing(tiny_exports, tmp_path, capsys, args, needle):
+    out = tmp_path / "p.json"
+    code = main(["profile", "--exports", str(tiny_exports), "--preset", "tiny", "--no-progress",
+                 "--reports", str(tmp_path / "rep"), "--json", str(out), *args])
+    assert code == 2
+    assert needle in capsys.readouterr().err
+    assert not out.exists() and not (tmp_path / "rep").exists()
+
+
+def test_profile_without_exports_exits_2(tmp_path, capsys):
+    assert main(["profile", "--exports", str(tmp_path / "none"), "--preset", "tiny", "--no-progress",
+                 "--reports", ""]) == 2
+    assert "error" in capsys.readouterr().err
