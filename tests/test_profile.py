@@ -161,3 +161,65 @@ def test_profile_without_exports_exits_2(tmp_path, capsys):
     assert main(["profile", "--exports", str(tmp_path / "none"), "--preset", "tiny", "--no-progress",
                  "--reports", ""]) == 2
     assert "error" in capsys.readouterr().err
+
+
+def _bench_for(exports, arch="drift") -> dict:
+    """A bench document of plausible made-up latencies over ``exports`` (the report is tested
+    here, not the bench)."""
+    import torch
+    man = json.loads((exports / "tiny" / arch / "manifest.json").read_text())
+    results = []
+    for a in man["artifacts"]:
+        if a["runtime"] not in ("onnxruntime", "openvino") or not a.get("sha256"):
+            continue
+        p50 = 1.0 if a["precision"] == "fp32" else 0.6
+        results.append({"arch": arch, "preset": "tiny", "runtime": a["runtime"], "precision": a["precision"],
+                        "threads": 1, "batch": 1, "p50_ms": p50, "p90_ms": 1.2 * p50, "n_runs": 20, "cv": 0.02,
+                        "noisy": False, "oversubscribed": False, "status": a["status"], "weights": man["weights"],
+                        "artifact": str(exports / "tiny" / arch / a["path"]), "file_bytes": a["bytes"],
+                        "peak_rss_mb": 100.0, "variant": f"{a['runtime']}:{a['precision']}"})
+    host = {"hostname": "box", "cpu_model": "Test CPU", "cores_logical": 2, "cores_physical": 2, "cores_usable": 2,
+            "isa": {"avx2": True}, "versions": {"torch": torch.__version__}, "gemm_gflops": {"1": 50.0}}
+    return {"schema_version": 1, "host": host, "settings": {"mode": "quick", "rounds": 1, "batch": 1, "threads": [1]},
+            "results": results}
+
+
+@pytest.mark.slow
+def test_report_explains_why_int8_buys_what_it_buys(profiled, tiny_exports, tmp_path):
+    from drift_edge.report import build_report
+    bench = tmp_path / "bench.json"
+    bench.write_text(json.dumps(_bench_for(tiny_exports)))
+    prof = tmp_path / "profile.json"
+    prof.write_text(json.dumps(profiled))
+    d = build_report([bench], tiny_exports, tmp_path / "reports", "why", profile_results=prof)
+    md = (d / "report.md").read_text()
+    assert "## Why int8 buys " in md
+    for rt in ("onnxruntime", "openvino"):
+        assert f"**drift, {rt}: fp32 vs int8-static at 1 thread(s)**" in md
+    assert "| ratio stem |" in md and "Most int8 time:" in md
+    assert (d / "profile-layer-groups.png").stat().st_size > 0
+    merged = json.loads((d / "results.json").read_text())
+    assert "profile-layer-groups.png" in merged["report"]["plots"]
+    assert {c["runtime"] for c in merged["why_int8"]["comparisons"]} == {"onnxruntime", "openvino"}
+
+
+@pytest.mark.parametrize("change,needle", [
+    (lambda d: d.update(kind="bench"), "not a drift-edge profile"),
+    (lambda d: d.update(schema_version=99), "schema_version"),
+    (lambda d: d["comparisons"][0].pop("groups"), "comparisons[0].groups"),
+    (lambda d: d["profiles"][0].update(threads="one"), "profiles[0].threads"),
+])
+def test_report_refuses_a_malformed_profile_and_writes_nothing(profiled, tiny_exports, tmp_path, change, needle):
+    import copy
+
+    from drift_edge.errors import BadInput
+    from drift_edge.report import build_report
+    bench = tmp_path / "bench.json"
+    bench.write_text(json.dumps(_bench_for(tiny_exports)))
+    doc = copy.deepcopy(profiled)
+    change(doc)
+    prof = tmp_path / "profile.json"
+    prof.write_text(json.dumps(doc))
+    with pytest.raises(BadInput, match=needle.replace("[", r"\[").replace("]", r"\]")):
+        build_report([bench], tiny_exports, tmp_path / "reports", "why", profile_results=prof)
+    assert not (tmp_path / "reports").exists()

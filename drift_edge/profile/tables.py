@@ -46,12 +46,14 @@ def why_lines(c: dict) -> list[str]:
     bench = c.get("bench_speedup")
     out.append(f"int8 buys {c['speedup']:.2f}x by the per-layer sum"
                + (f" ({bench:.2f}x by bench p50 in the same processes)" if bench else "")
-               + f": {c['fp32_ms']:.2f} ms fp32 -> {c['int8_ms']:.2f} ms int8.")
+               + f": {c['fp32_ms']:.2f} ms in fp32, {c['int8_ms']:.2f} ms in int8.")
     if c.get("peak_allowed_speedup"):
         src = c.get("peak_sources") or {}
-        out.append(f"The best int8 rate this host reached in this run, {c['peak_int8_gflops_per_s']:.0f} GFLOP/s "
-                   f"({src.get('int8')}), is {c['peak_allowed_speedup']:.2f}x its best fp32 rate, "
-                   f"{c['peak_fp32_gflops_per_s']:.0f} GFLOP/s ({src.get('fp32')}): at fp32's efficiency every "
+        def where(k):
+            return f" ({src[k]})" if src.get(k) else ""
+        out.append(f"The best int8 rate this host reached in this run, {c['peak_int8_gflops_per_s']:.0f} GFLOP/s"
+                   f"{where('int8')}, is {c['peak_allowed_speedup']:.2f}x its best fp32 rate, "
+                   f"{c['peak_fp32_gflops_per_s']:.0f} GFLOP/s{where('fp32')}: at fp32's efficiency every "
                    "layer would be that much faster in int8.")
     if c.get("gap_groups"):
         parts = [f"{g['group']} ({g['excess_ms']:.2f} ms over its peak-scaled time, "

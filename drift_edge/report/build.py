@@ -11,6 +11,7 @@ from ..errors import BadInput
 from ..fileio import atomic_write_json, atomic_write_text, check_output_dir, replace_dir, staging_dir
 from . import accuracy as acc
 from .document import Banner, Image, ReportDoc, Section
+from .why_int8 import load_profile_results, why_int8_section
 from .html import render_html
 from .markdown import render_markdown
 from .studies import load_robustness, robustness_section
@@ -359,13 +360,14 @@ def random_init_set(merged: dict, manifests: dict, variants: list[MeasuredVarian
 
 
 def build_report(results_paths, exports_dir, out_dir, name=None, profiles=None, robustness=None, *,
-                 force: bool = False) -> Path:
+                 force: bool = False, profile_results=None) -> Path:
     """Merge bench result file(s) with the export manifests under ``exports_dir`` (``None``: no
     manifests) and write ``<out_dir>/<name>/`` atomically: report.md, index.html, results.json and
     the PNG plots. ``profiles``: names or paths read by ``drift_edge.profiles``, or
     :class:`Constraint` objects / dicts with ``latency_budget_ms`` and ``accuracy_tolerance_pts``;
     ``None`` makes no recommendation. ``robustness``: a ``drift-edge robustness`` JSON, included
-    when it is for a benchmarked preset. An existing ``<out_dir>/<name>/`` is replaced only when
+    when it is for a benchmarked preset. ``profile_results``: a ``drift-edge profile`` JSON, the
+    section "Why int8 buys N x here" when it is for a benchmarked preset. An existing ``<out_dir>/<name>/`` is replaced only when
     drift-edge wrote it (``drift_edge.fileio.check_output_dir``) or ``force``; a file there is
     never deleted. Returns the report folder."""
     if isinstance(results_paths, (str, os.PathLike)):
@@ -390,6 +392,7 @@ def build_report(results_paths, exports_dir, out_dir, name=None, profiles=None, 
     presets = sorted({v.preset for v in variants})
     constraints, notes = resolve_profiles(profiles, presets=presets)
     rob = load_robustness(robustness, presets) if robustness else None    # validated before any work
+    prof = load_profile_results(profile_results, presets) if profile_results else None
     recs = make_recommendations(variants, merged, constraints, random_init=ri)
     summaries = (int8_summary(variants), pytorch_advice(variants))
 
@@ -400,8 +403,15 @@ def build_report(results_paths, exports_dir, out_dir, name=None, profiles=None, 
                        summaries=summaries, host_warnings=host_class_warnings(constraints, merged["hosts"]))
         if rob is not None:
             doc.sections.insert(len(doc.sections) - 1, robustness_section(rob, str(robustness)))
+        if prof is not None:
+            why = why_int8_section(prof, str(profile_results), stage)
+            doc.sections.insert(len(doc.sections) - 1, why)
+            plots = plots + [(i.file, i.caption) for i in why.images]
         out = dict(merged)
         out["report"] = {"name": name, "random_init": sorted(ri), "plots": [f for f, _ in plots]}
+        if prof is not None:
+            out["why_int8"] = {"source": str(profile_results), "host": prof.get("host"),
+                               "comparisons": prof["comparisons"]}
         out["manifests"] = {k: {kk: vv for kk, vv in m.items() if kk != "_dir"} for k, m in manifests.items()}
         out["recommendations"] = [r.to_dict() for r in recs]
         out["int8_summary"] = summaries[0][1]
