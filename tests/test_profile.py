@@ -134,9 +134,13 @@ def test_profile_lines_fp32_and_int8_up_with_sqnr_and_skips_what_it_cannot(profi
     assert set(comps) == {"onnxruntime", "openvino"}
     ort = comps["onnxruntime"]
     assert ort["peak_allowed_speedup"] is None           # --no-peaks: no peak claim made
-    assert any(g["sqnr_db"] is not None for g in ort["groups"])
+    # the int8 error of each layer group, on calibration samples (ONNX Runtime; OpenVINO says why not)
+    assert sum(g["sqnr_db"] is not None for g in ort["groups"]) >= 5
+    s = doc["sqnr"]["drift/onnxruntime"]
+    assert s["n_samples"] == 16 and s["n_matched"] > 10 and "error" not in s
+    assert all(v["sqnr_db"] > 0 for v in s["layers"].values())
     assert all(g["sqnr_db"] is None for g in comps["openvino"]["groups"])
-    assert doc["sqnr"]["drift"]["n_samples"] == 16 and doc["sqnr"]["drift"]["layers"]
+    assert "low-precision transformations" in doc["sqnr"]["drift/openvino"]["error"]
     ts = [s for s in doc["skipped"] if s["runtime"] == "torchscript"]
     assert ts and all("no per-layer profiler" in s["reason"] for s in ts)
 

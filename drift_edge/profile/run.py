@@ -76,6 +76,29 @@ def census_check(profile: dict, record) -> dict | None:
     return {"census": census, "profile": seen, "agree": census == seen}
 
 
+def measure_sqnr(profiles: list[dict], variants, maps: dict, log) -> dict:
+    """Per ``arch/runtime`` with an int8-static profile: the per-layer SQNR of its int8 activations
+    against fp32 on :data:`SQNR_SAMPLES` calibration samples (:mod:`.sqnr`), or the reason it is
+    missing (``error``); the times stand without it."""
+    from ..errors import reason_line
+    from . import sqnr as sq
+    out = {}
+    for arch, rt in sorted({(p["arch"], p["runtime"]) for p in profiles if p["precision"] == "int8-static"}):
+        lm, order, graphs = maps[arch]
+        v = next(v for v in variants if v.arch == arch)
+        key = f"{arch}/{rt}"
+        try:
+            x = calibration_samples(v.manifest, SQNR_SAMPLES)
+            if rt == "onnxruntime" and "fp32" in graphs and "int8-static" in graphs:
+                out[key] = sq.ort_layer_sqnr(graphs["fp32"][0], graphs["int8-static"][0], x, lm, order)
+            elif rt == "openvino":
+                out[key] = {"error": sq.OPENVINO_REASON, "layers": {}}
+        except Exception as e:  # noqa: BLE001 - the times stand without it; say why it is missing
+            out[key] = {"error": reason_line(e), "layers": {}}
+            log(f"warning: {key}: per-layer SQNR not measured ({reason_line(e)})")
+    return out
+
+
 def effective_peaks(gemm: dict | None, profiles: list[dict]) -> dict | None:
     """Per precision the best rate this host reached in this run: the GEMM calibration's peak, or
     a layer group of a profile at the same thread count where that is faster (a vendor convolution
@@ -168,20 +191,7 @@ def run_profile(*, exports="exports", preset="tiny", archs="all", runtimes=None,
             peak[t] = res.get("peaks") if res.get("ok") else None
             if not res.get("ok"):
                 log(f"warning: GEMM peaks at {t} thread(s) not measured ({res.get('error')}); no peak analysis")
-    sqnrs = {}
-    if sqnr:
-        for arch in {p["arch"] for p in profiles if p["runtime"] == "onnxruntime" and p["precision"] == "int8-static"}:
-            lm, order, graphs = maps[arch]
-            if "fp32" in graphs and "int8-static" in graphs:
-                from .sqnr import layer_sqnr
-                v = next(v for v in variants if v.arch == arch)
-                x = calibration_samples(v.manifest, SQNR_SAMPLES)
-                try:
-                    sqnrs[arch] = layer_sqnr(graphs["fp32"][0], graphs["int8-static"][0], x, lm, order)
-                except Exception as e:  # noqa: BLE001 - the times stand without it; say why it is missing
-                    from ..errors import reason_line
-                    sqnrs[arch] = {"error": reason_line(e), "layers": {}}
-                    log(f"warning: {arch}: per-layer SQNR not measured ({reason_line(e)})")
+    sqnrs = measure_sqnr(profiles, variants, maps, log) if sqnr else {}
     comparisons = []
     peak = {t: effective_peaks(peak.get(t), [p for p in profiles if p["threads"] == t]) for t in peak}
     for p in profiles:
@@ -190,7 +200,7 @@ def run_profile(*, exports="exports", preset="tiny", archs="all", runtimes=None,
         base = next((q for q in profiles if q["precision"] == "fp32" and
                      (q["arch"], q["runtime"], q["threads"]) == (p["arch"], p["runtime"], p["threads"])), None)
         if base is not None:
-            s = sqnrs.get(p["arch"]) if p["runtime"] == "onnxruntime" and p["precision"] == "int8-static" else None
+            s = sqnrs.get(f"{p['arch']}/{p['runtime']}") if p["precision"] == "int8-static" else None
             comparisons.append(compare(base, p, peak.get(p["threads"]), s))
     host = host_info()
     return {"schema_version": SCHEMA_VERSION, "kind": KIND, "host": host,

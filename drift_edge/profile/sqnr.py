@@ -1,56 +1,59 @@
-"""Per-layer quantisation error of an ONNX Runtime int8 artifact: SQNR (dB) of each layer's output
-activation in the int8 (QDQ) graph against the fp32 graph, on calibration samples.
+"""Per-layer quantisation error of an int8 artifact: the SQNR (dB) of each layer's output
+activation in the int8 graph against the same activation of the fp32 graph, on calibration
+samples (the training side), as ONNX Runtime's ``qdq_loss_debug`` and NNCF measure it.
 
-As ONNX Runtime's ``qdq_loss_debug`` does (its functions augment the graphs and match the
-tensors): every float activation of both graphs is made a graph output, both run through the
-backend's file session (the options that deploy) on the same samples, and each fp32 tensor is
-matched to the int8 graph's dequantised one. The error is of the QDQ graph's activations, which
-is what ONNX Runtime's integer kernels compute up to their requantisation rounding. A layer's
-SQNR is that of the last tensor the layer writes (its output, in graph order), so the error it
-shows is accumulated up to that layer.
+The activations come from the backend (``backends/onnxruntime/profile.py`` ``activations``): every
+float tensor of both graphs, the int8 graph's dequantised ones matched to the fp32 ones by
+``qdq_loss_debug``. The error is of the simulated (QDQ) activations, which the integer kernels
+compute up to their requantisation rounding.
+
+OpenVINO has no such measurement here (:data:`OPENVINO_REASON`): its CPU plugin compiles an int8
+IR through low-precision transformations, and an intermediate output added to the compiled model
+comes back in the integer domain (measured on edge DRIFT: ReLU outputs of mean 7e-8 or 0 where
+fp32 has 0.025-0.032, FakeQuantize outputs all 0), so it cannot be compared with fp32. A layer's SQNR is that of the last tensor the layer writes (its output, in graph
+order), so the error it shows is accumulated up to that layer.
 """
 from __future__ import annotations
-
-import tempfile
-from pathlib import Path
 
 import numpy as np
 
 from .layers import LayerMap, layer_of
 
-_SAVED = "_ReshapedSavedOutput"
+OPENVINO_REASON = ("not measured: OpenVINO's CPU plugin runs an int8 IR through its low-precision transformations, "
+                   "and intermediate outputs come back in the integer domain, not comparable with fp32")
 
 
-def _activations(model_bytes: bytes, x: np.ndarray, tmp: Path, name: str) -> dict[str, list[np.ndarray]]:
-    from onnxruntime.quantization.qdq_loss_debug import modify_model_output_intermediate_tensors
-
-    from ..backends.onnxruntime.session import file_session
-    src, aug = tmp / f"{name}.onnx", tmp / f"{name}.aug.onnx"
-    src.write_bytes(model_bytes)
-    modify_model_output_intermediate_tensors(src, aug)
-    sess = file_session(aug, quiet=True)
-    inp = sess.get_inputs()[0].name
-    outs = [o.name for o in sess.get_outputs() if o.name.endswith(_SAVED)]   # the saved copies only
-    acts: dict[str, list[np.ndarray]] = {}
-    for i in range(len(x)):
-        for o, v in zip(outs, sess.run(outs, {inp: x[i:i + 1]})):
-            acts.setdefault(o[: -len(_SAVED)], []).append(np.asarray(v))
-    return acts
+def sqnr_db(ref: list[np.ndarray], test: list[np.ndarray]) -> float | None:
+    """10 log10(signal / noise) over all samples; None where the shapes differ or there is no
+    signal; +inf is returned as None (identical tensors say nothing about a layer's error)."""
+    a = np.concatenate([np.ravel(r) for r in ref]).astype(np.float64)
+    b = np.concatenate([np.ravel(t) for t in test]).astype(np.float64)
+    if a.shape != b.shape or not a.size:
+        return None
+    noise, signal = float(np.sum((a - b) ** 2)), float(np.sum(a ** 2))
+    if signal == 0 or noise == 0:
+        return None
+    return 10.0 * np.log10(signal / noise)
 
 
-def layer_sqnr(fp32_bytes: bytes, int8_bytes: bytes, x: np.ndarray, layers: LayerMap, order: list[str]) -> dict:
-    """``{layer: {"sqnr_db", "tensor"}}`` for every layer with a matched activation, and the
-    number of tensors matched. ``order``: the fp32 graph's tensors in graph order."""
-    from onnxruntime.quantization.qdq_loss_debug import compute_activation_error, create_activation_matching
-    with tempfile.TemporaryDirectory(prefix="drift-edge-sqnr-") as tmp:
-        f = _activations(fp32_bytes, x, Path(tmp), "fp32")
-        q = _activations(int8_bytes, x, Path(tmp), "int8")
-    err = compute_activation_error(create_activation_matching(q, f))
+def _per_layer(errors: dict[str, float], order: list[str], path_of) -> dict[str, dict]:
     out: dict[str, dict] = {}
     for t in order:               # the last tensor of each layer wins: its output
-        e = err.get(t, {}).get("xmodel_err")
-        path = layers.tensors.get(t)
+        e = errors.get(t)
+        path = path_of(t)
         if e is None or not path or not np.isfinite(e):
             continue
         out[layer_of(path)] = {"sqnr_db": float(e), "tensor": t}
-    return {"layers": out, "n_matched": sum(1 for v in err.values() if "xmodel_err" in v), "n_samples": int(len(x))}
+    return out
+
+
+def ort_layer_sqnr(fp32_bytes: bytes, int8_bytes: bytes, x: np.ndarray, layers: LayerMap, order: list[str]) -> dict:
+    """ONNX Runtime: ``order`` the fp32 graph's tensors in graph order."""
+    from onnxruntime.quantization.qdq_loss_debug import create_activation_matching
+
+    from ..backends.onnxruntime.profile import activations
+    match = create_activation_matching(activations(int8_bytes, x), activations(fp32_bytes, x))
+    errors = {t: sqnr_db(m["float"], m["post_qdq"]) for t, m in match.items() if "float" in m and "post_qdq" in m}
+    return {"layers": _per_layer(errors, order, layers.tensors.get), "n_matched": len(errors),
+            "n_samples": int(len(x))}
+

@@ -92,6 +92,9 @@ def why_int8_section(doc: dict, source: str, out_dir: Path) -> Section:
     if doc["comparisons"]:
         plot_layer_groups(doc, out_dir / PLOT)
         sec.images.append(Image(PLOT, "Layer-group time per image, fp32 against int8, per runtime (profiled)"))
+    for key, s in (doc.get("sqnr") or {}).items():
+        if isinstance(s, dict) and s.get("error"):
+            sec.bullets.append(f"SQNR of {key}: {s['error']}")
     for s in doc.get("skipped", []):
         sec.bullets.append(f"not profiled: {s['arch']} {s['runtime']}:{s['precision']} ({s['reason']})")
     return sec

@@ -102,3 +102,27 @@ def _summarise(events: list, graph: dict, warmup: int, runs: int, threads) -> di
     nodes.sort(key=lambda r: -r["ms"])
     return {"tool": TOOL, "runs": len(windows), "warmup": warmup, "threads": threads,
             "run_ms": [(b - a) / 1e3 for a, b in windows], "node_sum_ms": sums, "nodes": nodes}
+
+
+_SAVED = "_ReshapedSavedOutput"
+
+
+def activations(model_bytes: bytes, x: np.ndarray) -> dict[str, list[np.ndarray]]:
+    """Every float activation of an ONNX graph (made graph outputs by ONNX Runtime's
+    ``qdq_loss_debug``), by tensor name, one array per sample of ``x``, through a file session
+    with the options that deploy."""
+    from onnxruntime.quantization.qdq_loss_debug import modify_model_output_intermediate_tensors
+
+    from .session import file_session
+    with tempfile.TemporaryDirectory(prefix="drift-edge-acts-") as tmp:
+        src, aug = Path(tmp) / "model.onnx", Path(tmp) / "model.aug.onnx"
+        src.write_bytes(model_bytes)
+        modify_model_output_intermediate_tensors(src, aug)
+        sess = file_session(aug, quiet=True)
+    inp = sess.get_inputs()[0].name
+    outs = [o.name for o in sess.get_outputs() if o.name.endswith(_SAVED)]   # the saved copies only
+    acts: dict[str, list[np.ndarray]] = {}
+    for i in range(len(x)):
+        for o, v in zip(outs, sess.run(outs, {inp: np.ascontiguousarray(x[i:i + 1], dtype=np.float32)})):
+            acts.setdefault(o[: -len(_SAVED)], []).append(np.asarray(v))
+    return acts

@@ -89,3 +89,4 @@ def profile_artifact(art: Artifact, x: np.ndarray, *, threads: int | None, runs:
     nodes.sort(key=lambda r: -r["ms"])
     return {"tool": TOOL, "runs": len(run_ms), "warmup": warmup, "threads": c.threads_in_force,
             "run_ms": run_ms, "node_sum_ms": sums, "nodes": nodes, "hint": c.hint}
+
