@@ -113,8 +113,7 @@ def test_profile_maps_every_node_and_every_convolution_has_a_precision(profiled)
     doc = profiled
     assert doc["kind"] == "drift-edge-profile" and doc["schema_version"] == 1
     keys = {(p["runtime"], p["precision"]) for p in doc["profiles"]}
-    assert keys == {("onnxruntime", "fp32"), ("onnxruntime", "int8-static"), ("openvino", "fp32"),
-                    ("openvino", "int8-static")}
+    assert keys == {(rt, pr) for rt in ("onnxruntime", "openvino", "torchscript") for pr in ("fp32", "int8-static")}
     for p in doc["profiles"]:
         assert p["mapped_share"] > 0.95, (p["runtime"], p["precision"])
         assert p["bench_p50_ms"] > 0 and p["node_sum_p50_ms"] > 0 and p["runs"] == 3
@@ -131,7 +130,7 @@ def test_profile_maps_every_node_and_every_convolution_has_a_precision(profiled)
 def test_profile_lines_fp32_and_int8_up_with_sqnr_and_skips_what_it_cannot(profiled):
     doc = profiled
     comps = {c["runtime"]: c for c in doc["comparisons"]}
-    assert set(comps) == {"onnxruntime", "openvino"}
+    assert set(comps) == {"onnxruntime", "openvino", "torchscript"}
     ort = comps["onnxruntime"]
     assert ort["peak_allowed_speedup"] is None           # --no-peaks: no peak claim made
     # the int8 error of each layer group, on calibration samples (ONNX Runtime; OpenVINO says why not)
@@ -141,8 +140,16 @@ def test_profile_lines_fp32_and_int8_up_with_sqnr_and_skips_what_it_cannot(profi
     assert all(v["sqnr_db"] > 0 for v in s["layers"].values())
     assert all(g["sqnr_db"] is None for g in comps["openvino"]["groups"])
     assert "low-precision transformations" in doc["sqnr"]["drift/openvino"]["error"]
-    ts = [s for s in doc["skipped"] if s["runtime"] == "torchscript"]
-    assert ts and all("no per-layer profiler" in s["reason"] for s in ts)
+
+
+def test_a_runtime_without_a_profiler_is_a_skip_record(tiny_exports, monkeypatch):
+    from drift_edge.profile import run as prun
+    monkeypatch.setattr(prun, "PROFILED", ("openvino",))
+    doc = prun.run_profile(exports=tiny_exports, preset="tiny", archs="raw-only", runtimes="onnxruntime",
+                           precisions="fp32", threads=[1], runs=1, peaks=False, sqnr=False, progress=False)
+    assert doc["profiles"] == [] and doc["comparisons"] == []
+    assert [(s["runtime"], s["status"]) for s in doc["skipped"]] == [("onnxruntime", "skipped")]
+    assert "no per-layer profiler for onnxruntime" in doc["skipped"][0]["reason"]
 
 
 @pytest.mark.parametrize("args,needle", [
@@ -198,13 +205,13 @@ def test_report_explains_why_int8_buys_what_it_buys(profiled, tiny_exports, tmp_
     d = build_report([bench], tiny_exports, tmp_path / "reports", "why", profile_results=prof)
     md = (d / "report.md").read_text()
     assert "## Why int8 buys " in md
-    for rt in ("onnxruntime", "openvino"):
+    for rt in ("onnxruntime", "openvino", "torchscript"):
         assert f"**drift, {rt}: fp32 vs int8-static at 1 thread(s)**" in md
     assert "| ratio stem |" in md and "Most int8 time:" in md
     assert (d / "profile-layer-groups.png").stat().st_size > 0
     merged = json.loads((d / "results.json").read_text())
     assert "profile-layer-groups.png" in merged["report"]["plots"]
-    assert {c["runtime"] for c in merged["why_int8"]["comparisons"]} == {"onnxruntime", "openvino"}
+    assert {c["runtime"] for c in merged["why_int8"]["comparisons"]} == {"onnxruntime", "openvino", "torchscript"}
 
 
 @pytest.mark.parametrize("change,needle", [
@@ -227,3 +234,18 @@ def test_report_refuses_a_malformed_profile_and_writes_nothing(profiled, tiny_ex
     with pytest.raises(BadInput, match=needle.replace("[", r"\[").replace("]", r"\]")):
         build_report([bench], tiny_exports, tmp_path / "reports", "why", profile_results=prof)
     assert not (tmp_path / "reports").exists()
+
+
+def test_torch_ops_in_execution_order_map_to_the_eager_modules():
+    from drift_edge.profile.layers import order_paths
+    ops = ["aten::sub", "aten::quantize_per_tensor", "quantized::conv2d_relu", "quantized::conv2d",
+           "quantized::add_relu", "aten::dequantize", "aten::index_select", "aten::div", "aten::quantize_per_tensor",
+           "quantized::conv2d_relu", "quantized::add_relu", "aten::dequantize", "aten::sub", "aten::abs",
+           "quantized::conv2d_relu", "aten::adaptive_avg_pool2d", "aten::flatten", "aten::cat", "aten::linear"]
+    compute = ["enc_x.stem.0", "enc_x.stages.0.0.residual.0", "enc_r.stem.0", "diff.conv", "head.0"]
+    got = order_paths(ops, compute)
+    assert got == ["norm_raw", "norm_raw", "enc_x.stem.0", "enc_x.stages.0.0.residual.0",
+                   "enc_x.stages.0.0.residual.0", "enc_x.stages.0.0.residual.0",      # the block's add, dequantise
+                   "ratios", "ratios", "ratios", "enc_r.stem.0",
+                   "enc_r.stem.0", "enc_r.stem.0", "diff.conv", "diff.conv", "diff.conv",  # |F_X - F_R|
+                   "pool", "pool", "head.0", "head.0"]

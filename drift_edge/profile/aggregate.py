@@ -11,7 +11,7 @@ from collections import defaultdict
 
 import numpy as np
 
-from .layers import UNMAPPED, LayerMap, group_key, group_of, layer_of
+from .layers import UNMAPPED, LayerMap, group_key, group_of, layer_of, order_paths, torch_is_compute
 
 COMPUTE = {"Conv", "FusedConv", "QLinearConv", "ConvInteger", "Gemm", "QGemm", "MatMul", "MatMulInteger",
            "QLinearMatMul", "FusedGemm", "FusedMatMul", "Convolution", "GroupConvolution", "FullyConnected",
@@ -24,6 +24,13 @@ _FLOAT = {"f32": "fp32", "fp32": "fp32", "float32": "fp32", "bf16": "bf16", "f16
 
 def kind_of(op_type: str | None) -> str:
     op = op_type or ""
+    if "::" in op:                       # a torch op (TorchScript)
+        short = op.split("::")[-1]
+        if torch_is_compute(op):
+            return "compute"
+        if short in ("quantize_per_tensor", "quantize_per_channel", "dequantize"):
+            return "qdq"
+        return "reorder" if short in ("contiguous", "permute", "to") else "other"
     if op in COMPUTE:
         return "compute"
     if op in REORDER:
@@ -49,14 +56,26 @@ def _kernel(node: dict) -> str:
     return f"{node.get('op_type')}" + (f" [{dom}]" if dom and dom != "ai.onnx" else "")
 
 
+def _macs(node: dict, path: str, layers: LayerMap) -> int | None:
+    if "order" in node:                  # by the eager module the op is
+        return dict(layers.order).get(path)
+    return layers.macs_of(node["name"], node.get("fused", ()))
+
+
 def node_rows(result: dict, layers: LayerMap) -> list[dict]:
     """The worker's nodes with ``path``, ``layer``, ``group``, ``kind``, ``exec_precision``,
     ``kernel_name`` and ``macs``. A node no name or tensor resolves takes its neighbours' layer
     (OpenVINO's producers/consumers); what is left is :data:`UNMAPPED`."""
     nodes = result["nodes"]
     paths = {}
+    ordered = sorted((n for n in nodes if "order" in n), key=lambda n: n["order"])
+    if ordered:                          # ops in execution order (TorchScript): by the eager call order
+        for n, p in zip(ordered, order_paths([n["op_type"] for n in ordered], [c for c, _ in layers.order])):
+            paths[n["name"]] = p
     for n in nodes:
-        paths[n["name"]] = layers.resolve(n["name"], n.get("fused", ()), [*n.get("inputs", ()), *n.get("outputs", ())])
+        if n["name"] not in paths:
+            paths[n["name"]] = layers.resolve(n["name"], n.get("fused", ()),
+                                              [*n.get("inputs", ()), *n.get("outputs", ())])
     for _ in range(3):   # reorders and quantise nodes: the layer they feed, else the one feeding them
         for n in nodes:
             if not paths[n["name"]]:
@@ -70,7 +89,7 @@ def node_rows(result: dict, layers: LayerMap) -> list[dict]:
         rows.append({"name": n["name"], "op_type": n.get("op_type"), "path": path, "layer": layer,
                      "group": group_of(layer), "kind": kind, "exec_precision": _precision(n),
                      "kernel_name": _kernel(n), "ms": n["ms"], "fused": list(n.get("fused") or ()),
-                     "macs": layers.macs_of(n["name"], n.get("fused", ())) if kind == "compute" else None})
+                     "macs": _macs(n, path, layers) if kind == "compute" else None})
     return rows
 
 

@@ -76,6 +76,8 @@ class LayerMap:
     nodes: dict[str, str] = field(default_factory=dict)
     tensors: dict[str, str] = field(default_factory=dict)
     compute: dict[str, dict] = field(default_factory=dict)
+    #: the eager model's Conv2d / Linear calls in order, ``(path, MACs)`` (:func:`eager_compute_order`)
+    order: list[tuple[str, int]] = field(default_factory=list)
 
     @classmethod
     def from_onnx(cls, *models: onnx.ModelProto) -> LayerMap:
@@ -151,3 +153,73 @@ class LayerMap:
             layer = layer_of(c["path"])
             out[layer] = out.get(layer, 0) + int(c["macs"] or 0)
         return out
+
+
+#: torch op names (namespace stripped) that are a convolution or linear layer, and those of pooling
+_TORCH_COMPUTE = re.compile(r"^(_?convolution|conv\d?d(_relu|_add|_add_relu)?|linear(_relu|_dynamic)?|addmm|mm|matmul)$")
+_TORCH_POOL = ("adaptive_avg_pool2d", "mean", "flatten", "avg_pool2d")
+_BLOCK_TAIL = ("add", "add_", "add_relu", "relu", "relu_", "dequantize")
+
+
+def torch_is_compute(op: str) -> bool:
+    return bool(_TORCH_COMPUTE.match(op.split("::")[-1]))
+
+
+def eager_compute_order(model, example) -> list[tuple[str, int]]:
+    """``(module path, MACs)`` of each ``Conv2d`` / ``Linear`` call of ``model(example)``, in call
+    order: what the k-th convolution or linear op of a traced module was."""
+    import torch
+    from torch import nn
+    order: list[tuple[str, int]] = []
+    hooks = []
+    for name, mod in model.named_modules():
+        if isinstance(mod, (nn.Conv2d, nn.Linear)):
+            def hook(m, inp, out, name=name):
+                if isinstance(m, nn.Conv2d):
+                    macs = out.numel() * (m.in_channels // m.groups) * m.kernel_size[0] * m.kernel_size[1]
+                else:
+                    macs = out.numel() * m.in_features
+                order.append((name, int(macs)))
+            hooks.append(mod.register_forward_hook(hook))
+    try:
+        with torch.no_grad():
+            model(example)
+    finally:
+        for h in hooks:
+            h.remove()
+    return order
+
+
+def order_paths(ops: list[str], compute: list[str]) -> list[str]:
+    """Module paths of ops in execution order, from the eager model's compute calls in order
+    (``compute``): the k-th compute op is ``compute[k]``. A run of other ops between two compute
+    ops belongs to the first one's layer (a block's add and ReLU), unless the second one starts
+    another part of the model: then to the front-end before a stream's stem, to the pooling for
+    pooling ops, else to the part that starts (the differential branch's |F_X - F_R|, the head's
+    concatenation). Ops after the last compute op: pooling or the head."""
+    kinds = [torch_is_compute(op) for op in ops]
+    comp_idx = [i for i, c in enumerate(kinds) if c]
+    out = [""] * len(ops)
+    for i, c in zip(comp_idx, range(len(comp_idx))):
+        out[i] = compute[c] if c < len(compute) else ""
+    bounds = [-1, *comp_idx, len(ops)]
+    for a, b in zip(bounds, bounds[1:]):
+        before = out[a] if a >= 0 else ""
+        after = out[b] if b < len(ops) else ""
+        top_a, top_b = before.split(".")[0], after.split(".")[0]
+        tail = a + 1        # a block's closing ops (residual add, ReLU, dequantise) stay with it
+        while before and tail < b and ops[tail].split("::")[-1] in _BLOCK_TAIL:
+            tail += 1
+        for i in range(a + 1, b):
+            short = ops[i].split("::")[-1]
+            if short in _TORCH_POOL:
+                out[i] = "pool"
+            elif before and (top_a == top_b or i < tail):
+                out[i] = before
+            elif after and top_b in STREAMS and after.split(".")[1:2] == ["stem"]:
+                out[i] = "ratios" if top_b == "enc_r" else "norm_raw"
+            elif after:
+                out[i] = after
+            else:
+                out[i] = "head" if before else "norm_raw"
+    return out

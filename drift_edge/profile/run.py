@@ -15,7 +15,7 @@ from ..errors import BadInput
 SCHEMA_VERSION = 1
 KIND = "drift-edge-profile"
 #: runtimes with a per-layer profiler (the others are listed as skipped with the reason)
-PROFILED = ("onnxruntime", "openvino")
+PROFILED = ("onnxruntime", "openvino", "torchscript")
 MAX_RUNS = 1000
 SQNR_SAMPLES = 16
 #: a layer group counts towards the host's best rate only with this much compute time (ms): less is noise
@@ -42,6 +42,12 @@ def layer_map(export):
     from .layers import LayerMap
     graphs = [g for g in (_onnx_of(export, "fp32"), _onnx_of(export, "int8-static")) if g]
     lm = LayerMap.from_onnx(*[g[1] for g in graphs])
+    import torch
+
+    from ..models import model_from_config
+    from .layers import eager_compute_order
+    model = model_from_config(export.manifest["config"]).eval()
+    lm.order = eager_compute_order(model, torch.zeros(1, *export.input_shape))
     order = [o for n in graphs[0][1].graph.node for o in n.output] if graphs else []
     return lm, order, {p: g for p, g in zip(("fp32", "int8-static"), graphs)}
 
@@ -64,7 +70,7 @@ def census_check(profile: dict, record) -> dict | None:
     float: ``agree`` when they are the same set."""
     if record is None or profile["precision"] == "fp32":
         return None
-    if profile["runtime"] == "onnxruntime":
+    if profile["runtime"] in ("onnxruntime", "torchscript"):
         census = record.extra("float_island_modules")
     else:
         census = record.extra("float_layers")
