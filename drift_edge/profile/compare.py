@@ -33,6 +33,8 @@ def flags(g: dict) -> list[str]:
         out.append("reorders")
     if g["ms"] and g["qdq_ms"] / g["ms"] >= FLAG_SHARE:
         out.append("Q/DQ")
+    if g.get("fused"):
+        out.append(f"{g['fused']} ops fused")
     return out
 
 
