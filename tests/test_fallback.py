@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from drift_edge.quantize.activation import TimingPlan, choose_activation, pick_activation
+from drift_edge.backends.onnxruntime.activation import TimingPlan, choose_activation, pick_activation
 from drift_edge.quantize.fallback import Attempt, climb, ladder, mean_kl, rank_layers
 
 
@@ -181,7 +181,7 @@ def test_choose_activation_evaluates_the_slower_type_only_when_the_faster_loses_
 def test_one_tolerance_rule_decides_the_verdict_and_every_runtimes_fallback():
     """ONNX Runtime, TorchScript and PT2E fall back when ``passes`` fails; OpenVINO when the verdict
     is not ``ok``: for every paired table they are the same rule (retention.within_tolerance)."""
-    from drift_edge.quantize.variants import passes
+    from drift_edge.quantize.ladder import passes
     from drift_edge.retention import verdict
     n = 400
     for tol_pts in (0.5, 1.0, 2.0):

@@ -281,14 +281,14 @@ def quantized(ir, tiny):
     pytest.importorskip("nncf")
     import openvino as ov
 
-    from drift_edge.quantize.nncf_int8 import quantize_ir
+    from drift_edge.backends.openvino.quantize import quantize_ir
     fp = ov.Core().read_model(str(ir["xml"]))
     q, info = quantize_ir(fp, tiny["calib"])
     return fp, q, info
 
 
 def test_nncf_int8_inserts_fake_quantize_on_every_conv(quantized):
-    from drift_edge.quantize.nncf_int8 import fake_quantize_inputs, op_census
+    from drift_edge.backends.openvino.quantize import fake_quantize_inputs, op_census
     fp, q, info = quantized
     n_conv = op_census(fp)["Convolution"]
     assert op_census(fp).get("FakeQuantize", 0) == 0
@@ -300,7 +300,7 @@ def test_nncf_int8_inserts_fake_quantize_on_every_conv(quantized):
 def test_front_end_stays_float(quantized, tiny):
     """Default settings keep FakeQuantize out of the ratio front end; a plain nncf.quantize does
     quantise the raw bands in front of the division."""
-    from drift_edge.quantize.nncf_int8 import (
+    from drift_edge.backends.openvino.quantize import (
         fake_quantize_inputs,
         front_end_ops,
         plain_settings,
@@ -334,7 +334,7 @@ def test_int8_runs_int8_on_the_cpu(quantized, tmp_path, tiny):
 
 
 def test_ignored_module_scopes_stay_float(quantized, tiny):
-    from drift_edge.quantize.nncf_int8 import ops_in_scopes, quantize_ir
+    from drift_edge.backends.openvino.quantize import ops_in_scopes, quantize_ir
     fp, _, _ = quantized
     names = ops_in_scopes(fp, ["head"])
     assert names and all("linear" in n for n in names)
@@ -345,7 +345,7 @@ def test_ignored_module_scopes_stay_float(quantized, tiny):
 
 
 def test_accuracy_aware_quantisation_runs(quantized, tiny):
-    from drift_edge.quantize.nncf_int8 import quantize_ir_accuracy_aware
+    from drift_edge.backends.openvino.quantize import quantize_ir_accuracy_aware
     fp, _, plain = quantized
     _, info = quantize_ir_accuracy_aware(fp, tiny["calib"][:16], tiny["eval_x"][:16], tiny["labels"][:16],
                                          max_drop_pts=0.0, max_num_iterations=1)
@@ -406,7 +406,7 @@ def test_failed_tolerance_falls_back_to_accuracy_control(tiny, tmp_path, monkeyp
     quantize_with_accuracy_control (a stand-in here, to keep the test fast)."""
     pytest.importorskip("nncf")
     from drift_edge.export.openvino import openvino_variants
-    from drift_edge.quantize import nncf_int8
+    from drift_edge.backends.openvino import quantize as nncf_int8
     calls = []
 
     def fake_aware(model, calib_x, val_x, val_y, *, max_drop_pts, settings):

@@ -38,9 +38,9 @@ def test_a_file_session_has_the_deploy_options(relu, tmp_path):
 
 def test_export_quantise_and_census_open_their_sessions_through_it(relu, monkeypatch):
     from drift_edge.backends.onnxruntime.export import onnx_session
-    from drift_edge.quantize.activation import _session
-    from drift_edge.quantize.onnx_int8 import run_onnx
-    from drift_edge.quantize.ort_census import optimized_graph
+    from drift_edge.backends.onnxruntime.activation import _session
+    from drift_edge.backends.onnxruntime.quantize import run_onnx
+    from drift_edge.backends.onnxruntime.census import optimized_graph
     calls = []
     real = sessions.file_session
 

@@ -69,7 +69,7 @@ def test_export_without_a_compiler_is_a_skip_record_and_writes_nothing(no_compil
 
 
 def test_int8_pt2e_without_a_compiler_is_a_skip_record(no_compiler, tmp_path):
-    from drift_edge.quantize.pt2e_int8 import pt2e_static_variant
+    from drift_edge.quantize.pt2e import pt2e_static_variant
     x = _x(4)
     rec = pt2e_static_variant(_model(), tmp_path, calib_x=x, eval_x=x, eval_y=np.zeros(4, np.int64),
                               metadata=json.loads(_meta_json()), weights="random-init")
@@ -216,7 +216,8 @@ def test_a_dynamic_batch_package_runs_batches_1_2_and_7(arch, tmp_path):
 # ---------------------------------------------------------------- int8 PT2E package
 @pytest.fixture(scope="module")
 def int8_rec(tmp_path_factory):
-    from drift_edge.quantize.pt2e_int8 import pt2e_available, pt2e_static_variant
+    from drift_edge.backends.pt2.quantize import pt2e_available
+    from drift_edge.quantize.pt2e import pt2e_static_variant
     ok, why = pt2e_available()
     if not ok:
         pytest.skip(why)
@@ -273,7 +274,7 @@ def test_int8_record_is_shaped_like_the_other_variants(int8_rec):
 
 @pytest.mark.slow
 def test_int8_cat_shares_quantisation_parameters_and_never_warns(int8_rec):
-    from drift_edge.quantize.pt2e_int8 import CAT_WARNING
+    from drift_edge.backends.pt2.quantize import CAT_WARNING
     _, _, rec = int8_rec
     assert rec["cat_warning"] is False
     assert not any(CAT_WARNING in w for w in rec.get("warnings", []))
@@ -282,8 +283,9 @@ def test_int8_cat_shares_quantisation_parameters_and_never_warns(int8_rec):
 
 @pytest.mark.slow
 def test_int8_failing_its_tolerance_is_retried_with_sensitive_scopes_in_float(tmp_path):
-    from drift_edge.quantize.pt2e_int8 import pt2e_available, pt2e_static_variant
-    from drift_edge.quantize.variants import SENSITIVE_SCOPES
+    from drift_edge.backends.pt2.quantize import pt2e_available
+    from drift_edge.quantize.pt2e import pt2e_static_variant
+    from drift_edge.quantize.settings import SENSITIVE_SCOPES
     ok, why = pt2e_available()
     if not ok:
         pytest.skip(why)

@@ -20,13 +20,13 @@ from drift_edge.fileio import sha256_file
 from drift_edge.hostinfo import int8_saturates
 from drift_edge.retention import retention
 from drift_edge.models import create_model, list_models
-from drift_edge.quantize import (SENSITIVE_SCOPES, nodes_in_scopes, onnx_census, qdq_unwrapped_convs,
-                                 quantize_variants)
-from drift_edge.quantize.calibration import NumpyCalibrationReader, select_calibration
-from drift_edge.quantize.census import float_module_macs
-from drift_edge.quantize.onnx_int8 import preprocess, quantize_onnx_static, run_onnx
-from drift_edge.quantize.torch_int8 import run_torch
-from drift_edge.quantize.variants import QuantSettings
+from drift_edge.quantize import SENSITIVE_SCOPES, quantize_variants
+from drift_edge.backends.calibration import select_calibration
+from drift_edge.backends.onnx_graph import nodes_in_scopes, onnx_census, qdq_unwrapped_convs
+from drift_edge.backends.torch_macs import float_module_macs
+from drift_edge.backends.onnxruntime.quantize import NumpyCalibrationReader, preprocess, quantize_onnx_static, run_onnx
+from drift_edge.backends.torchscript.quantize import run_torch
+from drift_edge.quantize.settings import QuantSettings
 from drift_edge.backends import run_batched
 from drift_edge.backends.torchscript.session import file_session as torchscript_file_session
 

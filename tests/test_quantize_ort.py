@@ -21,11 +21,14 @@ from onnxruntime.quantization import QuantType
 from drift_edge.errors import BadInput
 from drift_edge.hostinfo import int8_saturates
 from drift_edge.models import create_model
-from drift_edge.quantize import QuantSettings, TimingPlan, ort_optimized_census, pick_activation, quantize_variants
-from drift_edge.quantize.census import in_scopes, module_path
-from drift_edge.quantize.onnx_int8 import HAS_CALIBRATION_CACHE, preprocess, quantize_onnx_static, run_onnx
-from drift_edge.quantize.torch_int8 import (FLOAT_FRONTEND, cat_consumers, fx_traceable, run_torch,
-                                            torch_static)
+from drift_edge.quantize import QuantSettings, quantize_variants
+from drift_edge.backends.onnxruntime.activation import TimingPlan, pick_activation
+from drift_edge.backends.onnxruntime.census import ort_optimized_census
+from drift_edge.backends.onnx_graph import in_scopes, module_path
+from drift_edge.backends.onnxruntime.quantize import HAS_CALIBRATION_CACHE, preprocess, quantize_onnx_static, run_onnx
+from drift_edge.backends.calibration import FLOAT_FRONTEND
+from drift_edge.backends.torchscript.quantize import (cat_consumers, fx_traceable, run_torch,
+                                                  torch_static)
 from drift_edge.backends.torchscript.session import file_session as torchscript_file_session
 from test_quantize import assert_op_counts, by_name, export_onnx, make_data
 

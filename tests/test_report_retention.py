@@ -18,7 +18,7 @@ import pytest
 
 from drift_edge import retention as R
 from drift_edge.bench.discover import CARRIED, carried, discover_variants
-from drift_edge.quantize.variants import shown_stats, tolerance_status
+from drift_edge.quantize.ladder import shown_stats, tolerance_status
 from drift_edge.report import build_report
 from drift_edge.report.summary import pytorch_advice
 from drift_edge.report.formatting import fmt_ms

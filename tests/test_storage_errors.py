@@ -54,7 +54,7 @@ def test_a_full_disk_while_saving_an_int8_variant_stops_the_export(in_place, mon
 
     def full(qmodel, example, final, metadata):
         raise OSError(errno.ENOSPC, "No space left on device", str(final))
-    monkeypatch.setattr("drift_edge.quantize.torch_int8.save_torchscript", full)
+    monkeypatch.setattr("drift_edge.backends.torchscript.quantize.save_torchscript", full)
     assert export_again(out) == 2
     err = capsys.readouterr().err.strip().splitlines()[-1]
     assert "No space left on device (ENOSPC)" in err and ".tmp" not in err and "staging" not in err

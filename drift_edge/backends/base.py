@@ -96,6 +96,34 @@ def torch_call(module, threads: int | None) -> Callable[[np.ndarray], np.ndarray
     return run
 
 
+@dataclass
+class MacTally:
+    """MAC-weighted int8 coverage of a graph's compute nodes, as every int8 census states it:
+    ``add`` each compute node (``macs`` None: unknown, counted as 0 and named), then
+    :meth:`coverage`."""
+    total: int = 0
+    int8: int = 0
+    islands: list = field(default_factory=list)           # float compute nodes
+    island_modules: list = field(default_factory=list)    # the module each came from
+    unknown: list = field(default_factory=list)
+
+    def add(self, node: str, module: str, macs: int | None, is_int: bool) -> None:
+        if macs is None:
+            self.unknown.append(node)
+            macs = 0
+        self.total += macs
+        if is_int:
+            self.int8 += macs
+        else:
+            self.islands.append(node)
+            self.island_modules.append(module)
+
+    def coverage(self) -> dict:
+        return {"int8_mac_share": (self.int8 / self.total) if self.total else 0.0,
+                "macs_total": int(self.total), "macs_int8": int(self.int8), "float_islands": self.islands,
+                "float_island_modules": self.island_modules, "unknown_mac_nodes": self.unknown}
+
+
 def text_of(raw) -> str | None:
     """Embedded metadata as text (runtimes hand it back as bytes or str)."""
     if isinstance(raw, (bytes, bytearray)):

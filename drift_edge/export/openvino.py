@@ -1,11 +1,12 @@
 """``openvino_variants``: the OpenVINO artifacts of one export and their manifest records.
 
-From the validated fp32 ONNX: ``model.xml``/``.bin`` (fp32 weights), recorded twice, as
-``fp32`` (compiled with ``INFERENCE_PRECISION_HINT=f32``, held to the same parity tolerance as
-ONNX) and as ``bf16`` (the same file compiled with the hint ``bf16`` where the host has it,
-judged by accuracy retention like any reduced precision); and ``model.int8-static.xml``/``.bin``
-(NNCF post-training int8). Records have the shape of the export pipeline's and of
-``quantize.variants``' (``path``, ``runtime``, ``precision``, ``sha256``, ``bytes``, ``status``,
+From the validated fp32 ONNX (the IR written by ``drift_edge.backends.openvino.export``):
+``model.xml``/``.bin`` (fp32 weights), recorded twice, as ``fp32`` (compiled with
+``INFERENCE_PRECISION_HINT=f32``, held to the same parity tolerance as ONNX) and as ``bf16`` (the
+same file compiled with the hint ``bf16`` where the host has it, judged by accuracy retention like
+any reduced precision); and ``model.int8-static.xml``/``.bin`` (NNCF post-training int8, along the
+one fallback ladder: ``drift_edge.quantize.openvino``). Records have the shape of the export
+pipeline's and of ``quantize.variants``' (``path``, ``runtime``, ``precision``, ``sha256``, ``bytes``, ``status``,
 ``parity``, ``accuracy``, ``f1``, ``accuracy_delta``, ``top1_agreement``, ``logit_cosine``,
 ``int8_mac_share``) plus ``companions`` (the ``.bin``: path, sha256, bytes), ``openvino``
 (versions, hint, the execution precision and properties read back from the compiled model) and,
@@ -16,35 +17,24 @@ in one variant gives ``status: "failed"`` with ``error`` and the others go on.
 """
 from __future__ import annotations
 
-import shutil
-import tempfile
 import traceback
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ..backends.openvino.availability import (
-    RUNTIME,
-    nncf_available,
-    openvino_available,
-    skip_record,
-    versions,
-)
+from ..backends import run_batched
+from ..backends.openvino.availability import RUNTIME, openvino_available, skip_record, versions
 from ..backends.openvino.compiled import PRECISIONS, Unsupported, bf16_supported, compile_ir
-from ..backends.openvino.ir import IR_NAMES, bin_path, convert_onnx, save_ir
+from ..backends.openvino.export import export_ir
+from ..backends.openvino.ir import IR_NAMES, bin_path
 from ..errors import BadInput, storage_error
 from ..fileio import sha256_file
-
-RANDOM_NOTE = "random weights: retention not meaningful"
+from ..quantize.ladder import RANDOM_NOTE, shown_stats, tolerance_status
+from ..quantize.openvino import nncf_int8
 #: precision of an int8 IR's non-quantised layers (front end, pooling, eltwise glue). Measured on a
 #: Sapphire-Rapids-class Xeon (edge DRIFT, batch 1): bf16 is 8-14 % faster than f32 at equal accuracy
 #: and logit cosine; hosts without bf16 fall back to f32 (recorded as ``int8_float_precision``).
 INT8_FLOAT_PRECISION = "bf16"
-
-
-def _passes(delta: float | None, tolerance_pts: float) -> bool:
-    return delta is None or delta * 100.0 >= -float(tolerance_pts) - 1e-9
 
 
 def _companions(xml: Path) -> list[dict]:
@@ -64,7 +54,6 @@ def _retention(ref_eval, logits_eval, eval_y, num_classes, trained, tolerance_pt
         return {"accuracy": None, "f1": None, "accuracy_delta": None,
                 "top1_agreement": float((np.asarray(ref_eval).argmax(1) == np.asarray(logits_eval).argmax(1)).mean()),
                 "logit_cosine": logit_cosine(ref_eval, logits_eval)}
-    from ..quantize.variants import shown_stats
     r = retention(ref_eval, logits_eval, eval_y, num_classes, tolerance_pts=tolerance_pts)
     r.pop("n_samples", None)
     r["retention"] = shown_stats(r.pop("stats"), trained)
@@ -122,9 +111,7 @@ def openvino_variants(onnx_fp32, out_dir, *, metadata: dict, val_x: np.ndarray, 
                fp32_subset=fp32_subset)
     records, fp32_model, fp32_xml = [], None, out_dir / IR_NAMES["fp32"]
     try:
-        fp32_model = convert_onnx(onnx_fp32)
-        save_ir(fp32_model, fp32_xml, {**metadata, "precision": "fp32",
-                                       "openvino": {"version": ver.get("openvino"), "inference_precision": "f32"}})
+        fp32_model = export_ir(onnx_fp32, fp32_xml, metadata)
     except Exception as exc:  # noqa: BLE001
         if storage_error(exc) is not None:   # a full or failing disk stops the export
             raise
@@ -203,7 +190,6 @@ def _fp32(rec: dict, xml: Path, ctx: dict) -> dict:
 def _reduced(rec: dict, xml: Path, c, ctx: dict) -> dict:
     """Shared by bf16 and int8: parity figures for information, accuracy retention decides."""
     from .validate import compare
-    from ..backends import run_batched
     out = run_batched(c, ctx["val_x"], 7)
     cmp = compare(ctx["val_ref"], out, ctx["tolerance"])
     rec["parity"] = {"max_abs": cmp["max_abs"], "max_rel": cmp["max_rel"], "top1_agreement": cmp["top1_agreement"],
@@ -215,7 +201,6 @@ def _reduced(rec: dict, xml: Path, c, ctx: dict) -> dict:
     if not ctx["trained"]:
         rec["status"], rec["accuracy_note"] = "ok", RANDOM_NOTE
     else:
-        from ..quantize.variants import tolerance_status
         rec["status"], failure = tolerance_status(rec["retention"], ctx["tolerance_pts"])
         if failure:
             rec["failure"] = failure
@@ -233,116 +218,11 @@ def _bf16(rec: dict, xml: Path, ctx: dict) -> dict:
     return rec
 
 
-#: OpenVINO's stage of the fallback ladder (drift_edge.quantize.fallback): NNCF's own accuracy
-#: control, which returns the layers it ranks most harmful to float on the validation split
-ACCURACY_CONTROL = "accuracy-control"
-
-
-@dataclass
-class _Built:
-    """One NNCF build: its attempt (drift_edge.quantize.fallback.Attempt) and its record."""
-    attempt: object
-    rec: dict
-
-
 def _int8(rec, fp32_model, calib_x, settings, float_precision, accuracy_aware, control_x, control_y, ctx) -> dict:
-    """NNCF int8 of the fp32 IR, judged like every runtime's int8 (drift_edge.quantize.variants:
-    ``passes``, ``tolerance_status``) and, on trained weights beyond the tolerance, rebuilt along
-    the shared fallback ladder (``fallback.climb``): NNCF's accuracy control on the validation
-    split first, then the named sensitive scopes kept in float (NNCF ``ignored_scope``), the
-    first attempt within the tolerance kept, else the smallest drop."""
-    import time
-    from dataclasses import replace
-
-    from ..hostinfo import isa_record
-    from ..quantize.fallback import FALLBACK_BUDGET_S, Attempt, climb, ladder
-    from ..quantize.nncf_int8 import NNCFSettings
-    from ..quantize import nncf_int8
-    from ..quantize.variants import SENSITIVE_SCOPES, passes
-    from ..backends.openvino.census import int8_mac_share
-    ok, reason = nncf_available()
-    if not ok:
-        raise Unsupported(reason)
-    if calib_x is None:
-        raise BadInput("int8-static needs calibration samples (calib_x)")
-    if float_precision not in ("f32", "bf16"):
-        raise BadInput(f"int8_float_precision must be f32 or bf16, got {float_precision!r}")
-    if float_precision == "bf16" and not bf16_supported()[0]:
-        float_precision = "f32"
-    settings = settings or NNCFSettings()
-    final = ctx["out_dir"] / IR_NAMES["int8-static"]
-    tmp = Path(tempfile.mkdtemp(prefix=".ov-int8-", dir=ctx["out_dir"]))   # one folder per attempt, the kept one moved
+    """NNCF int8 of the fp32 IR along the one ladder (``drift_edge.quantize.openvino``), each
+    attempt measured as a reduced precision (:func:`_reduced`); NNCF's accuracy control runs on
+    ``control_x``/``control_y`` (default: the held-out samples)."""
     cx = control_x if control_x is not None else ctx["val_x"][ctx["n_cases"]:]
     cy = control_y if control_y is not None else ctx["eval_y"]
-
-    def build(att: Attempt) -> _Built:
-        t0 = time.perf_counter()
-        xml = Path(tempfile.mkdtemp(dir=tmp)) / final.name
-        s = replace(settings, excluded_scopes=list(dict.fromkeys((*settings.excluded_scopes, *att.excluded))))
-        if att.stage == ACCURACY_CONTROL:
-            qmodel, info = nncf_int8.quantize_ir_accuracy_aware(fp32_model, calib_x, cx, cy,
-                                                               max_drop_pts=ctx["tolerance_pts"], settings=s)
-        else:
-            qmodel, info = nncf_int8.quantize_ir(fp32_model, calib_x, s)
-        meta = {**ctx["metadata"], "precision": "int8-static", "host_isa": isa_record(),
-                "openvino": {"version": ctx["ver"].get("openvino"), "inference_precision": float_precision},
-                "quantization": {"precision": "int8-static", "runtime": RUNTIME, "engine": info["engine"],
-                                 "nncf_version": info["nncf_version"], "settings": info["settings"],
-                                 "n_calib": info["n_calib"], "weights": ctx["weights"],
-                                 "ignored_ops": info["ignored_ops"]}}
-        save_ir(qmodel, xml, meta)
-        c = compile_ir(xml, threads=ctx["threads"], precision="int8-static")
-        r = _reduced(dict(rec), xml, c, ctx)
-        r.update(int8_mac_share(c.compiled_model, qmodel))
-        r["nncf"] = {k: info[k] for k in ("engine", "nncf_version", "settings", "n_calib", "ignored_ops",
-                                          "fake_quantize", "seconds") if k in info}
-        for k in ("max_drop_pts", "n_validation"):
-            if k in info:
-                r["nncf"][k] = info[k]
-        r["n_calib"] = info["n_calib"]
-        r["calibration"] = "nncf (min-max activations, per-channel weights)"
-        r["int8_float_precision"] = float_precision
-        r["excluded"] = list(s.excluded_scopes)
-        r["_seconds"] = time.perf_counter() - t0
-        r["_xml"] = xml
-        return _Built(att, r)
-
-    def drop(b: _Built) -> float:
-        d = b.rec.get("accuracy_delta")
-        return float("inf") if d is None else -100.0 * float(d)
-
-    try:
-        first = build(Attempt())
-        chosen, builds, why = first, [first], None
-        if ctx["trained"] and accuracy_aware and not passes(first.rec.get("accuracy_delta") or 0.0,
-                                                            ctx["tolerance_pts"]):
-            def accuracy_control(best: Attempt) -> list[Attempt]:
-                return [best.but(f"NNCF accuracy control on {len(cy)} validation samples", ACCURACY_CONTROL)]
-            # then the named scopes in float through plain NNCF (ignored_scope), as every runtime's last stage
-            present = tuple(sc for sc in SENSITIVE_SCOPES if nncf_int8.ops_in_scopes(fp32_model, [sc]))
-            named_scopes = ladder(RUNTIME, saturates=False, ranked=lambda best: [], named_scopes=present)[-1]
-            chosen, builds, why = climb(first, build, lambda b: passes(b.rec.get("accuracy_delta") or 0.0,
-                                                                        ctx["tolerance_pts"]),
-                                        drop, [accuracy_control, named_scopes], budget_s=FALLBACK_BUDGET_S)
-        kept = chosen.rec["_xml"]
-        for src, dst in ((kept, final), (bin_path(kept), bin_path(final))):
-            shutil.copyfile(src, dst)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    r = chosen.rec
-    if len(builds) > 1:
-        r["attempts"] = [{"label": b.attempt.label, "stage": b.attempt.stage, "engine": b.rec["nncf"]["engine"],
-                          "excluded": list(b.attempt.excluded), "seconds": round(b.rec["_seconds"], 2),
-                          **{k: b.rec.get(k) for k in ("status", "accuracy", "accuracy_delta", "top1_agreement",
-                                                       "int8_mac_share")},
-                          "drop_pts": round(drop(b), 4), "bought_back_pts": round(drop(first) - drop(b), 4)}
-                         for b in builds]
-        r["fallback"] = {"why": why, "chosen": chosen.attempt.label, "n_attempts": len(builds),
-                         "stages": [ACCURACY_CONTROL, "named-scopes"],
-                         "selection": "judged on the held-out samples this record reports; the attempts are tried "
-                                      "cheapest first and the first within the tolerance is kept"}
-    for b in builds:
-        b.rec.pop("_seconds", None)
-        b.rec.pop("_xml", None)
-    r.update({"host_isa": isa_record()})
-    return r
+    return nncf_int8(rec, fp32_model, calib_x, settings, float_precision, accuracy_aware, (cx, cy), ctx,
+                     evaluate=lambda r, xml, c: _reduced(r, xml, c, ctx))

@@ -347,7 +347,7 @@ def _export_arch(arch, preset, out, *, checkpoint, formats, quantize, random_ini
             artifacts += _quantize(model, stage, modes, cx, ex, ey, embedded_meta, weights, progress, arch,
                                    ort_activation, formats)
         if "pt2" in formats and "static" in modes:
-            from ..quantize.pt2e_int8 import pt2e_static_variant
+            from ..quantize.pt2e import pt2e_static_variant
             _say(progress, f"  {arch}: PT2E int8 (torchao X86InductorQuantizer) + AOTInductor")
             rec = pt2e_static_variant(model, stage, calib_x=cx, eval_x=ex, eval_y=ey, metadata=embedded_meta,
                                       weights=weights)

@@ -1,22 +1,25 @@
-"""Calibration data: real training samples fed to ONNX Runtime and torch.ao observers."""
+"""What every runtime's int8 build shares, numpy only (no runtime is imported): the calibration
+methods a build may name, the calibration samples (real training samples, fed to ONNX Runtime's
+calibrators, torch.ao and PT2E observers and NNCF alike), labelled held-out samples, batching,
+and the front end every int8 build keeps in float."""
 from __future__ import annotations
 
 import numpy as np
-from onnxruntime.quantization import CalibrationDataReader, CalibrationMethod
 
 from ..errors import BadInput
 
-CALIBRATION_METHODS = {
-    "minmax": CalibrationMethod.MinMax,
-    "percentile": CalibrationMethod.Percentile,
-    "entropy": CalibrationMethod.Entropy,
-}
+#: the calibration methods a build may name (ONNX Runtime's ``CalibrationMethod`` names; torch.ao
+#: and PT2E map percentile/entropy to their histogram observer)
+CALIBRATION_NAMES = ("minmax", "percentile", "entropy")
+#: the ratio and normalisation front end, kept in float by every int8 build: it costs no MACs
+#: and 8-bit reflectance in front of a division is lossy (dark pixels, denominators near eps)
+FLOAT_FRONTEND = ("norm_raw", "ratios", "norm_ratio")
 
 
 def check_method(calibration: str) -> str:
     key = str(calibration).lower()
-    if key not in CALIBRATION_METHODS:
-        raise BadInput(f"unknown calibration {calibration!r}; valid: {', '.join(CALIBRATION_METHODS)}")
+    if key not in CALIBRATION_NAMES:
+        raise BadInput(f"unknown calibration {calibration!r}; valid: {', '.join(CALIBRATION_NAMES)}")
     return key
 
 
@@ -46,22 +49,3 @@ def labelled_samples(x, y, what: str = "eval") -> tuple[np.ndarray, np.ndarray]:
 def batches(x: np.ndarray, batch_size: int):
     for i in range(0, len(x), batch_size):
         yield x[i: i + batch_size]
-
-
-class NumpyCalibrationReader(CalibrationDataReader):
-    """Feeds ``x`` in batches under the model's input name; rewindable."""
-
-    def __init__(self, x: np.ndarray, input_name: str = "bands", batch_size: int = 16):
-        self.x = np.asarray(x, dtype=np.float32)
-        self.input_name = input_name
-        self.batch_size = max(1, int(batch_size))
-        self.rewind()
-
-    def get_next(self):
-        return next(self._it, None)
-
-    def rewind(self):
-        self._it = iter([{self.input_name: b} for b in batches(self.x, self.batch_size)])
-
-    def __len__(self):
-        return (len(self.x) + self.batch_size - 1) // self.batch_size

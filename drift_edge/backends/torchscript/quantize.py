@@ -1,5 +1,6 @@
 """PyTorch int8: dynamic (``nn.Linear`` only) and FX graph-mode static (x86 backend), both
-saved as TorchScript with the metadata in ``_extra_files['drift_edge.json']``.
+saved as TorchScript with the metadata in ``_extra_files['drift_edge.json']``; one build from
+explicit settings (observer, ``reduce_range``, moving average, modules kept in float).
 
 FX symbolic tracing cannot run the models' ``check_input`` (``if x.dim() != 4`` on a Proxy is
 data-dependent control flow; the models only skip it for jit/onnx/dynamo) nor the optional
@@ -28,10 +29,9 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..fileio import atomic_write_bytes
-from .calibration import batches, check_method
+from ...fileio import atomic_write_bytes
+from ..calibration import FLOAT_FRONTEND, batches, check_method
 
-FLOAT_FRONTEND = ("norm_raw", "ratios", "norm_ratio")
 EXTRA_FILE = "drift_edge.json"
 
 

@@ -1,15 +1,16 @@
 """NNCF post-training int8 of an OpenVINO model: ``quantize_ir`` (plain ``nncf.quantize``) and
-``quantize_ir_accuracy_aware`` (``nncf.quantize_with_accuracy_control``, the fallback when plain
-quantisation loses more than the export tolerance on trained weights).
+``quantize_ir_accuracy_aware`` (``nncf.quantize_with_accuracy_control``, the fallback's first
+stage when plain quantisation loses more than the export tolerance on trained weights);
+``build_int8_ir``: one of them from explicit settings, saved as an IR.
 
 Calibration uses the same samples as the other runtimes (``calib_x``, float32 ``[N, B, H, W]``),
 fed one sample at a time. The ratio and normalisation front end stays float by default
-(``float_frontend=True``, see ``torch_int8.FLOAT_FRONTEND``): a plain ``nncf.quantize`` puts a
+(``float_frontend=True``, see ``drift_edge.backends.calibration.FLOAT_FRONTEND``): a plain ``nncf.quantize`` puts a
 FakeQuantize on the raw bands *in front of the division* (8-bit reflectance, then a ratio: dark
 pixels and denominators near eps lose most) and on the clamped ratios. Here every op between the
 input and the first weighted layer (Convolution/MatMul) is in ``nncf.IgnoredScope``; the first
 convolutions still take int8 inputs, quantised after normalisation. Module scopes (the export's
-``SENSITIVE_SCOPES``) are found through the weight names (``enc_r.stem.0.weight``) the ONNX
+``SENSITIVE_SCOPES``, given as ``excluded_scopes``) are found through the weight names (``enc_r.stem.0.weight``) the ONNX
 export gives each convolution / fully connected layer.
 
 Only numpy at import; openvino and nncf are imported by the functions (after the telemetry opt-out).
@@ -25,8 +26,10 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from ..errors import BadInput
-from ..telemetry import disable_telemetry
+from ...errors import BadInput
+from ...telemetry import disable_telemetry
+from ..calibration import labelled_samples, select_calibration
+from .ir import save_ir
 
 WEIGHTED = ("Convolution", "GroupConvolution", "MatMul", "ConvolutionBackpropData")
 PRESETS = ("performance", "mixed")
@@ -145,7 +148,6 @@ def quiet(verbose: bool = False):
 
 def _dataset(calib_x: np.ndarray):
     import nncf
-    from .calibration import select_calibration   # imports onnxruntime: after disable_telemetry()
     x = select_calibration(calib_x)
     return nncf.Dataset([x[i:i + 1] for i in range(len(x))]), len(x)
 
@@ -203,7 +205,6 @@ def quantize_ir_accuracy_aware(ov_model, calib_x: np.ndarray, val_x: np.ndarray,
     from nncf.quantization.advanced_parameters import AdvancedAccuracyRestorerParameters
     settings = NNCFSettings(**{**(settings or NNCFSettings()).to_dict(), **overrides}).check()
     dataset, n = _dataset(calib_x)
-    from .calibration import labelled_samples
     vx, vy = labelled_samples(val_x, val_y, "validation")
     if max_drop_pts < 0:
         raise BadInput(f"max_drop_pts must be >= 0, got {max_drop_pts}")
@@ -246,3 +247,17 @@ def fake_quantize_inputs(ov_model) -> dict[str, int]:
             for t in op.output(0).get_target_inputs():
                 c[t.get_node().get_type_name()] += 1
     return dict(sorted(c.items()))
+
+
+def build_int8_ir(fp32_model, calib_x: np.ndarray, settings: NNCFSettings, xml, metadata_of, *,
+                  control: tuple[np.ndarray, np.ndarray] | None = None, max_drop_pts: float = 1.0):
+    """One int8 IR at ``xml``: plain NNCF with ``settings``, or, with ``control`` (``(x, y)``, a
+    labelled validation split), NNCF's accuracy control to ``max_drop_pts``; saved with the
+    metadata ``metadata_of(info)``. Returns ``(quantized openvino.Model, info)``."""
+    if control is not None:
+        qmodel, info = quantize_ir_accuracy_aware(fp32_model, calib_x, *control, max_drop_pts=max_drop_pts,
+                                                  settings=settings)
+    else:
+        qmodel, info = quantize_ir(fp32_model, calib_x, settings)
+    save_ir(qmodel, xml, metadata_of(info))
+    return qmodel, info

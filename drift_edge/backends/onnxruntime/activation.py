@@ -28,8 +28,9 @@ import onnx
 import onnxruntime as ort
 from onnxruntime.quantization import QuantType
 
-from ..errors import BadInput
-from .ort_census import FLOAT_CONV_OPS
+from ...errors import BadInput
+from .census import FLOAT_CONV_OPS
+from . import session  # looked up at each call: the one session factory
 
 ACTIVATIONS = {"uint8": QuantType.QUInt8, "int8": QuantType.QInt8}
 ACTIVATION_CHOICES = ("auto", *ACTIVATIONS)
@@ -64,9 +65,8 @@ class TimingPlan:
 
 
 def _session(path: Path, threads: int, optimized_to: Path | None = None) -> ort.InferenceSession:
-    """A candidate timed with the options it would deploy with (:func:`drift_edge.backends.onnxruntime.session.file_session`)."""
-    from ..backends.onnxruntime.session import file_session
-    return file_session(path, max(1, int(threads)), optimized_to=optimized_to, quiet=True)
+    """A candidate timed with the options it would deploy with (:func:`.session.file_session`)."""
+    return session.file_session(path, max(1, int(threads)), optimized_to=optimized_to, quiet=True)
 
 
 def time_interleaved(paths: Mapping[str, Path], x: np.ndarray, plan: TimingPlan,

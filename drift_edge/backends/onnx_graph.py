@@ -1,12 +1,13 @@
-"""What actually runs in int8: MAC-weighted coverage, op census and float islands.
+"""ONNX graphs as module scopes and MACs, onnx only (no runtime, no torch): the PyTorch module
+path a node came from (:func:`module_path`), the nodes inside module scopes, the compute layers
+of a graph, and what runs in int8 (:func:`onnx_census`: MAC-weighted coverage, op census and
+float islands). Every runtime that starts from the exported ONNX uses them: ONNX Runtime's
+quantiser (nodes kept in float), the int8 census and the measured per-layer sensitivity.
 
-ONNX: MACs per Conv / ConvInteger / QLinearConv / MatMul / MatMulInteger / QLinearMatMul /
+MACs per Conv / ConvInteger / QLinearConv / MatMul / MatMulInteger / QLinearMatMul /
 Gemm / QGemm node from shapes at batch 1 (``onnx.shape_inference`` on a copy whose symbolic
 batch dimension is pinned to 1). A node counts as int8 when it is an integer or QLinear op,
 or (QDQ format) when its activation AND its weight both come from ``DequantizeLinear``.
-
-TorchScript / torch.ao: MACs per ``nn.Conv2d`` / ``nn.Linear`` from forward hooks on the float
-model (batch 1), attributed by module name to the quantised model's module types.
 """
 from __future__ import annotations
 
@@ -15,9 +16,9 @@ from collections import Counter
 
 import numpy as np
 import onnx
-import torch
 from onnx import shape_inference
-from torch import nn
+
+from .base import MacTally
 
 # op_type -> (index of activation input, index of weight input, is int8 by construction)
 _ONNX_COMPUTE = {
@@ -27,7 +28,6 @@ _ONNX_COMPUTE = {
 }
 
 
-# ----------------------------------------------------------------------------- ONNX helpers
 def module_path(node: onnx.NodeProto) -> str:
     """The PyTorch module path a node came from ('' when unknown).
 
@@ -159,8 +159,7 @@ def onnx_census(model: onnx.ModelProto | str) -> dict:
     inferred = _pin_batch(model)
     shapes = _shapes(inferred)
     producers = {o: n for n in inferred.graph.node for o in n.output}
-    total = int8 = 0
-    islands, island_modules, unknown = [], [], []
+    tally = MacTally()
     for node in inferred.graph.node:
         if node.op_type not in _ONNX_COMPUTE:
             continue
@@ -168,19 +167,8 @@ def onnx_census(model: onnx.ModelProto | str) -> dict:
         if not is_int:
             src = [producers.get(node.input[i]) for i in (a_idx, w_idx) if len(node.input) > i]
             is_int = len(src) == 2 and all(p is not None and p.op_type == "DequantizeLinear" for p in src)
-        macs = _node_macs(node, shapes, producers)
-        if macs is None:
-            unknown.append(node.name)
-            macs = 0
-        total += macs
-        if is_int:
-            int8 += macs
-        else:
-            islands.append(node.name)
-            island_modules.append(module_path(node))
-    return {"op_census": census, "int8_mac_share": (int8 / total) if total else 0.0,
-            "macs_total": int(total), "macs_int8": int(int8), "float_islands": islands,
-            "float_island_modules": island_modules, "unknown_mac_nodes": unknown}
+        tally.add(node.name, "" if is_int else module_path(node), _node_macs(node, shapes, producers), is_int)
+    return {"op_census": census, **tally.coverage()}
 
 
 def qdq_unwrapped_convs(model: onnx.ModelProto) -> list[str]:
@@ -193,84 +181,3 @@ def qdq_unwrapped_convs(model: onnx.ModelProto) -> list[str]:
                        for i in (0, 1)):
                 bad.append(n.name)
     return bad
-
-
-# ----------------------------------------------------------------------------- torch helpers
-def float_module_macs(model: nn.Module, example) -> dict[str, int]:
-    """MACs per Conv2d / Linear module (by name) at batch 1, from forward hooks."""
-    example = torch.as_tensor(np.asarray(example, dtype=np.float32))
-    macs: dict[str, int] = {}
-    hooks = []
-    for name, mod in model.named_modules():
-        if isinstance(mod, nn.Conv2d):
-            def hook(m, inp, out, name=name):
-                per = (m.in_channels // m.groups) * m.kernel_size[0] * m.kernel_size[1]
-                macs[name] = macs.get(name, 0) + int(out[0].numel()) * per
-        elif isinstance(mod, nn.Linear):
-            def hook(m, inp, out, name=name):
-                macs[name] = macs.get(name, 0) + int(out[0].numel()) * m.in_features
-        else:
-            continue
-        hooks.append(mod.register_forward_hook(hook))
-    was_training = model.training
-    model.eval()
-    try:
-        with torch.no_grad():
-            model(example[:1])
-    finally:
-        for h in hooks:
-            h.remove()
-        model.train(was_training)
-    return macs
-
-
-def _short_type(mod) -> str:
-    t = type(mod)
-    mod_path = t.__module__
-    for prefix in ("torch.ao.nn.", "torch.nn."):
-        if mod_path.startswith(prefix):
-            parts = [p for p in mod_path[len(prefix):].split(".") if p != "modules"]
-            parts = [p for p in parts if p not in ("conv", "linear", "conv_relu", "linear_relu", "activation",
-                                                   "dropout", "pooling", "container", "batchnorm",
-                                                   "fused", "conv_fused", "functional_modules")]
-            return ".".join(parts + [t.__name__])
-    return t.__name__
-
-
-def is_int8_module(mod) -> bool:
-    m = type(mod).__module__
-    return m.startswith("torch.ao.nn.quantized") or m.startswith("torch.ao.nn.intrinsic.quantized")
-
-
-def torch_census(float_macs: dict[str, int], qmodel: nn.Module) -> dict:
-    """Int8 MAC share of a torch.ao-quantised model: each float Conv2d/Linear's MACs count as
-    int8 when the module at the same name in ``qmodel`` is a quantised module."""
-    modules = dict(qmodel.named_modules())
-    census: Counter = Counter()
-    counted: list[str] = []
-    for n, m in modules.items():
-        if not n or type(m) is nn.Module or any(n.startswith(c + ".") for c in counted):
-            continue                      # root, FX's plain containers, internals of a quantised module
-        if is_int8_module(m) or not any(True for _ in m.children()):
-            census[_short_type(m)] += 1
-            if is_int8_module(m):
-                counted.append(n)
-    graph = getattr(qmodel, "graph", None)
-    if graph is not None and hasattr(graph, "nodes"):          # FX GraphModule: functions too
-        for node in graph.nodes:
-            if node.op == "call_function":
-                census[f"fn.{getattr(node.target, '__name__', str(node.target))}"] += 1
-            elif node.op == "call_method":
-                census[f"method.{node.target}"] += 1
-    total = sum(float_macs.values())
-    int8 = 0
-    islands = []
-    for name, macs in float_macs.items():
-        q = modules.get(name)
-        if q is not None and is_int8_module(q):
-            int8 += macs
-        else:
-            islands.append(name)
-    return {"op_census": dict(sorted(census.items())), "int8_mac_share": (int8 / total) if total else 0.0,
-            "macs_total": int(total), "macs_int8": int(int8), "float_islands": islands,
-            "float_island_modules": list(islands), "unknown_mac_nodes": []}

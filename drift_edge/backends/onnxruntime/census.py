@@ -27,7 +27,8 @@ from pathlib import Path
 import onnx
 import onnxruntime as ort
 
-from .census import in_scopes
+from ..onnx_graph import in_scopes
+from . import session  # looked up at each call: the one session factory
 
 #: float convolutions in an optimised graph, in any domain (ai.onnx, com.microsoft, com.microsoft.nchwc)
 FLOAT_CONV_OPS = ("Conv", "FusedConv")
@@ -38,10 +39,9 @@ _WEIGHT_SUFFIXES = ("_DequantizeLinear_Output", "_quantized", "_dequantized")
 def optimized_graph(path: Path | str, level: str = "all") -> onnx.ModelProto:
     """The graph a CPU session with the deploy options builds from ``path`` at ``level``
     ('all', what deploys | 'extended')."""
-    from ..backends.onnxruntime.session import file_session
     with tempfile.TemporaryDirectory(prefix="ort-opt-") as d:
         out = Path(d) / "optimized.onnx"
-        file_session(path, 1, optimized_to=out, level=level, quiet=True)
+        session.file_session(path, 1, optimized_to=out, level=level, quiet=True)
         return onnx.load(str(out), load_external_data=False)   # op types and names only
 
 

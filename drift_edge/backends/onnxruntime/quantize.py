@@ -1,4 +1,7 @@
-"""ONNX Runtime int8: dynamic (ConvInteger / MatMulInteger) and static QDQ, per-channel.
+"""ONNX Runtime int8: dynamic (ConvInteger / MatMulInteger) and static QDQ, per-channel; one
+build from explicit settings (calibration method, percentile, moving average, activation and
+weight types, per-channel, ``reduce_range``, module scopes kept in float). Which settings to try,
+and whether a build is good enough, is decided above, by the export's fallback ladder.
 
 Static settings, from measurements on this project's DRIFT exports (x86 with AVX-512 VNNI and
 AMX, ORT 1.32; docs/export-and-int8.md, "Int8 quantisation"): QDQ, per-channel int8 weights, uint8 activations
@@ -19,12 +22,49 @@ from pathlib import Path
 
 import numpy as np
 import onnx
-from onnxruntime.quantization import QuantFormat, QuantType, quantize_dynamic, quantize_static
+from onnxruntime.quantization import (
+    CalibrationDataReader,
+    CalibrationMethod,
+    QuantFormat,
+    QuantType,
+    quantize_dynamic,
+    quantize_static,
+)
 from onnxruntime.quantization.shape_inference import quant_pre_process
 
-from ..fileio import atomic_write_bytes
-from .calibration import CALIBRATION_METHODS, NumpyCalibrationReader, batches, check_method
-from .census import nodes_in_scopes
+from ...fileio import atomic_write_bytes
+from ..calibration import batches, check_method
+from ..onnx_graph import nodes_in_scopes
+from . import session  # looked up at each call: the one session factory
+
+CALIBRATION_METHODS = {
+    "minmax": CalibrationMethod.MinMax,
+    "percentile": CalibrationMethod.Percentile,
+    "entropy": CalibrationMethod.Entropy,
+}
+#: ONNX Runtime weight types of a static build (uint8 weights: U8U8, no saturation without VNNI)
+WEIGHT_TYPES = {"int8": QuantType.QInt8, "uint8": QuantType.QUInt8}
+#: QuantType name as recorded in artifacts (``weight_dtype``)
+WEIGHT_DTYPES = {"int8": "QInt8", "uint8": "QUInt8"}
+
+class NumpyCalibrationReader(CalibrationDataReader):
+    """Feeds ``x`` in batches under the model's input name; rewindable."""
+
+    def __init__(self, x: np.ndarray, input_name: str = "bands", batch_size: int = 16):
+        self.x = np.asarray(x, dtype=np.float32)
+        self.input_name = input_name
+        self.batch_size = max(1, int(batch_size))
+        self.rewind()
+
+    def get_next(self):
+        return next(self._it, None)
+
+    def rewind(self):
+        self._it = iter([{self.input_name: b} for b in batches(self.x, self.batch_size)])
+
+    def __len__(self):
+        return (len(self.x) + self.batch_size - 1) // self.batch_size
+
 
 #: ``quantize_static(calibration_cache_path=...)`` (ORT >= 1.2x): calibrate once, quantise many times
 HAS_CALIBRATION_CACHE = "calibration_cache_path" in inspect.signature(quantize_static).parameters
@@ -68,7 +108,7 @@ def quantize_onnx_static(pre: Path, dst: Path, calib_x: np.ndarray, *, calibrati
     With ``calibration_cache`` (a path), the first call calibrates and saves the tensor ranges
     and later calls (another activation type, more scopes kept in float) reuse them: the ranges
     do not depend on either. They do depend on the calibration settings: give one cache path per
-    calibration (``fallback.Attempt.calibration_key``)."""
+    calibration (the ladder's ``Attempt.calibration_key``)."""
     method = CALIBRATION_METHODS[check_method(calibration)]
     model = onnx.load(str(pre))
     exclude = nodes_in_scopes(model, exclude_scopes) if exclude_scopes else []
@@ -99,9 +139,8 @@ def embed_metadata(src: Path, final: Path, metadata: dict) -> Path:
 
 
 def run_onnx(path: Path, x: np.ndarray, *, threads: int = 1, batch_size: int = 64) -> np.ndarray:
-    """Logits of ``x`` through a session with the deploy options (:func:`drift_edge.backends.onnxruntime.session.file_session`)."""
-    from ..backends.onnxruntime.session import file_session
-    sess = file_session(path, max(1, int(threads)))
+    """Logits of ``x`` through a session with the deploy options (:func:`.session.file_session`)."""
+    sess = session.file_session(path, max(1, int(threads)))
     name = sess.get_inputs()[0].name
     outs = [sess.run(None, {name: np.ascontiguousarray(b, dtype=np.float32)})[0] for b in batches(x, batch_size)]
     return np.concatenate(outs, 0)
