@@ -270,6 +270,8 @@ def test_int8_record_is_shaped_like_the_other_variants(int8_rec):
     assert rec["n_calib"] == 16 and rec["excluded"] == [] and rec["accuracy_note"]
     assert rec["versions"]["torch"] == torch.__version__ and rec["versions"]["torchao"]
     assert rec["compile_s"] > 0 and rec["frozen"] is True
+    # read once the package has run (before a run the loader cannot say): a regression once recorded None
+    assert isinstance(rec["threads_in_force"], int) and rec["threads_in_force"] >= 1
 
 
 @pytest.mark.slow

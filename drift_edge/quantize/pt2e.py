@@ -109,9 +109,8 @@ def pt2e_static_variant(model, out_dir, *, calib_x: np.ndarray, eval_x: np.ndarr
                                                        reduce_range, weights),
                     calibration=calibration, reduce_range=reduce_range, freezing=freezing,
                     dynamic_batch=dynamic_batch, threads=threads)
-                logits, cat_warning = pt2q.run_package(loaded, eval_x)
-                return Built(excluded=list(att.excluded), census=out, attempt=att, path=dst,
-                             extra={"cat_warning": cat_warning},
+                logits, ran = pt2q.run_package(loaded, eval_x)
+                return Built(excluded=list(att.excluded), census=out, attempt=att, path=dst, extra=ran,
                              retention=retention(ref, logits, eval_y, num_classes, tolerance_pts=tolerance_pts))
 
             # the stage this runtime has (drift_edge.quantize.fallback): the named sensitive scopes in float

@@ -176,7 +176,8 @@ def build_package(model, final: Path, excluded, *, calib: np.ndarray, float_macs
     """Quantise ``model`` (``excluded``: modules kept in float), take the graph census, compile the
     package to ``final`` with the metadata ``metadata_of(quantize info)`` (a dict) embedded and
     check that it lowered to oneDNN int8 and reads back. Returns ``(loaded package, info)``;
-    ``info`` holds the graph census, the compile record and the compiled-op census."""
+    ``info`` holds the graph census, the compile record and the compiled-op census (the thread
+    count in force is known once the package has run: :func:`run_package`)."""
     # calibration runs in batches of 16 on a dynamic-batch graph; the package gets ``dynamic_batch``
     converted, info = quantize_pt2e(model, calib, calibration=calibration, reduce_range=reduce_range,
                                     exclude_modules=excluded, dynamic_batch=True)
@@ -205,13 +206,14 @@ def build_package(model, final: Path, excluded, *, calib: np.ndarray, float_macs
     loaded = load_pt2(final)
     if loaded.metadata.get("precision") != "int8-static":
         raise RuntimeError(f"{final.name}: embedded metadata missing after save")
-    out["threads_in_force"] = loaded.info["threads_in_force"]
     return loaded, out
 
 
-def run_package(loaded, x: np.ndarray, batch: int = 16) -> tuple[np.ndarray, bool]:
-    """``(logits of x, whether the cat warning was seen)`` through a loaded package."""
+def run_package(loaded, x: np.ndarray, batch: int = 16) -> tuple[np.ndarray, dict]:
+    """The logits of ``x`` through a loaded package, and what the run showed: ``cat_warning``
+    (whether the cat warning was seen) and ``threads_in_force``."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         logits = np.concatenate([loaded(np.ascontiguousarray(b)) for b in batches(x, batch)], 0)
-    return logits, any(CAT_WARNING in str(w.message) for w in caught)
+    return logits, {"cat_warning": any(CAT_WARNING in str(w.message) for w in caught),
+                    "threads_in_force": loaded.info["threads_in_force"]}
