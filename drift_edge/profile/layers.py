@@ -1,7 +1,7 @@
 """Map the nodes a runtime executed back to the model's own layers.
 
 The export's ONNX graph knows, for every node, the PyTorch module it came from
-(:func:`drift_edge.quantize.census.module_path`: the dynamo exporter's name scopes, or the weight's
+(:func:`drift_edge.backends.onnx_graph.module_path`: the dynamo exporter's name scopes, or the weight's
 name for a convolution whose BatchNorm was folded). Runtimes rename and fuse: ONNX Runtime's
 optimiser adds ``_token_N`` to a quantised node's name, names NCHWc convolutions after their
 output tensor (``relu_15_nchwc``) and inserts reorders; OpenVINO keeps the IR's names, fuses
@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import onnx
 
-from ..quantize.census import compute_nodes, module_path
+from ..backends.onnx_graph import compute_nodes, module_path
 
 #: streams of the paper's architectures: module prefix -> name in the tables
 STREAMS = {"enc_x": "raw", "enc_r": "ratio"}
