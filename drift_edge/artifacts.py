@@ -403,7 +403,7 @@ def read_metadata(path: str | os.PathLike) -> dict:
         raw = _zip_member(path, TS_EXTRA_FILE if rt == "torchscript" else PT2_METADATA_FILE)
     elif rt == "openvino":
         raw = _openvino_rt_info(path)
-    elif not backend_info(rt).builtin:     # a plugin reads its own format (drift_edge.catalog)
+    elif rt == "executorch" or not backend_info(rt).builtin:   # a plugin, ExecuTorch: the backend reads its format
         import importlib
         raw = importlib.import_module(backend_info(rt).module).read_metadata(path)
     else:

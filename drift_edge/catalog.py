@@ -3,7 +3,7 @@ asks instead of a list of its own (manifest schema, file suffixes, ``--formats``
 profiles, code trust, report labels). Standard library only: the manifest reader and the deploy
 path consult it without importing any runtime.
 
-The five built-in backends are registered here. A runtime from outside (ExecuTorch, a vendor
+The six built-in backends are registered here. A runtime from outside (ExecuTorch, a vendor
 runtime) is one module that defines ``BACKEND = BackendInfo(...)`` and the functions of the
 ``Backend`` protocol (``drift_edge.backends.base``); it is found
 
@@ -36,7 +36,11 @@ class BackendInfo:
     name that builds it, None where the export builds it from another format or not at all.
     ``artifacts``: precision -> file name in an export folder. ``runs_code``: loading a file runs
     code (TorchScript, ``.pt2``): only files signed by this installation load without
-    ``--trust-code``. ``torch_threads``: the bench worker sets torch's thread count for it."""
+    ``--trust-code``. ``torch_threads``: the bench worker sets torch's thread count for it.
+    ``target_machines``: where a runtime is built for a CPU family other than the one it may be
+    measured on (ExecuTorch + XNNPACK: ``aarch64``), the ``platform.machine()`` names of that
+    family; a latency measured elsewhere carries ``off_target`` as its label
+    (:func:`latency_note`) and is never ranked as the target's."""
     runtime: str
     module: str
     precisions: tuple[str, ...]
@@ -47,6 +51,8 @@ class BackendInfo:
     runs_code: bool = False
     torch_threads: bool = False
     builtin: bool = False
+    target_machines: tuple[str, ...] = ()
+    off_target: str | None = None
 
     @property
     def is_artifact(self) -> bool:
@@ -72,6 +78,11 @@ _BUILTIN = (
     BackendInfo("pt2", f"{_B}.pt2.session", ("fp32", "int8-static"), "PyTorch AOTInductor (.pt2)",
                 suffixes=(".pt2",), format="pt2", runs_code=True, torch_threads=True,
                 artifacts={"fp32": "model.pt2", "int8-static": "model.int8-static.pt2"}, builtin=True),
+    # a .pte is a flatbuffer (no code runs on load); XNNPACK runs on its own threadpool, not torch's
+    BackendInfo("executorch", f"{_B}.executorch.session", ("fp32", "int8-static"), "ExecuTorch + XNNPACK (.pte)",
+                suffixes=(".pte",), format="executorch",
+                artifacts={"fp32": "model.pte", "int8-static": "model.int8-static.pte"}, builtin=True,
+                target_machines=("aarch64", "arm64"), off_target="x86 XNNPACK, not the Arm target"),
 )
 
 #: the built-in runtime names: every runtime, and those of artifact files (eager ``torch`` runs the checkpoint)
@@ -206,6 +217,17 @@ def suffix_runtime(suffix: str | None = None) -> dict[str, str]:
 def label(runtime: str) -> str:
     i = info(runtime)
     return runtime if i is None else i.label
+
+
+def latency_note(runtime: str, machine: str | None) -> str | None:
+    """What a latency of ``runtime`` measured on ``machine`` (``platform.machine()``, a results
+    file's ``host.machine``) must say of itself: None where it is the target's (or the runtime
+    has no target family), else the backend's ``off_target`` label. An unknown machine is not
+    the target."""
+    i = info(runtime)
+    if i is None or not i.target_machines:
+        return None
+    return None if str(machine or "").lower() in i.target_machines else (i.off_target or "not the target CPU")
 
 
 def plugins() -> tuple[BackendInfo, ...]:

@@ -422,6 +422,9 @@ def _plugin_fp32(fmt: str, model, stage: Path, example, meta_s: str, vx, ref, to
     path = stage / backend.artifacts["fp32"]
     _say(progress, f"  {arch}: exporting {fmt} fp32 -> {path.name} (backend {backend.module})")
     extra = dict(mod.export_fp32(model, path, example, meta_s) or {})
+    if extra.get("status") in ("skipped", "failed") and not path.is_file():   # not buildable here, or it broke
+        _say(progress, f"  {arch}: {path.name} {extra['status']}: {extra.get('reason') or extra.get('error')}")
+        return {"path": path.name, "runtime": backend.runtime, "precision": "fp32", **extra}
     if not path.is_file():
         raise InternalError(f"backend {backend.runtime}: export_fp32 wrote no {path.name}")
     if mod.read_metadata(path) != meta_s:
