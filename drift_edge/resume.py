@@ -37,7 +37,7 @@ def expected_variants(formats, modes) -> set[tuple[str, str]]:
                 want.add((rt, "int8-static"))
         elif rt in ("torchscript", "onnxruntime"):
             want |= {(rt, f"int8-{m}") for m in modes}
-        elif rt == "pt2" and "static" in modes:
+        elif rt in ("pt2", "executorch") and "static" in modes:
             want.add((rt, "int8-static"))
     return want
 

@@ -353,6 +353,14 @@ def _export_arch(arch, preset, out, *, checkpoint, formats, quantize, random_ini
                                       weights=weights)
             _say(progress, f"  {arch}: {rec['path']} pt2 int8-static {rec.get('status')}")
             artifacts.append(rec)
+        if "executorch" in formats and "static" in modes:
+            from ..quantize.executorch_int8 import executorch_static_variant
+            _say(progress, f"  {arch}: ExecuTorch int8 (PT2E XNNPACKQuantizer) + XNNPACK")
+            rec = executorch_static_variant(model, stage, calib_x=cx, eval_x=ex, eval_y=ey, metadata=embedded_meta,
+                                            weights=weights)
+            _say(progress, f"  {arch}: {rec['path']} executorch int8-static {rec.get('status')}"
+                           + (f" ({rec.get('reason') or rec.get('error')})" if rec.get("status") in ("skipped", "failed") else ""))
+            artifacts.append(rec)
         for rec in artifacts:
             if rec["runtime"] == "onnxruntime" and rec.get("sha256"):
                 rec["external_data"] = check_external_data(stage / rec["path"])
