@@ -26,7 +26,8 @@ def library_versions() -> dict:
     import numpy
     v = {"python": platform.python_version(), "torch": torch.__version__, "numpy": numpy.__version__}
     from importlib.metadata import PackageNotFoundError, version
-    for mod in ("onnx", "onnxruntime", "onnxscript", "fvcore", "safetensors", "openvino", "nncf", "torchao"):
+    for mod in ("onnx", "onnxruntime", "onnxscript", "fvcore", "safetensors", "openvino", "nncf", "torchao",
+                "executorch"):
         try:   # the installed distribution's version, without importing it (openvino/nncf are heavy)
             v[mod] = version(mod)
         except PackageNotFoundError:

@@ -70,6 +70,7 @@ class BenchRecord:
     verified: bool | None = None              # the worker loaded a manifest-verified artifact
     peak_precision: str | None = None         # the precision of the GEMM peak in peak_fraction
     host_class: str | None = None             # the CPU class that measured it (drift_edge.hostinfo)
+    latency_note: str | None = None           # not the target CPU's latency (drift_edge.catalog.latency_note)
     rounds: int = 0
     round_p50_ms: list = field(default_factory=list)
     round_p90_ms: list = field(default_factory=list)
@@ -122,7 +123,8 @@ MAX_ERRORS = 20
 
 IDENTITY_RESULT = ("arch", "runtime", "precision", "threads")
 _STR = ("arch", "preset", "runtime", "precision", "status", "variant", "weights")
-_STR_OR_NULL = ("artifact", "sha256", "error", "host", "execution_precision", "peak_precision", "host_class")
+_STR_OR_NULL = ("artifact", "sha256", "error", "host", "execution_precision", "peak_precision", "host_class",
+                "latency_note")
 _INT = {"n_runs": 0, "rounds": 0}                                     # field: minimum
 _INT_OR_NULL = {"file_bytes": 0, "params": 0, "interop_threads": 0, "threads_in_force": 1,
                 "float_conv_unexpected": 0}

@@ -66,6 +66,8 @@ def candidates_for(variants: list[MeasuredVariant], host: str, c: Constraint,
                 continue
             if r.get("oversubscribed"):   # more threads than the host has: measured, never recommended
                 continue
+            if v.latency_note:            # measured off its target CPU (ExecuTorch on x86): never ranked
+                continue
             status = v.status if v.status != "ok" else r.get("status", "ok")
             ci = acc.drop_ci(v)
             out.append(Candidate(name=f"{v.arch} {variant_label(v.runtime, v.precision)} @{t}t",

@@ -7,7 +7,6 @@ from ..models import PUBLISHED
 from . import accuracy as acc
 from .document import Table
 from .formatting import fmt_bytes, fmt_ms, fmt_num, fmt_pct, fmt_share, fmt_x, status_label
-from .merge import variant_label
 from .variants import MeasuredVariant, is_measured, is_timed, thread_counts
 
 PUBLISHED_LABEL = f"published, {PUBLISHED.get('cpu', 'Intel i7-10700')}, not measured here"
@@ -120,7 +119,7 @@ def arch_tables(variants: list[MeasuredVariant]) -> list[Table]:
                 drop = "n/a" if rnd else acc.fmt_drop(v, with_p=True)
                 verdict = acc.verdict_label(v)
                 agr_s, kl, cos = fmt_pct(agr, 2), acc.fmt_kl(ret.get("kl_mean")), acc.fmt_cos(ret.get("logit_cosine"))
-            row = [variant_label(v.runtime, "").strip(), v.precision, executes(v), status, fmt_bytes(v.bytes),
+            row = [v.runtime_label, v.precision, executes(v), status, fmt_bytes(v.bytes),
                    fmt_share(v.int8_mac_share), accuracy, drop, verdict, agr_s, kl, cos]
             noisy = False
             for t in threads:
@@ -181,7 +180,7 @@ def retention_tables(variants: list[MeasuredVariant]) -> list[Table]:
             ret = v.retention or {}
             agr = ret.get("top1_agreement", v.top1_agreement)
             n = ret.get("n")
-            common = [v.arch, variant_label(v.runtime, "").strip(), v.precision, str(n) if n is not None else "—"]
+            common = [v.arch, v.runtime_label, v.precision, str(n) if n is not None else "—"]
             if rnd:
                 rows.append(common + [fmt_pct(agr, 2), acc.fmt_kl(ret.get("kl_mean")),
                                       acc.fmt_cos(ret.get("logit_cosine")), status_label(v.status)])

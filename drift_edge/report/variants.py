@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from ..catalog import latency_note
 from ..models import list_models
 from ..records import RANDOM_SAFE
 from .merge import find_artifact, records_of, variant_key, variant_label
@@ -37,10 +38,16 @@ class MeasuredVariant:
     compiled_for_threads: int | None = None    # pt2: the thread count the package was compiled for
     cpu_isa: str | None = None                 # pt2: the vector ISA the package was compiled for
     compile_s: float | None = None             # pt2: seconds AOTInductor took
+    latency_note: str | None = None            # measured off its target CPU (catalog.latency_note): never ranked
 
     @property
     def label(self) -> str:
-        return variant_label(self.runtime, self.precision)
+        return variant_label(self.runtime, self.precision) + (f" ({self.latency_note})" if self.latency_note else "")
+
+    @property
+    def runtime_label(self) -> str:
+        """The runtime's name, with the note of a latency measured off its target CPU."""
+        return variant_label(self.runtime, "").strip() + (f" ({self.latency_note})" if self.latency_note else "")
 
     @property
     def sort_key(self) -> tuple:
@@ -108,6 +115,7 @@ def collect_variants(merged: dict, manifests: dict[str, dict]) -> list[MeasuredV
         if v is None:
             v = variants[key] = MeasuredVariant(host=r["host"], preset=preset, arch=r["arch"], runtime=r["runtime"],
                                         precision=r["precision"])
+            v.latency_note = latency_note(r["runtime"], (merged["hosts"].get(r["host"]) or {}).get("machine"))
             _fill_from_manifest(v, manifests.get(f"{preset}/{r['arch']}"), r.get("artifact"))
         v.by_threads[int(r["threads"])] = r
         if r.get("weights"):
