@@ -30,9 +30,10 @@ def add_arguments(p):
                    help="checkpoint(s), one per architecture in --arch order")
     p.add_argument("--out", default="exports", help="output root (default: exports)")
     p.add_argument("--formats", default="torchscript,onnx,openvino",
-                   help="torchscript,onnx,openvino,pt2 (default: torchscript,onnx,openvino; openvino is converted "
-                        "from the onnx; pt2, an AOTInductor package compiled for this CPU, needs a C++ compiler "
-                        "and about half a minute per model)")
+                   help="torchscript,onnx,openvino,pt2,executorch (default: torchscript,onnx,openvino; openvino is "
+                        "converted from the onnx; pt2, an AOTInductor package compiled for this CPU, needs a C++ "
+                        "compiler and about half a minute per model; executorch, a .pte for Arm (XNNPACK), needs "
+                        "the executorch extra)")
     p.add_argument("--opset", type=int, default=None,
                    help="ONNX opset (default: 20, torch 2.13's dynamo default)")
     p.add_argument("--quantize", default="dynamic,static",
