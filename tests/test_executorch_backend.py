@@ -86,6 +86,11 @@ def test_the_report_labels_an_x86_pte_latency_and_never_ranks_it():
     c = Constraint(profile="p", latency_budget_ms=10.0)
     assert [x.runtime for x in candidates_for(list(vs.values()), "x86box", c)] == ["onnxruntime"]
     assert sorted(x.runtime for x in candidates_for(list(vs.values()), "pi5", c)) == ["executorch", "onnxruntime"]
+    from drift_edge.report.tables import ranking_tables
+    ranks = {(t.title.split(" on ")[-1], row[2].split(" ")[0]): row[0] for t in ranking_tables(list(vs.values()))
+             for row in t.rows}
+    assert ranks[("x86box", "ExecuTorch")] == "—" and ranks[("x86box", "ONNX")] == "1"
+    assert ranks[("pi5", "ExecuTorch")] in ("1", "2")
 
 
 def test_a_host_without_executorch_gets_skip_records(monkeypatch, tmp_path):

@@ -306,7 +306,9 @@ def assemble(merged: dict, manifests: dict, variants: list[MeasuredVariant], rec
     rank = Section("All runtimes ranked", anchor="ranking", tables=ranking_tables(variants))
     rank.paragraphs.append("Every variant of every runtime at each thread count, fastest first, with what it keeps of "
                            "the fp32 model's accuracy. Variants whose status is not ok (inconclusive, failed "
-                           "tolerance) are listed (their latency is real) but never recommended.")
+                           "tolerance) are listed (their latency is real) but never recommended. A latency measured off its "
+                           "runtime's target CPU (ExecuTorch + XNNPACK on x86: not the Arm target) follows the "
+                           "ranked ones, unranked (#: —).")
     doc.sections.append(rank)
     wt = warnings_table(variants)
     res = Section("Results per architecture", anchor="results", tables=([wt] if wt else []) + arch_tables(variants))
@@ -347,7 +349,7 @@ def assemble(merged: dict, manifests: dict, variants: list[MeasuredVariant], rec
 def _fastest(variants, host):
     best = None
     for v in variants:
-        if v.host == host and v.status == "ok":
+        if v.host == host and v.status == "ok" and not v.latency_note:   # off-target: never the fastest
             b = v.best()
             if b and (best is None or b[1]["p50_ms"] < best[1]):
                 best = (f"{v.arch} {v.label} @{b[0]}t", b[1]["p50_ms"])

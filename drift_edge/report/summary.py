@@ -63,7 +63,8 @@ def int8_rows(vs: list[MeasuredVariant]) -> list[dict]:
     for arch in _archs(vs):
         mine = [v for v in vs if v.arch == arch]
         for t in thread_counts(mine):
-            int8 = [(v, _p50(v, t)) for v in mine if v.precision.startswith("int8") and _p50(v, t) is not None]
+            int8 = [(v, _p50(v, t)) for v in mine if v.precision.startswith("int8") and _p50(v, t) is not None
+                    and not v.latency_note]          # an off-target latency (ExecuTorch on x86) is never the pick
             ok = sorted(((v, p) for v, p in int8 if v.status == "ok"), key=lambda vp: vp[1])
             best = ok[0] if ok else None
             bar = best[1] if best else math.inf

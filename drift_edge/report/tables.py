@@ -234,10 +234,13 @@ def ranking_tables(variants: list[MeasuredVariant]) -> list[Table]:
                                                                                     ("torch", "fp32")):
                     ref[(v.arch, v.runtime)] = r["p50_ms"]
             timed = [(v, v.by_threads[t]) for v in vs if t in v.by_threads and is_timed(v.by_threads[t])]
-            timed.sort(key=lambda vr: vr[1]["p50_ms"])
-            for rank, (v, r) in enumerate(timed, 1):
+            # a latency measured off its target CPU (ExecuTorch on x86) is shown after the ranked ones, unranked
+            timed.sort(key=lambda vr: (bool(vr[0].latency_note), vr[1]["p50_ms"]))
+            rank = 0
+            for v, r in timed:
+                rank += not v.latency_note
                 ort, eager = ref.get((v.arch, "onnxruntime")), ref.get((v.arch, "torch"))
-                rows.append([str(rank), v.arch, v.label, executes(v),
+                rows.append(["—" if v.latency_note else str(rank), v.arch, v.label, executes(v),
                              f"{fmt_ms(r['p50_ms'])}{' ~' if r.get('noisy') else ''}",
                              fmt_x(ort / r["p50_ms"]) if ort else "—", fmt_x(eager / r["p50_ms"]) if eager else "—",
                              acc.kept(v), status_label(v.status)])
