@@ -60,7 +60,6 @@ def set_pool_threads(threads: int | None) -> int | None:
 
 # ---------------------------------------------------------------- program
 def _program(data: bytes, label: str):
-    from ...errors import BadInput
     try:
         from executorch.runtime import Runtime
     except Exception as e:  # noqa: BLE001 - the optional extra is missing or broken
