@@ -353,6 +353,14 @@ def _export_arch(arch, preset, out, *, checkpoint, formats, quantize, random_ini
                                       weights=weights)
             _say(progress, f"  {arch}: {rec['path']} pt2 int8-static {rec.get('status')}")
             artifacts.append(rec)
+        if "executorch" in formats and "static" in modes:
+            from ..quantize.executorch_int8 import executorch_static_variant
+            _say(progress, f"  {arch}: ExecuTorch int8 (PT2E XNNPACKQuantizer) + XNNPACK")
+            rec = executorch_static_variant(model, stage, calib_x=cx, eval_x=ex, eval_y=ey, metadata=embedded_meta,
+                                            weights=weights)
+            _say(progress, f"  {arch}: {rec['path']} executorch int8-static {rec.get('status')}"
+                           + (f" ({rec.get('reason') or rec.get('error')})" if rec.get("status") in ("skipped", "failed") else ""))
+            artifacts.append(rec)
         for rec in artifacts:
             if rec["runtime"] == "onnxruntime" and rec.get("sha256"):
                 rec["external_data"] = check_external_data(stage / rec["path"])
@@ -422,6 +430,9 @@ def _plugin_fp32(fmt: str, model, stage: Path, example, meta_s: str, vx, ref, to
     path = stage / backend.artifacts["fp32"]
     _say(progress, f"  {arch}: exporting {fmt} fp32 -> {path.name} (backend {backend.module})")
     extra = dict(mod.export_fp32(model, path, example, meta_s) or {})
+    if extra.get("status") in ("skipped", "failed") and not path.is_file():   # not buildable here, or it broke
+        _say(progress, f"  {arch}: {path.name} {extra['status']}: {extra.get('reason') or extra.get('error')}")
+        return {"path": path.name, "runtime": backend.runtime, "precision": "fp32", **extra}
     if not path.is_file():
         raise InternalError(f"backend {backend.runtime}: export_fp32 wrote no {path.name}")
     if mod.read_metadata(path) != meta_s:

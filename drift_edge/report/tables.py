@@ -7,7 +7,6 @@ from ..models import PUBLISHED
 from . import accuracy as acc
 from .document import Table
 from .formatting import fmt_bytes, fmt_ms, fmt_num, fmt_pct, fmt_share, fmt_x, status_label
-from .merge import variant_label
 from .variants import MeasuredVariant, is_measured, is_timed, thread_counts
 
 PUBLISHED_LABEL = f"published, {PUBLISHED.get('cpu', 'Intel i7-10700')}, not measured here"
@@ -120,7 +119,7 @@ def arch_tables(variants: list[MeasuredVariant]) -> list[Table]:
                 drop = "n/a" if rnd else acc.fmt_drop(v, with_p=True)
                 verdict = acc.verdict_label(v)
                 agr_s, kl, cos = fmt_pct(agr, 2), acc.fmt_kl(ret.get("kl_mean")), acc.fmt_cos(ret.get("logit_cosine"))
-            row = [variant_label(v.runtime, "").strip(), v.precision, executes(v), status, fmt_bytes(v.bytes),
+            row = [v.runtime_label, v.precision, executes(v), status, fmt_bytes(v.bytes),
                    fmt_share(v.int8_mac_share), accuracy, drop, verdict, agr_s, kl, cos]
             noisy = False
             for t in threads:
@@ -181,7 +180,7 @@ def retention_tables(variants: list[MeasuredVariant]) -> list[Table]:
             ret = v.retention or {}
             agr = ret.get("top1_agreement", v.top1_agreement)
             n = ret.get("n")
-            common = [v.arch, variant_label(v.runtime, "").strip(), v.precision, str(n) if n is not None else "—"]
+            common = [v.arch, v.runtime_label, v.precision, str(n) if n is not None else "—"]
             if rnd:
                 rows.append(common + [fmt_pct(agr, 2), acc.fmt_kl(ret.get("kl_mean")),
                                       acc.fmt_cos(ret.get("logit_cosine")), status_label(v.status)])
@@ -235,10 +234,13 @@ def ranking_tables(variants: list[MeasuredVariant]) -> list[Table]:
                                                                                     ("torch", "fp32")):
                     ref[(v.arch, v.runtime)] = r["p50_ms"]
             timed = [(v, v.by_threads[t]) for v in vs if t in v.by_threads and is_timed(v.by_threads[t])]
-            timed.sort(key=lambda vr: vr[1]["p50_ms"])
-            for rank, (v, r) in enumerate(timed, 1):
+            # a latency measured off its target CPU (ExecuTorch on x86) is shown after the ranked ones, unranked
+            timed.sort(key=lambda vr: (bool(vr[0].latency_note), vr[1]["p50_ms"]))
+            rank = 0
+            for v, r in timed:
+                rank += not v.latency_note
                 ort, eager = ref.get((v.arch, "onnxruntime")), ref.get((v.arch, "torch"))
-                rows.append([str(rank), v.arch, v.label, executes(v),
+                rows.append(["—" if v.latency_note else str(rank), v.arch, v.label, executes(v),
                              f"{fmt_ms(r['p50_ms'])}{' ~' if r.get('noisy') else ''}",
                              fmt_x(ort / r["p50_ms"]) if ort else "—", fmt_x(eager / r["p50_ms"]) if eager else "—",
                              acc.kept(v), status_label(v.status)])
