@@ -166,28 +166,11 @@ def torch_is_compute(op: str) -> bool:
 
 
 def eager_compute_order(model, example) -> list[tuple[str, int]]:
-    """``(module path, MACs)`` of each ``Conv2d`` / ``Linear`` call of ``model(example)``, in call
-    order: what the k-th convolution or linear op of a traced module was."""
-    import torch
-    from torch import nn
-    order: list[tuple[str, int]] = []
-    hooks = []
-    for name, mod in model.named_modules():
-        if isinstance(mod, (nn.Conv2d, nn.Linear)):
-            def hook(m, inp, out, name=name):
-                if isinstance(m, nn.Conv2d):
-                    macs = out.numel() * (m.in_channels // m.groups) * m.kernel_size[0] * m.kernel_size[1]
-                else:
-                    macs = out.numel() * m.in_features
-                order.append((name, int(macs)))
-            hooks.append(mod.register_forward_hook(hook))
-    try:
-        with torch.no_grad():
-            model(example)
-    finally:
-        for h in hooks:
-            h.remove()
-    return order
+    """``(module path, MACs)`` of each ``Conv2d`` / ``Linear`` of ``model(example)`` in call order
+    (the forward hooks of :func:`drift_edge.backends.torch_macs.float_module_macs` record them in
+    that order): what the k-th convolution or linear op of a traced module was."""
+    from ..backends.torch_macs import float_module_macs
+    return list(float_module_macs(model, example).items())
 
 
 def order_paths(ops: list[str], compute: list[str]) -> list[str]:

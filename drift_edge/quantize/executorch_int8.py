@@ -102,7 +102,7 @@ def executorch_static_variant(model, out_dir, *, calib_x: np.ndarray, eval_x: np
     retention, census, ``attempts`` and ``fallback`` where the ladder was climbed)."""
     from ..backends.base import run_batched, torch_call
     from ..backends.executorch import availability
-    from .calibration import labelled_samples, select_calibration
+    from ..backends.calibration import labelled_samples, select_calibration
     from .fallback import Attempt, climb, ladder
     from .variants import SENSITIVE_SCOPES, WEIGHTS, passes, shown_stats, tolerance_status
     if weights not in WEIGHTS:

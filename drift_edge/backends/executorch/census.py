@@ -6,7 +6,7 @@ twice: ``executorch.devtools.backend_debug.get_delegation_info`` counts nodes pe
 outside the delegated subgraphs, and the conv/linear nodes left *outside* them (the only
 operators with multiply-adds that could fall back) are costed from their shapes. The total is
 the conv/linear multiply-adds of the exported ATen program at batch 1 (shape-based, like
-``drift_edge.quantize.census.float_module_macs``: one multiply-add per weight per output
+``drift_edge.backends.torch_macs.float_module_macs``: one multiply-add per weight per output
 element), so ``delegated_mac_share = 1 - non-delegated / total``.
 
 For int8, :func:`int8_macs` counts the conv/linear nodes of the PT2E-converted program whose input

@@ -17,10 +17,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-#: the ratio/normalisation front end: no multiply-adds, and 8-bit reflectance in front of a
-#: division is lossy (``drift_edge.quantize.torch_int8.FLOAT_FRONTEND``, repeated so this backend
-#: imports nothing of the quantisers' layer)
-FLOAT_FRONTEND = ("norm_raw", "ratios", "norm_ratio")
+from ..calibration import FLOAT_FRONTEND  # noqa: F401 - the ratio/normalisation front end, kept in float
 QUANTIZER = "executorch XNNPACKQuantizer (PT2E, torchao prepare_pt2e/convert_pt2e), per-channel symmetric"
 OBSERVERS = {"minmax": "MinMaxObserver", "percentile": "HistogramObserver", "histogram": "HistogramObserver",
              "moving-average": "MovingAverageMinMaxObserver"}
