@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from functools import lru_cache
 
+#: the program's constant method that holds drift-edge's metadata JSON (export writes it, the session reads it)
+METADATA_METHOD = "drift_edge_metadata"
 INSTALL_HINT = "pip install 'drift-edge[executorch]' (with -c constraints-cpu.txt)"
 
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from ...errors import storage_error
 from . import availability
-from .session import METADATA_METHOD
+from .availability import METADATA_METHOD
 
 LOWERING = "to_edge_transform_and_lower(partitioner=[XnnpackPartitioner()]) -> to_executorch()"
 

@@ -26,11 +26,11 @@ import numpy as np
 
 from ...errors import BadInput, reason_line
 from ..base import Session
+from .availability import METADATA_METHOD
 
 RUNTIME = "executorch"
 PRECISIONS = ("fp32", "int8-static")
 METHOD = "forward"
-METADATA_METHOD = "drift_edge_metadata"
 
 
 # ---------------------------------------------------------------- threads
