@@ -8,21 +8,29 @@ from .document import Section
 from .document import Table
 
 
-def load_robustness(path, presets: list[str]) -> dict | None:
-    """The robustness JSON at ``path`` when it is for one of ``presets``; None otherwise."""
+def load_study(path, what: str, validate, command: str) -> dict | None:
+    """The JSON document of a study at ``path`` (``what``: how errors name it), checked by
+    ``validate(doc) -> list of problems``; None when ``path`` does not exist (a default input is
+    optional); BadInput naming the first problem and the ``command`` that writes it otherwise."""
     p = Path(path)
-    if not p.exists():          # the default (reports/latest-robustness.json) is optional
+    if not p.exists():
         return None
     if not p.is_file():
-        raise BadInput(f"robustness results {p} is not a regular file; give the JSON drift-edge robustness wrote")
+        raise BadInput(f"{what} {p} is not a regular file; give the JSON {command} wrote")
     from ..fileio import read_json_file
-    from ..robustness import validate_robustness
-    doc = read_json_file(p, "robustness results")
-    errs = validate_robustness(doc)
+    doc = read_json_file(p, what)
+    errs = validate(doc)
     if errs:
-        raise BadInput(f"robustness results {p}: {errs[0]}" + (f" (+{len(errs) - 1} more)" if len(errs) > 1 else "")
-                       + "; re-run drift-edge robustness")
-    return doc if doc.get("preset") in presets else None
+        raise BadInput(f"{what} {p}: {errs[0]}" + (f" (+{len(errs) - 1} more)" if len(errs) > 1 else "")
+                       + f"; re-run {command}")
+    return doc
+
+
+def load_robustness(path, presets: list[str]) -> dict | None:
+    """The robustness JSON at ``path`` when it is for one of ``presets``; None otherwise."""
+    from ..robustness import validate_robustness
+    doc = load_study(path, "robustness results", validate_robustness, "drift-edge robustness")
+    return doc if doc is not None and doc.get("preset") in presets else None
 
 
 def robustness_section(doc: dict, source: str) -> Section:

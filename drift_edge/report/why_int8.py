@@ -6,10 +6,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..errors import BadInput
 from ..figures import new_figure, png_bytes
 from ..profile.tables import GROUP_COLUMNS, group_rows, why_lines
 from .document import Image, Section, Table
+from .studies import load_study
 
 PLOT = "profile-layer-groups.png"
 
@@ -17,19 +17,9 @@ PLOT = "profile-layer-groups.png"
 def load_profile_results(path, presets: list[str]) -> dict | None:
     """The profile JSON at ``path`` when it is for one of ``presets``; None when ``path`` does not
     exist (the default is optional); BadInput when it is not a valid profile document."""
-    p = Path(path)
-    if not p.exists():
-        return None
-    if not p.is_file():
-        raise BadInput(f"profile results {p} is not a regular file; give the JSON drift-edge profile wrote")
-    from ..fileio import read_json_file
     from ..profile.schema import validate_profile
-    doc = read_json_file(p, "profile results")
-    errs = validate_profile(doc)
-    if errs:
-        raise BadInput(f"profile results {p}: {errs[0]}" + (f" (+{len(errs) - 1} more)" if len(errs) > 1 else "")
-                       + "; re-run drift-edge profile")
-    return doc if doc["settings"]["preset"] in presets else None
+    doc = load_study(path, "profile results", validate_profile, "drift-edge profile")
+    return doc if doc is not None and doc["settings"]["preset"] in presets else None
 
 
 def _headline(doc: dict) -> str:

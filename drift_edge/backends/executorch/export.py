@@ -7,13 +7,12 @@ disk stops the export)."""
 from __future__ import annotations
 
 import copy
-import os
-import tempfile
 import time
 import traceback
 from pathlib import Path
 
 from ...errors import storage_error
+from ...fileio import atomic_write_bytes
 from . import availability
 from .availability import METADATA_METHOD
 
@@ -41,29 +40,12 @@ def lower(ep, metadata_json: str, total_macs: int):
     return edge.to_executorch(), census
 
 
-def write_atomically(buffer: bytes, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(buffer)
-            f.flush()
-            os.fsync(f.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def build_pte(ep, path, metadata_json: str, total_macs: int) -> dict:
     """Lower ``ep`` and write ``path``; the record fields of the build (timing, census)."""
     t0 = time.perf_counter()
     prog, census = lower(ep, metadata_json, total_macs)
     lower_s = time.perf_counter() - t0
-    write_atomically(prog.buffer, Path(path))
+    atomic_write_bytes(path, prog.buffer)
     return {"lowering": LOWERING, "lower_s": round(lower_s, 3), "xnnpack": census,
             "delegated_mac_share": census["delegated_mac_share"], "batch_range": [1, 1]}
 
