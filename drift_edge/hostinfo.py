@@ -12,9 +12,9 @@ import platform
 from functools import lru_cache
 
 ISA_FLAGS = ("avx2", "avx512f", "avx512_vnni", "avx_vnni", "avx512_bf16", "amx_tile", "amx_int8", "amx_bf16",
-             "asimd", "asimddp")
+             "asimd", "asimddp", "sve", "i8mm")
 #: the host classes, best int8 first within each family; profiles name these in ``host_class``
-HOST_CLASSES = ("amx", "avx512_vnni", "avx_vnni", "avx512", "avx2", "neon_dotprod", "neon")
+HOST_CLASSES = ("amx", "avx512_vnni", "avx_vnni", "avx512", "avx2", "sve", "neon_dotprod", "neon")
 #: what each class means, for messages and the README
 HOST_CLASS_INFO = {
     "amx": "x86 with AMX-int8 tiles (Sapphire Rapids and later Xeons)",
@@ -22,7 +22,8 @@ HOST_CLASS_INFO = {
     "avx_vnni": "x86 with AVX-VNNI on 256-bit vectors (Alder Lake and later client cores), no AVX-512 VNNI",
     "avx512": "x86 with AVX-512 but no VNNI (Skylake-SP): int8 through vpmaddubsw, which saturates",
     "avx2": "x86 with AVX2 + FMA only (Haswell to Zen 3): int8 through vpmaddubsw, ~2x the fp32 MACs per cycle",
-    "neon_dotprod": "Arm with the dot-product extension (Cortex-A76/A78, Neoverse)",
+    "sve": "Arm with SVE (Neoverse V1/V2/N2: Graviton3/4, Grace; Cortex-X): dot-product and, with i8mm, SMMLA",
+    "neon_dotprod": "Arm with the dot-product extension but no SVE (Cortex-A76/A78, Neoverse N1: Jetson Orin, Pi 5)",
     "neon": "Arm NEON without dot-product (Cortex-A53/A72)",
 }
 #: a host that fits no class (an x86 without AVX2, an ISA not read): no class budget applies to it
@@ -64,6 +65,8 @@ def classify(isa: dict | None, machine: str | None = None) -> str:
     f = {k: bool(v) for k, v in (isa or {}).items() if isinstance(v, bool)}
     arm = str(machine or "").lower() in ("aarch64", "arm64") or f.get("asimd", False)
     if arm:
+        if f.get("sve"):
+            return "sve"
         return "neon_dotprod" if f.get("asimddp") else "neon"     # every AArch64 core has ASIMD (NEON)
     if f.get("amx_int8"):
         return "amx"

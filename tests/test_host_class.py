@@ -19,7 +19,7 @@ from drift_edge.profiles import load_profile, parse_profile
 DATA = Path(__file__).parent / "data" / "hosts"
 AVX2_STUDY = DATA / "amd-epyc-avx2" / "run-latency-study-edge-drift.json"
 NO = dict.fromkeys(("avx2", "avx512f", "avx512_vnni", "avx_vnni", "avx512_bf16", "amx_tile", "amx_int8", "amx_bf16",
-                    "asimd", "asimddp"), False)
+                    "asimd", "asimddp", "sve", "i8mm"), False)
 #: flags of one CPU of each class (as /proc/cpuinfo reports them)
 FLAGS = {
     "amx": {**NO, "avx2": True, "avx512f": True, "avx512_vnni": True, "avx512_bf16": True, "amx_tile": True,
@@ -28,6 +28,7 @@ FLAGS = {
     "avx_vnni": {**NO, "avx2": True, "avx_vnni": True},                                 # Alder Lake
     "avx512": {**NO, "avx2": True, "avx512f": True},                                    # Skylake-SP
     "avx2": {**NO, "avx2": True},                                                       # Zen 3, the EPYC here
+    "sve": {**NO, "asimd": True, "asimddp": True, "sve": True, "i8mm": True},            # Neoverse V1 (Graviton3)
     "neon_dotprod": {**NO, "asimd": True, "asimddp": True},                             # Cortex-A76
     "neon": {**NO, "asimd": True},                                                      # Cortex-A72
 }
@@ -38,7 +39,7 @@ def study(cls: str | None = None) -> dict:
     doc = json.loads(AVX2_STUDY.read_text())
     if cls is not None:
         doc["host"]["isa"] = dict(FLAGS[cls])
-        doc["host"]["machine"] = "aarch64" if cls.startswith("neon") else "x86_64"
+        doc["host"]["machine"] = "aarch64" if cls in ("neon", "neon_dotprod", "sve") else "x86_64"
     return doc
 
 
