@@ -11,6 +11,7 @@ from ..errors import BadInput
 from ..fileio import atomic_write_json, atomic_write_text, check_output_dir, replace_dir, staging_dir
 from . import accuracy as acc
 from .document import Banner, Image, ReportDoc, Section
+from .target import arm_target_section
 from .why_int8 import load_profile_results, why_int8_section
 from .html import render_html
 from .markdown import render_markdown
@@ -407,6 +408,9 @@ def build_report(results_paths, exports_dir, out_dir, name=None, profiles=None, 
                        summaries=summaries, host_warnings=host_class_warnings(constraints, merged["hosts"]))
         if rob is not None:
             doc.sections.insert(len(doc.sections) - 1, robustness_section(rob, str(robustness)))
+        arm = arm_target_section(manifests, variants, exports_dir)
+        if arm is not None:
+            doc.sections.insert(len(doc.sections) - 1, arm)
         if prof is not None:
             why = why_int8_section(prof, str(profile_results), stage)
             doc.sections.insert(len(doc.sections) - 1, why)
