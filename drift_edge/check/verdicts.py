@@ -113,10 +113,28 @@ def _budget_verdicts(b: Budget, doc: dict) -> list[dict]:
                                               reference=b.reference, measured_ms=meas,
                                               reference_ms=ref_val), r)
                     out.append(v)
+    if b.kind in ("absolute", "relative"):
+        for v in out:
+            _off_target(v, idx, host)
     if b.host_classes is not None:
         for v in out:
             v["host_classes"] = list(b.host_classes)
     return out
+
+
+def _off_target(v: dict, idx: dict, host: dict) -> None:
+    """A latency measured off its runtime's target CPU (an ExecuTorch ``.pte`` timed on x86) is
+    shown, never judged: :data:`NO_BUDGET`, with the record's label as the reason."""
+    from ..catalog import latency_note
+    if v["verdict"] not in (PASS, FAIL):
+        return
+    rt = v["variant"].split(":")[0]
+    r = idx.get((v["arch"], *v["variant"].split(":"), v["threads"]))
+    note = (r or {}).get("latency_note") or latency_note(rt, host.get("machine"))
+    if note:
+        v.update(verdict=NO_BUDGET, margin=None,
+                 note=f"measured off target ({note}): a latency budget of {rt} is judged only on results from "
+                      "its target CPU (bench it there and give those results)")
 
 
 def paired_counts(retention) -> tuple[int, int, int, int] | None:
