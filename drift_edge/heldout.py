@@ -21,8 +21,9 @@ from .errors import BadInput
 BATCH = 64
 
 
-def heldout_samples(manifest: dict) -> tuple[np.ndarray, np.ndarray]:
-    """``(x, y)``: the held-out samples the export was evaluated on."""
+def export_split(manifest: dict, split: str, **kw):
+    """``(x, y, info)`` of one side (``"train"``, ``"val"``, ``"test"``) of the very dataset the
+    export recorded (``manifest.eval``: its synthetic ``data_spec``, or the captures' path)."""
     from .data import load_split
     from .models.config import ModelConfig
     ev = manifest.get("eval") or {}
@@ -31,8 +32,13 @@ def heldout_samples(manifest: dict) -> tuple[np.ndarray, np.ndarray]:
     if data == "synthetic" and not isinstance(spec, dict):
         raise BadInput(f"export {manifest.get('preset')}/{manifest.get('arch')} records no synthetic data_spec; "
                        "re-export it with this version to measure its accuracy")
-    cfg = ModelConfig.from_dict(manifest["config"])
-    x, y, _ = load_split(data, cfg, "test", seed=42, spec=spec)
+    return load_split(data, ModelConfig.from_dict(manifest["config"]), split, seed=42, spec=spec, **kw)
+
+
+def heldout_samples(manifest: dict) -> tuple[np.ndarray, np.ndarray]:
+    """``(x, y)``: the held-out samples the export was evaluated on."""
+    ev = manifest.get("eval") or {}
+    x, y, _ = export_split(manifest, "test")
     n = ev.get("n_samples")
     if isinstance(n, int) and 0 < n < len(y):     # the export's evenly spread subset (paper preset)
         pick = np.unique(np.linspace(0, len(y) - 1, n).round().astype(int))

@@ -70,6 +70,15 @@ def group_key(group: str) -> tuple:
     return (len(_ORDER), group)
 
 
+def _candidates(name: str) -> list[str]:
+    """``name`` and the names it may have had in the export's graph: before OpenVINO's ``/...``
+    suffix, without ONNX Runtime's ``_token_N`` / ``_nchwc`` marks."""
+    cands = [name, name.split("/")[0]]
+    for mark in _MARKS:
+        cands += [mark.sub("", c) for c in list(cands)]
+    return cands
+
+
 @dataclass
 class LayerMap:
     """Node and tensor names of an export's ONNX graph(s) -> module path; compute nodes' MACs."""
@@ -111,9 +120,7 @@ class LayerMap:
             self.compute.setdefault(name, {**c, "path": c["path"] or paths.get(name, "")})
 
     def _lookup(self, name: str) -> str:
-        cands = [name, name.split("/")[0]]
-        for mark in _MARKS:
-            cands += [mark.sub("", c) for c in list(cands)]
+        cands = _candidates(name)
         for c in cands:
             if c in self.nodes:
                 return self.nodes[c]
@@ -138,10 +145,7 @@ class LayerMap:
     def macs_of(self, name: str, names=()) -> int | None:
         """MACs of the compute node an executed node is (by name, cleaned, or a fused IR name)."""
         for n in (name, *names):
-            cands = [n, n.split("/")[0]]
-            for mark in _MARKS:
-                cands += [mark.sub("", c) for c in list(cands)]
-            for c in cands:
+            for c in _candidates(n):
                 if c in self.compute:
                     return self.compute[c]["macs"]
         return None

@@ -44,27 +44,24 @@ def layer_map(export):
     """The export's layer map: from its fp32 ONNX graph and its int8-static one (whose node
     names ONNX Runtime keeps), and the fp32 graph's tensors in graph order."""
     from .layers import LayerMap
-    graphs = [g for g in (_onnx_of(export, "fp32"), _onnx_of(export, "int8-static")) if g]
-    lm = LayerMap.from_onnx(*[g[1] for g in graphs])
+    graphs = {p: g for p in ("fp32", "int8-static") if (g := _onnx_of(export, p))}
+    lm = LayerMap.from_onnx(*[g[1] for g in graphs.values()])
     import torch
 
     from ..models import model_from_config
     from .layers import eager_compute_order
     model = model_from_config(export.manifest["config"]).eval()
     lm.order = eager_compute_order(model, torch.zeros(1, *export.input_shape))
-    order = [o for n in graphs[0][1].graph.node for o in n.output] if graphs else []
-    return lm, order, {p: g for p, g in zip(("fp32", "int8-static"), graphs)}
+    first = next(iter(graphs.values()), None)
+    order = [o for n in first[1].graph.node for o in n.output] if first else []
+    return lm, order, graphs
 
 
 def calibration_samples(manifest: dict, n: int) -> np.ndarray:
     """``n`` samples of the training side of the export's data (where calibration draws from)."""
-    from ..data import load_split
-    from ..models.config import ModelConfig
-    ev = manifest.get("eval") or {}
-    data = ev.get("data") or "synthetic"
-    spec = ev.get("data_spec") if data == "synthetic" else None
-    x, _, _ = load_split(data, ModelConfig.from_dict(manifest["config"]), "train", seed=42, spec=spec,
-                         n_samples=None if spec else max(n, 64))
+    from ..heldout import export_split
+    synthetic = ((manifest.get("eval") or {}).get("data") or "synthetic") == "synthetic"
+    x, _, _ = export_split(manifest, "train", n_samples=None if synthetic else max(n, 64))
     pick = np.unique(np.linspace(0, len(x) - 1, min(n, len(x))).round().astype(int))
     return np.ascontiguousarray(x[pick], np.float32)
 
