@@ -234,3 +234,25 @@ def test_int8_pte_builds_with_its_census_and_metadata(et, tmp_path):
     assert meta["precision"] == "int8-static" and meta["quantization"]["runtime"] == "executorch"
     clf = runtime.load(folder, runtime="executorch", precision="int8-static", threads=1)
     assert clf.predict(_x(2)).probabilities.shape == (2, 2)
+
+
+@pytest.mark.slow
+def test_a_build_beyond_the_tolerance_climbs_the_shared_ladder(et, tmp_path):
+    """A tolerance no build can meet (-1 pt) makes the one ladder (drift_edge.quantize.ladder) climb
+    every stage this runtime has; the attempts table and fallback block are every runtime's, the
+    smallest drop is published, and no attempt folder is left behind."""
+    from drift_edge.models import create_model
+    from drift_edge.quantize.executorch_int8 import STAGES, executorch_static_variant
+    model = create_model("drift", "tiny").eval()
+    y = np.arange(16) % 2
+    rec = executorch_static_variant(model, tmp_path, calib_x=_x(8), eval_x=_x(16, 1), eval_y=y, metadata={},
+                                    weights="trained", tolerance_pts=-1.0)
+    assert [a["stage"] for a in rec["attempts"]] == ["default", "calibration", "calibration", "named-scopes"]
+    assert rec["fallback"]["stages"] == list(STAGES) and rec["fallback"]["n_attempts"] == 4
+    assert "no attempt within the tolerance" in rec["fallback"]["why"]
+    named = rec["attempts"][-1]
+    assert {"diff", "head"} <= set(named["excluded"]) and named["observer"] and named["lower_s"] > 0
+    drops = [a["drop_pts"] for a in rec["attempts"]]
+    chosen = next(a for a in rec["attempts"] if a["label"] == rec["fallback"]["chosen"])
+    assert chosen["drop_pts"] == min(drops) and rec["status"] in ("failed-tolerance", "inconclusive")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["model.int8-static.pte"]
