@@ -35,7 +35,16 @@ def _flags(r: dict) -> str:
     ex = r.get("execution_precision")
     if ex is not None and _same_precision(ex, r["precision"]) is False:
         flags.append(f"executes {ex}")
+    if r.get("latency_note"):            # built for another CPU family (drift_edge.catalog.latency_note)
+        flags.append("OFF-TARGET")
     return " ".join(flags)
+
+
+def _off_target_lines(results) -> list[str]:
+    """What an OFF-TARGET flag means, once per runtime and note."""
+    notes = sorted({(r["runtime"], r["latency_note"]) for r in results if r.get("latency_note")})
+    return [f"OFF-TARGET {rt}: {note}: parity and retention carry over to the target, this latency does not "
+            f"(bench it on the target; docs/executorch.md)" for rt, note in notes]
 
 
 def bench_table(doc: dict) -> str:
@@ -59,7 +68,7 @@ def bench_table(doc: dict) -> str:
         f"GEMM peaks GFLOP/s: {peaks or 'n/a'}; loadavg {h.get('loadavg_before')} -> {h.get('loadavg_after')}",
         "p50: Classifier.predict (what deploys: input checks, copy, softmax); bare: the runtime call alone; "
         "vs eager: p50 speed-up over PyTorch eager fp32 at the same threads; peak%: 2*fvcore GFLOPs*batch/p50 "
-        "as a share of the GEMM peak of the record's own precision"])
+        "as a share of the GEMM peak of the record's own precision", *_off_target_lines(doc["results"])])
 
 
 def verdict_table(verdicts, fmt) -> str:

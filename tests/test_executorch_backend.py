@@ -256,3 +256,20 @@ def test_a_build_beyond_the_tolerance_climbs_the_shared_ladder(et, tmp_path):
     chosen = next(a for a in rec["attempts"] if a["label"] == rec["fallback"]["chosen"])
     assert chosen["drop_pts"] == min(drops) and rec["status"] in ("failed-tolerance", "inconclusive")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["model.int8-static.pte"]
+
+
+def test_the_bench_table_flags_an_off_target_latency_and_says_why():
+    """Constructed results: the console table of `drift-edge bench` marks an x86 .pte latency
+    OFF-TARGET and says once what that means; a record without the note gets neither."""
+    from drift_edge.console import bench_table
+    row = {"arch": "drift", "precision": "int8-static", "threads": 1, "p50_ms": 36.5, "status": "ok",
+           "weights": "trained"}
+    doc = {"host": {"cpu_model": "AMD EPYC"}, "results": [
+        {**row, "runtime": "executorch", "latency_note": OFF_TARGET}, {**row, "runtime": "onnxruntime"}]}
+    lines = bench_table(doc).splitlines()
+    et_row = next(ln for ln in lines if " executorch " in ln)
+    ort_row = next(ln for ln in lines if " onnxruntime " in ln)
+    assert et_row.rstrip().endswith("OFF-TARGET") and "OFF-TARGET" not in ort_row
+    assert [ln for ln in lines if ln.startswith("OFF-TARGET executorch: " + OFF_TARGET)]
+    doc["results"] = doc["results"][1:]
+    assert "OFF-TARGET" not in bench_table(doc)
