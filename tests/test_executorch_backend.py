@@ -234,6 +234,12 @@ def test_int8_pte_builds_with_its_census_and_metadata(et, tmp_path):
     assert meta["precision"] == "int8-static" and meta["quantization"]["runtime"] == "executorch"
     clf = runtime.load(folder, runtime="executorch", precision="int8-static", threads=1)
     assert clf.predict(_x(2)).probabilities.shape == (2, 2)
+    # its event trace: every convolution XNNPACK ran is a QC8 (int8) one
+    from drift_edge.backends.executorch.profile import profile_artifact
+    prof = profile_artifact(clf.artifact, _x(1), threads=1, runs=2)
+    convs = [n for n in prof["nodes"] if n["op_type"] == "xnnpack::convolution"]
+    assert convs and all(n["precision"] == "int8" and "QC8" in n["kernel"] for n in convs)
+    assert prof["runs"] == 2 and len(prof["node_sum_ms"]) == 2 and prof["threads"] == 1
 
 
 @pytest.mark.slow
@@ -273,3 +279,24 @@ def test_the_bench_table_flags_an_off_target_latency_and_says_why():
     assert [ln for ln in lines if ln.startswith("OFF-TARGET executorch: " + OFF_TARGET)]
     doc["results"] = doc["results"][1:]
     assert "OFF-TARGET" not in bench_table(doc)
+
+
+@pytest.mark.slow
+def test_the_profile_reads_the_pte_event_trace_and_lines_it_up_with_onnx_runtime(pte_export):
+    """`drift-edge profile` on a .pte: every XNNPACK operator and portable kernel of the deploy
+    session's ETDump, mapped to the model's layers by execution order, every convolution fp32,
+    its latency labelled off-target, and ONNX Runtime's fp32 beside it group by group."""
+    from drift_edge.profile import run_profile
+    doc = run_profile(exports=pte_export.parent.parent, preset="tiny", archs="drift",
+                      runtimes="onnxruntime,executorch", precisions="fp32", threads=[1], runs=3, peaks=False,
+                      progress=False)
+    assert not doc["failed"], doc["failed"]
+    p = next(q for q in doc["profiles"] if q["runtime"] == "executorch")
+    assert p["tool"].startswith("ExecuTorch ETDump") and p["runs"] == 3 and p["mapped_share"] > 0.95
+    assert p["latency_note"] == OFF_TARGET
+    convs = [r for r in p["rows"] if r["kind"] == "compute"]
+    assert convs and all(r["exec_precision"] == "fp32" and r["macs"] for r in convs)
+    assert any(r["kernel_name"].startswith("portable index_select") for r in p["rows"])
+    assert {"front-end", "ratio stem", "differential", "head"} <= set(p["groups"])
+    (a,) = doc["across"]
+    assert set(a["runtimes"]) == {"onnxruntime", "executorch"} and a["latency_notes"] == {"executorch": OFF_TARGET}

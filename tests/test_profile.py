@@ -140,6 +140,11 @@ def test_profile_lines_fp32_and_int8_up_with_sqnr_and_skips_what_it_cannot(profi
     assert all(v["sqnr_db"] > 0 for v in s["layers"].values())
     assert all(g["sqnr_db"] is None for g in comps["openvino"]["groups"])
     assert "low-precision transformations" in doc["sqnr"]["drift/openvino"]["error"]
+    # the same model on the three runtimes, group by group, against the fastest by bench p50
+    assert {(a["precision"], len(a["runtimes"])) for a in doc["across"]} == {("fp32", 3), ("int8-static", 3)}
+    for a in doc["across"]:
+        assert a["fastest"] == a["runtimes"][0] and len(a["slower"]) == 2
+        assert {"ratio stem", "head"} <= {g["group"] for g in a["groups"]}
 
 
 def test_a_runtime_without_a_profiler_is_a_skip_record(tiny_exports, monkeypatch):
@@ -219,6 +224,7 @@ def test_report_explains_why_int8_buys_what_it_buys(profiled, tiny_exports, tmp_
     (lambda d: d.update(schema_version=99), "schema_version"),
     (lambda d: d["comparisons"][0].pop("groups"), "comparisons[0].groups"),
     (lambda d: d["profiles"][0].update(threads="one"), "profiles[0].threads"),
+    (lambda d: d["across"][0].pop("slower"), "across[0].slower"),
 ])
 def test_report_refuses_a_malformed_profile_and_writes_nothing(profiled, tiny_exports, tmp_path, change, needle):
     import copy

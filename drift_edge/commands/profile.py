@@ -9,7 +9,8 @@ from pathlib import Path
 from ._common import add_arch, add_json, add_preset, add_trust_code, int_range
 
 NAME = "profile"
-HELP = "per-layer time of deployed variants (ONNX Runtime, OpenVINO profilers), int8 against fp32"
+HELP = ("per-layer time of deployed variants (ONNX Runtime, OpenVINO, TorchScript, ExecuTorch profilers), "
+        "int8 against fp32 and runtime against runtime")
 DESCRIPTION = HELP + (
     ". Each (artifact, threads) runs in a fresh process: the deploy session's p50 first (as bench times it), "
     "then the runtime's profiler on the same verified artifact. Nodes are mapped to the model's layers "
@@ -24,7 +25,8 @@ def add_arguments(p):
     add_preset(p)
     add_arch(p, default="drift")
     p.add_argument("--runtime", default="onnxruntime,openvino",
-                   help="runtimes, comma separated (default: onnxruntime,openvino, the two with a profiler)")
+                   help="runtimes, comma separated (default: onnxruntime,openvino; torchscript and executorch "
+                        "have profilers too)")
     p.add_argument("--precision", default="fp32,int8-static", help="precisions (default: fp32,int8-static)")
     p.add_argument("--threads", default="1", help="thread counts, comma separated (default: 1)")
     p.add_argument("--runs", type=int_range(1, 1000), default=30, help="profiled runs per variant (default: 30)")

@@ -69,7 +69,9 @@ def node_rows(result: dict, layers: LayerMap) -> list[dict]:
     nodes = result["nodes"]
     paths = {}
     ordered = sorted((n for n in nodes if "order" in n), key=lambda n: n["order"])
-    if ordered:                          # ops in execution order (TorchScript): by the eager call order
+    if sum(torch_is_compute(n["op_type"]) for n in ordered) != len(layers.order):
+        ordered = []                     # not the eager model's compute calls one for one: map nothing by order
+    if ordered:                          # ops in execution order (TorchScript, ExecuTorch): by the eager call order
         for n, p in zip(ordered, order_paths([n["op_type"] for n in ordered], [c for c, _ in layers.order])):
             paths[n["name"]] = p
     for n in nodes:

@@ -70,7 +70,7 @@ def compare(fp32: dict, int8: dict, peaks: dict | None = None, sqnr: dict | None
                     for r in rows if r["float_compute"]]
     return {
         "arch": fp32["arch"], "runtime": fp32["runtime"], "threads": fp32["threads"],
-        "int8_precision": int8["precision"],
+        "int8_precision": int8["precision"], "latency_note": int8.get("latency_note"),
         "fp32_ms": total_f, "int8_ms": total_i, "speedup": (total_f / total_i) if total_i else None,
         "bench_speedup": (fp32["bench_p50_ms"] / int8["bench_p50_ms"])
         if fp32.get("bench_p50_ms") and int8.get("bench_p50_ms") else None,
@@ -84,3 +84,58 @@ def compare(fp32: dict, int8: dict, peaks: dict | None = None, sqnr: dict | None
         "float_layers": float_layers,
         "sqnr_samples": (sqnr or {}).get("n_samples"),
     }
+
+
+def across(profiles: list[dict], peaks: dict | None = None) -> list[dict]:
+    # ``peaks``: per thread count (int) the host's effective peaks (drift_edge.profile.run.effective_peaks)
+    """The same model and precision on each runtime profiled, layer group by layer group: per
+    (arch, precision, threads) with two runtimes or more, each group's ms and compute rate per
+    runtime against the fastest runtime (by bench p50), and the groups where the others lose
+    most. This answers "why is runtime A slower than runtime B on this model" from one run."""
+    out = []
+    keys = sorted({(p["arch"], p["precision"], p["threads"]) for p in profiles})
+    for arch, precision, threads in keys:
+        ps = [p for p in profiles if (p["arch"], p["precision"], p["threads"]) == (arch, precision, threads)]
+        if len({p["runtime"] for p in ps}) < 2:
+            continue
+        ps.sort(key=lambda p: (p.get("bench_p50_ms") or float("inf"), p["runtime"]))
+        ref = ps[0]
+        peak = _peak((peaks or {}).get(threads), "int8" if precision.startswith("int8") else precision)
+        names = sorted({g for p in ps for g in p["groups"]}, key=group_key)
+        # a group's multiply-adds are the model's, whatever runs it: the most any runtime's profile
+        # attributed (one that renames fused convolutions past recognition attributes fewer)
+        macs = {n: max((p["groups"].get(n) or {}).get("macs", 0) for p in ps) for n in names}
+        rows = []
+        for name in names:
+            ms, rate = {}, {}
+            for p in ps:
+                g = p["groups"].get(name)
+                ms[p["runtime"]] = (g or {}).get("ms", 0.0)
+                r = (2 * macs[name] / (g["compute_ms"] / 1e3) / 1e9) if g and macs[name] and g["compute_ms"] else None
+                rate[p["runtime"]] = r / peak if r and peak else None
+            rows.append({"group": name, "ms": ms, "peak_fraction": rate,
+                         "excess_ms": {rt: ms[rt] - ms[ref["runtime"]] for rt in ms if rt != ref["runtime"]}})
+        slower = []
+        for p in ps[1:]:
+            top = sorted(rows, key=lambda r: -r["excess_ms"][p["runtime"]])[:3]
+            total = sum(max(0.0, r["excess_ms"][p["runtime"]]) for r in rows)
+            compute = {q["runtime"]: sum(g["compute_ms"] for g in q["groups"].values()) for q in (ref, p)}
+            total_macs = sum(macs.values())
+            slower.append({
+                "runtime": p["runtime"], "bench_p50_ms": p.get("bench_p50_ms"),
+                "vs_fastest": (p["bench_p50_ms"] / ref["bench_p50_ms"])
+                if p.get("bench_p50_ms") and ref.get("bench_p50_ms") else None,
+                "node_sum_ms": p.get("node_sum_p50_ms"),
+                "compute_ms": compute[p["runtime"]], "fastest_compute_ms": compute[ref["runtime"]],
+                "compute_gflops_per_s": 2 * total_macs / (compute[p["runtime"]] / 1e3) / 1e9
+                if compute[p["runtime"]] else None,
+                "fastest_compute_gflops_per_s": 2 * total_macs / (compute[ref["runtime"]] / 1e3) / 1e9
+                if compute[ref["runtime"]] else None,
+                "groups": [{"group": r["group"], "excess_ms": r["excess_ms"][p["runtime"]],
+                            "share": r["excess_ms"][p["runtime"]] / total if total else None}
+                           for r in top if r["excess_ms"][p["runtime"]] > 0]})
+        out.append({"arch": arch, "precision": precision, "threads": threads, "fastest": ref["runtime"],
+                    "fastest_bench_p50_ms": ref.get("bench_p50_ms"), "runtimes": [p["runtime"] for p in ps],
+                    "latency_notes": {p["runtime"]: p["latency_note"] for p in ps if p.get("latency_note")},
+                    "peak_gflops_per_s": peak, "groups": rows, "slower": slower})
+    return out

@@ -195,7 +195,12 @@ def order_paths(ops: list[str], compute: list[str]) -> list[str]:
         after = out[b] if b < len(ops) else ""
         top_a, top_b = before.split(".")[0], after.split(".")[0]
         tail = a + 1        # a block's closing ops (residual add, ReLU, dequantise) stay with it
+        closed = False      # an add after the block's ReLU starts something else (the ratios' + eps)
         while before and tail < b and ops[tail].split("::")[-1] in _BLOCK_TAIL:
+            short = ops[tail].split("::")[-1]
+            if closed and short.startswith("add"):
+                break
+            closed = closed or short.startswith("relu")
             tail += 1
         for i in range(a + 1, b):
             short = ops[i].split("::")[-1]

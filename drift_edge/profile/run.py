@@ -15,7 +15,7 @@ from ..errors import BadInput
 SCHEMA_VERSION = 1
 KIND = "drift-edge-profile"
 #: runtimes with a per-layer profiler (the others are listed as skipped with the reason)
-PROFILED = ("onnxruntime", "openvino", "torchscript")
+PROFILED = ("onnxruntime", "openvino", "torchscript", "executorch")
 #: why a runtime is not profiled (the skip record's reason)
 NOT_PROFILED = {"pt2": "AOTInductor compiles the graph into generated C++ kernels that fuse the work of several "
                        "layers and carry no layer names: per-kernel times could not be mapped to the model's layers",
@@ -98,8 +98,8 @@ def measure_sqnr(profiles: list[dict], variants, maps: dict, log) -> dict:
             x = calibration_samples(v.manifest, SQNR_SAMPLES)
             if rt == "onnxruntime" and "fp32" in graphs and "int8-static" in graphs:
                 out[key] = sq.ort_layer_sqnr(graphs["fp32"][0], graphs["int8-static"][0], x, lm, order)
-            elif rt == "openvino":
-                out[key] = {"error": sq.OPENVINO_REASON, "layers": {}}
+            elif rt in sq.NOT_MEASURED:
+                out[key] = {"error": sq.NOT_MEASURED[rt], "layers": {}}
         except Exception as e:  # noqa: BLE001 - the times stand without it; say why it is missing
             out[key] = {"error": reason_line(e), "layers": {}}
             log(f"warning: {key}: per-layer SQNR not measured ({reason_line(e)})")
@@ -137,9 +137,11 @@ def run_profile(*, exports="exports", preset="tiny", archs="all", runtimes=None,
     from ..hostinfo import host_info
     from ..models import get_preset, resolve_archs
     from .aggregate import profile_record
-    from .compare import compare
+    from .compare import across, compare
 
     get_preset(preset)
+    from ..catalog import latency_note
+    host = host_info()
     arch_list = resolve_archs(archs)
     rt_list = parse_choice(runtimes, artifact_runtimes(), "--runtime")
     pr_list = parse_choice(precisions, PRECISIONS, "--precision")
@@ -188,6 +190,7 @@ def run_profile(*, exports="exports", preset="tiny", archs="all", runtimes=None,
             p = profile_record(res, maps[v.arch][0])
             p["weights"], p["preset"] = v.weights, preset
             p["census_check"] = census_check(p, v.record)
+            p["latency_note"] = latency_note(v.runtime, host.get("machine"))
             profiles.append(p)
     finally:
         bar.close()
@@ -209,13 +212,13 @@ def run_profile(*, exports="exports", preset="tiny", archs="all", runtimes=None,
         if base is not None:
             s = sqnrs.get(f"{p['arch']}/{p['runtime']}") if p["precision"] == "int8-static" else None
             comparisons.append(compare(base, p, peak.get(p["threads"]), s))
-    host = host_info()
     return {"schema_version": SCHEMA_VERSION, "kind": KIND, "host": host,
             "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
             "settings": {"exports": str(exports), "preset": preset, "archs": arch_list, "runtimes": rt_list,
                          "precisions": pr_list, "threads": thr, "runs": runs, "warmup": warmup, "pin": pin,
                          "bench_rule": rule.to_dict(), "sqnr_samples": SQNR_SAMPLES if sqnr else 0},
             "peaks": {str(k): v for k, v in peak.items()}, "profiles": profiles, "comparisons": comparisons,
+            "across": across(profiles, peak),
             "sqnr": sqnrs, "skipped": skipped, "failed": failed,
             "note": "a separate run from bench: profiling adds overhead (profiler_overhead per profile), and "
                     "no number here enters a bench result"}

@@ -9,6 +9,9 @@ _PROFILE = {"arch": str, "runtime": str, "precision": str, "threads": int, "grou
 _COMPARISON = {"arch": str, "runtime": str, "threads": int, "int8_precision": str, "groups": list,
                "fp32_ms": _NUM, "int8_ms": _NUM}
 _GROUP = {"group": str, "fp32_ms": _NUM, "int8_ms": _NUM}
+_ACROSS = {"arch": str, "precision": str, "threads": int, "fastest": str, "runtimes": list, "groups": list,
+           "slower": list}
+_ACROSS_GROUP = {"group": str, "ms": dict, "peak_fraction": dict}
 
 
 def _fields(obj, spec: dict, where: str) -> list[str]:
@@ -43,4 +46,11 @@ def validate_profile(doc) -> list[str]:
         errs += _fields(c, _COMPARISON, f"comparisons[{i}]")
         for j, g in enumerate(c.get("groups") or [] if isinstance(c, dict) else []):
             errs += _fields(g, _GROUP, f"comparisons[{i}].groups[{j}]")
+    across = doc.get("across", [])          # absent in profiles written before it existed
+    if not isinstance(across, list):
+        return errs + ["across is not a list"]
+    for i, a in enumerate(across):
+        errs += _fields(a, _ACROSS, f"across[{i}]")
+        for j, g in enumerate(a.get("groups") or [] if isinstance(a, dict) else []):
+            errs += _fields(g, _ACROSS_GROUP, f"across[{i}].groups[{j}]")
     return errs

@@ -7,11 +7,14 @@ float tensor of both graphs, the int8 graph's dequantised ones matched to the fp
 ``qdq_loss_debug``. The error is of the simulated (QDQ) activations, which the integer kernels
 compute up to their requantisation rounding.
 
-OpenVINO has no such measurement here (:data:`OPENVINO_REASON`): its CPU plugin compiles an int8
-IR through low-precision transformations, and an intermediate output added to the compiled model
-comes back in the integer domain (measured on edge DRIFT: ReLU outputs of mean 7e-8 or 0 where
-fp32 has 0.025-0.032, FakeQuantize outputs all 0), so it cannot be compared with fp32. A layer's SQNR is that of the last tensor the layer writes (its output, in graph
-order), so the error it shows is accumulated up to that layer.
+OpenVINO and ExecuTorch have no such measurement here (:data:`NOT_MEASURED` says why). OpenVINO's
+CPU plugin compiles an int8 IR through low-precision transformations, and an intermediate output
+added to the compiled model comes back in the integer domain (measured on edge DRIFT: ReLU outputs
+of mean 7e-8 or 0 where fp32 has 0.025-0.032, FakeQuantize outputs all 0), so it cannot be compared
+with fp32. ExecuTorch's debug buffer holds the outputs of each delegate call, and XNNPACK runs a
+whole subgraph (one stream and more) as one call, so no layer's output is there to compare.
+A layer's SQNR is that of the last tensor the layer writes (its output, in graph order), so the
+error it shows is accumulated up to that layer.
 """
 from __future__ import annotations
 
@@ -21,6 +24,10 @@ from .layers import LayerMap, layer_of
 
 OPENVINO_REASON = ("not measured: OpenVINO's CPU plugin runs an int8 IR through its low-precision transformations, "
                    "and intermediate outputs come back in the integer domain, not comparable with fp32")
+EXECUTORCH_REASON = ("not measured: ExecuTorch's debug buffer holds only each delegate call's outputs, and XNNPACK "
+                     "runs whole subgraphs (streams, not layers) as one call")
+#: runtimes profiled without a per-layer SQNR, and why
+NOT_MEASURED = {"openvino": OPENVINO_REASON, "executorch": EXECUTORCH_REASON}
 
 
 def sqnr_db(ref: list[np.ndarray], test: list[np.ndarray]) -> float | None:

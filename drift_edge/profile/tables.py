@@ -65,6 +65,8 @@ def why_lines(c: dict) -> list[str]:
         out.append(f"Still in float in the int8 model: {fl}.")
     else:
         out.append("Every convolution and linear layer ran in int8.")
+    if c.get("latency_note"):
+        out.append(f"{c['runtime']}: {c['latency_note']}: what int8 buys on the target is measured there.")
     return out
 
 
@@ -74,12 +76,55 @@ def variant_rows(doc: dict) -> list[list]:
                                           "{:.0f} %"),
              _f(None if p["profiler_overhead"] is None else 100 * p["profiler_overhead"], "{:+.0f} %"),
              _f(None if p["mapped_share"] is None else 100 * p["mapped_share"], "{:.0f} %"),
-             None if not p.get("census_check") else ("agree" if p["census_check"]["agree"] else "DIFFER")]
+             None if not p.get("census_check") else ("agree" if p["census_check"]["agree"] else "DIFFER"),
+             "OFF-TARGET" if p.get("latency_note") else None]
             for p in doc["profiles"]]
 
 
 VARIANT_COLUMNS = ["arch", "runtime", "precision", "threads", "bench p50 ms", "node sum ms", "sum / p50",
-                   "profiler overhead", "mapped", "census"]
+                   "profiler overhead", "mapped", "census", "flags"]
+
+
+def across_columns(a: dict) -> list[str]:
+    return (["layer group"] + [f"{rt} ms" for rt in a["runtimes"]]
+            + [f"{rt} % peak" for rt in a["runtimes"]])
+
+
+def across_rows(a: dict) -> list[list]:
+    rows = [[g["group"], *[_f(g["ms"].get(rt)) for rt in a["runtimes"]],
+             *[_f(None if g["peak_fraction"].get(rt) is None else 100 * g["peak_fraction"][rt], "{:.0f} %")
+               for rt in a["runtimes"]]] for g in a["groups"]]
+    rows.append(["total (per-node sum)", *[_f(sum(g["ms"].get(rt, 0.0) for g in a["groups"])) for rt in a["runtimes"]],
+                 *[None] * len(a["runtimes"])])
+    return rows
+
+
+def across_lines(a: dict) -> list[str]:
+    """The sentences of one runtime-by-runtime comparison: how much slower each runtime is than
+    the fastest, where the time goes, and at what rate its multiply-adds run."""
+    out = []
+    for s in a["slower"]:
+        head = (f"{s['runtime']} {a['precision']} takes {s['vs_fastest']:.2f}x {a['fastest']}'s time by bench p50 "
+                f"({s['bench_p50_ms']:.2f} vs {a['fastest_bench_p50_ms']:.2f} ms)" if s.get("vs_fastest")
+                else f"{s['runtime']} {a['precision']} against {a['fastest']}")
+        rate = ""
+        if s.get("compute_gflops_per_s") and s.get("fastest_compute_gflops_per_s"):
+            rate = (f"; its convolutions and linear layers take {s['compute_ms']:.2f} ms against "
+                    f"{s['fastest_compute_ms']:.2f} ms ({s['compute_gflops_per_s']:.0f} against "
+                    f"{s['fastest_compute_gflops_per_s']:.0f} GFLOP/s")
+            if a.get("peak_gflops_per_s"):
+                rate += f", {100 * s['compute_gflops_per_s'] / a['peak_gflops_per_s']:.0f} % against " \
+                        f"{100 * s['fastest_compute_gflops_per_s'] / a['peak_gflops_per_s']:.0f} % of the host's best rate"
+            rate += ")"
+        where = ("; most of the difference: " + "; ".join(
+            f"{g['group']} (+{g['excess_ms']:.2f} ms, {100 * (g['share'] or 0):.0f} %)" for g in s["groups"])
+                 if s["groups"] else "")
+        out.append(head + rate + where + ".")
+        note = a.get("latency_notes", {}).get(s["runtime"])
+        if note:
+            out.append(f"{s['runtime']}: {note}: this says how its x86 kernels compare here, not what it does on "
+                       "the target.")
+    return out
 
 
 def render(doc: dict, fmt: Callable = console) -> str:
@@ -89,6 +134,10 @@ def render(doc: dict, fmt: Callable = console) -> str:
         parts.append(f"\n{c['arch']} {c['runtime']} fp32 vs {c['int8_precision']}, {c['threads']} thread(s)")
         parts.append(fmt(GROUP_COLUMNS, group_rows(c)))
         parts += [f"- {line}" for line in why_lines(c)]
+    for a in doc.get("across", []):
+        parts.append(f"\n{a['arch']} {a['precision']}, {a['threads']} thread(s), runtime by runtime")
+        parts.append(fmt(across_columns(a), across_rows(a)))
+        parts += [f"- {line}" for line in across_lines(a)]
     for s in doc.get("skipped", []):
         parts.append(f"skipped {s['arch']} {s['runtime']}:{s['precision']}: {s['reason']}")
     for s in doc.get("failed", []):

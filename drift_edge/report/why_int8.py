@@ -7,7 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..figures import new_figure, png_bytes
-from ..profile.tables import GROUP_COLUMNS, group_rows, why_lines
+from ..profile.tables import GROUP_COLUMNS, across_columns, across_lines, across_rows, group_rows, why_lines
 from .document import Image, Section, Table
 from .studies import load_study
 
@@ -46,7 +46,8 @@ def plot_layer_groups(doc: dict, path: Path) -> Path:
                 ms = by.get(name, {}).get(key) or 0.0
                 ax.bar(x, ms, bottom=bottom, color=cmap(k % 20), label=name if x == 0 else None, width=0.7)
                 bottom += ms
-            labels.append(f"{c['arch']}\n{c['runtime']}\n{prec} @{c['threads']}T")
+            off = "\n(off-target)" if c.get("latency_note") else ""
+            labels.append(f"{c['arch']}\n{c['runtime']}\n{prec} @{c['threads']}T{off}")
             x += 1
         x += 0.5
     ticks = []
@@ -79,6 +80,10 @@ def why_int8_section(doc: dict, source: str, out_dir: Path) -> Section:
                                 "thread(s)", GROUP_COLUMNS, [[("-" if v is None else str(v)) for v in r]
                                                              for r in group_rows(c)],
                                 note=" ".join(why_lines(c))))
+    for a in doc.get("across") or []:
+        sec.tables.append(Table(f"{a['arch']}, {a['precision']} at {a['threads']} thread(s): runtime by runtime",
+                                across_columns(a), [[("-" if v is None else str(v)) for v in r] for r in across_rows(a)],
+                                note=" ".join(across_lines(a))))
     if doc["comparisons"]:
         plot_layer_groups(doc, out_dir / PLOT)
         sec.images.append(Image(PLOT, "Layer-group time per image, fp32 against int8, per runtime (profiled)"))

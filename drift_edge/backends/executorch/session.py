@@ -59,14 +59,14 @@ def set_pool_threads(threads: int | None) -> int | None:
 
 
 # ---------------------------------------------------------------- program
-def _program(data: bytes, label: str):
+def _program(data: bytes, label: str, etdump: bool = False):
     try:
         from executorch.runtime import Runtime
     except Exception as e:  # noqa: BLE001 - the optional extra is missing or broken
         from .availability import INSTALL_HINT
         raise BadInput(f"{label}: ExecuTorch is not usable here ({reason_line(e)}); {INSTALL_HINT}") from None
     try:
-        return Runtime.get().load_program(data)
+        return Runtime.get().load_program(data, enable_etdump=etdump) if etdump else Runtime.get().load_program(data)
     except Exception as e:  # noqa: BLE001 - the runtime raises RuntimeError on a corrupt program
         raise BadInput(f"{label}: ExecuTorch cannot load it as a program ({reason_line(e)}); "
                        "not a .pte, or a corrupt one") from None
@@ -92,13 +92,14 @@ def read_metadata(path) -> str:
 
 
 class PteModel:
-    """A loaded ``.pte``: ``model(x)`` maps float32 numpy ``[N, B, H, W]`` to logits ``[N, C]``."""
+    """A loaded ``.pte``: ``model(x)`` maps float32 numpy ``[N, B, H, W]`` to logits ``[N, C]``.
+    ``etdump``: the program records ExecuTorch's event trace (the profiler's; :meth:`write_etdump`)."""
 
-    def __init__(self, data: bytes, label: str, threads: int | None):
+    def __init__(self, data: bytes, label: str, threads: int | None, etdump: bool = False):
         self._data = data                    # the program reads from this buffer: keep it alive
         self.label = label
         self.threads = int(threads) if threads else None
-        self._program = _program(data, label)
+        self._program = _program(data, label, etdump)
         self.metadata_json = _metadata_of(self._program, label)
         self.metadata = json.loads(self.metadata_json)
         if METHOD not in self._program.method_names:
@@ -133,17 +134,24 @@ class PteModel:
             outs.append(out[0].numpy().copy())     # the output lives in the method's planned memory
         return outs[0] if len(outs) == 1 else np.concatenate(outs, 0)
 
+    def write_etdump(self, path) -> None:
+        """Write the event trace of every call so far (a program opened with ``etdump=True``)."""
+        prog = self._program._program
+        if not prog.has_etdump():
+            raise RuntimeError(f"{self.label}: opened without an event trace (etdump=False)")
+        prog.write_etdump_result_to_file(str(path), str(Path(path).with_suffix(".debug.bin")))
 
-def load_pte(source, threads: int | None = None) -> PteModel:
+
+def load_pte(source, threads: int | None = None, etdump: bool = False) -> PteModel:
     """A ``.pte`` from a path or its (verified) bytes."""
     if isinstance(source, (bytes, bytearray, memoryview)):
-        return PteModel(bytes(source), "<bytes>", threads)
+        return PteModel(bytes(source), "<bytes>", threads, etdump)
     path = Path(source)
     try:
         data = path.read_bytes()
     except OSError as e:
         raise BadInput(f"{path}: cannot be read ({e.strerror or type(e).__name__})") from None
-    return PteModel(data, str(path), threads)
+    return PteModel(data, str(path), threads, etdump)
 
 
 def _session(m: PteModel, precision: str | None) -> Session:
@@ -160,9 +168,10 @@ def file_session(path, threads: int | None = None) -> Session:
     return _session(m, m.metadata.get("precision"))
 
 
-def open_artifact(art, threads: int | None = None, spin: bool = True) -> Session:
-    """A ``.pte`` loaded from its verified bytes; ``spin`` has no meaning for XNNPACK's pool."""
-    return _session(load_pte(art.read_verified(), threads), art.precision)
+def open_artifact(art, threads: int | None = None, spin: bool = True, etdump: bool = False) -> Session:
+    """A ``.pte`` loaded from its verified bytes; ``spin`` has no meaning for XNNPACK's pool;
+    ``etdump``: the same session recording ExecuTorch's event trace (:mod:`.profile`)."""
+    return _session(load_pte(art.read_verified(), threads, etdump), art.precision)
 
 
 def export_fp32(model, path, example, metadata: str) -> dict:
