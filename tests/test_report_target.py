@@ -35,6 +35,7 @@ def test_report_says_what_to_copy_to_the_board(tiny_exports, tmp_path):
     assert "## On the Arm target" in md
     assert "model.int8-static.pte" in md and "not yet" in md
     assert "--runtime executorch" in md and "board.json" in md
+    assert "`drift-edge profile --exports exports --preset tiny" in md     # where the time goes on the board
 
 
 def test_no_arm_section_without_an_arm_artifact(tiny_exports, tmp_path):

@@ -58,6 +58,8 @@ def arm_target_section(manifests: dict, variants: list[MeasuredVariant], exports
         "executorch; see docs/executorch.md)",
         f"`drift-edge bench --exports exports --preset {preset} --arch {archs} --runtime {','.join(rts)} "
         "--threads 1,2,4 --json board.json`",
+        f"where the time goes there: `drift-edge profile --exports exports --preset {preset} --arch {archs} "
+        f"--runtime {','.join(rts)} --threads 1,2,4` (ExecuTorch's event trace, per layer)",
         "back here: `drift-edge report --results <these results> board.json` (results stay per host; the board's "
         "are ranked)"]
     sec.tables.append(Table("Artifacts to copy", ["export", "file", "precision", "status", "Δ accuracy",
