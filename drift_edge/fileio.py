@@ -139,6 +139,22 @@ def atomic_write_json(path: str | os.PathLike, obj) -> Path:
     return atomic_write_text(path, text + "\n")
 
 
+def write_results(doc, kind: str, preset: str, json_path=None, reports_dir=None) -> list[Path]:
+    """A command's results: ``json_path`` when given, and under ``reports_dir`` (when given) a
+    stamped ``<kind>-<preset>-<timestamp>-<pid>.json`` and ``latest-<kind>.json`` (two runs in the
+    same microsecond never share a file: the process id too); each written atomically."""
+    import datetime as _dt
+    written = []
+    if json_path:
+        written.append(atomic_write_json(json_path, doc))
+    if reports_dir:
+        stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S-%f")
+        rd = Path(reports_dir)
+        written.append(atomic_write_json(rd / f"{kind}-{preset}-{stamp}-{os.getpid()}.json", doc))
+        written.append(atomic_write_json(rd / f"latest-{kind}.json", doc))
+    return written
+
+
 def _finite(o):
     import math
     if isinstance(o, float):

@@ -186,3 +186,17 @@ def test_console_and_markdown_never_pass_escape_codes_or_raw_html_through():
     assert "\x1b" not in console(["arch"], [[evil]]) and "\\x1b" in console(["arch"], [[evil]])
     assert "<img" not in markdown(["arch"], [[evil]]) and "&lt;img" in markdown(["arch"], [[evil]])
     assert "<img" not in text(evil) and "\x07" not in text(evil)
+
+
+def test_a_commands_results_go_to_json_a_stamped_file_and_latest(tmp_path):
+    """The one results writer of bench and profile: --json, a stamped file and latest-<kind>.json,
+    and two runs never share a stamped file."""
+    from drift_edge.fileio import write_results
+    doc = {"kind": "k", "n": 1}
+    a = write_results(doc, "profile", "edge", tmp_path / "out.json", tmp_path / "reports")
+    b = write_results({**doc, "n": 2}, "profile", "edge", None, tmp_path / "reports")
+    assert a[0] == tmp_path / "out.json" and a[2] == b[1] == tmp_path / "reports" / "latest-profile.json"
+    stamped = sorted(p.name for p in (tmp_path / "reports").glob("profile-edge-*.json"))
+    assert len(stamped) == 2 and a[1].name in stamped and b[0].name in stamped
+    assert json.loads(b[1].read_text())["n"] == 2
+    assert write_results(doc, "bench", "tiny") == []                 # nothing asked, nothing written

@@ -401,20 +401,10 @@ def _speedups(records: list[BenchRecord]) -> None:
 # ---------------------------------------------------------------- output
 def save_results(doc: dict, json_path=None, reports_dir="reports") -> list[Path]:
     """Write ``--json PATH`` and ``<reports>/bench-<preset>-<timestamp>.json`` + ``latest-bench.json``."""
-    from ..fileio import atomic_write_json
+    from ..fileio import write_results
     from ..trust import sign_results
     doc = sign_results(doc)          # with $DRIFT_EDGE_RESULTS_KEY set: check --require-signed verifies it
-    written = []
-    if json_path:
-        written.append(atomic_write_json(json_path, doc))
-    if reports_dir:
-        # two benches in the same second (or microsecond) never share a file: the process id too
-        stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S-%f")
-        preset = doc.get("settings", {}).get("preset", "x")
-        rd = Path(reports_dir)
-        written.append(atomic_write_json(rd / f"bench-{preset}-{stamp}-{os.getpid()}.json", doc))
-        written.append(atomic_write_json(rd / "latest-bench.json", doc))
-    return written
+    return write_results(doc, "bench", doc.get("settings", {}).get("preset", "x"), json_path, reports_dir)
 
 
 def format_table(doc: dict) -> str:

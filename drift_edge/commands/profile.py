@@ -2,8 +2,6 @@
 fp32, through the runtime's own profiler in a fresh process."""
 from __future__ import annotations
 
-import datetime as _dt
-import os
 from pathlib import Path
 
 from ._common import add_arch, add_json, add_preset, add_trust_code, int_range
@@ -46,7 +44,7 @@ def run(args) -> int:
     import sys
 
     from ..bench.runner import parse_threads
-    from ..fileio import atomic_write_json, check_output_file
+    from ..fileio import check_output_file, write_results
     from ..profile import run_profile
     from ..profile.tables import render
     threads = parse_threads(args.threads)
@@ -61,15 +59,7 @@ def run(args) -> int:
     print(render(doc))
     if any(p.get("weights") == "random-init" for p in doc["profiles"]):
         print("NOTE: RANDOM-INIT weights: per-layer times are real, SQNR has no accuracy meaning", file=sys.stderr)
-    written = []
-    if args.json:
-        written.append(atomic_write_json(args.json, doc))
-    if args.reports:
-        stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S-%f")
-        rd = Path(args.reports)
-        written.append(atomic_write_json(rd / f"profile-{args.preset}-{stamp}-{os.getpid()}.json", doc))
-        written.append(atomic_write_json(rd / "latest-profile.json", doc))
-    for path in written:
+    for path in write_results(doc, "profile", args.preset, args.json, args.reports):
         print(f"wrote {path}")
     if doc["failed"] and not doc["profiles"]:
         print(f"drift-edge profile: no variant could be profiled; first error: {doc['failed'][0]['error']}",
