@@ -119,6 +119,8 @@ def test_profile_maps_every_node_and_every_convolution_has_a_precision(profiled)
         assert p["bench_p50_ms"] > 0 and p["node_sum_p50_ms"] > 0 and p["runs"] == 3
         convs = [r for r in p["rows"] if r["kind"] == "compute"]
         assert convs and all(r["exec_precision"] in ("int8", "fp32") for r in convs)
+        if p["runtime"] == "onnxruntime":      # NCHWc convs named after the tensor they (or their ReLU) write
+            assert all(r["macs"] for r in convs), [r["name"] for r in convs if not r["macs"]]
         if p["precision"] == "fp32":
             assert all(r["exec_precision"] == "fp32" for r in convs)
         else:

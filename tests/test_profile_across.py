@@ -100,3 +100,35 @@ def test_a_profile_with_a_malformed_runtime_comparison_is_refused():
     assert "across[0].slower is missing or not a list" in errs and any("across[0].groups[0].ms" in e for e in errs)
     doc.pop("across")
     assert validate_profile(doc) == []                       # written before the comparison existed
+
+
+def _conv_graph():
+    """X -> c1 -> ReLU (a1) -> c2 (t2); X -> c3 (t3); t2 + t3 -> ReLU (out, two candidates);
+    a1 -> c4 (t4); t4 + a1 -> ReLU (out2, one candidate)."""
+    import numpy as np
+    import onnx
+    from onnx import TensorProto, helper, numpy_helper
+    w = lambda name, k: numpy_helper.from_array(np.zeros((4, 4, k, k), np.float32), name)  # noqa: E731
+    conv = lambda name, x, wt, y, k: helper.make_node("Conv", [x, wt], [y], name=name, pads=[k // 2] * 4)  # noqa: E731
+    nodes = [conv("c1", "X", "W1", "t1", 3), helper.make_node("Relu", ["t1"], ["a1"], name="r1"),
+             conv("c2", "a1", "W2", "t2", 3), conv("c3", "X", "W3", "t3", 1),
+             helper.make_node("Add", ["t2", "t3"], ["s"], name="add1"), helper.make_node("Relu", ["s"], ["out"], name="r2"),
+             conv("c4", "a1", "W4", "t4", 3), helper.make_node("Add", ["t4", "a1"], ["s2"], name="add2"),
+             helper.make_node("Relu", ["s2"], ["out2"], name="r3")]
+    g = helper.make_graph(nodes, "g", [helper.make_tensor_value_info("X", TensorProto.FLOAT, [1, 4, 8, 8])],
+                          [helper.make_tensor_value_info(o, TensorProto.FLOAT, None) for o in ("out", "out2")],
+                          [w("W1", 3), w("W2", 3), w("W3", 1), w("W4", 3)])
+    return onnx.helper.make_model(g, opset_imports=[helper.make_opsetid("", 17)])
+
+
+def test_a_convolution_named_after_the_tensor_it_writes_keeps_its_multiply_adds():
+    """ONNX Runtime names an NCHWc convolution after its output tensor, or that of the ReLU / add it
+    fused (`relu_15_nchwc`, `getitem_6_nchwc`); its MACs are found through that tensor, and a
+    tensor two convolutions could have written says nothing."""
+    lm = LayerMap.from_onnx(_conv_graph())
+    m3, m1 = 8 * 8 * 4 * 4 * 9, 8 * 8 * 4 * 4
+    assert lm.macs_of("a1_nchwc") == m3                       # c1 + its ReLU
+    assert lm.macs_of("t3_nchwc") == m1                       # c3, named after its own output
+    assert lm.macs_of("out2_nchwc") == m3                     # c4 + add + ReLU
+    assert lm.macs_of("out_nchwc") is None                    # c2 or c3: not guessed
+    assert lm.macs_of("c2") == m3                             # by its own name, as before

@@ -28,7 +28,8 @@ FRONT_END = ("norm_raw", "ratios", "norm_ratio")
 UNMAPPED = "(unmapped)"
 #: the group order of the tables (a stage group sorts by stream, then stage)
 _ORDER = ("front-end", "raw stem", "raw stage", "ratio stem", "ratio stage", "differential", "pool", "head")
-_MARKS = (re.compile(r"(_token_\d+)+$"), re.compile(r"_nchwc$"), re.compile(r"(_output_0)?$"))
+_MARKS = (re.compile(r"(_token_\d+)+$"), re.compile(r"_nchwc$"), re.compile(r"(_output_0)?$"),
+          re.compile(r"^fused "))
 
 
 def layer_of(path: str) -> str:
@@ -87,6 +88,10 @@ class LayerMap:
     compute: dict[str, dict] = field(default_factory=dict)
     #: the eager model's Conv2d / Linear calls in order, ``(path, MACs)`` (:func:`eager_compute_order`)
     order: list[tuple[str, int]] = field(default_factory=list)
+    #: output tensor of a compute node, or of an activation / residual add, -> the one compute node
+    #: it comes from or can be fused into (ONNX Runtime names an NCHWc convolution after the tensor
+    #: it, or its fused ReLU, writes)
+    fused_into: dict[str, str] = field(default_factory=dict)
 
     @classmethod
     def from_onnx(cls, *models: onnx.ModelProto) -> LayerMap:
@@ -118,6 +123,31 @@ class LayerMap:
                     self.tensors.setdefault(o, paths[n.name])
         for name, c in compute_nodes(model).items():
             self.compute.setdefault(name, {**c, "path": c["path"] or paths.get(name, "")})
+        self._add_fusions(graph, producer)
+
+    def _add_fusions(self, graph, producer: dict) -> None:
+        """``fused_into`` for each BatchNormalization/Relu/Clip/Add output whose inputs come (through BatchNormalization)
+        from exactly one compute node: the convolution a runtime would fuse it into. Two candidate
+        convolutions (a downsampling block's residual add) say nothing."""
+        def conv_of(tensor: str) -> set[str]:
+            p = producer.get(tensor)
+            while p is not None and p.op_type == "BatchNormalization":
+                p = producer.get(p.input[0])
+            return {p.name} if p is not None and p.name in self.compute else set()
+
+        for n in graph.node:
+            if n.name in self.compute and n.output:       # a convolution named after its own output
+                self.fused_into.setdefault(n.output[0], n.name)
+                continue
+            if n.op_type not in ("Relu", "Clip", "Add", "Sum", "BatchNormalization") or not n.output:
+                continue
+            ins = n.input[:1] if n.op_type == "BatchNormalization" else [i for i in n.input if i]
+            found = set().union(*(conv_of(i) for i in ins))
+            src = producer.get(n.input[0]) if n.input else None
+            if not found and n.op_type in ("Relu", "Clip") and src is not None and src.op_type in ("Add", "Sum"):
+                found = set().union(*(conv_of(i) for i in src.input if i))     # Conv + Add + ReLU, fused
+            if len(found) == 1:
+                self.fused_into.setdefault(n.output[0], found.pop())
 
     def _lookup(self, name: str) -> str:
         cands = _candidates(name)
@@ -148,6 +178,10 @@ class LayerMap:
             for c in _candidates(n):
                 if c in self.compute:
                     return self.compute[c]["macs"]
+        for n in (name, *names):         # named after the tensor of the activation it fused
+            for c in _candidates(n):
+                if c in self.fused_into:
+                    return self.compute[self.fused_into[c]]["macs"]
         return None
 
     def layer_macs(self) -> dict[str, int]:
