@@ -132,7 +132,7 @@ def run_profile(*, exports="exports", preset="tiny", archs="all", runtimes=None,
     from ..bench.runner import gemm_peaks, parse_choice, parse_threads, run_child
     from ..bench.schema import PRECISIONS
     from ..bench.stats import get_mode
-    from ..catalog import artifact_runtimes
+    from ..catalog import artifact_runtimes, latency_note
     from ..deployed import deployed_variants
     from ..hostinfo import host_info
     from ..models import get_preset, resolve_archs
@@ -140,8 +140,6 @@ def run_profile(*, exports="exports", preset="tiny", archs="all", runtimes=None,
     from .compare import across, compare
 
     get_preset(preset)
-    from ..catalog import latency_note
-    host = host_info()
     arch_list = resolve_archs(archs)
     rt_list = parse_choice(runtimes, artifact_runtimes(), "--runtime")
     pr_list = parse_choice(precisions, PRECISIONS, "--precision")
@@ -154,6 +152,7 @@ def run_profile(*, exports="exports", preset="tiny", archs="all", runtimes=None,
         raise BadInput(f"no artifact under {exports}/{preset} matches --runtime {','.join(rt_list)} "
                        f"--precision {','.join(pr_list)}")
     rule, _ = get_mode("default")
+    host = host_info()
     maps = {}
     profiles, failed = [], []
     todo = [(v, t) for t in thr for v in variants]
