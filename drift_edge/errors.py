@@ -115,6 +115,13 @@ def reason_line(e: BaseException, limit: int = 300) -> str:
     return (lines[0].strip() if lines else type(e).__name__)[:limit]
 
 
+def reported_bad_input(error) -> bool:
+    """Whether an error a worker process reported (``"<Type>: <message>"``, as the bench and profile
+    workers format an exception) was bad input: a runtime this host cannot use, an artifact it
+    cannot load. When every variant failed that way, the command exits 2, not 3."""
+    return str(error or "").startswith((f"{BadInput.__name__}:", f"{StorageError.__name__}:"))
+
+
 def is_path_error(e: BaseException) -> bool:
     return isinstance(e, PATH_ERRORS) or (isinstance(e, OSError) and e.errno in PATH_ERRNOS)
 

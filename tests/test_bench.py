@@ -107,13 +107,31 @@ def test_tampered_artifact_refused(exports, tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_bench_exits_non_zero_when_no_variant_could_be_measured(exports, tmp_path, monkeypatch, capsys):
-    # a malformed test hook makes every worker fail after discovery (nothing is refused up front)
+def test_bench_exits_2_and_writes_nothing_when_every_worker_refused_its_input(exports, tmp_path, monkeypatch,
+                                                                             capsys):
+    # a malformed test hook makes every worker refuse after discovery (nothing is refused up front):
+    # the user's to fix, as a runtime this host cannot load would be
     monkeypatch.setenv("DRIFT_EDGE_INJECT_DELAY_MS", "not-a-spec")
     rc = run("bench", "--exports", exports, "--arch", "raw-only", "--runtime", "onnxruntime", "--precision", "fp32",
-             "--threads", "1", "--quick", "--reports", "", "--no-progress")
-    assert rc == 3
-    assert "no variant could be measured" in capsys.readouterr().err
+             "--threads", "1", "--quick", "--reports", tmp_path / "reports", "--json", tmp_path / "b.json",
+             "--no-progress")
+    err = capsys.readouterr().err
+    assert rc == 2 and "no variant could be measured" in err and "DRIFT_EDGE_INJECT_DELAY_MS" in err
+    assert not (tmp_path / "reports").exists() and not (tmp_path / "b.json").exists()
+
+
+@pytest.mark.parametrize("error,code", [("RuntimeError: the runtime crashed", 3),
+                                        ("BadInput: <bytes>: ExecuTorch is not usable here", 2)])
+def test_bench_exit_code_when_no_variant_could_be_measured(monkeypatch, tmp_path, capsys, error, code):
+    """Every variant failed in its worker: a failure the user can fix (bad input reported by the
+    worker) exits 2, any other 3 (never 1, which means a check failed)."""
+    from drift_edge.bench import runner
+    doc = {"host": {}, "settings": {"preset": "tiny"}, "results": [
+        {"arch": "drift", "runtime": "executorch", "precision": "fp32", "threads": 1, "status": "failed-bench",
+         "weights": "trained", "error": error}]}
+    monkeypatch.setattr(runner, "run_bench", lambda **kw: doc)
+    rc = run("bench", "--exports", tmp_path, "--reports", "", "--no-progress")
+    assert rc == code and "no variant could be measured" in capsys.readouterr().err
 
 
 def test_a_peak_is_never_below_the_peak_at_fewer_threads():

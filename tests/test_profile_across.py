@@ -132,3 +132,20 @@ def test_a_convolution_named_after_the_tensor_it_writes_keeps_its_multiply_adds(
     assert lm.macs_of("out2_nchwc") == m3                     # c4 + add + ReLU
     assert lm.macs_of("out_nchwc") is None                    # c2 or c3: not guessed
     assert lm.macs_of("c2") == m3                             # by its own name, as before
+
+
+@pytest.mark.parametrize("error,code", [("BadInput: <bytes>: ExecuTorch is not usable here (No module named "
+                                         "'executorch'); pip install 'drift-edge[executorch]'", 2),
+                                        ("RuntimeError: the event trace holds no operator events", 3)])
+def test_profile_exit_code_when_no_variant_could_be_profiled(monkeypatch, tmp_path, capsys, error, code):
+    """Every variant failed in its worker: a runtime this host cannot use exits 2 and writes
+    nothing; any other failure exits 3 (never 1)."""
+    from drift_edge import profile as prof
+    from drift_edge.cli import main
+    doc = {"profiles": [], "comparisons": [], "across": [], "skipped": [], "failed": [
+        {"arch": "drift", "runtime": "executorch", "precision": "fp32", "threads": 1, "status": "failed-profile",
+         "error": error}]}
+    monkeypatch.setattr(prof, "run_profile", lambda **kw: doc)
+    rc = main(["profile", "--exports", str(tmp_path), "--reports", str(tmp_path / "reports"), "--no-progress"])
+    assert rc == code and "no variant could be profiled" in capsys.readouterr().err
+    assert (tmp_path / "reports").exists() == (code == 3)
