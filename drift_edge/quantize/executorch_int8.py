@@ -27,17 +27,7 @@ from ..fileio import sha256_file
 from ..hostinfo import isa_record
 from ..warninglines import warning_lines
 from .fallback import Attempt, ladder
-from .ladder import (
-    RANDOM_NOTE,
-    Built,
-    Staging,
-    kept_suffix,
-    record_failure,
-    record_fallback,
-    run_ladder,
-    shown_stats,
-    tolerance_status,
-)
+from .ladder import Built, Staging, record_failure, record_kept, run_ladder
 from .settings import SENSITIVE_SCOPES, check_weights
 
 __all__ = ["ARTIFACT_NAME", "executorch_static_variant", "settings_of"]
@@ -132,20 +122,8 @@ def executorch_static_variant(model, out_dir, *, calib_x: np.ndarray, eval_x: np
             chosen, builds, fallback = run_ladder(Attempt(), build, tolerance_pts=tolerance_pts, enabled=judged,
                                                   stages=[stages[0], stages[-1]], stage_names=list(STAGES))
             Staging.publish((chosen.path, final))
-            result = {**chosen.census, **chosen.extra, **chosen.retention}
-            result["retention"] = shown_stats(result.pop("stats", None), judged)   # one copy, redacted
-            rec.update({k: v for k, v in result.items() if k != "n_samples"})
+            record_kept(rec, chosen, builds, fallback, judged=judged, tolerance_pts=tolerance_pts, columns=_columns)
             rec["calibration"] = chosen.attempt.calibration_key
-            record_fallback(rec, chosen, builds, fallback, _columns)
-            if not judged:   # random weights: no accuracy is meaningful, agreement and cosine stay
-                rec.update(status="ok", accuracy_note=RANDOM_NOTE, accuracy=None, f1=None, accuracy_delta=None)
-                for a in rec.get("attempts", []):
-                    a.update(accuracy=None, accuracy_delta=None)
-            else:
-                rec["status"], failure = tolerance_status(result["retention"], tolerance_pts,
-                                                          kept_suffix(result["excluded"]))
-                if failure:
-                    rec["failure"] = failure
             rec["sha256"], rec["bytes"] = sha256_file(final), final.stat().st_size
         except Exception as exc:  # noqa: BLE001 - one variant failing must not stop the others
             if storage_error(exc) is not None:   # a full or failing disk stops the export

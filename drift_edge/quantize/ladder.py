@@ -174,6 +174,26 @@ def record_fallback(rec: dict, chosen: Built, builds: list[Built], fallback: dic
                        "selection": SELECTION}
 
 
+def record_kept(rec: dict, chosen: Built, builds: list[Built], fallback: dict | None, *, judged: bool,
+                tolerance_pts: float, columns: Callable[[Built, Built], dict] | None = None) -> None:
+    """The kept build's fields in a record whose build returns everything in ``census`` / ``extra`` /
+    ``retention`` (PT2E, ExecuTorch): what it is and ran, its retention (redacted on random weights,
+    :func:`shown_stats`), the attempts table, and the verdict: ``ok`` with :data:`RANDOM_NOTE` on
+    random weights, else :func:`tolerance_status` (``failure`` where it fails)."""
+    result = {**chosen.census, **chosen.extra, **chosen.retention}
+    result["retention"] = shown_stats(result.pop("stats", None), judged)   # one copy, redacted
+    rec.update({k: v for k, v in result.items() if k != "n_samples"})
+    record_fallback(rec, chosen, builds, fallback, columns)
+    if not judged:   # random weights: no accuracy is meaningful, agreement and cosine stay
+        rec.update(status="ok", accuracy_note=RANDOM_NOTE, accuracy=None, f1=None, accuracy_delta=None)
+        for a in rec.get("attempts", []):
+            a.update(accuracy=None, accuracy_delta=None)
+    else:
+        rec["status"], failure = tolerance_status(result["retention"], tolerance_pts, kept_suffix(result["excluded"]))
+        if failure:
+            rec["failure"] = failure
+
+
 def record_failure(rec: dict, exc: BaseException, final: Path, error: str | None = None) -> None:
     """A variant that raised (called in the ``except`` block; a storage error is re-raised by the
     caller, it stops the export): ``status: "failed"`` with ``error`` (default: the exception's
@@ -186,4 +206,4 @@ def record_failure(rec: dict, exc: BaseException, final: Path, error: str | None
 
 
 __all__ = ["RANDOM_NOTE", "Built", "Staging", "attempt_row", "kept_suffix", "passes", "record_failure",
-           "record_fallback", "run_ladder", "shown_stats", "tolerance_status"]
+           "record_fallback", "record_kept", "run_ladder", "shown_stats", "tolerance_status"]

@@ -26,17 +26,7 @@ from ..hostinfo import int8_saturates, isa_record
 from ..retention import retention
 from ..warninglines import warning_lines
 from .fallback import Attempt, ladder
-from .ladder import (
-    RANDOM_NOTE,
-    Built,
-    Staging,
-    kept_suffix,
-    record_failure,
-    record_fallback,
-    run_ladder,
-    shown_stats,
-    tolerance_status,
-)
+from .ladder import Built, Staging, record_failure, record_kept, run_ladder
 from .settings import SENSITIVE_SCOPES, check_weights
 
 __all__ = ["pt2e_static_variant"]
@@ -119,19 +109,7 @@ def pt2e_static_variant(model, out_dir, *, calib_x: np.ndarray, eval_x: np.ndarr
                                                   enabled=judged and bool(sensitive), stages=[named],
                                                   stage_names=["named-scopes"])
             Staging.publish((chosen.path, final))
-            result = {**chosen.census, **chosen.extra, **chosen.retention}
-            result["retention"] = shown_stats(result.pop("stats", None), judged)   # one copy, redacted
-            rec.update({k: v for k, v in result.items() if k != "n_samples"})
-            record_fallback(rec, chosen, builds, fallback, _columns)
-            if not judged:   # random weights: no accuracy is meaningful, agreement and cosine stay
-                rec.update(status="ok", accuracy_note=RANDOM_NOTE, accuracy=None, f1=None, accuracy_delta=None)
-                for a in rec.get("attempts", []):
-                    a.update(accuracy=None, accuracy_delta=None)
-            else:
-                rec["status"], failure = tolerance_status(result["retention"], tolerance_pts,
-                                                          kept_suffix(result["excluded"]))
-                if failure:
-                    rec["failure"] = failure
+            record_kept(rec, chosen, builds, fallback, judged=judged, tolerance_pts=tolerance_pts, columns=_columns)
             rec["sha256"], rec["bytes"] = sha256_file(final), final.stat().st_size
         except Exception as exc:  # noqa: BLE001 - one variant failing must not stop the others
             if storage_error(exc) is not None:   # a full or failing disk stops the export
