@@ -19,6 +19,12 @@ from .layers import group_key
 FLAG_SHARE = 0.10
 
 
+def gflops_per_s(macs, ms) -> float | None:
+    """The rate of ``macs`` multiply-adds done in ``ms`` milliseconds, in GFLOP/s (2 FLOPs each);
+    None without both."""
+    return 2 * macs / (ms / 1e3) / 1e9 if macs and ms else None
+
+
 def _peak(peaks: dict | None, precision: str) -> float | None:
     p = (peaks or {}).get(precision) or {}
     v = p.get("gflops_per_s")
@@ -51,7 +57,7 @@ def compare(fp32: dict, int8: dict, peaks: dict | None = None, sqnr: dict | None
         f_ms, i_ms = (f or {}).get("ms", 0.0), (i or {}).get("ms", 0.0)
         floor = f_ms * scale if scale is not None else None
         group_sq = [v["sqnr_db"] for k, v in sq.items() if k == name or k.startswith(name + " ")]
-        achieved = (2 * i["macs"] / (i["compute_ms"] / 1e3) / 1e9) if i and i["macs"] and i["compute_ms"] else None
+        achieved = gflops_per_s(i["macs"], i["compute_ms"]) if i else None
         rows.append({
             "group": name, "fp32_ms": f_ms, "int8_ms": i_ms, "speedup": (f_ms / i_ms) if i_ms else None,
             "int8_share": i_ms / total_i if total_i else None,
@@ -87,11 +93,11 @@ def compare(fp32: dict, int8: dict, peaks: dict | None = None, sqnr: dict | None
 
 
 def across(profiles: list[dict], peaks: dict | None = None) -> list[dict]:
-    # ``peaks``: per thread count (int) the host's effective peaks (drift_edge.profile.run.effective_peaks)
     """The same model and precision on each runtime profiled, layer group by layer group: per
     (arch, precision, threads) with two runtimes or more, each group's ms and compute rate per
     runtime against the fastest runtime (by bench p50), and the groups where the others lose
-    most. This answers "why is runtime A slower than runtime B on this model" from one run."""
+    most. This answers "why is runtime A slower than runtime B on this model" from one run.
+    ``peaks``: per thread count (int), the host's effective peaks (``run.effective_peaks``)."""
     out = []
     keys = sorted({(p["arch"], p["precision"], p["threads"]) for p in profiles})
     for arch, precision, threads in keys:
@@ -111,26 +117,24 @@ def across(profiles: list[dict], peaks: dict | None = None) -> list[dict]:
             for p in ps:
                 g = p["groups"].get(name)
                 ms[p["runtime"]] = (g or {}).get("ms", 0.0)
-                r = (2 * macs[name] / (g["compute_ms"] / 1e3) / 1e9) if g and macs[name] and g["compute_ms"] else None
+                r = gflops_per_s(macs[name], g["compute_ms"]) if g else None
                 rate[p["runtime"]] = r / peak if r and peak else None
             rows.append({"group": name, "ms": ms, "peak_fraction": rate,
                          "excess_ms": {rt: ms[rt] - ms[ref["runtime"]] for rt in ms if rt != ref["runtime"]}})
+        compute = {p["runtime"]: sum(g["compute_ms"] for g in p["groups"].values()) for p in ps}
+        total_macs = sum(macs.values())
         slower = []
         for p in ps[1:]:
             top = sorted(rows, key=lambda r: -r["excess_ms"][p["runtime"]])[:3]
             total = sum(max(0.0, r["excess_ms"][p["runtime"]]) for r in rows)
-            compute = {q["runtime"]: sum(g["compute_ms"] for g in q["groups"].values()) for q in (ref, p)}
-            total_macs = sum(macs.values())
             slower.append({
                 "runtime": p["runtime"], "bench_p50_ms": p.get("bench_p50_ms"),
                 "vs_fastest": (p["bench_p50_ms"] / ref["bench_p50_ms"])
                 if p.get("bench_p50_ms") and ref.get("bench_p50_ms") else None,
                 "node_sum_ms": p.get("node_sum_p50_ms"),
                 "compute_ms": compute[p["runtime"]], "fastest_compute_ms": compute[ref["runtime"]],
-                "compute_gflops_per_s": 2 * total_macs / (compute[p["runtime"]] / 1e3) / 1e9
-                if compute[p["runtime"]] else None,
-                "fastest_compute_gflops_per_s": 2 * total_macs / (compute[ref["runtime"]] / 1e3) / 1e9
-                if compute[ref["runtime"]] else None,
+                "compute_gflops_per_s": gflops_per_s(total_macs, compute[p["runtime"]]),
+                "fastest_compute_gflops_per_s": gflops_per_s(total_macs, compute[ref["runtime"]]),
                 "groups": [{"group": r["group"], "excess_ms": r["excess_ms"][p["runtime"]],
                             "share": r["excess_ms"][p["runtime"]] / total if total else None}
                            for r in top if r["excess_ms"][p["runtime"]] > 0]})

@@ -110,6 +110,7 @@ def effective_peaks(gemm: dict | None, profiles: list[dict]) -> dict | None:
     """Per precision the best rate this host reached in this run: the GEMM calibration's peak, or
     a layer group of a profile at the same thread count where that is faster (a vendor convolution
     kernel can beat the GEMM the calibration found), with its source."""
+    from .compare import gflops_per_s
     if gemm is None:
         return None
     out = {k: {**v, "source": f"GEMM calibration ({v.get('kernel')})"} for k, v in gemm.items()
@@ -119,7 +120,7 @@ def effective_peaks(gemm: dict | None, profiles: list[dict]) -> dict | None:
         for name, g in p["groups"].items():
             if not g["macs"] or g["compute_ms"] < MIN_PEAK_MS or any(k != prec for k in g["precisions"]):
                 continue
-            rate = 2 * g["macs"] / (g["compute_ms"] / 1e3) / 1e9
+            rate = gflops_per_s(g["macs"], g["compute_ms"])
             if rate > out.get(prec, {}).get("gflops_per_s", 0):
                 out[prec] = {"gflops_per_s": rate, "source": f"{p['runtime']} {p['precision']} {name} (profiled)"}
     return out
