@@ -66,7 +66,7 @@ def _program(data: bytes, label: str, etdump: bool = False):
         from .availability import INSTALL_HINT
         raise BadInput(f"{label}: ExecuTorch is not usable here ({reason_line(e)}); {INSTALL_HINT}") from None
     try:
-        return Runtime.get().load_program(data, enable_etdump=etdump) if etdump else Runtime.get().load_program(data)
+        return Runtime.get().load_program(data, enable_etdump=etdump)
     except Exception as e:  # noqa: BLE001 - the runtime raises RuntimeError on a corrupt program
         raise BadInput(f"{label}: ExecuTorch cannot load it as a program ({reason_line(e)}); "
                        "not a .pte, or a corrupt one") from None
