@@ -37,7 +37,7 @@ KINDS = ("absolute", "relative", "accuracy", "coverage")
 #: the best of the rounds is the least disturbed estimate of a variant)
 RELATIVE_METRICS = ("p50", "p90", "best")
 TOP_KEYS = {"name", "description", "preset", "threads", "batch", "archs", "variants", "measure", "budgets",
-            "calibrate_on_device", "hardware", "calibration", "host_class"}
+            "calibrate_on_device", "hardware", "calibration", "host_class", "allow_unjudged_latency"}
 MEASURE_KEYS = {"mode", "rounds", "remeasure_rounds", "spin", "pin", "gemm_n", "noisy_cv",
                 "warmup_runs", "warmup_s", "max_warmup_s", "min_runs", "min_s", "max_s"}
 BUDGET_KEYS = {
@@ -96,6 +96,9 @@ class Profile:
     raw: dict = field(default_factory=dict)
     #: the host class the profile targets (a device profile's CPU); None when it names none
     host_class: str | None = None
+    #: a check that judged none of the latency budgets passes only where the profile says so on
+    #: purpose (drift_edge.check.unjudged_latency); by default it exits 1
+    allow_unjudged_latency: bool = False
 
     @property
     def runtimes(self) -> list[str]:
@@ -249,6 +252,9 @@ def parse_profile(raw: dict, path="<profile>") -> Profile:
     cal = raw.get("calibrate_on_device", False)
     if not isinstance(cal, bool):
         raise _err(path, "calibrate_on_device", f"must be true or false, got {cal!r}")
+    unjudged_ok = raw.get("allow_unjudged_latency", False)
+    if not isinstance(unjudged_ok, bool):
+        raise _err(path, "allow_unjudged_latency", f"must be true or false, got {unjudged_ok!r}")
     target = None
     if "host_class" in raw:
         if not isinstance(raw["host_class"], str):
@@ -256,7 +262,8 @@ def parse_profile(raw: dict, path="<profile>") -> Profile:
         target = _host_classes(raw["host_class"], path, "host_class")[0]
     return Profile(name=name, path=Path(str(path)), preset=preset, threads=threads, batch=batch, archs=archs,
                    variants=variants, budgets=budgets, measure=measure, description=description or "",
-                   calibrate_on_device=cal, raw=raw, host_class=target)
+                   calibrate_on_device=cal, raw=raw, host_class=target,
+                   allow_unjudged_latency=unjudged_ok)
 
 
 def _budget(i, b, path, archs, threads, variants) -> Budget:

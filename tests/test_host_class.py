@@ -91,13 +91,18 @@ def test_u8s8_saturates_only_on_x86_without_vnni():
 
 
 # --------------------------------------------------------------------------- the shipped ci profile
-def test_ci_budgets_are_stated_per_host_class_for_int8_speed_ups():
+def test_ci_states_tight_int8_budgets_per_measured_class_and_a_floor_for_every_class():
     p = load_profile("ci")
     by_name: dict[str, set] = {}
+    floors = set()
     for b in p.budgets:
         if b.kind == "relative" and b.variants[0][1] == "int8-static":
-            by_name.setdefault(b.label, set()).update(b.host_classes or ())
-    assert by_name and all({"avx2", "amx"} <= classes for classes in by_name.values())
+            if b.host_classes is None:
+                floors.add(b.variants[0][0])
+            else:
+                by_name.setdefault(b.label, set()).update(b.host_classes)
+    assert by_name and all({"avx2", "amx", "avx512_vnni"} <= classes for classes in by_name.values())
+    assert floors == {"openvino", "onnxruntime"}
 
 
 def test_ci_judges_the_recorded_avx2_run_by_the_avx2_budget():
@@ -130,15 +135,16 @@ def test_ci_passes_and_fails_on_amx_numbers_by_the_amx_budget():
     assert verdict(evaluate(p, study()), "openvino int8/fp32 drift").budget_value != 0.185
 
 
-def test_a_class_without_a_budget_is_measured_and_reported_not_judged():
+def test_a_class_without_a_tight_budget_is_measured_and_reported_not_judged_by_it():
     p = load_profile("ci")
-    v = evaluate(p, study("avx512_vnni"))
+    v = evaluate(p, study("avx512"))
     ov = verdict(v, "openvino int8/fp32 drift")
     assert ov.verdict == NO_BUDGET and ov.budget_value is None and ov.measured == pytest.approx(0.6976, 1e-3)
-    assert "no budget for host class avx512_vnni" in ov.note
+    assert "no budget for host class avx512" in ov.note
+    assert verdict(v, "openvino int8/fp32 floor").verdict == "pass"      # the class-free floor judges it
     assert exit_code([x for x in v if x.verdict != "missing"]) == 0      # never a failure
-    notes = host_class_notes(p, study("avx512_vnni"), v)
-    assert notes[0].startswith("host class avx512_vnni") and any("openvino int8/fp32 drift" in n for n in notes)
+    notes = host_class_notes(p, study("avx512"), v)
+    assert notes[0].startswith("host class avx512") and any("openvino int8/fp32 drift" in n for n in notes)
 
 
 def test_budgets_for_every_class_still_hold_on_every_class():

@@ -233,7 +233,55 @@ def _with_status(v: dict, r: dict | None) -> dict:
     return v
 
 
-def exit_code(verdicts: list[Verdict]) -> int:
+#: the budget kinds that hold a latency (judged on timings, per host class)
+LATENCY_KINDS = ("absolute", "relative")
+
+
+def host_record_blank(host) -> bool:
+    """Whether a results file's ``host`` block cannot say which CPU measured it: missing, no CPU
+    model, or no ISA flags (a blanked record). A real host of no known class (an x86 without
+    AVX2) still records its model and every flag, as False."""
+    if not isinstance(host, dict):
+        return True
+    isa = host.get("isa")
+    flags = [v for v in isa.values() if isinstance(v, bool)] if isinstance(isa, dict) else []
+    return not flags or not str(host.get("cpu_model") or "").strip()
+
+
+def unjudged_latency(profile: Profile, doc: dict, verdicts: list[Verdict]) -> str | None:
+    """Why a check that holds latency budgets judged none it should have, in one line, or None.
+
+    A check whose profile states latency budgets is not a pass when (a) the results carry no
+    usable host record, so no class-scoped budget can be matched to the CPU that measured, or
+    (b) no latency verdict was judged at all (every budget stated for other host classes, or
+    measured off its target). ``check`` exits 1 with this line, unless the profile sets
+    ``allow_unjudged_latency = true`` on purpose. A profile with no latency budget (``ci-tiny``)
+    is never affected."""
+    latency = [b for b in profile.budgets if b.kind in LATENCY_KINDS]
+    if not latency or profile.allow_unjudged_latency:
+        return None
+    scoped = sorted({b.label for b in latency if b.host_classes is not None})
+    if scoped and host_record_blank(doc.get("host")):
+        return (f"nothing judged for this CPU: the results carry no host record (CPU model and ISA flags), so "
+                f"the {len(scoped)} latency budget(s) stated per host class ({'; '.join(scoped[:3])}"
+                f"{' ...' if len(scoped) > 3 else ''}) cannot be matched to the CPU that measured; re-measure with "
+                "`drift-edge check` or `drift-edge bench --json` (both record the host)")
+    judged = [v for v in verdicts if v.kind in LATENCY_KINDS and v.verdict in (PASS, FAIL)]
+    if judged:
+        return None
+    from ..hostinfo import host_class_of
+    cls = host_class_of(doc.get("host"))
+    stated = sorted({c for b in latency for c in (b.host_classes or ())})
+    return (f"nothing judged: profile {profile.name} holds {len(latency)} latency budget(s), and none of them "
+            f"applies to these results (host class {cls}"
+            + (f"; the budgets are stated for {', '.join(stated)}" if stated else "")
+            + "): measure on a host of a class the profile states, add budgets for this class (or a floor "
+              "without host_class), or set allow_unjudged_latency = true in the profile if that is intended")
+
+
+def exit_code(verdicts: list[Verdict], unjudged: str | None = None) -> int:
+    """2 a budget could not be evaluated, 1 a budget broken or nothing judged that should have
+    been (:func:`unjudged_latency`), else 0."""
     if any(v.verdict == MISSING for v in verdicts):
         return 2
-    return 1 if any(v.verdict == FAIL for v in verdicts) else 0
+    return 1 if unjudged or any(v.verdict == FAIL for v in verdicts) else 0

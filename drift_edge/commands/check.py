@@ -43,6 +43,7 @@ def _log(msg):
 def run(args) -> int:
     from ..bench.schema import validate_results
     from ..check import (
+        FAIL,
         calibrate,
         check,
         exit_code,
@@ -51,6 +52,7 @@ def run(args) -> int:
         host_class_notes,
         measure_profile,
         missing_summary,
+        unjudged_latency,
         write_profile,
     )
     from ..errors import CheckFailed
@@ -124,8 +126,11 @@ def run(args) -> int:
         (_log if line.startswith("WARNING") else print)(line)
     doc["verdicts"] = [v.to_dict() for v in verdicts]
     doc["profile"] = {"name": profile.name, "path": str(profile.path)}
-    code = exit_code(verdicts)
+    unjudged = unjudged_latency(profile, doc, verdicts)
+    code = exit_code(verdicts, unjudged)
     doc["check_exit_code"] = code
+    if unjudged:
+        doc["unjudged_latency"] = unjudged
     from ..trust import sign_results
     doc = sign_results(doc)
     if args.json:
@@ -136,7 +141,8 @@ def run(args) -> int:
     if code == 2:
         raise BadInput(missing_summary(verdicts))
     if code == 1:
-        raise CheckFailed(failure_summary(verdicts))
+        broken = [failure_summary(verdicts)] if any(v.verdict == FAIL for v in verdicts) else []
+        raise CheckFailed("; ".join(broken + ([unjudged] if unjudged else [])))
     from ..check import inconclusive_summary
     note = inconclusive_summary(verdicts)
     if note:
