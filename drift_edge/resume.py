@@ -11,7 +11,10 @@ the current model:
 - it was made with trained weights from a checkpoint whose sha256 equals the checkpoint file the
   run would export now;
 - it holds a record for every runtime and precision the run asks for (the formats and int8
-  modes), and every record that has a file verifies (size and sha256, companions included).
+  modes), and every record that has a file verifies (size and sha256, companions included);
+- every code-bearing artifact (TorchScript, ``.pt2``: drift_edge.trust) carries a valid signature
+  of this installation, so that a program placed in the folder with a re-hashed manifest is
+  never kept, and the run benches kept exports without allowing unsigned code.
 
 Anything else is exported again (the old folder is replaced as usual, only once the new export is
 complete). ``--fresh`` re-exports everything.
@@ -46,7 +49,9 @@ def reusable_export(folder: str | Path, checkpoint: str | Path, formats, modes) 
     """``(True, why)`` when the export in ``folder`` may stand for a new export of ``checkpoint``
     (the rules of this module), else ``(False, why not)``; never raises on a bad export."""
     from .artifacts import open_export
+    from .catalog import runs_code
     from .export.manifest import TOOL
+    from .trust import made_here
     from .fileio import sha256_file
     folder, checkpoint = Path(folder), Path(checkpoint)
     if not (folder / "manifest.json").is_file():
@@ -69,6 +74,9 @@ def reusable_export(folder: str | Path, checkpoint: str | Path, formats, modes) 
         for rec in export.records:
             if rec.has_file:
                 export.verify(rec)
+                if runs_code(rec.runtime) and not made_here(rec):
+                    return False, (f"its {rec.runtime}:{rec.precision} artifact is code and carries no valid "
+                                   "signature of this installation")
         export.checkpoint()
     except BadInput as e:
         return False, str(e).splitlines()[0]

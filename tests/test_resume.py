@@ -65,6 +65,31 @@ def test_a_tampered_export_is_exported_again(trained_export, tmp_path):
     assert not ok and "sha256" in why
 
 
+def _place_program(folder, name="model.ts", signature=None):
+    """What an attacker who can write into the export does: a TorchScript file beside the others and
+    a manifest record that hashes it correctly (no signature of this installation)."""
+    import hashlib
+    data = b"PK\x03\x04 not a model, a program"
+    (folder / name).write_bytes(data)
+    m = json.loads((folder / "manifest.json").read_text())
+    rec = {"path": name, "runtime": "torchscript", "precision": "fp32", "sha256": hashlib.sha256(data).hexdigest(),
+           "bytes": len(data), "status": "ok"}
+    if signature is not None:
+        rec["signature"] = signature
+    m["artifacts"].append(rec)
+    (folder / "manifest.json").write_text(json.dumps(m))
+
+
+@pytest.mark.parametrize("signature", [None, {"scheme": "hmac-sha256/v1", "key_id": "0" * 16, "mac": "0" * 64}])
+def test_a_program_placed_in_an_export_with_a_rehashed_manifest_is_never_kept(trained_export, tmp_path, signature):
+    folder, ck = trained_export
+    copy = tmp_path / "raw-only"
+    shutil.copytree(folder, copy)
+    _place_program(copy, signature=signature)
+    ok, why = reusable_export(copy, ck, ("onnx", "torchscript"), ())
+    assert not ok and "torchscript:fp32" in why and "signature" in why
+
+
 def test_a_random_init_export_is_never_kept(tiny_exports, trained_export):
     _, ck = trained_export
     ok, why = reusable_export(tiny_exports / "tiny" / "raw-only", ck, FORMATS, MODES)

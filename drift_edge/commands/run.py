@@ -182,7 +182,7 @@ def run(args) -> int:
         from ..pretrain import ensure_checkpoints
         stage(f"checkpoints ({args.preset})")
         ensure_checkpoints(args.preset, archs, root=args.checkpoints_root, data=args.data, recipe=args.recipe)
-    failed, skipped = [], []
+    failed, skipped, kept = [], [], []
     formats, modes = parse_formats(DEFAULT_FORMATS), parse_quantize(args.quantize)
     for arch in archs:
         folder = Path(args.exports) / args.preset / arch
@@ -191,6 +191,7 @@ def run(args) -> int:
         if keep:
             stage(f"export {arch} ({args.preset}): kept {folder} ({why}; --fresh exports again)")
             manifest = open_export(folder).manifest
+            kept.append(arch)
         else:
             stage(f"export {arch} ({args.preset})")
             manifest = export_arch(arch, args.preset, args.exports, quantize=args.quantize,
@@ -201,8 +202,12 @@ def run(args) -> int:
         skipped += [f"{arch} {a.runtime}:{a.precision} ({a.reason or 'skipped'})" for a in records
                     if a.status == "skipped"]
     stage("bench")
+    # Code-bearing artifacts load unsigned only where every export was made by this run (a home
+    # without a writable key signs nothing); a kept export's code was verified as signed here,
+    # so then every one is, and nothing unsigned is allowed to run.
+    made_now = not kept
     doc = run_bench(exports=args.exports, preset=args.preset, archs=archs, threads=threads,
-                    mode="thorough" if args.thorough else "quick", allow_code=True)   # made by this run
+                    mode="thorough" if args.thorough else "quick", allow_code=made_now)
     print(format_table(doc))
     paths = save_results(doc, None, args.reports)
     results = [p for p in paths if "latest" not in str(p)][:1] or paths[:1]
@@ -210,7 +215,7 @@ def run(args) -> int:
     from ..fileio import atomic_write_json
     from ..robustness import run_robustness
     rob = run_robustness(args.preset, args.exports, archs, data=args.data, n_samples=args.robustness_samples,
-                         progress=False, allow_code=True)   # the exports this run just made (signed or not)
+                         progress=False, allow_code=made_now)
     rob_path = atomic_write_json(f"{args.reports}/latest-robustness.json", rob)
     if study:
         results.append(_run_study(args, study, threads, stage))
