@@ -235,9 +235,14 @@ def test_int8_package_runs_and_agrees_with_fp32(int8_rec):
     model, out, rec = int8_rec
     assert rec["status"] == "ok", rec.get("error") or rec.get("traceback")
     assert rec["runtime"] == "pt2" and rec["precision"] == "int8-static"
-    assert rec["top1_agreement"] >= 0.9 and rec["logit_cosine"] >= 0.98
-    x = _x(256, seed=9)
     m = pt2.load_pt2(out / rec["path"])
+    # the recorded agreement is this file's on the fixture's 24 samples, whatever the host's int8 makes of
+    # their near-tied random logits (a share of 24 decides nothing: it is judged below on clear samples)
+    from drift_edge.backends.torchscript.quantize import run_torch
+    ex = _x(24, seed=3)
+    assert rec["top1_agreement"] == pytest.approx(float((m(ex).argmax(1) == run_torch(model, ex).argmax(1)).mean()))
+    assert rec["logit_cosine"] >= 0.98
+    x = _x(256, seed=9)
     assert m.metadata["precision"] == "int8-static"
     assert m.metadata["quantization"]["engine"].startswith("torchao PT2E")
     q, ref = m(x), _eager(model, x)
@@ -283,25 +288,68 @@ def test_int8_cat_shares_quantisation_parameters_and_never_warns(int8_rec):
     assert rec["cat_nodes"] and all(c["shared_qparams"] in (True, None) for c in rec["cat_nodes"])
 
 
+@pytest.fixture
+def scripted_evaluator(monkeypatch):
+    """The ladder's evaluator made certain: each build is judged on fp32's own arg-max (fp32 is right on
+    every sample) with predictions scripted per build, ``wrong[excluded]`` samples flipped; the packages
+    are built, compiled and run for real, only their accuracy is not the host's. Without it the climb
+    would hang on the host's int8 numerics: on an Ice Lake Xeon (AVX-512 VNNI) both PT2E builds of this
+    test dropped 0.00 pts on its 8 samples, the first was kept and no scope was in float."""
+    import drift_edge.quantize.pt2e as pt2e_mod
+    from drift_edge.backends.pt2 import quantize as pt2q
+    from drift_edge.retention import retention
+    built, wrong = [], {}
+    real_build = pt2q.build_package
+
+    def build_package(model, final, excluded, **kw):
+        built.append(tuple(excluded))
+        return real_build(model, final, excluded, **kw)
+
+    def judged(ref, logits, y_true, num_classes, *, tolerance_pts=None):
+        labels = ref.argmax(1)
+        pred = labels.copy()
+        k = wrong[built[-1]]
+        pred[:k] = (pred[:k] + 1) % num_classes
+        return retention(ref, np.eye(num_classes)[pred] * 4.0, labels, num_classes, tolerance_pts=tolerance_pts)
+
+    monkeypatch.setattr(pt2q, "build_package", build_package)
+    monkeypatch.setattr(pt2e_mod, "retention", judged)
+    return built, wrong
+
+
 @pytest.mark.slow
-def test_int8_failing_its_tolerance_is_retried_with_sensitive_scopes_in_float(tmp_path):
+def test_int8_failing_its_tolerance_is_retried_with_sensitive_scopes_in_float(tmp_path, scripted_evaluator):
+    """The rule, forced: the all-int8 build misses its tolerance (16 of 16 samples wrong), so it is
+    rebuilt with the sensitive scopes in float (8 of 16 wrong: still beyond, a smaller drop); none
+    passes, the smaller drop is kept and its record names the scopes it holds in float."""
     from drift_edge.backends.pt2.quantize import pt2e_available
+    from drift_edge.fileio import sha256_file
     from drift_edge.quantize.pt2e import pt2e_static_variant
     from drift_edge.quantize.settings import SENSITIVE_SCOPES
     ok, why = pt2e_available()
     if not ok:
         pytest.skip(why)
-    x = _x(8, seed=5)
-    # a tolerance no model can meet forces the fallback (an accuracy gain of 100 points)
-    rec = pt2e_static_variant(_model(), tmp_path, calib_x=x, eval_x=x, eval_y=np.zeros(8, np.int64),
-                              metadata=json.loads(_meta_json()), weights="trained", tolerance_pts=-100.0)
-    # never ok; with no discordant pair the miss is not significant: inconclusive
-    assert rec["status"] in ("failed-tolerance", "inconclusive"), rec.get("error")
-    assert [a["excluded"] for a in rec["attempts"]] == [[], list(SENSITIVE_SCOPES)]
-    assert set(rec["float_island_modules"]) == {"enc_r.stem.0", "diff.conv", "head.0", "head.3"}
-    assert 0.0 < rec["int8_mac_share"] < 1.0
+    built, wrong = scripted_evaluator
+    wrong.update({(): 16, SENSITIVE_SCOPES: 8})
+    rec = pt2e_static_variant(_model(), tmp_path, calib_x=_x(8, seed=5), eval_x=_x(16, seed=6),
+                              eval_y=np.zeros(16, np.int64), metadata=json.loads(_meta_json()), weights="trained",
+                              tolerance_pts=1.0)
+    assert built == [(), SENSITIVE_SCOPES], rec.get("error")
+    first, second = rec["attempts"]
+    assert (first["stage"], first["excluded"], second["stage"], second["excluded"]) == (
+        "default", [], "named-scopes", list(SENSITIVE_SCOPES))
+    assert (first["drop_pts"], second["drop_pts"], second["bought_back_pts"]) == (100.0, 50.0, 50.0)
+    assert first["int8_mac_share"] == 1.0 > second["int8_mac_share"] > 0.0
+    assert rec["fallback"]["chosen"] == second["label"] and rec["fallback"]["stages"] == ["named-scopes"]
+    assert "no attempt within the tolerance" in rec["fallback"]["why"]
+    # the kept build is the second: its record, its file, the scopes it holds in float
+    assert rec["status"] == "failed-tolerance" and rec["accuracy_delta"] == -0.5
     assert "after keeping enc_r.stem.0, diff, head in float" in rec["failure"]
+    assert rec["excluded"] == list(SENSITIVE_SCOPES) and rec["int8_mac_share"] == second["int8_mac_share"]
+    assert set(rec["float_island_modules"]) == {"enc_r.stem.0", "diff.conv", "head.0", "head.3"}
     assert pt2.load_pt2(tmp_path / rec["path"]).metadata["quantization"]["excluded"] == list(SENSITIVE_SCOPES)
+    assert rec["sha256"] == sha256_file(tmp_path / rec["path"])
+    assert sorted(p.name for p in tmp_path.iterdir()) == [rec["path"]]       # no attempt folder left
 
 
 @pytest.mark.slow
