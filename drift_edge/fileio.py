@@ -122,6 +122,9 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
         if isinstance(e, OSError) and e.filename in (None, tmp):    # name the file meant, never the temp file
             raise type(e)(e.errno, e.strerror, str(path)) from None
         raise
+    from . import outputs
+    if outputs.claimed(path):                 # an output check_output_file approved: enter it in the ledger
+        outputs.written(path, hashlib.sha256(data).hexdigest())
     return path
 
 
@@ -416,24 +419,9 @@ def check_output_file(path: str | os.PathLike, *, flag: str = "--json", force: b
         if (folder / "manifest.json").is_file():
             raise BadInput(f"{flag} {path} is inside the export folder {folder}; only `drift-edge export` writes "
                            "there: choose a path outside it")
-    if path.exists() and not force and path.suffix in (".json", ".toml") and not _ours(path):
-        raise BadInput(f"{flag} {path} exists and was not written by drift-edge; choose another path (or remove it)")
+    from . import outputs
+    if (path.exists() or path.is_symlink()) and not force and not outputs.ours(path):
+        raise BadInput(f"{flag} {path} exists and was not written by drift-edge on this machine (or was changed "
+                       "since); choose another path (or remove it)")
+    outputs.claim(path)
     return path
-
-
-def _ours(path: Path) -> bool:
-    """Whether an existing JSON or TOML file looks like one drift-edge writes (its results,
-    reports and profiles), read without trusting it."""
-    try:
-        with open(path, "rb") as f:
-            head = f.read(1 << 20)
-    except OSError:
-        return False
-    text = head.decode("utf-8", errors="replace")
-    if path.suffix == ".toml":
-        return text.startswith("# drift-edge") or ("[[budgets]]" in text and "preset" in text)
-    try:
-        doc = json.loads(text)
-    except ValueError:
-        return False
-    return isinstance(doc, dict) and ("schema_version" in doc or doc.get("tool") == "drift-edge")

@@ -70,7 +70,10 @@ def run(args) -> int:
         out = Path(args.out) if args.out else (profile.path if profile.calibrate_on_device else None)
         if out is None:
             raise BadInput(f"profile {profile.path} is not marked calibrate_on_device; give --out PATH")
-        check_output_file(out, flag="--out")       # before any measurement: never into an export
+        # before any measurement: never into an export, never over a file drift-edge did not write,
+        # except the profile itself where it says calibrate_on_device (it asks to be rewritten)
+        itself = profile.calibrate_on_device and Path(out).resolve() == Path(profile.path).resolve()
+        check_output_file(out, flag="--out", force=itself)
     elif args.out:
         raise BadInput("--out is where --calibrate writes a profile; give --calibrate or leave --out out")
     if args.require_signed and not args.results:
