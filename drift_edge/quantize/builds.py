@@ -107,7 +107,12 @@ def build_variant(mode: str, runtime: str, dst: Path, attempt: Attempt, job: Qua
     if runtime == "torchscript":
         census, extra, logits = _build_torchscript(mode, dst, attempt, job, settings)
     else:
-        census, extra, logits = _build_onnx(mode, dst, attempt, job, settings, work or OnnxWork())
+        work = work or OnnxWork()
+        census, extra, logits = _build_onnx(mode, dst, attempt, job, settings, work)
+        if mode == "static" and attempt.activation is None:
+            # the build resolved the activation type (requested or ``auto``): the ladder's stages read it from
+            # the build (the other type; uint8 weights where U8S8 saturates), so the build carries it
+            attempt = replace(attempt, activation=work.activation)
     return Built(excluded=list(attempt.excluded), census=census,
                  retention=retention(job.ref, logits, job.eval_y, job.num_classes,
                                      tolerance_pts=settings.tolerance_pts), extra=extra, attempt=attempt,
