@@ -265,6 +265,63 @@ def test_settings_are_frozen_and_validated():
     assert not QuantSettings.create(weights="random-init").judged
 
 
+#: the ISA flags of one host of each class (drift_edge.hostinfo.ISA_FLAGS; every other flag False)
+CLASS_FLAGS = {"avx2": {"avx2"}, "avx512": {"avx2", "avx512f"}, "avx512_vnni": {"avx2", "avx512f", "avx512_vnni"},
+               "amx": {"avx2", "avx512f", "avx512_vnni", "avx512_bf16", "amx_tile", "amx_int8", "amx_bf16"},
+               "neon_dotprod": {"asimd", "asimddp"}}
+
+
+@pytest.fixture
+def host_of_class(monkeypatch):
+    """Make drift_edge read the ISA flags of a host of the given class (hostinfo.isa_flags is what
+    host_class, int8_saturates and isa_record read), so a choice made from the host is tested on
+    every class from any host."""
+    from drift_edge import hostinfo
+
+    def become(cls: str) -> None:
+        flags = {f: f in CLASS_FLAGS[cls] for f in hostinfo.ISA_FLAGS}
+        monkeypatch.setattr(hostinfo, "isa_flags", lambda: dict(flags))
+        assert hostinfo.host_class() == cls and hostinfo.isa_record()["host_class"] == cls
+    return become
+
+
+@pytest.mark.parametrize("cls, saturates", [("avx2", True), ("avx512", True), ("avx512_vnni", False), ("amx", False),
+                                            ("neon_dotprod", False)])
+def test_reduce_range_defaults_to_the_host_class(host_of_class, cls, saturates):
+    host_of_class(cls)
+    assert int8_saturates() is saturates and QuantSettings.create().reduce_range is saturates
+    assert QuantSettings.create(reduce_range=not saturates).reduce_range is (not saturates)   # asked for: kept
+
+
+@pytest.mark.parametrize("cls", ["avx2", "avx512_vnni"])
+def test_the_weights_stage_follows_the_host_class(tiny, tmp_path, host_of_class, cls):
+    """A tolerance no build meets (-1 pt) climbs the weights stage: where U8S8 products saturate
+    (AVX2) the first build has 7-bit weights and ONNX Runtime retries with uint8 weights at 8 bits
+    (U8U8); where they do not (VNNI) the first has 8-bit weights and 7-bit is what is tried."""
+    host_of_class(cls)
+    q = tiny("raw-only")
+    s = QuantSettings.create(modes=("static",), tolerance_pts=-1.0, ort_activation="uint8", fallback=("weights",))
+    recs = by_name(quantize_variants(q["model"], q["onnx"], tmp_path, calib_x=q["calib_x"], eval_x=q["eval_x"],
+                                     eval_y=q["eval_y"], metadata={}, settings=s))
+    ort_, ts = recs["model.int8-static.onnx"], recs["model.int8-static.ts"]
+    first = cls == "avx2"       # the first build's reduce_range; the kept build's is the record's
+    rr = {"default": first, "per-tensor weights": first, "7-bit weights (reduce_range)": True,
+          "uint8 weights, 8-bit without saturation (U8U8)": False}
+    assert s.reduce_range is first and ort_["host_isa"]["host_class"] == cls
+    for r in (ort_, ts):
+        assert r["reduce_range"] is rr[r.get("fallback", {}).get("chosen", "default")]
+    tried = [(a["stage"], a["label"]) for a in ort_["attempts"]]
+    if cls == "avx2":
+        assert tried == [("default", "default"), ("weights", "uint8 weights, 8-bit without saturation (U8U8)"),
+                         ("weights", "per-tensor weights")]
+        assert "attempts" not in ts      # TorchScript has no U8U8: its 7-bit first build is all it has
+    else:
+        assert tried == [("default", "default"), ("weights", "7-bit weights (reduce_range)"),
+                         ("weights", "per-tensor weights")]
+        assert [(a["stage"], a["label"]) for a in ts["attempts"]] == [("default", "default"),
+                                                                      ("weights", "7-bit weights (reduce_range)")]
+
+
 def test_settings_object_replaces_the_keyword_knobs(tiny, tmp_path):
     q = tiny("raw-only")
     s = QuantSettings.create(modes=("dynamic",), weights="random-init")
