@@ -78,8 +78,12 @@ def test_an_int8_file_that_answers_one_class_fails_although_its_manifest_claims_
     rec = next(a for a in man["artifacts"] if a["precision"] == "int8-static" and a["runtime"] == "onnxruntime")
     data = (d / rec["path"]).read_bytes()
     rec.update(sha256=hashlib.sha256(data).hexdigest(), bytes=len(data))   # a consistent, lying manifest
+    # that claims no drop at all (set here: what the real int8 file lost is the host's int8 numerics, and
+    # on an AVX2 host with 7-bit weights raw-only has lost more than 1 pt)
+    r = rec["retention"]
+    rec["retention"] = {**r, "both_right": r["both_right"] + r["b"], "b": 0, "c": 0,
+                        "both_wrong": r["both_wrong"] + r["c"], "drop_pts": 0.0}
     (d / "manifest.json").write_text(json.dumps(man))
-    assert rec["retention"]["drop_pts"] < 1.0                                # it claims to be fine
     prof, res, out = tmp_path / "acc.toml", tmp_path / "r.json", tmp_path / "v.json"
     prof.write_text(PROFILE)
     res.write_text(json.dumps(results_doc(d, rec)))
@@ -87,7 +91,7 @@ def test_an_int8_file_that_answers_one_class_fails_although_its_manifest_claims_
                "--reports", "") == 1
     v = next(x for x in json.loads(out.read_text())["verdicts"] if x["kind"] == "accuracy")
     assert v["verdict"] == "FAIL" and v["source"] == "measured by check" and v["measured"] > 10
-    assert v["claimed_drop_pts"] == pytest.approx(rec["retention"]["drop_pts"])
+    assert v["claimed_drop_pts"] == 0.0 == rec["retention"]["drop_pts"]
     assert "int8 accuracy" in capsys.readouterr().err
 
 

@@ -262,8 +262,11 @@ def test_trained_checkpoint_export_with_int8(tmp_path):
         assert f.is_file() and a["sha256"] == sha256_file(f), a["path"]
         if p == "fp32":
             assert a["status"] == "ok" and a["accuracy"] == man["eval"]["accuracy"] and a["accuracy_delta"] == 0.0
-        else:
-            assert a["status"] in ("ok", "failed-tolerance", "failed")
+        else:   # a trained int8 variant is judged: one of the three verdicts, the one its retention table gives
+            # (which one is the host's int8 numerics: an AVX2 host's 7-bit weights lose more than a VNNI host's)
+            assert a["status"] in ("ok", "failed-tolerance", "inconclusive"), (a["path"], a.get("error"))
+            verdict = (a.get("retention") or {}).get("verdict")
+            assert verdict is None or verdict == a["status"], (a["path"], verdict, a["status"])
     from drift_edge.fileio import MARKER
     assert not [p for p in (tmp_path / "e" / "tiny" / "raw-only").iterdir() if p.name.startswith(".") and p.name != MARKER]
 

@@ -267,13 +267,17 @@ def test_named_scopes_kept_in_float_leave_their_ops_float(quantised, tmp_path):
 
 def test_broken_variant_changes_retention(quantised, tmp_path):
     """ONNX variants of a deliberately broken export (the head always says class 1) must show
-    the damage and fail the tolerance; the TorchScript variants of the right model do not."""
+    the damage and fail the tolerance; the TorchScript variants of the right model do not. The
+    tolerance (25 pts) is set so that both outcomes are certain on every host: the broken file drops
+    54 pts (22 of 48 samples wrong, significant at any int8 numerics), while the right model's int8
+    would have to flip 13 of these 48 near-boundary samples to miss it (AVX2: 2 flipped). At 10 pts
+    (5 flips) the outcome was the host's int8 rounding on random weights."""
     q = quantised("raw-only")
     broken = copy.deepcopy(q["model"])
     with torch.no_grad():
         broken.head[-1].bias[1] += 1e4
     wrong = export_onnx(broken, tmp_path / "wrong.onnx", broken.config.input_shape)
-    named_only = QuantSettings.create(modes=("static",), tolerance_pts=10.0, fallback=("named-scopes",))
+    named_only = QuantSettings.create(modes=("static",), tolerance_pts=25.0, fallback=("named-scopes",))
     recs = by_name(quantize_variants(q["model"], wrong, tmp_path, calib_x=q["calib_x"], eval_x=q["eval_x"],
                                      eval_y=q["eval_y"], metadata={}, settings=named_only))
     share_1 = float(q["eval_y"].mean())
