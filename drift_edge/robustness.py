@@ -90,7 +90,11 @@ def evaluate_predictions(preds: dict[tuple[str, str, str], list[np.ndarray]], y:
     """Result rows from predicted labels ``preds[(arch, runtime, precision)][perturbation index]``.
 
     ``top1_agreement_fp32`` compares with the fp32 variant of the same arch and runtime on the
-    same perturbed inputs (1.0 for fp32 itself; None where that runtime has no fp32 artifact).
+    same perturbed inputs (1.0 for fp32 itself; None where that runtime has no fp32 artifact), and
+    ``paired_fp32`` is the paired table against it (drift_edge.retention: ``both_right``, ``b``
+    fp32 right and this variant wrong, ``c`` the reverse, ``both_wrong``), what the report judges
+    a reduced precision's accuracy drop on: measured on the deploy session's own predictions in
+    this run, never taken from a manifest.
     """
     y = np.asarray(y)
     rows = []
@@ -99,9 +103,14 @@ def evaluate_predictions(preds: dict[tuple[str, str, str], list[np.ndarray]], y:
         ref = preds.get((arch, rt, "fp32"))
         for i, p in enumerate(suite):
             agree = None if ref is None else float((per[i] == ref[i]).mean())
-            rows.append({"arch": arch, "runtime": rt, "precision": prec, "perturbation": p.name,
-                         "kind": p.kind, "value": p.value, "accuracy": accuracy(y, per[i]),
-                         "top1_agreement_fp32": agree, "n_samples": int(len(y))})
+            row = {"arch": arch, "runtime": rt, "precision": prec, "perturbation": p.name,
+                   "kind": p.kind, "value": p.value, "accuracy": accuracy(y, per[i]),
+                   "top1_agreement_fp32": agree, "n_samples": int(len(y))}
+            if ref is not None:
+                mine, theirs = per[i] == y, ref[i] == y
+                row["paired_fp32"] = {"both_right": int((mine & theirs).sum()), "b": int((theirs & ~mine).sum()),
+                                      "c": int((mine & ~theirs).sum()), "both_wrong": int((~mine & ~theirs).sum())}
+            rows.append(row)
     return rows
 
 
@@ -144,9 +153,24 @@ def validate_robustness(doc) -> list[str]:
                 if not num(r.get(f), lo, hi, null):
                     errs.append(f"{key}[{i}].{f} must be a finite number in [{lo:g}, {hi if hi is not None else 'inf'}]"
                                 f"{' or null' if null else ''}, got {r.get(f)!r}")
+            if key == "results" and "paired_fp32" in r:
+                errs += _paired_problems(r["paired_fp32"], r.get("n_samples"), f"{key}[{i}].paired_fp32")
             if len(errs) > 20:
                 return errs
     return errs
+
+
+def _paired_problems(cells, n, at: str) -> list[str]:
+    """A ``paired_fp32`` table: four non-negative integers that add up to ``n_samples``."""
+    keys = ("both_right", "b", "c", "both_wrong")
+    if not isinstance(cells, dict) or set(cells) != set(keys):
+        return [f"{at} must be an object with {', '.join(keys)}, got {cells!r}"]
+    vals = [cells[k] for k in keys]
+    if not all(isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in vals):
+        return [f"{at} must hold non-negative integers, got {cells!r}"]
+    if sum(vals) != n:
+        return [f"{at} adds up to {sum(vals)}, not n_samples {n!r}"]
+    return []
 
 
 def retention_summary(results: list[dict]) -> list[dict]:

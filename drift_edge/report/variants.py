@@ -39,6 +39,7 @@ class MeasuredVariant:
     cpu_isa: str | None = None                 # pt2: the vector ISA the package was compiled for
     compile_s: float | None = None             # pt2: seconds AOTInductor took
     latency_note: str | None = None            # measured off its target CPU (catalog.latency_note): never ranked
+    accuracy_source: str | None = None         # where its accuracy comes from (report.measured: MEASURED / CLAIMED)
 
     @property
     def label(self) -> str:
