@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import platform
 from pathlib import Path
 
 import torch
@@ -23,16 +22,10 @@ FORMAT_VERSION = 1
 
 
 def library_versions() -> dict:
-    import numpy
-    v = {"python": platform.python_version(), "torch": torch.__version__, "numpy": numpy.__version__}
-    from importlib.metadata import PackageNotFoundError, version
-    for mod in ("onnx", "onnxruntime", "onnxscript", "fvcore", "safetensors", "openvino", "nncf", "torchao",
-                "executorch"):
-        try:   # the installed distribution's version, without importing it (openvino/nncf are heavy)
-            v[mod] = version(mod)
-        except PackageNotFoundError:
-            pass
-    return v
+    """The versions a checkpoint records: :func:`drift_edge.hostinfo.library_versions` (read from
+    the installed distributions, nothing imported)."""
+    from .hostinfo import library_versions as _versions
+    return _versions()
 
 
 def save_checkpoint(path: str | os.PathLike, model: torch.nn.Module, *, metrics: dict | None = None,

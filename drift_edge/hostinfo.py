@@ -1,4 +1,6 @@
 """What machine a number was measured on: CPU model, cores, ISA flags, host class, library versions.
+Standard library only (psutil if installed): importing it or calling :func:`host_info` imports no
+runtime and no model code.
 
 The **host class** names what a CPU's int8 and reduced-precision kernels can do, which decides how
 much int8 buys over fp32 there (docs/budgets.md, "Host classes"); budgets, ``auto`` choices and claims are
@@ -9,6 +11,7 @@ from __future__ import annotations
 
 import os
 import platform
+import sys
 from functools import lru_cache
 
 ISA_FLAGS = ("avx2", "avx512f", "avx512_vnni", "avx_vnni", "avx512_bf16", "amx_tile", "amx_int8", "amx_bf16",
@@ -124,8 +127,28 @@ def core_counts() -> dict[str, int]:
     return {"cores_logical": logical, "cores_physical": physical, "cores_usable": usable}
 
 
+#: the libraries whose versions a results file, a manifest and a checkpoint record
+LIBRARIES = ("torch", "numpy", "onnx", "onnxruntime", "onnxscript", "fvcore", "safetensors", "openvino", "nncf",
+             "torchao", "executorch")
+
+
+def library_versions() -> dict:
+    """Python's version and every installed library of :data:`LIBRARIES` (absent ones left out),
+    read from the installed distributions' metadata: nothing is imported (torch alone costs a
+    process seconds, and a deploy host may not have it)."""
+    from importlib.metadata import PackageNotFoundError, version
+    v = {"python": platform.python_version()}
+    for dist in LIBRARIES:
+        try:
+            v[dist] = version(dist)
+        except PackageNotFoundError:   # not installed, or not as a distribution (a source build on
+            mod = sys.modules.get(dist)  # sys.path): an imported module still says its version
+            if getattr(mod, "__version__", None):
+                v[dist] = str(mod.__version__)
+    return v
+
+
 def host_info() -> dict:
-    from .checkpoint import library_versions
     info = {"cpu_model": cpu_model(), **core_counts(), "machine": platform.machine(),
             "os": f"{platform.system()} {platform.release()}", "hostname": platform.node(),
             "isa": isa_flags(), "host_class": host_class(), "versions": library_versions()}

@@ -53,6 +53,27 @@ def _version_tuple(v: str) -> tuple[int, ...]:
 
 
 def _telemetry_version() -> str | None:
+    """The installed openvino-telemetry version, or None, importing neither it nor (where it is
+    installed from a wheel, or not at all) ``importlib.metadata``, which costs a bench worker of
+    ONNX Runtime tens of milliseconds (email, csv, zipfile, ...): where the package is found, its
+    ``openvino_telemetry-<version>.dist-info`` folder beside it names the version (the wheel
+    format fixes that name); anything else (an egg, a source tree) asks importlib.metadata."""
+    import importlib.util
+    try:
+        spec = importlib.util.find_spec("openvino_telemetry")
+    except (ImportError, ValueError):
+        spec = None
+    if spec is None:
+        return None
+    for where in spec.submodule_search_locations or ():
+        parent = os.path.dirname(os.path.abspath(where))
+        try:
+            names = os.listdir(parent)
+        except OSError:
+            continue
+        found = [n for n in names if n.lower().startswith("openvino_telemetry-") and n.endswith(".dist-info")]
+        if len(found) == 1:
+            return found[0][len("openvino_telemetry-"):-len(".dist-info")]
     try:
         from importlib.metadata import PackageNotFoundError, version
     except ImportError:  # pragma: no cover - Python < 3.8

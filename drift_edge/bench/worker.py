@@ -2,11 +2,27 @@
 
 Sets the thread environment and (optionally) CPU affinity *before* the runtime is imported, then
 times what deploys: ``drift_edge.runtime.load(manifest, runtime, precision, threads)`` (the
-manifest lookup, containment and sha256 verification included) and ``Classifier.predict``. Cold
-start is load + first predict; steady state is ``predict`` under the stopping rule (the
-headline), then the bare ``session.run`` the same way, so the wrapper's overhead (input checks,
-copy, softmax, arg-max) is a measured number. Prints one line ``@@DRIFT_EDGE_RESULT@@ {json}``
-on stdout. The ONNX Runtime path never imports torch.
+manifest lookup, containment and sha256 verification included) and ``Classifier.predict``; then
+steady state: ``predict`` under the stopping rule (the headline), then the bare ``session.run``
+the same way, so the wrapper's overhead (input checks, copy, softmax, arg-max) is a measured
+number. Prints one line ``@@DRIFT_EDGE_RESULT@@ {json}`` on stdout.
+
+How the start-up figures are measured (one fresh process per (variant, thread count)):
+
+- ``import_ms``: importing what a deploying process imports before it calls ``load``: the deploy
+  loader (``drift_edge.runtime``, numpy with it) and the artifact's runtime library
+  (``onnxruntime``, ``openvino``, or ``torch`` with its thread counts set), nothing else.
+- ``load_ms``: the ``drift_edge.runtime.load(...)`` call alone, in that process: what it imports
+  lazily (the backend's session module), reads, hashes, checks and compiles.
+- ``first_ms``: the first ``predict``; ``cold_start_ms = load_ms + first_ms`` is the deploy
+  loader's cold start, the runtime already imported (a robot pays ``import_ms`` once more).
+
+Before the timer the worker imports only its own small modules (errors, telemetry, catalog,
+rounds) and the standard library. The ONNX Runtime path imports neither torch nor onnx (nor
+openvino, nncf, fvcore, matplotlib; onnx only for a manifest too old to record the file's
+external data), the OpenVINO path openvino and no torch (``tests/test_worker_imports.py``). Run
+as a script it leaves with ``os._exit`` once its line is flushed: the interpreter's teardown
+(torch's takes most of a second) measures nothing and would only slow the bench.
 
 Test/diagnostic hook: ``DRIFT_EDGE_INJECT_DELAY_MS="arch:runtime:precision=ms[,...]"`` (``*``
 matches any field) adds a sleep of ``ms`` to every timed call of the matching variant, so that a
@@ -148,13 +164,15 @@ def torch_threads(threads: int) -> None:
 
 
 def import_runtime(rt: str, threads: int) -> float:
-    """Import ``rt``'s runtime (torch with its thread counts set, before anything runs); the
-    seconds it took."""
+    """Import what a process that deploys ``rt`` imports before ``load``: the deploy loader
+    (``drift_edge.runtime``) and ``rt``'s runtime (torch with its thread counts set, before
+    anything runs); the seconds it took."""
     t0 = time.perf_counter()
     from drift_edge import catalog
     backend = catalog.info(rt)
     if backend is None:
         raise BadInput(f"unknown runtime {rt!r}")
+    import drift_edge.runtime  # noqa: F401 - the deploy loader (numpy, artifacts, backends registry)
     if backend.torch_threads:
         import torch  # noqa: F401
         torch_threads(threads)
@@ -174,14 +192,14 @@ def run(spec: dict) -> dict:
     for k in THREAD_ENV:  # the parent sets these too; make sure before any runtime import
         os.environ[k] = str(threads)
     affinity = pin_to(threads) if spec.get("pin") else None
+    delay_ms = injected_delay_ms(spec["arch"], spec["runtime"], spec["precision"])
+    rt = spec["runtime"]
+    import_s = import_runtime(rt, threads)     # numpy comes with the deploy loader, so it counts here
     import numpy as np
 
     from drift_edge.bench.stats import StopRule, measure
 
     rule = StopRule(**spec["rule"])
-    delay_ms = injected_delay_ms(spec["arch"], spec["runtime"], spec["precision"])
-    rt = spec["runtime"]
-    import_s = import_runtime(rt, threads)
     x = sample_input(spec["input_shape"], spec.get("seed", 0))
     # cold start: load (verification included) + first predict, as a robot starting up pays it
     t0 = time.perf_counter()
@@ -252,4 +270,7 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    _code = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(_code)    # the result is out: skip the interpreter's teardown (module docstring)
