@@ -12,6 +12,16 @@ os.environ["DRIFT_EDGE_KEY_FILE"] = os.path.join(tempfile.mkdtemp(prefix="drift-
 
 from drift_edge.models import list_models  # noqa: E402
 
+#: set by tests/test_isa_cap.py for its re-run of the ``isa_sensitive`` tests with torch, oneDNN (and so
+#: OpenVINO's CPU plugin) and FBGEMM capped at AVX2: drift_edge then reads the capped host too (no ISA flag
+#: above AVX2), so its host-class choices (reduce_range, the fallback's weights stage) follow the kernels
+#: that run. ONNX Runtime's MLAS and XNNPACK cannot be capped and still run the host's best kernels.
+ISA_CAP_ENV = "DRIFT_EDGE_TEST_ISA_CAP"
+if os.environ.get(ISA_CAP_ENV) == "avx2":
+    from drift_edge import hostinfo  # noqa: E402
+    _host_isa_flags = hostinfo.isa_flags
+    hostinfo.isa_flags = lambda: {f: f == "avx2" and v for f, v in _host_isa_flags().items()}
+
 ARCHS = list_models()
 
 

@@ -190,6 +190,7 @@ def test_both_ir_readers_refuse_a_declaration_however_far_in(tmp_path, decl):
 
 
 # ---------------------------------------------------------------- compile, precisions, threads
+@pytest.mark.isa_sensitive
 def test_fp32_parity_as_tight_as_onnx(ir, tiny):
     from drift_edge.backends.openvino import compile_ir
     c = compile_ir(ir["xml"], threads=1, precision="fp32")
@@ -223,6 +224,7 @@ def test_static_batch_still_runs_other_batch_sizes(ir, tiny):
     np.testing.assert_allclose(seven[:1], one, rtol=1e-4, atol=1e-5)
 
 
+@pytest.mark.isa_sensitive
 def test_bf16_runs_where_supported_and_is_labelled_bf16(ir, tiny):
     from drift_edge.backends.openvino import Unsupported, bf16_supported, compile_ir
     ok, reason = bf16_supported()
@@ -258,6 +260,7 @@ def test_host_without_bf16_skips_bf16_and_keeps_int8_float_layers_f32(tiny, ir, 
     assert q["openvino"]["inference_precision_hint"] == "f32"
 
 
+@pytest.mark.isa_sensitive
 def test_fp32_is_f32_even_where_the_default_is_reduced(ir):
     from drift_edge.backends.openvino import compile_ir, host_precisions
     hp = host_precisions()
@@ -315,6 +318,7 @@ def test_front_end_stays_float(quantized, tiny):
     assert "Divide" in fake_quantize_inputs(plain) and pinfo["ignored_ops"] == []
 
 
+@pytest.mark.isa_sensitive
 def test_int8_runs_int8_on_the_cpu(quantized, tmp_path, tiny):
     from drift_edge.backends.openvino import compile_ir, save_ir
     from drift_edge.backends.openvino.census import int8_mac_share
@@ -364,6 +368,7 @@ def test_missing_nncf_gives_an_int8_skip_record(tiny, tmp_path, monkeypatch):
     assert r["path"] == "model.int8-static.xml" and not (tmp_path / r["path"]).exists()
 
 
+@pytest.mark.isa_sensitive
 def test_records_have_the_manifest_shape(tiny, tmp_path):
     from drift_edge.fileio import sha256_file
     from drift_edge.export.openvino import openvino_variants

@@ -108,6 +108,7 @@ def profiled(tiny_exports, tmp_path_factory):
     return json.loads(out.read_text())
 
 
+@pytest.mark.isa_sensitive
 @pytest.mark.slow
 def test_profile_maps_every_node_and_every_convolution_has_a_precision(profiled):
     doc = profiled
@@ -128,6 +129,7 @@ def test_profile_maps_every_node_and_every_convolution_has_a_precision(profiled)
         assert {"ratio stem", "differential", "head", "front-end"} <= set(p["groups"])
 
 
+@pytest.mark.isa_sensitive
 @pytest.mark.slow
 def test_profile_lines_fp32_and_int8_up_with_sqnr_and_skips_what_it_cannot(profiled):
     doc = profiled

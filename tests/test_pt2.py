@@ -230,6 +230,7 @@ def int8_rec(tmp_path_factory):
     return model, out, rec
 
 
+@pytest.mark.isa_sensitive
 @pytest.mark.slow
 def test_int8_package_runs_and_agrees_with_fp32(int8_rec):
     model, out, rec = int8_rec
@@ -257,6 +258,7 @@ def test_int8_package_runs_and_agrees_with_fp32(int8_rec):
     assert (q.argmax(1) == ref.argmax(1))[clear].mean() >= 0.95
 
 
+@pytest.mark.isa_sensitive
 @pytest.mark.slow
 def test_int8_package_lowers_every_conv_and_linear_to_onednn_int8(int8_rec):
     _, _, rec = int8_rec

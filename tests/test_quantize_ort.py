@@ -109,7 +109,7 @@ def test_layout_transposes_appear_only_at_level_all(tiny, arch):
     assert c["extended"]["QLinearConv"] == c["QLinearConv"] and c["extended"]["float_conv"] == c["float_conv"]
 
 
-@pytest.mark.parametrize("arch", ["drift", "raw-only"])
+@pytest.mark.parametrize("arch", ["drift", pytest.param("raw-only", marks=pytest.mark.isa_sensitive)])
 def test_static_onnx_is_numerically_close_to_fp32(tiny, arch):
     q = tiny(arch)
     ref = run_torch(q["model"], q["eval_x"])
@@ -342,6 +342,7 @@ def test_random_init_records_carry_no_accuracy(tiny, tmp_path):
 
 
 # --------------------------------------------------------------------------- TorchScript descriptor cat
+@pytest.mark.isa_sensitive
 @pytest.mark.parametrize("arch", ["drift", "concat-fusion"])
 def test_torch_static_descriptor_cat_raises_no_qparams_warning(tiny, arch):
     torch.manual_seed(0)
