@@ -180,8 +180,8 @@ def test_paper_command_writes_table1_with_seeds(tmp_path):
     out = tmp_path / "paper"
     archs, seeds = ["raw-only", "drift"], [42, 7]
     rc = main(["paper", "--arch", ",".join(archs), "--seeds", "42,7", "--epochs", "1", "--n-samples", "96",
-               "--latency-runs", "2", "--out", str(out)])
-    assert rc == 0
+               "--latency-runs", "2", "--out", str(out), "--checkpoints-root", str(tmp_path / "checkpoints")])
+    assert rc == 0     # its own checkpoints: the repository's checkpoints/ holds whatever this machine trained
     rep = json.loads((out / "paper.json").read_text())
     assert rep["seeds"] == seeds
     assert [r["arch"] for r in rep["table1"]] == archs

@@ -78,8 +78,8 @@ def test_the_isa_cap_is_in_force():
 @pytest.mark.skipif(not X86, reason="the caps name x86 ISAs (an Arm host has no AVX2 to cap at)")
 def test_the_isa_sensitive_tests_pass_again_with_the_libraries_capped_at_avx2(tmp_path):
     """One pytest process, without xdist, over ``-m "isa_sensitive and not slow"`` with the caps
-    in its environment; the cap check above must have run and passed in it. About 2 minutes on the
-    2-vCPU AVX2 EPYC."""
+    in its environment; the cap check above must have run and passed in it (9 tests, about 30 s
+    on the 2-vCPU AVX2 EPYC)."""
     if CAPPED:
         pytest.skip("already inside the capped re-run")
     from drift_edge import hostinfo
