@@ -1,10 +1,64 @@
 """What the commands print: the bench results and the budget verdicts as console tables, through
-the one renderer (:mod:`drift_edge.mdtable`)."""
+the one renderer (:mod:`drift_edge.mdtable`); how a host is named (:func:`host_label`) and how
+skipped variants are told (:func:`skipped_lines`), the same way in the console and the report."""
 from __future__ import annotations
+
+import re
 
 from . import mdtable
 
-__all__ = ["bench_table", "verdict_table"]
+__all__ = ["bench_table", "cpu_name", "host_label", "skipped_lines", "verdict_table"]
+
+#: trademark marks, and the filler words of a ``/proc/cpuinfo`` model name: "CPU" before the clock,
+#: "Processor" before the clock or at the end
+_CPU_NOISE = re.compile(r"\((?:R|TM)\)|\sCPU(?=\s*@)|\sProcessor(?=\s*(?:@|$))", re.IGNORECASE)
+
+
+def cpu_name(model) -> str:
+    """A CPU model name without its trademark marks and filler words: ``Intel(R) Xeon(R) Processor
+    @ 2.60GHz`` -> ``Intel Xeon @ 2.60GHz``; ``unknown CPU`` where none was recorded."""
+    name = re.sub(r"\s+", " ", _CPU_NOISE.sub(" ", str(model or ""))).strip()
+    return name or "unknown CPU"
+
+
+def host_label(host: dict | None) -> str:
+    """How a host is named to a reader, from a results file's ``host`` block: CPU model, host class
+    and the cores the run could use, e.g. ``AMD EPYC (avx2, 2 cores)``. Results of older versions
+    without ``host_class`` get the class their ISA flags make (:func:`drift_edge.hostinfo.host_class_of`).
+    Never the hostname: a cloud VM's is ``vm`` or a random string, and says nothing of the machine."""
+    from .hostinfo import host_class_of
+    host = host or {}
+    cores = next((host[k] for k in ("cores_usable", "cores_logical")
+                  if isinstance(host.get(k), int) and not isinstance(host.get(k), bool) and host[k] > 0), None)
+    what = [host_class_of(host)] + ([f"{cores} core{'s' if cores != 1 else ''}"] if cores else [])
+    return f"{cpu_name(host.get('cpu_model'))} ({', '.join(what)})"
+
+
+def skipped_lines(skipped, label=None) -> list[str]:
+    """One line per runtime, precision and reason for variants skipped (not failed) because this host
+    cannot build or run them: ``OpenVINO bf16 skipped for 5 variants (tiny: raw-only, drift; edge:
+    drift): <the records' reason>``. ``skipped``: ``(preset, arch, runtime, precision, reason)``
+    tuples (a repeat counts once); ``label(runtime, precision)`` names the variant (default: the
+    catalog's runtime label and the precision)."""
+    if label is None:
+        from .catalog import label as rt_label
+
+        def label(rt, prec):
+            return f"{rt_label(rt)} {prec}"
+    groups: dict[tuple, list[tuple]] = {}
+    for preset, arch, rt, prec, reason in skipped:
+        members = groups.setdefault((rt, prec, str(reason or "no reason recorded").strip()), [])
+        if (preset, arch) not in members:
+            members.append((preset, arch))
+    out = []
+    for (rt, prec, reason), members in groups.items():
+        by_preset: dict[str, list[str]] = {}
+        for preset, arch in members:
+            by_preset.setdefault(str(preset), []).append(str(arch))
+        which = "; ".join(f"{p}: {', '.join(a)}" for p, a in by_preset.items())
+        n = len(members)
+        out.append(f"{label(rt, prec)} skipped for {n} variant{'s' if n != 1 else ''} ({which}): {reason}")
+    return out
 
 
 def _f(x, fmt="{:.2f}"):
@@ -64,7 +118,7 @@ def bench_table(doc: dict) -> str:
                       for t, pp in h.get("gemm_peaks", {}).items())
     return "\n".join([
         table,
-        f"host: {h.get('cpu_model')} ({h.get('cores_usable', h.get('cores_logical'))} usable cores); "
+        f"host: {host_label(h)}; "
         f"GEMM peaks GFLOP/s: {peaks or 'n/a'}; loadavg {h.get('loadavg_before')} -> {h.get('loadavg_after')}",
         "p50: Classifier.predict (what deploys: input checks, copy, softmax); bare: the runtime call alone; "
         "vs eager: p50 speed-up over PyTorch eager fp32 at the same threads; peak%: 2*fvcore GFLOPs*batch/p50 "

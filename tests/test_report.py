@@ -209,6 +209,7 @@ def test_plots_are_real_images(report):
 
 
 def test_merge_two_hosts(bench, tmp_path):
+    from drift_edge.report.merge import host_key
     other = copy.deepcopy(bench["doc"])
     other["host"]["hostname"] = "edge-box-2"
     other["host"]["cpu_model"] = "Made-up ARM Cortex-A76"
@@ -219,18 +220,19 @@ def test_merge_two_hosts(bench, tmp_path):
     d = build_report([bench["json"], p2], bench["exports"], tmp_path / "reports", "two-hosts",
                      profiles=[{"profile": "plain", "latency_budget_ms": 10000.0, "accuracy_tolerance_pts": 1.0}])
     merged = json.loads((d / "results.json").read_text())
-    assert len(merged["hosts"]) == 2 and "edge-box-2" in merged["hosts"]
-    assert merged["hosts"]["edge-box-2"]["cpu_model"] == "Made-up ARM Cortex-A76"
+    first, second = host_key(bench["doc"]["host"]), host_key(other["host"])
+    assert second.startswith("Made-up ARM Cortex-A76 (") and first != second
+    assert len(merged["hosts"]) == 2 and second in merged["hosts"]
+    assert merged["hosts"][second]["cpu_model"] == "Made-up ARM Cortex-A76"
     assert len(merged["results"]) == 2 * len(bench["doc"]["results"])
-    assert sum(r["host"] == "edge-box-2" for r in merged["results"]) == len(bench["doc"]["results"])
+    assert sum(r["host"] == second for r in merged["results"]) == len(bench["doc"]["results"])
     md = (d / "report.md").read_text()
-    first = next(k for k in merged["hosts"] if k != "edge-box-2")
     for arch in ARCHS:
-        assert f"**{arch} (tiny) on edge-box-2 — RANDOM-INIT" in md and f"**{arch} (tiny) on {first} — RANDOM" in md
+        assert f"**{arch} (tiny) on {second} — RANDOM-INIT" in md and f"**{arch} (tiny) on {first} — RANDOM" in md
     recs = merged["recommendations"]
-    assert {r["host"] for r in recs} == {first, "edge-box-2"}
+    assert {r["host"] for r in recs} == {first, second}
     by_host = {r["host"]: r["choice"]["p50_ms"] for r in recs}
-    assert by_host["edge-box-2"] == pytest.approx(3 * by_host[first])
+    assert by_host[second] == pytest.approx(3 * by_host[first])
 
 
 def test_failed_build_keeps_previous_report(report, bench, tmp_path, monkeypatch):

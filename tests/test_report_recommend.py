@@ -185,18 +185,19 @@ def _r(arch, threads, p50):
             "batch": 1, "p50_ms": p50}
 
 
-def test_merge_keys_hosts_and_supersedes_repeats():
+def test_merge_keys_hosts_by_cpu_and_class_and_supersedes_repeats():
     a1 = _doc("box", "Xeon", [_r("drift", 1, 5.0), _r("drift", 2, 3.0)])
     a2 = _doc("box", "Xeon", [_r("drift", 1, 4.0)])          # same machine, re-measured
-    b = _doc("box", "EPYC", [_r("drift", 1, 7.0)])           # same name, other hardware
+    b = _doc("box", "EPYC", [_r("drift", 1, 7.0)])           # same hostname, other hardware
     m = merge_results([("a1.json", a1), ("a2.json", a2), ("b.json", b)])
-    assert list(m["hosts"]) == ["box", "box-2"]
-    assert m["hosts"]["box-2"]["cpu_model"] == "EPYC"
+    xeon, epyc = "Xeon (avx2, 2 cores)", "EPYC (avx2, 2 cores)"
+    assert list(m["hosts"]) == [xeon, epyc]
+    assert m["hosts"][epyc]["cpu_model"] == "EPYC"
     assert m["superseded"] == 1
     by = {(r["host"], r["threads"]): r for r in m["results"]}
     assert len(m["results"]) == 3
-    assert by[("box", 1)]["p50_ms"] == 4.0 and by[("box", 1)]["source"] == "a2.json"
-    assert by[("box-2", 1)]["p50_ms"] == 7.0
+    assert by[(xeon, 1)]["p50_ms"] == 4.0 and by[(xeon, 1)]["source"] == "a2.json"
+    assert by[(epyc, 1)]["p50_ms"] == 7.0
     with pytest.raises(BadInput):
         merge_results([])
 

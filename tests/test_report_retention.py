@@ -256,7 +256,7 @@ def test_recommendation_skips_inconclusive_and_failed_and_says_why_and_what_it_b
     assert ("not recommended although faster: drift OpenVINO int8-static @1t at 1.00 ms (failed tolerance"
             in rec["reason"])
     assert "drift ONNX Runtime int8-static @1t at 1.50 ms (inconclusive" in rec["reason"]
-    bullet = _row(setup["md"], "- roomy on box")
+    bullet = _row(setup["md"], "- roomy (drift threads 1) on Test CPU (avx2, 2 cores): ")
     assert "Speed: 4.00x ONNX Runtime fp32 and 5.00x PyTorch eager fp32" in bullet
     assert "Keeps: drop +0.10 pts [" in bullet
 
@@ -341,8 +341,8 @@ def test_a_variant_the_host_cannot_run_is_reported_skipped_with_its_reason_not_f
     path.write_text(json.dumps({"schema_version": 1, "host": host, "settings": {"mode": "quick"}, "results": results}))
     out = build_report([path], exports, tmp_path / "reports", "skip")
     head = (out / "report.md").read_text().split("\n## ", 1)[0]
-    skipped = next(line for line in head.splitlines() if "skipped, not failed" in line)
-    assert "raw-only OpenVINO bf16" in skipped and reason in skipped
+    skipped = next(line for line in head.splitlines() if "Skipped, not failed" in line)
+    assert "OpenVINO bf16 skipped for 1 variant (tiny: raw-only)" in skipped and reason in skipped
     assert not any("variant(s) failed" in line for line in head.splitlines())
 
 

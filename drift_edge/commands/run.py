@@ -26,6 +26,11 @@ DEFAULT_QUANTIZE = {"edge": "static"}
 #: paired predictions per variant against its fp32, accuracies per perturbation +-17 pts)
 ROBUSTNESS_SAMPLES = {"edge": 32}
 HELP = "the whole pipeline: train if needed, export + int8, bench, robustness, deployment report"
+DESCRIPTION = (HELP[0].upper() + HELP[1:] + ". Library notices known to be harmless here (torchao's optional "
+               "kernels, two torch 2.13 deprecations raised inside torch and torchao, NNCF and ONNX Runtime "
+               "calibration progress) are not printed: "
+               "one line at the end counts them, and DRIFT_EDGE_SHOW_LIBRARY_NOISE=1 shows them. Every other "
+               "warning and error is printed as it comes.")
 
 
 def add_arguments(p):
@@ -166,6 +171,20 @@ class _Stages:
 
 
 def run(args) -> int:
+    """The pipeline (:func:`_run`), with the library notices known to be harmless hidden and
+    explained in one line at the end (:class:`drift_edge.warninglines.LibraryNoise`)."""
+    from ..warninglines import LibraryNoise
+    noise = LibraryNoise()
+    try:
+        with noise:
+            return _run(args)
+    finally:
+        line = noise.summary()
+        if line:
+            print(line, file=sys.stderr, flush=True)
+
+
+def _run(args) -> int:
     from ..artifacts import open_export
     from ..bench.runner import format_table, run_bench, save_results
     from ..export import export_arch, parse_formats, parse_quantize
@@ -199,7 +218,7 @@ def run(args) -> int:
                                    checkpoints_root=args.checkpoints_root, force=args.force)
         records = [ArtifactRecord.from_dict(a) for a in manifest["artifacts"]]
         failed += [f"{arch} {a.runtime}:{a.precision} ({a.status})" for a in records if a.status not in ("ok", "skipped")]
-        skipped += [f"{arch} {a.runtime}:{a.precision} ({a.reason or 'skipped'})" for a in records
+        skipped += [(args.preset, arch, a.runtime, a.precision, a.why_not_ok) for a in records
                     if a.status == "skipped"]
     stage("bench")
     # Code-bearing artifacts load unsigned only where every export was made by this run (a home
@@ -207,7 +226,8 @@ def run(args) -> int:
     # so then every one is, and nothing unsigned is allowed to run.
     made_now = not kept
     doc = run_bench(exports=args.exports, preset=args.preset, archs=archs, threads=threads,
-                    mode="thorough" if args.thorough else "quick", allow_code=made_now)
+                    mode="thorough" if args.thorough else "quick", allow_code=made_now,
+                    progress=sys.stderr.isatty())   # a bar redrawn in place is noise in a log
     print(format_table(doc))
     paths = save_results(doc, None, args.reports)
     results = [p for p in paths if "latest" not in str(p)][:1] or paths[:1]
@@ -218,13 +238,14 @@ def run(args) -> int:
                          progress=False, allow_code=made_now)
     rob_path = atomic_write_json(f"{args.reports}/latest-robustness.json", rob)
     if study:
-        results.append(_run_study(args, study, threads, stage))
+        results.append(_run_study(args, study, threads, stage, skipped))
     stage("report")
     out = build_report([str(r) for r in results[:1] + results[1:]], args.exports, args.reports,
                        name=f"{args.preset}-latest", profiles=profiles, robustness=rob_path, force=args.force)
     if skipped:
-        print("variants this host cannot build or run (skipped, with the reason): " + "; ".join(skipped),
-              file=sys.stderr)
+        from ..console import skipped_lines
+        print("skipped, not failed (this host cannot build or run them):\n"
+              + "\n".join(f"  {line}" for line in skipped_lines(skipped)), file=sys.stderr)
     if failed:
         print("variants that did not pass their check (kept, marked in the manifest and report): "
               + "; ".join(failed), file=sys.stderr)
@@ -236,20 +257,24 @@ def run(args) -> int:
     return 0
 
 
-def _run_study(args, study: tuple[str, list[str]], threads, stage) -> Path:
+def _run_study(args, study: tuple[str, list[str]], threads, stage, skipped: list) -> Path:
     """Export the study's architectures with RANDOM-INIT weights (fp32 + int8-static, TorchScript,
     ONNX Runtime, OpenVINO) and bench them: what int8 buys at a size where it matters. Latency
-    only: every manifest, record and the report say random-init."""
+    only: every manifest, record and the report say random-init. Variants this host cannot build
+    are appended to ``skipped`` as ``(preset, arch, runtime, precision, reason)``."""
     from ..bench.runner import format_table, run_bench, save_results
     from ..export import export_arch
     preset, archs = study
     stage(f"latency study: export {', '.join(archs)} ({preset}, RANDOM-INIT weights, latency only)")
     for arch in archs:
-        export_arch(arch, preset, args.exports, quantize="static", random_init=True, data=args.data,
-                    formats=("torchscript", "onnx", "openvino"), force=args.force, progress=False)
+        manifest = export_arch(arch, preset, args.exports, quantize="static", random_init=True, data=args.data,
+                               formats=("torchscript", "onnx", "openvino"), force=args.force, progress=False)
+        skipped += [(preset, arch, a.runtime, a.precision, a.why_not_ok)
+                    for a in map(ArtifactRecord.from_dict, manifest["artifacts"]) if a.status == "skipped"]
     stage(f"latency study: bench {preset} ({', '.join(archs)})")
     doc = run_bench(exports=args.exports, preset=preset, archs=archs, threads=threads, mode="quick",
-                    precisions=["fp32", "bf16", "int8-static"], allow_code=True)   # made by this run
+                    precisions=["fp32", "bf16", "int8-static"], allow_code=True,   # made by this run
+                    progress=sys.stderr.isatty())
     print(format_table(doc))
     (path,) = save_results(doc, Path(args.reports) / STUDY_RESULTS, None)   # latest-bench.json stays the main bench
     print(f"wrote {path}")

@@ -7,6 +7,7 @@ import os
 from datetime import date
 from pathlib import Path
 
+from ..console import skipped_lines
 from ..errors import BadInput
 from ..fileio import atomic_write_json, atomic_write_text, check_output_dir, replace_dir, staging_dir
 from . import accuracy as acc
@@ -198,7 +199,7 @@ def weights_banner(variants: list[MeasuredVariant], random_init: set[str]) -> Ba
 
 
 def _rec_bullet(r: Recommendation, idx: dict) -> str:
-    head = f"{r.profile} on {r.host}" + (f" ({r.scope})" if r.scope else "")
+    head = f"{r.profile}" + (f" ({r.scope})" if r.scope else "") + f" on {r.host}"
     out = f"{head}: {'USE' if r.meets else 'NONE MEETS'} — {r.reason}"
     ch = r.choice
     if ch is not None:
@@ -222,10 +223,10 @@ def assemble(merged: dict, manifests: dict, variants: list[MeasuredVariant], rec
         if v.arch not in archs:
             archs.append(v.arch)
     idx = index(variants)
+    on = "; ".join(hosts) if len(hosts) == 1 else f"{len(hosts)} hosts: {'; '.join(hosts)}"   # CPU (class, cores)
     doc = ReportDoc(title=f"drift-edge deployment report: {name}",
-                    subtitle=(f"preset {', '.join(presets)}; {len(merged['results'])} measurements on "
-                              f"{len(hosts)} host(s) ({', '.join(hosts)}); {len(manifests)} export manifest(s); "
-                              f"generated {merged['created']}"))
+                    subtitle=(f"preset {', '.join(presets)}; {len(merged['results'])} measurements on {on}; "
+                              f"{len(manifests)} export manifest(s); generated {merged['created']}"))
     wb = weights_banner(variants, random_init)
     if wb:
         doc.banners.append(wb)
@@ -247,11 +248,9 @@ def assemble(merged: dict, manifests: dict, variants: list[MeasuredVariant], rec
                                              "accuracy come from the bench results alone."))
     failed = [v for v in variants if v.status not in ("ok", "inconclusive", "skipped")]
     skipped = [v for v in variants if v.status == "skipped"]
-    if skipped:
-        doc.banners.append(Banner("info", f"{len(skipped)} variant(s) skipped, not failed: this host cannot build or "
-                                          "run them: " + "; ".join(
-            f"{v.arch} {v.label}" + (f" ({v.error})" if v.error else "") for v in skipped[:6])
-            + (" ..." if len(skipped) > 6 else "")))
+    for line in skipped_lines((v.preset, v.arch, v.runtime, v.precision, v.error) for v in skipped):
+        doc.banners.append(Banner("info", f"{line}. Skipped, not failed: the host that exported them cannot "
+                                          "build or run them."))
     if failed:
         doc.banners.append(Banner("warning", f"{len(failed)} variant(s) failed: " + ", ".join(
             f"{v.arch} {v.label} ({v.status})" for v in failed[:8]) + (" ..." if len(failed) > 8 else "")))

@@ -5,7 +5,6 @@ of the host it was measured on; results never mix across hosts.
 """
 from __future__ import annotations
 
-import re
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -50,14 +49,20 @@ def load_results_file(path: str | Path) -> dict:
 
 
 def host_key(host: dict) -> str:
-    """A short, stable name for a machine: its hostname, else its CPU model."""
-    name = host.get("hostname") or host.get("cpu_model") or "unknown-host"
-    return re.sub(r"[^A-Za-z0-9._-]+", "-", str(name)).strip("-") or "unknown-host"
+    """How the report names a machine, everywhere it names one: CPU model, host class and usable
+    cores (:func:`drift_edge.console.host_label`), e.g. ``AMD EPYC (avx2, 2 cores)``; never the
+    hostname (a cloud VM's says nothing of the machine)."""
+    from ..console import host_label
+    return host_label(host)
 
 
 def _same_machine(a: dict, b: dict) -> bool:
+    """Two host blocks describe one machine: same hardware and, where both recorded one, the same
+    hostname (two boxes of one model stay two hosts)."""
     keys = ("cpu_model", "cores_logical", "cores_physical", "isa")
-    return all(a.get(k) == b.get(k) for k in keys)
+    if not all(a.get(k) == b.get(k) for k in keys):
+        return False
+    return not (a.get("hostname") and b.get("hostname") and a["hostname"] != b["hostname"])
 
 
 def _result_id(r: dict) -> tuple:
@@ -67,7 +72,7 @@ def _result_id(r: dict) -> tuple:
 
 def merge_results(docs: list[tuple[str, dict]]) -> dict:
     """Merge ``[(source_path, results_doc), ...]``. Hosts are keyed by :func:`host_key`; a second
-    machine with the same name but different hardware gets ``name-2``. A record measured twice on
+    machine with the same name (same CPU model, class and cores) gets ``name #2``. A record measured twice on
     one host (same arch, preset, runtime, precision, threads, batch) keeps the later file's copy,
     and the earlier one is counted in ``superseded``."""
     if not docs:
@@ -83,7 +88,7 @@ def merge_results(docs: list[tuple[str, dict]]) -> dict:
         base, n = key, 1
         while key in hosts and not _same_machine(hosts[key], host):
             n += 1
-            key = f"{base}-{n}"
+            key = f"{base} #{n}"
         hosts.setdefault(key, host)
         sources.append({"path": str(src), "host": key, "n_results": len(doc["results"]),
                         "settings": doc.get("settings", {})})

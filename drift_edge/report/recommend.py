@@ -394,7 +394,7 @@ def host_class_warnings(constraints, hosts: dict) -> list[str]:
         if not target or id(prof) in seen:
             continue
         seen.add(id(prof))
-        other = sorted({f"{k} ({host_class_of(h)})" for k, h in hosts.items() if host_class_of(h) != target})
+        other = sorted(k for k, h in hosts.items() if host_class_of(h) != target)   # a key names its class
         if other:
             out.append(f"profile {prof.name} targets host class {target}, but these results were measured on "
                        f"{', '.join(other)}: its budgets and recommendation describe another CPU class")

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..console import host_label
 from ..figures import new_figure, png_bytes
 from ..profile.tables import GROUP_COLUMNS, across_columns, across_lines, across_rows, group_rows, why_lines
 from .document import Image, Section, Table
@@ -68,7 +69,7 @@ def why_int8_section(doc: dict, source: str, out_dir: Path) -> Section:
     sec = Section(_headline(doc), anchor="why-int8")
     weights = {p.get("weights") for p in doc["profiles"]}
     sec.paragraphs.append(
-        f"From {source}: `drift-edge profile` on {host.get('cpu_model')} (host class {host.get('host_class')}), "
+        f"From {source}: `drift-edge profile` on {host_label(host)}, "
         f"{doc['settings'].get('runs')} profiled runs per variant, through the deploy session in a fresh process "
         "(a separate run from the bench: profiling adds overhead, stated per variant). Times are medians per node "
         "and run, summed per layer group; '% int8 peak' is against the best int8 rate this host reached in that run.")
