@@ -360,3 +360,25 @@ def test_measurements_of_files_the_export_no_longer_holds_are_flagged_on_the_fir
     head = (build_report([path], exports, tmp_path / "reports", "stale") / "report.md").read_text().split("\n## ", 1)[0]
     line = next(x for x in head.splitlines() if "no longer holds" in x)
     assert "raw-only onnxruntime:int8-static" in line
+
+
+def test_a_run_that_measured_an_int8_model_at_30_percent_never_recommends_it_on_its_claim(setup, tmp_path):
+    """The same bench results and manifests as ``setup``, plus the run's robustness measurement of
+    pt2 int8 (the variant ``setup`` recommends on its manifest's claim): measured at 30 % on clean
+    held-out inputs, 60 points below its runtime's fp32 on the same samples."""
+    rob = {"schema_version": 1, "preset": "tiny", "data": "synthetic", "weights": "trained", "perturbations": ["clean"],
+           "results": [{"arch": "drift", "runtime": "pt2", "precision": "int8-static", "perturbation": "clean",
+                        "kind": "none", "value": 0, "accuracy": 0.30, "top1_agreement_fp32": 0.35, "n_samples": 1000,
+                        "paired_fp32": {"both_right": 300, "b": 600, "c": 0, "both_wrong": 100}}],
+           "retention": []}
+    path = tmp_path / "robustness.json"
+    path.write_text(json.dumps(rob))
+    out = build_report([setup["dir"].parent.parent / "bench.json"], setup["exports"], tmp_path / "reports", "measured",
+                       profiles=[{"profile": "roomy", "latency_budget_ms": 100.0, "accuracy_tolerance_pts": 50.0,
+                                  "preset": "tiny", "arch": "drift", "threads": [1]}], robustness=path)
+    merged = json.loads((out / "results.json").read_text())
+    (rec,) = merged["recommendations"]
+    assert (rec["choice"]["runtime"], rec["choice"]["precision"]) != ("pt2", "int8-static")
+    assert "PyTorch AOTInductor (.pt2) int8-static @1t at 2.00 ms (contradicted" in rec["reason"]
+    md = (out / "report.md").read_text()
+    assert "this run measured 30.00 %" in md and "measured in this run (deploy session" in md

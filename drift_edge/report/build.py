@@ -16,6 +16,7 @@ from .target import arm_target_section
 from .why_int8 import load_profile_results, why_int8_section
 from .html import render_html
 from .markdown import render_markdown
+from .measured import apply_measured, source_line
 from .studies import load_robustness, robustness_section
 from .merge import (load_manifests, load_results_file, merge_results, stale_measurements, variant_label,
                     weights_of)
@@ -397,6 +398,9 @@ def build_report(results_paths, exports_dir, out_dir, name=None, profiles=None, 
     constraints, notes = resolve_profiles(profiles, presets=presets)
     rob = load_robustness(robustness, presets) if robustness else None    # validated before any work
     prof = load_profile_results(profile_results, presets) if profile_results else None
+    accuracy_notes = apply_measured(variants, rob)   # before any recommendation: the run's measurement, not the claim
+    line = source_line(variants)
+    notes = notes + ([line] if line else [])
     recs = make_recommendations(variants, merged, constraints, random_init=ri)
     summaries = (int8_summary(variants), pytorch_advice(variants))
 
@@ -404,7 +408,7 @@ def build_report(results_paths, exports_dir, out_dir, name=None, profiles=None, 
     try:
         plots = make_plots(variants, stage, random_init=False)   # per panel, from each preset's weights
         doc = assemble(merged, manifests, variants, recs, plots, name=name, random_init=ri, profile_notes=notes,
-                       summaries=summaries, host_warnings=host_class_warnings(constraints, merged["hosts"]))
+                       summaries=summaries, host_warnings=host_class_warnings(constraints, merged["hosts"]) + accuracy_notes)
         if rob is not None:
             doc.sections.insert(len(doc.sections) - 1, robustness_section(rob, str(robustness)))
         arm = arm_target_section(manifests, variants, exports_dir)
