@@ -61,6 +61,8 @@ TS_EXTRA_FILE = "drift_edge.json"        # TorchScript ``_extra_files`` name
 ONNX_METADATA_KEY = "drift_edge"         # ONNX ``metadata_props`` key
 OPENVINO_RT_KEY = "drift_edge"           # OpenVINO IR ``rt_info`` key
 PT2_METADATA_FILE = "drift_edge.json"    # file inside an AOTInductor ``.pt2`` package (a zip)
+#: what an artifact's embedded metadata says of the export it was made for (Artifact.check_identity)
+IDENTITY_FIELDS = ("preset", "arch", "weights")
 _SHA = re.compile(r"^[0-9a-f]{64}$")
 _CHUNK = 1 << 20
 
@@ -233,6 +235,39 @@ class Artifact:
     def metadata(self) -> dict:
         return read_metadata(self.path)
 
+    def check_identity(self, embedded) -> None:
+        """The export the artifact's embedded metadata (a dict, its JSON text, or None where it
+        carries none) says it was made for must be the one its manifest describes: preset, arch
+        and weights kind, as far as the artifact records them. BadInput (one line, both named)
+        otherwise: an artifact of another export (architecture, random-init weights) put in this
+        folder under a file name of its own, with a re-hashed manifest. Nothing to compare for an
+        artifact no manifest lists."""
+        m = self.manifest
+        if m is None or embedded is None:
+            return
+        if isinstance(embedded, (str, bytes)):
+            try:
+                embedded = json.loads(embedded)
+            except (TypeError, ValueError):
+                raise BadInput(f"{self.path}: its embedded metadata is not valid JSON; re-export it") from None
+        if not isinstance(embedded, dict):
+            raise BadInput(f"{self.path}: its embedded metadata is not a JSON object; re-export it")
+        keys = [k for k in IDENTITY_FIELDS if k in embedded]
+        if any(embedded[k] != m.get(k) for k in keys):
+            def show(d):
+                return ", ".join(f"{k} {str(d.get(k))[:64]}" for k in keys)
+            raise BadInput(f"{self.path}: the artifact was made for another export ({show(embedded)}) than its "
+                           f"manifest describes ({show(m)}); a file of another export was put in this folder: "
+                           "refused, re-export it")
+
+
+def embedded_metadata_or_none(path: str | os.PathLike) -> dict | None:
+    """:func:`read_metadata`, or None where the artifact carries no readable drift-edge metadata."""
+    try:
+        return read_metadata(path)
+    except BadInput:
+        return None
+
 
 @dataclass(frozen=True)
 class Export:
@@ -329,7 +364,10 @@ def open_export(path: str | os.PathLike) -> Export:
     if os.path.dirname(os.path.realpath(p)) != real:
         raise ContainmentError(f"{p} is a symlink to a manifest outside its folder; refused")
     m = _read_manifest(p)
-    return Export(folder, real, p, m, tuple(ArtifactRecord.from_valid(a) for a in m["artifacts"]))   # validated
+    export = Export(folder, real, p, m, tuple(ArtifactRecord.from_valid(a) for a in m["artifacts"]))   # validated
+    from .trust import note_listed_in
+    note_listed_in(export.records, export)      # a record's signature is checked against this export's identity
+    return export
 
 
 def find_exports(root: str | os.PathLike, preset: str, archs=None) -> list[Export]:

@@ -88,7 +88,7 @@ def deployed_variants(exports, preset: str, archs: Iterable[str] | None = None, 
             if not rec.has_file:
                 skipped.append({**row, "reason": rec.reason or "artifact file not written"})
                 continue
-            require_trusted(rt, rec, str(e.folder / rec.path), allow_code)
+            require_trusted(rt, rec, str(e.folder / rec.path), allow_code, e)
             art = e.verify(rec)
             variants.append(Deployed(runtime=rt, precision=prec, status=status, path=art.path, sha256=rec.sha256,
                                      bytes=rec.total_bytes, record=rec, **common))

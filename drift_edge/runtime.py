@@ -178,15 +178,25 @@ def load(path: str | os.PathLike, *, runtime: str | None = None, precision: str 
     timing an int8 variant that failed its accuracy tolerance); integrity is checked either way.
     ``threads``: intra-op threads (the runtime's default when None), 1..``backends.thread_limit()``.
     TorchScript and ``.pt2`` run code when loaded: they load only when made by this installation
-    (drift_edge.trust: the record's signature) or with ``allow_code=True``."""
+    for this export (drift_edge.trust: the record's signature) or with ``allow_code=True``. From a
+    manifest, the preset, arch and weights kind embedded in the artifact must be the manifest's
+    (:meth:`~drift_edge.artifacts.Artifact.check_identity`; code-bearing ones before they load)."""
     from .backends import check_threads
+    from .artifacts import embedded_metadata_or_none
+    from .catalog import runs_code
     from .trust import require_trusted
     threads = check_threads(threads)
     art = resolve(path, runtime=runtime, precision=precision, allow_failed=allow_failed, verify=verify)
-    require_trusted(art.runtime, art.record, str(art.path), allow_code)
+    require_trusted(art.runtime, art.record, str(art.path), allow_code, art.export)
+    if art.verified and runs_code(art.runtime):     # the export it was made for, before any of its code runs
+        art.check_identity(embedded_metadata_or_none(art.path))
     meta = _metadata(art)
     session = open_session(art, threads=threads, spin=spin)
     check_signature(art, meta, session.info)
+    emb = session.info.get("embedded_metadata")      # what was loaded says so too (OpenVINO: its rt_info)
+    if emb is None and art.verified and art.runtime == "openvino":
+        emb = embedded_metadata_or_none(art.path)
+    art.check_identity(emb)
     return Classifier(art, session, meta)
 
 

@@ -56,8 +56,8 @@ def test_a_manifest_edited_to_point_at_another_file_loses_its_signature(tiny_exp
     ts = next(r for r in man["artifacts"] if r["runtime"] == "torchscript" and r["precision"] == "fp32")
     other = next(r for r in man["artifacts"] if r["runtime"] == "torchscript" and r["precision"] != "fp32")
     ts.update(path=other["path"], sha256=other["sha256"], bytes=other["bytes"])    # consistent, but not signed so
-    assert not made_here(ts) and made_here(other)
-    assert sign(ts) != ts["signature"]
+    assert not made_here(ts, man) and made_here(other, man)
+    assert sign(ts, man) != ts["signature"]
 
 
 @pytest.mark.parametrize("command", ["bench", "robustness"])

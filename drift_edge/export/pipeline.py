@@ -259,6 +259,9 @@ def _export_arch(arch, preset, out, *, checkpoint, formats, quantize, random_ini
             _say(True, f"  {arch}: pt2 skipped: {why}")
     final = Path(out) / preset / arch
     check_output_dir(final, force=force, flag="--out")   # before any training or export work
+    if {"torchscript", "pt2"} & set(formats):
+        from ..trust import load_key
+        load_key()                                       # a key drift-edge will not use: refused before any work
     model, weights, source, ck_meta = resolve_weights(arch, preset, checkpoint=checkpoint, random_init=random_init,
                                                       checkpoints_root=checkpoints_root, progress=progress)
     cfg = model.config
@@ -364,7 +367,7 @@ def _export_arch(arch, preset, out, *, checkpoint, formats, quantize, random_ini
         for rec in artifacts:
             if rec["runtime"] == "onnxruntime" and rec.get("sha256"):
                 rec["external_data"] = check_external_data(stage / rec["path"])
-        _sign_code(artifacts, progress)
+        _sign_code(artifacts, progress, {**meta, "checkpoint": checkpoint_rec})
         records = [ArtifactRecord.from_producer(r, weights=weights) for r in artifacts]   # the one place
         manifest = build_manifest(meta, checkpoint=checkpoint_rec, eval_info=eval_info,
                                   artifacts=[r.to_dict() for r in records], host_isa=isa_record(),
@@ -515,15 +518,16 @@ def _keep_what_the_old_export_has(final: Path, manifest: dict) -> None:
                             + ", which the export in place has; it is left as it was")
 
 
-def _sign_code(artifacts: list[dict], progress: bool) -> None:
-    """Sign every TorchScript and .pt2 record with this installation's key (drift_edge.trust), so
-    they load without --trust-code here and nowhere else."""
+def _sign_code(artifacts: list[dict], progress: bool, export: dict) -> None:
+    """Sign every TorchScript and .pt2 record with this installation's key (drift_edge.trust) for
+    ``export`` (the manifest being built: preset, arch, weights, checkpoint), so they load without
+    --trust-code here, in this export, and nowhere else."""
     from ..catalog import runs_code
     from ..trust import key_path, sign
     unsigned = []
     for rec in artifacts:
         if runs_code(rec["runtime"]) and rec.get("sha256"):
-            sig = sign(rec)
+            sig = sign(rec, export)
             if sig is None:
                 unsigned.append(rec["path"])
             else:
@@ -537,10 +541,15 @@ def _reopen(stage: Path) -> None:
     """Read the staged export back the way every consumer will (drift_edge.artifacts: schema,
     containment, sha256), so an export that its own loader would refuse is never published."""
     from ..artifacts import open_export
+    from ..trust import why_not_made_here
     export = open_export(stage)
     for rec in export.records:
         if rec.has_file:
             export.verify(rec)
+        if rec.extra("signature") is not None:
+            why = why_not_made_here(rec, export)
+            if why is not None:
+                raise InternalError(f"{stage / rec.path}: the signature the export wrote does not verify ({why})")
     export.checkpoint()
 
 
