@@ -74,7 +74,7 @@ def reusable_export(folder: str | Path, checkpoint: str | Path, formats, modes) 
         for rec in export.records:
             if rec.has_file:
                 export.verify(rec)
-                if runs_code(rec.runtime) and not made_here(rec):
+                if runs_code(rec.runtime) and not made_here(rec, export):
                     return False, (f"its {rec.runtime}:{rec.precision} artifact is code and carries no valid "
                                    "signature of this installation")
         export.checkpoint()
