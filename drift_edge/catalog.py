@@ -230,6 +230,45 @@ def latency_note(runtime: str, machine: str | None) -> str | None:
     return None if str(machine or "").lower() in i.target_machines else (i.off_target or "not the target CPU")
 
 
+#: the label of every latency measured on an emulated host (drift_edge.hostinfo.emulation)
+EMULATED_NOTE = "emulated ({emulator}): not a latency"
+
+
+def emulation_note(host: dict | None) -> str | None:
+    """What every latency measured on ``host`` (a results file's ``host`` block) must say of itself
+    where that host was emulated (``host.emulated``, drift_edge.hostinfo.emulation): the time is the
+    emulator's, for any runtime; None for a real CPU."""
+    host = host if isinstance(host, dict) else {}
+    if host.get("emulated") is not True:
+        return None
+    emulator = host.get("emulator") if isinstance(host.get("emulator"), str) and host.get("emulator") else "emulator"
+    return EMULATED_NOTE.format(emulator=emulator)
+
+
+def is_emulated_note(note: str | None) -> bool:
+    """Whether a record's ``latency_note`` is :func:`emulation_note`'s (not a backend's off-target label)."""
+    return isinstance(note, str) and note.startswith("emulated (") and note.endswith("not a latency")
+
+
+def host_latency_note(runtime: str, host: dict | None) -> str | None:
+    """The label of a latency of ``runtime`` measured on ``host``: the emulation note where the
+    host was emulated (before any other: no latency of it is one), else :func:`latency_note` of its
+    machine. A labelled latency is shown, never ranked nor judged."""
+    return emulation_note(host) or latency_note(runtime, (host if isinstance(host, dict) else {}).get("machine"))
+
+
+def label_emulated(doc: dict) -> int:
+    """Give every result of a results document measured on an emulated host (``host.emulated``)
+    the emulation note where it carries none (results written by hand, or by a version that did not
+    label them), so ``check`` judges none of them; how many were labelled."""
+    note = emulation_note(doc.get("host") if isinstance(doc, dict) else None)
+    n = 0
+    for r in (doc.get("results") or []) if note else []:
+        if isinstance(r, dict) and r.get("latency_note") != note:
+            r["latency_note"], n = note, n + 1
+    return n
+
+
 def plugins() -> tuple[BackendInfo, ...]:
     """The backends registered from outside drift-edge."""
     return tuple(i for i in infos() if not i.builtin)

@@ -31,6 +31,8 @@ def host_label(host: dict | None) -> str:
     cores = next((host[k] for k in ("cores_usable", "cores_logical")
                   if isinstance(host.get(k), int) and not isinstance(host.get(k), bool) and host[k] > 0), None)
     what = [host_class_of(host)] + ([f"{cores} core{'s' if cores != 1 else ''}"] if cores else [])
+    if host.get("emulated") is True:     # drift_edge.hostinfo.emulation: an emulated CPU, never the board
+        what.append(f"emulated by {host.get('emulator') or 'an emulator'}")
     return f"{cpu_name(host.get('cpu_model'))} ({', '.join(what)})"
 
 
@@ -73,6 +75,7 @@ def _same_precision(executed: str, labelled: str) -> bool:
 
 
 def _flags(r: dict) -> str:
+    from .catalog import is_emulated_note
     flags = []
     if r.get("noisy"):
         flags.append(f"noisy(cv {r['cv']:.2f})")
@@ -89,16 +92,24 @@ def _flags(r: dict) -> str:
     ex = r.get("execution_precision")
     if ex is not None and _same_precision(ex, r["precision"]) is False:
         flags.append(f"executes {ex}")
-    if r.get("latency_note"):            # built for another CPU family (drift_edge.catalog.latency_note)
+    if is_emulated_note(r.get("latency_note")):   # measured under an emulator (catalog.emulation_note)
+        flags.append("EMULATED")
+    elif r.get("latency_note"):          # built for another CPU family (drift_edge.catalog.latency_note)
         flags.append("OFF-TARGET")
     return " ".join(flags)
 
 
 def _off_target_lines(results) -> list[str]:
-    """What an OFF-TARGET flag means, once per runtime and note."""
-    notes = sorted({(r["runtime"], r["latency_note"]) for r in results if r.get("latency_note")})
-    return [f"OFF-TARGET {rt}: {note}: parity and retention carry over to the target, this latency does not "
-            f"(bench it on the target; docs/executorch.md)" for rt, note in notes]
+    """What an EMULATED flag means, once per note, and an OFF-TARGET one, once per runtime and note."""
+    from .catalog import is_emulated_note
+    emulated = sorted({r["latency_note"] for r in results if is_emulated_note(r.get("latency_note"))})
+    notes = sorted({(r["runtime"], r["latency_note"]) for r in results
+                    if r.get("latency_note") and not is_emulated_note(r["latency_note"])})
+    return ([f"EMULATED: {note}: every time in this table is the emulator's; outputs, kernels chosen and exit "
+             "codes carry over to the board, no latency does (never ranked, never judged: bench on the board)"
+             for note in emulated]
+            + [f"OFF-TARGET {rt}: {note}: parity and retention carry over to the target, this latency does not "
+               f"(bench it on the target; docs/executorch.md)" for rt, note in notes])
 
 
 def bench_table(doc: dict) -> str:

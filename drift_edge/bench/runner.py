@@ -17,7 +17,7 @@ from .discover import carried, discover_variants
 from .gemm import PRECISIONS as GEMM_PRECISIONS
 from .gemm import peak_precision
 from .rounds import Round
-from ..catalog import latency_note
+from ..catalog import host_latency_note
 from ..catalog import runtimes as known_runtimes
 from .schema import PRECISIONS, BenchRecord
 from .stats import NOISY_CV, StopRule, get_mode, median, percentile, summarize
@@ -247,7 +247,7 @@ def run_bench(*, exports="exports", preset: str = "tiny", archs="all", runtimes=
     for v, t in jobs:
         records.append(_aggregate(v, t, batch, results[(v.key, t)], gemm_best.get(t), usable, pin, spin, noisy_cv))
         records[-1].host_class = host["host_class"]
-        records[-1].latency_note = latency_note(v.runtime, host.get("machine"))
+        records[-1].latency_note = host_latency_note(v.runtime, host)   # emulated / off-target
     hold_peaks(records, gemm_best, log)
     host["gemm_peaks"] = {str(t): {p: {k: (round(v, 3) if isinstance(v, float) else v) for k, v in pk.items()}
                                    for p, pk in g.items()} for t, g in gemm_best.items()}

@@ -260,6 +260,14 @@ def _host_problems(host: dict, at: str, complete: bool) -> list[str]:
         v = host.get(k)
         if v is not None and not (isinstance(v, dict) and all(_is_num(x) and x > 0 for x in v.values())):
             errs.append(f"{at}.{k} must map thread counts to positive numbers, got {v!r}")
+    # run under a user-mode emulator (drift_edge.hostinfo.emulation): no latency of it is one
+    if host.get("emulated") is not None and not isinstance(host["emulated"], bool):
+        errs.append(f"{at}.emulated must be true, false or null, got {host['emulated']!r}")
+    if host.get("emulator") is not None and not isinstance(host["emulator"], str):
+        errs.append(f"{at}.emulator must be a string or null, got {host['emulator']!r}")
+    ev = host.get("emulation_evidence")
+    if ev is not None and not (isinstance(ev, list) and all(isinstance(x, str) for x in ev)):
+        errs.append(f"{at}.emulation_evidence must be a list of strings or null, got {ev!r}")
     return errs
 
 

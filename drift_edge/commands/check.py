@@ -92,6 +92,8 @@ def run(args) -> int:
         errs = validate_results(doc, args.results)
         if errs:
             raise BadInput(f"{errs[0]}" + (f" (+{len(errs) - 1} more problems)" if len(errs) > 1 else ""))
+        from ..catalog import label_emulated
+        label_emulated(doc)          # an emulated host's latencies are never judged, labelled or not
         from ..check import stale_records
         stale = stale_records(doc, args.exports)
         if stale:

@@ -133,7 +133,7 @@ def run_profile(*, exports="exports", preset="tiny", archs="all", runtimes=None,
     from ..bench.runner import gemm_peaks, parse_choice, parse_threads, run_child
     from ..bench.schema import PRECISIONS
     from ..bench.stats import get_mode
-    from ..catalog import artifact_runtimes, latency_note
+    from ..catalog import artifact_runtimes, host_latency_note
     from ..deployed import deployed_variants
     from ..hostinfo import host_info
     from ..models import get_preset, resolve_archs
@@ -190,7 +190,7 @@ def run_profile(*, exports="exports", preset="tiny", archs="all", runtimes=None,
             p = profile_record(res, maps[v.arch][0])
             p["weights"], p["preset"] = v.weights, preset
             p["census_check"] = census_check(p, v.record)
-            p["latency_note"] = latency_note(v.runtime, host.get("machine"))
+            p["latency_note"] = host_latency_note(v.runtime, host)
             profiles.append(p)
     finally:
         bar.close()

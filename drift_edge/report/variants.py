@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from ..catalog import latency_note
+from ..catalog import host_latency_note
 from ..models import list_models
 from ..records import RANDOM_SAFE
 from .merge import find_artifact, records_of, variant_key, variant_label
@@ -116,7 +116,8 @@ def collect_variants(merged: dict, manifests: dict[str, dict]) -> list[MeasuredV
         if v is None:
             v = variants[key] = MeasuredVariant(host=r["host"], preset=preset, arch=r["arch"], runtime=r["runtime"],
                                         precision=r["precision"])
-            v.latency_note = latency_note(r["runtime"], (merged["hosts"].get(r["host"]) or {}).get("machine"))
+            v.latency_note = (r.get("latency_note")     # the bench's label: emulated host, off-target runtime
+                              or host_latency_note(r["runtime"], merged["hosts"].get(r["host"])))
             _fill_from_manifest(v, manifests.get(f"{preset}/{r['arch']}"), r.get("artifact"))
         v.by_threads[int(r["threads"])] = r
         if r.get("weights"):
