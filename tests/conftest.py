@@ -25,6 +25,15 @@ if os.environ.get(ISA_CAP_ENV) == "avx2":
 ARCHS = list_models()
 
 
+@pytest.fixture(autouse=True)
+def _in_a_scratch_folder(tmp_path, monkeypatch):
+    """Every test runs in its own empty folder, so a command's default outputs (``reports/``,
+    ``exports/``, ``checkpoints/``) land there and never in the checkout: there a user's own
+    ``drift-edge run`` may have written ``reports/latest-bench.json`` (the README's first command),
+    which the output ledger rightly refuses to let a test's command replace."""
+    monkeypatch.chdir(tmp_path)
+
+
 @pytest.fixture(params=ARCHS)
 def arch(request):
     return request.param
