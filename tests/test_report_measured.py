@@ -85,3 +85,14 @@ def test_robustness_rows_carry_a_valid_paired_table_and_a_bad_one_is_refused():
     assert any("adds up to" in e for e in validate_robustness(doc))
     row["paired_fp32"] = {"b": "x"}
     assert any("paired_fp32 must be an object" in e for e in validate_robustness(doc))
+
+
+def test_a_robustness_file_without_a_clean_perturbation_measures_nothing_here():
+    fp32, int8 = np.arange(N) < 1890, np.arange(N) < 100
+    doc = robustness_doc(int8, fp32)
+    for r in doc["results"]:
+        r.update(perturbation="gauss-0.05", kind="noise")
+    doc["perturbations"] = ["gauss-0.05"]
+    v = claimed_int8()
+    assert apply_measured([v], doc) == []
+    assert v.status == "ok" and v.accuracy_source == CLAIMED

@@ -32,13 +32,13 @@ REDUCED = ("bf16", "int8-dynamic", "int8-static")
 
 
 def clean_rows(robustness: dict | None, preset: str) -> dict[tuple[str, str, str], dict]:
-    """``{(arch, runtime, precision): row}`` of the robustness doc's clean (unperturbed) rows."""
+    """``{(arch, runtime, precision): row}`` of the robustness doc's clean (unperturbed) rows: the
+    perturbation named ``clean`` of kind ``none`` (drift_edge.perturb.standard_suite); a document
+    without one measured nothing this module can use, and gives ``{}``."""
     if not robustness or robustness.get("preset") != preset or robustness.get("weights") != "trained":
         return {}
-    names = robustness.get("perturbations") or []
-    clean = names[0] if names else "clean"
     return {(r["arch"], r["runtime"], r["precision"]): r for r in robustness.get("results", [])
-            if r.get("perturbation") == clean}
+            if r.get("perturbation") == "clean" and r.get("kind", "none") == "none"}
 
 
 def _measured_retention(cells: dict, claimed: dict | None) -> dict:
