@@ -322,3 +322,25 @@ def test_the_report_never_ranks_nor_recommends_an_emulated_latency():
     assert len(candidates_for(vs, "pi5", c)) == 2
     ranks = [row[0] for t in ranking_tables(vs) if t.title.endswith(" on emu") for row in t.rows]
     assert ranks and set(ranks) == {"—"}
+
+
+def test_a_bench_run_the_lane_marks_emulated_labels_every_record(tmp_path, monkeypatch, capsys):
+    """A real (tiny, quick) bench with ``DRIFT_EDGE_EMULATED=1``, as the emulated Arm lane runs it:
+    the host record says so, every record carries the note, the console table flags it."""
+    from cli_run import run
+    from drift_edge.export import export_arch
+    export_arch("raw-only", "tiny", tmp_path / "exports", random_init=True, formats=("onnx",), quantize="none",
+                progress=False)
+    monkeypatch.setenv("DRIFT_EDGE_EMULATED", "1")
+    out = tmp_path / "bench.json"
+    rc = run("bench", "--exports", tmp_path / "exports", "--preset", "tiny", "--arch", "raw-only", "--runtime",
+             "onnxruntime", "--precision", "fp32", "--threads", "1", "--quick", "--json", out,
+             "--reports", tmp_path / "reports", "--no-progress")
+    cap = capsys.readouterr()
+    text = cap.out
+    assert rc == 0, cap.out + cap.err
+    doc = json.loads(out.read_text())
+    assert validate_results(doc) == []
+    assert doc["host"]["emulated"] is True and doc["host"]["emulator"] == "qemu-user"
+    assert doc["results"] and all(r["latency_note"] == NOTE for r in doc["results"])
+    assert "EMULATED" in text and f"EMULATED: {NOTE}" in text
