@@ -17,6 +17,7 @@ write still succeeds and the next run refuses to replace that file, saying how t
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from pathlib import Path
@@ -86,7 +87,6 @@ def written(path, sha256: str) -> bool:
 
 def ours(path) -> bool:
     """Whether the file at ``path`` is one drift-edge wrote here and nobody changed since."""
-    from .fileio import sha256_file
     p = Path(path)
     if p.is_symlink() or not p.is_file():
         return False
@@ -94,6 +94,10 @@ def ours(path) -> bool:
     if want is None:
         return False
     try:
-        return sha256_file(p) == want
+        digest = hashlib.sha256()
+        with open(p, "rb") as f:
+            for chunk in iter(lambda: f.read(1 << 20), b""):
+                digest.update(chunk)
     except OSError:
         return False
+    return digest.hexdigest() == want
