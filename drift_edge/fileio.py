@@ -17,12 +17,19 @@ MAX_DOC_DEPTH = 32
 
 
 def read_text_file(path: str | os.PathLike, what: str, *, max_bytes: int = MAX_DOC_BYTES) -> str:
-    """The UTF-8 text of a file the user gave, at most ``max_bytes`` read (``/dev/zero`` or a huge
-    file is refused, not read to the end); BadInput naming ``what`` and the path otherwise."""
+    """The UTF-8 text of a file the user gave, at most ``max_bytes`` read (a huge file is refused,
+    not read to the end); only a regular file is read: a FIFO (which would block until somebody
+    writes), a device (``/dev/zero``) or a socket is refused at once, from the opened file's own
+    ``fstat``. BadInput naming ``what`` and the path otherwise."""
+    import stat
+
     from .errors import BadInput
     path = Path(path)
     try:
-        with open(path, "rb") as f:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+        with os.fdopen(fd, "rb") as f:
+            if not stat.S_ISREG(os.fstat(f.fileno()).st_mode):
+                raise BadInput(f"{what} {path} is not a regular file (a FIFO, device or socket); give the file itself")
             raw = f.read(max_bytes + 1)
     except FileNotFoundError:
         raise BadInput(f"{what} {path} not found") from None

@@ -112,6 +112,8 @@ class Profile:
 def resolve_profile_path(name_or_path: str) -> Path:
     p = Path(name_or_path)
     if p.suffix == ".toml" or p.is_file() or "/" in str(name_or_path):
+        if p.exists() and not p.is_file():
+            raise BadInput(f"profile {p} is not a regular file (a folder, FIFO, device or socket); give a profile TOML")
         if not p.is_file():
             raise BadInput(f"profile {p} does not exist")
         return p

@@ -67,3 +67,17 @@ def test_an_unreadable_or_hostile_ledger_means_nothing_is_ours(tmp_path, monkeyp
     assert not outputs.ours(out)
     outputs.ledger_path().write_text("not json")
     assert not outputs.ours(out)
+
+
+@pytest.mark.parametrize("make", ["fifo", "device"])
+def test_a_fifo_or_device_given_as_results_or_profile_is_refused_at_once(tmp_path, capsys, make):
+    import os
+    if make == "fifo":
+        path = tmp_path / "results.json"
+        os.mkfifo(path)                      # no writer: an open for reading without O_NONBLOCK would block
+    else:
+        path = "/dev/zero"
+    assert run("check", "--profile", "ci", "--results", path, "--reports", "") == 2
+    assert "not a regular file" in capsys.readouterr().err
+    assert run("check", "--profile", path, "--results", path, "--reports", "") == 2
+    assert "not a regular file" in capsys.readouterr().err
