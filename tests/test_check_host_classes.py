@@ -198,3 +198,9 @@ def test_allow_unjudged_latency_must_be_a_boolean(tmp_path, capsys):
     prof.write_text(OTHER_CLASS_ONLY.format(extra='allow_unjudged_latency = "yes"'))
     assert check_cli(tmp_path, vnni_doc(), prof) == 2
     assert "allow_unjudged_latency must be true or false" in capsys.readouterr().err
+
+
+def test_results_judged_with_no_export_at_hand_say_they_were_compared_with_nothing(tmp_path, capsys):
+    assert check_cli(tmp_path, vnni_doc()) == 0
+    err = capsys.readouterr().err
+    assert "no export under" in err and "compared with no manifest" in err and "--require-signed" in err

@@ -99,6 +99,13 @@ def run(args) -> int:
         if stale:
             raise BadInput(f"results {args.results}: {stale[0]}" + (f" (+{len(stale) - 1} more)" if len(stale) > 1 else "")
                            + "; these numbers describe other files: re-measure with `drift-edge check` (no --results)")
+        at_hand = {(r.get("preset"), r.get("arch")) for r in doc["results"]
+                   if (Path(args.exports) / str(r.get("preset")) / str(r.get("arch")) / "manifest.json").is_file()}
+        if not at_hand:
+            _log(f"NOTE: no export under {args.exports} matches these results, so their files were compared with no "
+                 "manifest (give --exports DIR to compare them)"
+                 + ("" if args.require_signed else "; they are judged as given, unsigned unless --require-signed "
+                                                   "checks their signature"))
         got = {r.get("preset") for r in doc["results"]}
         if got - {profile.preset}:
             raise BadInput(f"results {args.results} are for preset {', '.join(sorted(map(str, got)))}, "
