@@ -364,10 +364,7 @@ def open_export(path: str | os.PathLike) -> Export:
     if os.path.dirname(os.path.realpath(p)) != real:
         raise ContainmentError(f"{p} is a symlink to a manifest outside its folder; refused")
     m = _read_manifest(p)
-    export = Export(folder, real, p, m, tuple(ArtifactRecord.from_valid(a) for a in m["artifacts"]))   # validated
-    from .trust import note_listed_in
-    note_listed_in(export.records, export)      # a record's signature is checked against this export's identity
-    return export
+    return Export(folder, real, p, m, tuple(ArtifactRecord.from_valid(a) for a in m["artifacts"]))   # validated
 
 
 def find_exports(root: str | os.PathLike, preset: str, archs=None) -> list[Export]:

@@ -225,30 +225,10 @@ def _show(identity: Mapping) -> str:
             + (f"{ck[:12]}..." if isinstance(ck, str) else "none"))
 
 
-#: id(record) -> the identity of the export whose manifest it was read from (:func:`note_listed_in`)
-_LISTED_IN: dict[int, dict] = {}
-
-
-def note_listed_in(records, export) -> None:
-    """Remember that ``records`` (ArtifactRecords) were read from ``export``'s manifest, so that
-    :func:`made_here` binds them to it where a caller passes no export (drift_edge.artifacts calls
-    this when it opens an export). The entry goes with the record."""
-    import weakref
-    identity = export_identity(export)
-    for rec in records:
-        key = id(rec)
-        try:
-            weakref.finalize(rec, _LISTED_IN.pop, key, None)
-        except TypeError:           # not weak-referenceable: made_here binds it only when given the export
-            continue
-        _LISTED_IN[key] = identity
-
-
 def why_not_made_here(rec, export=None) -> str | None:
     """None when ``rec``'s signature verifies with this installation's key for ``export`` (an
-    Export or a manifest), else why not, in a phrase. Without ``export``: for the export whose
-    manifest the record was read from (:func:`note_listed_in`), else (a bare dict) for the export
-    the signature names."""
+    Export or a manifest), else why not, in a phrase. Without ``export``, only against the export
+    the signature itself names (a bare record): every loader passes the export that lists it."""
     if rec is None:
         return "it has no manifest record"
     sig = _signature_of(rec)
@@ -267,8 +247,8 @@ def why_not_made_here(rec, export=None) -> str | None:
     want = _mac(key, claimed, rec)
     if want is None or not hmac.compare_digest(sig["mac"], want):
         return "its record carries no valid signature of this installation"
-    have = export_identity(export) if export is not None else _LISTED_IN.get(id(rec))
-    if have is not None:
+    if export is not None:
+        have = export_identity(export)
         if claimed != have:
             return f"it was signed here for another export ({_show(claimed)}), its manifest is {_show(have)}"
     return None
@@ -276,11 +256,11 @@ def why_not_made_here(rec, export=None) -> str | None:
 
 def made_here(rec, export=None) -> bool:
     """Whether a record's signature verifies with this installation's key, for ``export`` (the
-    Export or manifest it is listed in; None: the one it was read from, see :func:`why_not_made_here`)."""
+    Export or manifest it is listed in; None: only the export the signature names)."""
     return why_not_made_here(rec, export) is None
 
 
-def require_trusted(runtime: str, rec, label: str, allow_code: bool, export=None) -> None:
+def require_trusted(runtime: str, rec, label: str, allow_code: bool, export) -> None:
     """BadInput unless ``runtime`` is not code, the caller allows code, or ``rec`` was made here
     for ``export`` (the Export whose manifest lists it)."""
     from .catalog import runs_code
