@@ -49,6 +49,16 @@ def measure_profile(profile: Profile, *, exports="exports", quick: bool = False,
     return doc, remeasure
 
 
+def _manifest_path(exports, r: dict):
+    from pathlib import Path
+    return Path(exports) / str(r.get("preset")) / str(r.get("arch")) / "manifest.json"
+
+
+def exports_at_hand(doc: dict, exports="exports") -> set[tuple]:
+    """The ``(preset, arch)`` of a results file's records whose export is under ``exports``."""
+    return {(r.get("preset"), r.get("arch")) for r in doc.get("results", []) if _manifest_path(exports, r).is_file()}
+
+
 def stale_records(doc: dict, exports="exports") -> list[str]:
     """One line per record whose sha256 is not the one the export under ``exports`` now lists for
     that variant (the export changed after the measurement). Records of exports that are not at
@@ -60,7 +70,7 @@ def stale_records(doc: dict, exports="exports") -> list[str]:
     for r in doc.get("results", []):
         key = (r.get("preset"), r.get("arch"))
         if key not in manifests:
-            path = Path(exports) / str(key[0]) / str(key[1]) / "manifest.json"
+            path = _manifest_path(exports, r)
             try:
                 manifests[key] = read_json_file(path, "manifest") if path.is_file() else None
             except BadInput:

@@ -123,14 +123,15 @@ def _budget_verdicts(b: Budget, doc: dict) -> list[dict]:
 
 
 def _off_target(v: dict, idx: dict, host: dict) -> None:
-    """A latency measured off its runtime's target CPU (an ExecuTorch ``.pte`` timed on x86) is
-    shown, never judged: :data:`NO_BUDGET`, with the record's label as the reason."""
-    from ..catalog import latency_note
+    """A latency measured off its runtime's target CPU (an ExecuTorch ``.pte`` timed on x86) or on
+    an emulated host is shown, never judged: :data:`NO_BUDGET`, with the record's label (else the
+    host's, drift_edge.catalog.host_latency_note) as the reason."""
+    from ..catalog import host_latency_note
     if v["verdict"] not in (PASS, FAIL):
         return
     rt = v["variant"].split(":")[0]
     r = idx.get((v["arch"], *v["variant"].split(":"), v["threads"]))
-    note = (r or {}).get("latency_note") or latency_note(rt, host.get("machine"))
+    note = (r or {}).get("latency_note") or host_latency_note(rt, host)   # emulated host, off-target runtime
     if note:
         v.update(verdict=NO_BUDGET, margin=None,
                  note=f"measured off target ({note}): a latency budget of {rt} is judged only on results from "

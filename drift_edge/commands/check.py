@@ -93,15 +93,13 @@ def run(args) -> int:
         if errs:
             raise BadInput(f"{errs[0]}" + (f" (+{len(errs) - 1} more problems)" if len(errs) > 1 else ""))
         from ..catalog import label_emulated
-        label_emulated(doc)          # an emulated host's latencies are never judged, labelled or not
-        from ..check import stale_records
+        label_emulated(doc)          # the records of an emulated host say so in the JSON check writes
+        from ..check import exports_at_hand, stale_records
         stale = stale_records(doc, args.exports)
         if stale:
             raise BadInput(f"results {args.results}: {stale[0]}" + (f" (+{len(stale) - 1} more)" if len(stale) > 1 else "")
                            + "; these numbers describe other files: re-measure with `drift-edge check` (no --results)")
-        at_hand = {(r.get("preset"), r.get("arch")) for r in doc["results"]
-                   if (Path(args.exports) / str(r.get("preset")) / str(r.get("arch")) / "manifest.json").is_file()}
-        if not at_hand:
+        if not exports_at_hand(doc, args.exports):
             _log(f"NOTE: no export under {args.exports} matches these results, so their files were compared with no "
                  "manifest (give --exports DIR to compare them)"
                  + ("" if args.require_signed else "; they are judged as given, unsigned unless --require-signed "
