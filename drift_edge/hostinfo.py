@@ -103,14 +103,6 @@ def hwcap_flags(hwcap: int, hwcap2: int = 0) -> set[str]:
             | {f for f, bit in ARM_HWCAP2.items() if hwcap2 & bit})
 
 
-def _read_cpuinfo() -> str:
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as f:
-            return f.read(1 << 20)
-    except OSError:
-        return ""
-
-
 def _cpuinfo_family(text: str) -> str | None:
     """Which CPU family a /proc/cpuinfo text describes: ``x86`` (``vendor_id`` / ``flags`` lines),
     ``arm`` (``CPU implementer`` / ``Features``), None where neither shows."""
@@ -147,6 +139,11 @@ def arm_model(text: str) -> str:
     return " + ".join(names) or UNKNOWN_ARM
 
 
+def _read_cpuinfo() -> str:
+    """This machine's /proc/cpuinfo text (the seam tests feed a board's file through)."""
+    return _read_text("/proc/cpuinfo", 1 << 20)
+
+
 @lru_cache(maxsize=1)
 def _cpuinfo() -> tuple[str, frozenset]:
     """``(CPU model, ISA flags)`` of this machine. On Arm the flags come from ``getauxval``
@@ -180,6 +177,7 @@ EMULATOR_ENV = "DRIFT_EDGE_EMULATOR"
 
 
 def _read_text(path: str, limit: int = 4096) -> str:
+    """At most ``limit`` characters of a kernel text file, "" where it cannot be read."""
     try:
         with open(path, encoding="utf-8", errors="replace") as f:
             return f.read(limit)

@@ -164,7 +164,7 @@ class LibraryNoise:
         self.hidden[n.what] = self.hidden.get(n.what, 0) + 1
 
     def _showwarning(self, message, category, filename, lineno, file=None, line=None):
-        n = next((n for n in KNOWN_NOISE if n.matches_warning(str(message), category)), None)
+        n = known_noise(str(message), category=category)
         if n is None:
             return self._saved_showwarning(message, category, filename, lineno, file, line)
         self.count(n)

@@ -70,19 +70,15 @@ def why_lines(c: dict) -> list[str]:
     return out
 
 
-def _emulated(note) -> bool:
-    from ..catalog import is_emulated_note
-    return is_emulated_note(note)
-
-
 def variant_rows(doc: dict) -> list[list]:
+    from ..catalog import is_emulated_note
     return [[p["arch"], p["runtime"], p["precision"], p["threads"], _f(p["bench_p50_ms"]),
              _f(p["node_sum_p50_ms"]), _f(None if p["node_sum_vs_bench"] is None else 100 * p["node_sum_vs_bench"],
                                           "{:.0f} %"),
              _f(None if p["profiler_overhead"] is None else 100 * p["profiler_overhead"], "{:+.0f} %"),
              _f(None if p["mapped_share"] is None else 100 * p["mapped_share"], "{:.0f} %"),
              None if not p.get("census_check") else ("agree" if p["census_check"]["agree"] else "DIFFER"),
-             ("EMULATED" if _emulated(p.get("latency_note")) else "OFF-TARGET") if p.get("latency_note") else None]
+             ("EMULATED" if is_emulated_note(p.get("latency_note")) else "OFF-TARGET") if p.get("latency_note") else None]
             for p in doc["profiles"]]
 
 
