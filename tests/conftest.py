@@ -50,3 +50,14 @@ def tiny_exports(tmp_path_factory):
     for a in ARCHS:
         export_arch(a, "tiny", root, random_init=True, quantize="static", progress=False, ort_activation="uint8")
     return root
+
+
+@pytest.fixture(scope="session")
+def trained_raw_only_checkpoint(tmp_path_factory):
+    """A trained tiny raw-only checkpoint (one epoch on 96 samples), made once per test process
+    for the tests that need real weights to export (resume, signature binding)."""
+    from drift_edge.train import TrainData, recipe_for, train_model
+    ck = tmp_path_factory.mktemp("trained-ck") / "tiny" / "raw-only.safetensors"
+    train_model("raw-only", "tiny", recipe=recipe_for("raw-only", "tiny", epochs=1),
+                data=TrainData(n_samples=96, n_test=48), out=ck, progress=False)
+    return ck

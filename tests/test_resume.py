@@ -8,7 +8,6 @@ import shutil
 import pytest
 
 from drift_edge.resume import expected_variants, reusable_export
-from drift_edge.train import TrainData, recipe_for, train_model
 from cli_run import run
 
 FORMATS, MODES = ("onnx",), ("static",)
@@ -16,13 +15,11 @@ pytestmark = pytest.mark.slow   # trains and exports a model
 
 
 @pytest.fixture(scope="module")
-def trained_export(tmp_path_factory):
+def trained_export(tmp_path_factory, trained_raw_only_checkpoint):
     """A trained tiny raw-only checkpoint (one epoch) and its ONNX fp32 + int8-static export."""
     from drift_edge.export import export_arch
     root = tmp_path_factory.mktemp("resume")
-    ck = root / "ck" / "tiny" / "raw-only.safetensors"
-    train_model("raw-only", "tiny", recipe=recipe_for("raw-only", "tiny", epochs=1),
-                data=TrainData(n_samples=96, n_test=48), out=ck, progress=False)
+    ck = trained_raw_only_checkpoint
     export_arch("raw-only", "tiny", root / "exports", checkpoint=ck, formats=FORMATS, quantize="static",
                 progress=False, ort_activation="uint8")
     return root / "exports" / "tiny" / "raw-only", ck

@@ -57,14 +57,11 @@ def put_over(src_dir, dst_dir, runtime_name="torchscript", *, take_record=False)
 
 
 @pytest.fixture(scope="module")
-def trained_ts(tmp_path_factory):
+def trained_ts(tmp_path_factory, trained_raw_only_checkpoint):
     """A trained tiny raw-only checkpoint (one epoch) and its TorchScript + ONNX fp32 export."""
     from drift_edge.export import export_arch
-    from drift_edge.train import TrainData, recipe_for, train_model
     root = tmp_path_factory.mktemp("binding")
-    ck = root / "ck" / "tiny" / "raw-only.safetensors"
-    train_model("raw-only", "tiny", recipe=recipe_for("raw-only", "tiny", epochs=1),
-                data=TrainData(n_samples=96, n_test=48), out=ck, progress=False)
+    ck = trained_raw_only_checkpoint
     export_arch("raw-only", "tiny", root / "exports", checkpoint=ck, formats=("torchscript", "onnx"), quantize="none",
                 progress=False)
     return root / "exports" / "tiny" / "raw-only", ck
