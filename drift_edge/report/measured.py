@@ -66,7 +66,9 @@ def apply_measured(variants, robustness: dict | None) -> list[str]:
     for v in variants:
         if v.reference or v.weights == "random-init":
             continue
-        rows = rows_by_preset.setdefault(v.preset, clean_rows(robustness, v.preset))
+        if v.preset not in rows_by_preset:        # once per preset, not once per variant
+            rows_by_preset[v.preset] = clean_rows(robustness, v.preset)
+        rows = rows_by_preset[v.preset]
         row = rows.get((v.arch, v.runtime, v.precision))
         if row is None:
             v.accuracy_source = CLAIMED if v.accuracy is not None or v.retention else None
