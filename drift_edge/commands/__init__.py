@@ -1,3 +1,3 @@
 """One module per ``drift-edge`` subcommand, discovered by ``drift_edge.cli``."""
-ORDER = ["run", "models", "train", "evaluate", "export", "bench", "profile", "check", "report",
+ORDER = ["run", "models", "train", "evaluate", "export", "bench", "profile", "check", "reference", "report",
          "robustness", "explain", "ratios", "paper"]
