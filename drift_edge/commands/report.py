@@ -29,6 +29,9 @@ def add_arguments(p):
     p.add_argument("--profile-results", metavar="JSON", default="reports/latest-profile.json",
                    help="drift-edge profile results for the section 'Why int8 buys N x here', when they are for a "
                         "benchmarked preset (default: reports/latest-profile.json, if present)")
+    p.add_argument("--crosscheck", metavar="JSON", default="reports/latest-crosscheck.json",
+                   help="drift-edge-deploy crosscheck results (x86-exported ONNX artifacts on an Arm CPU's kernels) for "
+                        "the section 'On the Arm target' (default: reports/latest-crosscheck.json, if present)")
     p.add_argument("--profiles", metavar="NAME[,NAME...]", default=None,
                    help="profiles (names under profiles/ or TOML paths) to recommend a variant for")
     add_force(p)
@@ -63,7 +66,7 @@ def run(args) -> int:
         from ..report.build import _check_name
         check_output_dir(Path(args.out) / _check_name(args.name), force=args.force, flag="--out/--name")
     out = build_report(results, exports, args.out, args.name, profiles=profiles, robustness=args.robustness,
-                       force=args.force, profile_results=args.profile_results)
+                       force=args.force, profile_results=args.profile_results, crosscheck=args.crosscheck)
     print(f"wrote report {out}/ (report.md, index.html, results.json, plots)")
     print(f"open it: file://{(out / 'index.html').resolve()}")
     return 0

@@ -12,7 +12,7 @@ from ..errors import BadInput
 from ..fileio import atomic_write_json, atomic_write_text, check_output_dir, replace_dir, staging_dir
 from . import accuracy as acc
 from .document import Banner, Image, ReportDoc, Section
-from .target import arm_target_section
+from .target import arm_target_section, load_crosscheck
 from .why_int8 import load_profile_results, why_int8_section
 from .html import render_html
 from .markdown import render_markdown
@@ -365,14 +365,16 @@ def random_init_set(merged: dict, manifests: dict, variants: list[MeasuredVarian
 
 
 def build_report(results_paths, exports_dir, out_dir, name=None, profiles=None, robustness=None, *,
-                 force: bool = False, profile_results=None) -> Path:
+                 force: bool = False, profile_results=None, crosscheck=None) -> Path:
     """Merge bench result file(s) with the export manifests under ``exports_dir`` (``None``: no
     manifests) and write ``<out_dir>/<name>/`` atomically: report.md, index.html, results.json and
     the PNG plots. ``profiles``: names or paths read by ``drift_edge.profiles``, or
     :class:`Constraint` objects / dicts with ``latency_budget_ms`` and ``accuracy_tolerance_pts``;
     ``None`` makes no recommendation. ``robustness``: a ``drift-edge robustness`` JSON, included
     when it is for a benchmarked preset. ``profile_results``: a ``drift-edge profile`` JSON, the
-    section "Why int8 buys N x here" when it is for a benchmarked preset. An existing ``<out_dir>/<name>/`` is replaced only when
+    section "Why int8 buys N x here" when it is for a benchmarked preset. ``crosscheck``: a
+    ``drift-edge-deploy crosscheck`` JSON, its rows of the benchmarked presets in "On the Arm
+    target" (drift_edge.report.target). An existing ``<out_dir>/<name>/`` is replaced only when
     drift-edge wrote it (``drift_edge.fileio.check_output_dir``) or ``force``; a file there is
     never deleted. Returns the report folder."""
     if isinstance(results_paths, (str, os.PathLike)):
@@ -398,6 +400,7 @@ def build_report(results_paths, exports_dir, out_dir, name=None, profiles=None, 
     constraints, notes = resolve_profiles(profiles, presets=presets)
     rob = load_robustness(robustness, presets) if robustness else None    # validated before any work
     prof = load_profile_results(profile_results, presets) if profile_results else None
+    xc = load_crosscheck(crosscheck, presets) if crosscheck else None
     accuracy_notes = apply_measured(variants, rob)   # before any recommendation: the run's measurement, not the claim
     line = source_line(variants)
     notes = notes + ([line] if line else [])
@@ -411,7 +414,7 @@ def build_report(results_paths, exports_dir, out_dir, name=None, profiles=None, 
                        summaries=summaries, host_warnings=host_class_warnings(constraints, merged["hosts"]) + accuracy_notes)
         if rob is not None:
             doc.sections.insert(len(doc.sections) - 1, robustness_section(rob, str(robustness)))
-        arm = arm_target_section(manifests, variants, exports_dir)
+        arm = arm_target_section(manifests, variants, exports_dir, xc, str(crosscheck) if xc else None)
         if arm is not None:
             doc.sections.insert(len(doc.sections) - 1, arm)
         if prof is not None:
@@ -423,6 +426,9 @@ def build_report(results_paths, exports_dir, out_dir, name=None, profiles=None, 
         if prof is not None:
             out["why_int8"] = {"source": str(profile_results), "host": prof.get("host"),
                                "comparisons": prof["comparisons"]}
+        if xc is not None:
+            out["crosscheck"] = {"source": str(crosscheck), "host": xc["host"], "reference": xc["reference"],
+                                 "passed": xc["passed"], "failures": xc["failures"], "rows": xc["rows"]}
         out["manifests"] = {k: {kk: vv for kk, vv in m.items() if kk != "_dir"} for k, m in manifests.items()}
         out["recommendations"] = [r.to_dict() for r in recs]
         out["int8_summary"] = summaries[0][1]
