@@ -536,6 +536,11 @@ def _openvino_rt_info(path: Path) -> str:
 def load_onnx_proto(path: Path, data: bytes | None = None):
     try:
         import onnx
+    except ModuleNotFoundError:   # the slim deploy install (drift-edge-runtime) ships no onnx
+        raise BadInput(f"{path}: reading an ONNX file without its export folder needs the onnx package (its "
+                       "metadata and external-data references are checked with it): load the export folder or "
+                       "its manifest.json, which carries both, or `pip install onnx`") from None
+    try:
         if data is not None:
             return onnx.load_from_string(data)
         return onnx.load(str(path), load_external_data=False)

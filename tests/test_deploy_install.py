@@ -372,6 +372,10 @@ def slim(unpacked, tiny_exports, tmp_path_factory):
         "openvino": ["predict", str(drift), "--runtime", "openvino", "--input", str(x)],
         "torchscript": ["predict", str(drift), "--runtime", "torchscript", "--input", str(x)],
     }
+    bare = tmp / "bare"
+    bare.mkdir()
+    shutil.copy2(drift / "model.int8-static.onnx", bare / "model.onnx")   # no manifest beside it
+    runs["bare"] = ["predict", str(bare / "model.onnx"), "--input", str(x)]
     if HAVE_CROSSCHECK:
         runs["crosscheck --help"] = ["crosscheck", "--help"]
     report = tmp / "report.json"
@@ -432,6 +436,16 @@ def test_an_artifact_of_a_runtime_the_wheel_lacks_is_refused_in_one_line(slim, r
     assert run["rc"] == 2 and len(err.splitlines()) == 1, err
     assert f"drift_edge.backends.{runtime}" in err and "drift-edge-runtime runs ONNX Runtime artifacts only" in err
     assert [a.partition(".")[0] for a in _allowed(run["attempts"])] == ["drift_edge"], run["attempts"]
+
+
+@pytest.mark.slow
+def test_a_bare_onnx_file_without_its_export_folder_is_refused_saying_what_it_needs(slim):
+    """Reading a file's own metadata and external-data references needs onnx, which the slim install
+    lacks: exit 2 naming the two ways out, not "corrupt" (an ImportError read as a bad file)."""
+    run = slim["doc"]["runs"]["bare"]
+    err = run["err"].strip()
+    assert run["rc"] == 2 and len(err.splitlines()) == 1, err
+    assert "needs the onnx package" in err and "manifest.json" in err and "corrupt" not in err
 
 
 @pytest.mark.slow
