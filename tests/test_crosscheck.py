@@ -9,6 +9,7 @@ import json
 import shutil
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -18,41 +19,17 @@ from cli_run import run
 from drift_edge.crosscheck import REFERENCE_JSON, REFERENCE_NPZ, validate_results
 
 ROOT = Path(__file__).resolve().parents[1]
-#: the modules the slim drift-edge-runtime wheel ships (deploy/pyproject.toml)
-SLIM = {"drift_edge", "drift_edge.artifacts", "drift_edge.backends", "drift_edge.backends.base",
-        "drift_edge.backends.registry", "drift_edge.backends.onnxruntime", "drift_edge.backends.onnxruntime.session",
-        "drift_edge.catalog", "drift_edge.errors", "drift_edge.fileio", "drift_edge.records", "drift_edge.runtime",
-        "drift_edge.telemetry", "drift_edge.trust", "drift_edge.hostinfo", "drift_edge.retention",
-        "drift_edge.metrics", "drift_edge.mdtable", "drift_edge.cli", "drift_edge.deploy_cli",
-        "drift_edge.deploy_commands", "drift_edge.crosscheck", "drift_edge.deploy_commands.crosscheck"}
+#: the modules the slim drift-edge-runtime wheel ships, read from deploy/pyproject.toml (one list)
+SLIM = {m.removesuffix(".__init__") for m in
+        tomllib.loads((ROOT / "deploy" / "pyproject.toml").read_text())["tool"]["setuptools"]["py-modules"]}
 #: what a slim install has besides drift_edge and the standard library
 SLIM_THIRD_PARTY = {"numpy", "onnxruntime"}
 
 
 def deploy(*argv) -> int:
-    """``drift-edge-deploy`` on string arguments, its exit code returned (the command module
-    through argparse where drift_edge.deploy_cli is not there yet)."""
-    argv = [str(a) for a in argv]
-    try:
-        from drift_edge.deploy_cli import main
-    except ImportError:
-        main = None
-    if main is not None:
-        return main(argv)
-    import argparse
-
-    from drift_edge.deploy_commands import crosscheck as cmd
-    from drift_edge.errors import BadInput, CheckFailed
-    assert argv[0] == cmd.NAME
-    p = argparse.ArgumentParser(prog="drift-edge-deploy crosscheck")
-    cmd.add_arguments(p)
-    try:
-        return cmd.run(p.parse_args(argv[1:]))
-    except (BadInput, CheckFailed) as e:
-        print(f"drift-edge-deploy crosscheck: {e}", file=sys.stderr)
-        return e.exit_code
-    except SystemExit as e:
-        return e.code
+    """``drift-edge-deploy`` on string arguments, its exit code returned."""
+    from drift_edge.deploy_cli import main
+    return main([str(a) for a in argv])
 
 
 # ---------------------------------------------------------------- the slim import closure
