@@ -270,20 +270,12 @@ def _read_arrays(npz: Path, want: dict, where: str) -> dict[str, np.ndarray]:
     return out
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def read_bundle(folder: str | os.PathLike) -> Bundle:
     """The reference bundle in ``folder``, validated: reference.json's schema, reference.npz's
     size and sha256 against it, every array's shape, dtype and values (finite, labels in range),
     and every recorded x86 retention against the x86 logits it was computed from. BadInput in
     one line on anything malformed."""
-    from .fileio import parse_json, read_text_file
+    from .fileio import parse_json, read_text_file, sha256_file
     from .retention import compare
     folder = Path(folder)
     if not folder.is_dir():
@@ -314,7 +306,7 @@ def read_bundle(folder: str | os.PathLike) -> Bundle:
     if size != rec["bytes"]:
         raise BadInput(f"reference bundle {folder}: {REFERENCE_NPZ} is {size} bytes, reference.json records "
                        f"{rec['bytes']}: it was truncated or changed in transit; copy the folder again")
-    got = _sha256(npz)
+    got = sha256_file(npz)
     if got != rec["sha256"]:
         raise BadInput(f"reference bundle {folder}: {REFERENCE_NPZ} sha256 {got[:12]}... does not match "
                        f"reference.json's {rec['sha256'][:12]}...: it was changed in transit; copy the folder again")

@@ -57,6 +57,10 @@ class Prediction:
                 "probabilities": self.probabilities.tolist()}
 
 
+#: most samples :meth:`Classifier.predict` hands the runtime in one call (memory bounded for any N)
+CHUNK = 64
+
+
 def softmax(logits: np.ndarray) -> np.ndarray:
     z = np.asarray(logits, np.float64)
     z = z - z.max(axis=-1, keepdims=True)
@@ -120,11 +124,19 @@ class Classifier:
         return x, single
 
     def _logits(self, x: np.ndarray) -> np.ndarray:
-        out = np.asarray(self.session.run(x), np.float32)
-        if out.ndim != 2 or out.shape != (len(x), len(self.class_names)):
-            raise BadInput(f"{self.path}: the model returned logits of shape {list(out.shape)} for {len(x)} input(s); "
-                           f"expected [{len(x)}, {len(self.class_names)}] (one row per input, one column per class): "
-                           "the artifact does not match its metadata; re-export it")
+        """The runtime's logits, :data:`CHUNK` samples per call: a runtime holds every activation
+        of the batch it is given, so one call on a large N needs about ten times the input's
+        memory; in chunks, memory is bounded whatever N (a robot classifying a whole flight)."""
+        c = len(self.class_names)
+        out = np.empty((len(x), c), np.float32)
+        for i in range(0, len(x), CHUNK):
+            part = x[i:i + CHUNK]
+            got = np.asarray(self.session.run(part), np.float32)
+            if got.ndim != 2 or got.shape != (len(part), c):
+                raise BadInput(f"{self.path}: the model returned logits of shape {list(got.shape)} for {len(part)} "
+                               f"input(s); expected [{len(part)}, {c}] (one row per input, one column per class): "
+                               "the artifact does not match its metadata; re-export it")
+            out[i:i + len(part)] = got
         if not np.isfinite(out).all():
             raise BadInput(f"the model's output overflows float32 (not finite) for this input (max |x| "
                            f"{float(np.abs(x).max()):.3g}); expected reflectance (DN / 65535, about 0..1)")

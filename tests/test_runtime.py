@@ -186,6 +186,28 @@ def test_input_validation(export_dir):
     assert np.isfinite(p).all() and np.allclose(p.sum(1), 1.0, atol=1e-5)
 
 
+def test_a_large_batch_runs_in_bounded_chunks_with_the_same_logits(export_dir, monkeypatch):
+    """predict hands the runtime at most runtime.CHUNK samples per call (a runtime holds every
+    activation of its batch: ~10x the input for one call on a large N), in order, and the joined
+    logits are those of one call."""
+    clf = runtime.load(export_dir / "manifest.json", runtime="onnxruntime")
+    x = _x(2 * runtime.CHUNK + 5, seed=3)
+    whole = np.asarray(clf.session.run(x), np.float32)
+    seen, run = [], clf.session.run
+    monkeypatch.setattr(clf.session, "run", lambda part: seen.append(len(part)) or run(part))
+    p = clf.predict(x)
+    assert seen == [runtime.CHUNK, runtime.CHUNK, 5]
+    assert np.allclose(p.logits, whole, atol=1e-5) and p.indices.tolist() == whole.argmax(1).tolist()
+
+
+def test_a_chunk_with_logits_of_the_wrong_shape_is_refused(export_dir, monkeypatch):
+    clf = runtime.load(export_dir / "manifest.json", runtime="onnxruntime")
+    run = clf.session.run
+    monkeypatch.setattr(clf.session, "run", lambda part: run(part)[:, :1])
+    with pytest.raises(runtime.BadInput, match="does not match its metadata"):
+        clf.predict(_x(runtime.CHUNK + 1))
+
+
 def test_failed_variant_not_selected_unless_allowed(export_dir, tmp_path):
     d = _copy(export_dir, tmp_path)
     man = json.loads((d / "manifest.json").read_text())
