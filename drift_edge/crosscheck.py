@@ -478,21 +478,27 @@ def crosscheck(exports_dir, bundle: Bundle, *, threads: int | None = None, sampl
     }
 
 
+def row_passed(r: dict) -> bool:
+    """Whether one results row held: fp32 parity within its tolerance; int8 top-1 agreement with
+    x86 at least the minimum and its retention on the target not ``failed-tolerance``."""
+    if r.get("parity") is not None:
+        return bool(r["parity"]["passed"])
+    return bool(r["agreement"]["passed"]) and (r.get("retention_target") or {}).get("verdict") != "failed-tolerance"
+
+
 def console_table(doc: dict) -> str:
     """The results as a console table (drift_edge.mdtable), one row per artifact."""
     from .mdtable import console
     body = []
     for r in doc["rows"]:
-        if r.get("parity"):
+        if r.get("parity") is not None:
             p = r["parity"]
             vs = f"max |diff| {p['max_abs_diff']:.2e} ({p['n']})"
-            ok = p["passed"]
         else:
             g = r["agreement"]
             vs = f"top-1 {g['top1_agreement']:.4f} ({g['n_differ']}/{g['n']} differ)"
-            ok = g["passed"] and r["retention_target"]["verdict"] != "failed-tolerance"
         body.append([f"{r['preset']}/{r['arch']}", r["path"], r["precision"], vs, _fmt_drop(r["retention_target"]),
-                     _fmt_drop(r["retention_reference_host"]), "ok" if ok else "FAILED"])
+                     _fmt_drop(r["retention_reference_host"]), "ok" if row_passed(r) else "FAILED"])
     return console(["export", "artifact", "precision", "vs x86", "retention here", "retention on x86", "check"], body,
                    align="lllllll")
 

@@ -14,6 +14,7 @@ theirs is shown."""
 from __future__ import annotations
 
 from .. import catalog
+from ..crosscheck import row_passed
 from .document import Section, Table
 from .formatting import fmt_pts
 from .studies import load_study
@@ -85,11 +86,10 @@ def _crosscheck_row(r: dict, host: str, manifests: dict) -> tuple[list[str], str
     if r.get("parity") is not None:
         p = r["parity"]
         vs = f"fp32 max |Δ| {p['max_abs_diff']:.2e} on {p['n']} (≤ {p['atol']:g})"
-        ok = p["passed"]
     else:
         g = r["agreement"]
         vs = f"int8 top-1 {100 * g['top1_agreement']:.2f} % ({g['n_differ']} of {g['n']} differ)"
-        ok = g["passed"] and (r["retention_target"] or {}).get("verdict") != "failed-tolerance"
+    ok = row_passed(r)
     check = "ok" if ok else "FAILED"
     if m is not None and now != r["sha256"]:
         check += " (stale: exported again since)"
