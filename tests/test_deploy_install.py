@@ -30,8 +30,6 @@ except ImportError:                  # Python 3.10
 REPO = Path(__file__).resolve().parents[1]
 DEPLOY = REPO / "deploy"
 #: the crosscheck library and subcommand, listed in deploy/pyproject.toml (docs/arm.md)
-CROSSCHECK = ("drift_edge.crosscheck", "drift_edge.deploy_commands.crosscheck")
-HAVE_CROSSCHECK = (REPO / "drift_edge" / "deploy_commands" / "crosscheck.py").is_file()
 #: the full toolkit's libraries: the deploy install must not even try to import one
 BLOCKED = ("torch", "onnx", "onnxscript", "openvino", "nncf", "safetensors", "fvcore", "matplotlib", "tifffile",
            "torchao", "executorch", "tqdm", "psutil")
@@ -52,11 +50,6 @@ def listed_modules() -> list[str]:
     """deploy/pyproject.toml's ``py-modules``: what the wheel ships."""
     doc = tomllib.loads((DEPLOY / "pyproject.toml").read_text(encoding="utf-8"))
     return list(doc["tool"]["setuptools"]["py-modules"])
-
-
-def buildable_modules() -> list[str]:
-    """The listed modules that exist in this checkout (the crosscheck ones only once written)."""
-    return [m for m in listed_modules() if HAVE_CROSSCHECK or m not in CROSSCHECK]
 
 
 def import_name(module: str) -> str:
@@ -112,7 +105,7 @@ def unshipped_imports(shipped: list[str]) -> dict[str, list[str]]:
 
 
 def test_every_drift_edge_module_a_shipped_module_imports_is_shipped():
-    assert unshipped_imports(buildable_modules()) == {}, (
+    assert unshipped_imports(listed_modules()) == {}, (
         "a module of the drift-edge-runtime wheel imports a drift_edge module the wheel does not ship: add it to "
         "deploy/pyproject.toml's py-modules (if it needs no torch) or import it only behind a runtime check and "
         "list it in FULL_TOOLKIT_ONLY")
@@ -133,7 +126,7 @@ def test_every_builtin_backend_is_shipped_or_full_toolkit_only():
 
 
 def test_the_listed_modules_exist_and_each_package_lists_its_init():
-    missing = [m for m in buildable_modules() if module_file(import_name(m)) is None]
+    missing = [m for m in listed_modules() if module_file(import_name(m)) is None]
     assert missing == []
     names = {import_name(m) for m in listed_modules()}
     packages = {n.rpartition(".")[0] for n in names if "." in n}
@@ -169,7 +162,7 @@ def test_deploy_help_lists_its_subcommands(capsys):
     out = capsys.readouterr().out
     assert out.startswith("usage: drift-edge-deploy")
     listed = re.findall(r"^ {4}(\S+)", out, re.M)       # argparse indents each subcommand by four spaces
-    assert listed == ["host", "predict", *(["crosscheck"] if HAVE_CROSSCHECK else [])], out
+    assert listed == ["host", "predict", "crosscheck"], out
     assert deploy() == 2
 
 
@@ -265,10 +258,6 @@ def wheel(tmp_path_factory) -> Path:
     src = tmp_path_factory.mktemp("deploy-src")
     shutil.copytree(REPO / "drift_edge", src / "drift_edge", ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
     shutil.copytree(DEPLOY, src / "deploy", ignore=shutil.ignore_patterns("build", "*.egg-info"))
-    if not HAVE_CROSSCHECK:
-        lines = (src / "deploy" / "pyproject.toml").read_text(encoding="utf-8").splitlines(keepends=True)
-        kept = [line for line in lines if line.strip().strip(",").strip('"') not in CROSSCHECK]
-        (src / "deploy" / "pyproject.toml").write_text("".join(kept), encoding="utf-8")
     out = tmp_path_factory.mktemp("wheel")
     r = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "--no-index",
                         "--quiet", "./deploy", "-w", str(out)], cwd=src, capture_output=True, text=True, timeout=600)
@@ -290,7 +279,7 @@ def test_the_wheel_holds_exactly_the_listed_modules(wheel):
     with zipfile.ZipFile(wheel) as z:
         names = z.namelist()
     files = sorted(n for n in names if ".dist-info/" not in n)
-    assert files == sorted(m.replace(".", "/") + ".py" for m in buildable_modules())
+    assert files == sorted(m.replace(".", "/") + ".py" for m in listed_modules())
 
 
 @pytest.mark.slow
@@ -376,11 +365,10 @@ def slim(unpacked, tiny_exports, tmp_path_factory):
     bare.mkdir()
     shutil.copy2(drift / "model.int8-static.onnx", bare / "model.onnx")   # no manifest beside it
     runs["bare"] = ["predict", str(bare / "model.onnx"), "--input", str(x)]
-    if HAVE_CROSSCHECK:
-        runs["crosscheck --help"] = ["crosscheck", "--help"]
+    runs["crosscheck --help"] = ["crosscheck", "--help"]
     report = tmp / "report.json"
     r = subprocess.run([sys.executable, "-I", "-c", _SLIM, str(unpacked), json.dumps(BLOCKED),
-                        json.dumps(list(runs.values())), json.dumps([import_name(m) for m in buildable_modules()]),
+                        json.dumps(list(runs.values())), json.dumps([import_name(m) for m in listed_modules()]),
                         str(report)], cwd=tmp, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
     doc = json.loads(report.read_text())
@@ -449,7 +437,6 @@ def test_a_bare_onnx_file_without_its_export_folder_is_refused_saying_what_it_ne
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not HAVE_CROSSCHECK, reason="drift_edge/deploy_commands/crosscheck.py is not written yet")
 def test_crosscheck_is_a_deploy_subcommand_of_the_wheel(slim):
     run = slim["doc"]["runs"]["crosscheck --help"]
     assert run["rc"] == 0 and "--reference" in run["out"], run["err"]
