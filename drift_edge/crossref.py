@@ -67,12 +67,8 @@ def tolerance_from_profile(name_or_path: str, preset: str) -> tuple[float, str]:
 
 def _check_out(out: Path, force: bool) -> Path:
     """``out`` may be written (fileio.check_output_dir), and is not inside an export folder."""
-    from .fileio import check_output_dir
-    real = Path(os.path.realpath(out))
-    for folder in (real.parent, *real.parent.parents):
-        if (folder / "manifest.json").is_file():
-            raise BadInput(f"--out {out} is inside the export folder {folder}; only `drift-edge export` writes there: "
-                           "choose a folder outside it")
+    from .fileio import check_output_dir, refuse_inside_export
+    refuse_inside_export(out, "--out")
     return check_output_dir(out, force=force, flag="--out")
 
 
@@ -85,9 +81,7 @@ def _array_name(arrays: dict, prefix: str, a: np.ndarray) -> str:
 
 
 def _export_entry(export, root: Path, samples, parity_samples: int, tol: float, arrays: dict, log) -> dict:
-    from .backends import run_batched
     from .bench.worker import eager_classifier
-    from .crosscheck import BATCH
     from .heldout import _logits, heldout_samples
     from .retention import compare
     from .runtime import load
@@ -115,7 +109,7 @@ def _export_entry(export, root: Path, samples, parity_samples: int, tol: float, 
         clf = load(export.manifest_path, runtime=rec.runtime, precision=rec.precision, allow_failed=True)
         t0 = time.perf_counter()
         rows = pn if rec.precision == "fp32" else n
-        logits = np.ascontiguousarray(run_batched(clf.logits, x[:rows], BATCH), np.float32)
+        logits = np.ascontiguousarray(_logits(clf, x[:rows]), np.float32)
         a = {"path": rec.path, "runtime": rec.runtime, "precision": rec.precision, "status": rec.status,
              "sha256": clf.artifact.sha256, "n": rows, "logits": f"{stem}.{rec.runtime}.{rec.precision}"}
         arrays[a["logits"]] = logits

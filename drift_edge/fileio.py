@@ -404,6 +404,17 @@ def staging_dir(final: Path, *, kind: str = "output") -> Path:
     return stage
 
 
+def refuse_inside_export(path: str | os.PathLike, flag: str) -> None:
+    """BadInput where ``path`` (a file or folder to write, by its real path) lies inside an export
+    folder, one holding a ``manifest.json``: only ``drift-edge export`` writes there."""
+    from .errors import BadInput
+    real = Path(os.path.realpath(path))
+    for folder in (real.parent, *real.parent.parents):
+        if (folder / "manifest.json").is_file():
+            raise BadInput(f"{flag} {path} is inside the export folder {folder}; only `drift-edge export` writes "
+                           "there: choose a path outside it")
+
+
 def check_output_file(path: str | os.PathLike, *, flag: str = "--json", force: bool = False) -> Path:
     """Refuse (BadInput) a file path the tool must not or could not write, before any work: an
     existing folder at ``path``, an ancestor that is a file, a non-writable folder, a path inside
@@ -421,11 +432,7 @@ def check_output_file(path: str | os.PathLike, *, flag: str = "--json", force: b
             if not os.access(parent, os.W_OK | os.X_OK):
                 raise BadInput(f"{flag} {path}: {parent} is not writable; choose another path")
             break
-    real = Path(os.path.realpath(path))
-    for folder in (real.parent, *real.parent.parents):
-        if (folder / "manifest.json").is_file():
-            raise BadInput(f"{flag} {path} is inside the export folder {folder}; only `drift-edge export` writes "
-                           "there: choose a path outside it")
+    refuse_inside_export(path, flag)
     from . import outputs
     if (path.exists() or path.is_symlink()) and not force and not outputs.ours(path):
         raise BadInput(f"{flag} {path} exists and was not written by drift-edge on this machine (or was changed "
