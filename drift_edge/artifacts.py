@@ -22,7 +22,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import re
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,7 +29,8 @@ from pathlib import Path
 from .catalog import info as backend_info
 from .catalog import suffix_runtime
 from .errors import BadInput
-from .records import PRECISIONS, RUNTIMES, ArtifactRecord, file_problems, plain_relative, record_problems
+from .records import (PRECISIONS, RUNTIMES, SHA256_HEX, ArtifactRecord, file_problems, is_int, plain_relative,
+                      record_problems)
 
 __all__ = [
     "MANIFEST",
@@ -63,7 +63,6 @@ OPENVINO_RT_KEY = "drift_edge"           # OpenVINO IR ``rt_info`` key
 PT2_METADATA_FILE = "drift_edge.json"    # file inside an AOTInductor ``.pt2`` package (a zip)
 #: what an artifact's embedded metadata says of the export it was made for (Artifact.check_identity)
 IDENTITY_FIELDS = ("preset", "arch", "weights")
-_SHA = re.compile(r"^[0-9a-f]{64}$")
 _CHUNK = 1 << 20
 
 
@@ -102,10 +101,6 @@ def runtime_of(path: str | os.PathLike) -> str:
 
 
 # ---------------------------------------------------------------- manifest schema
-def _is_int(v) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
-
-
 #: an export writes one record per (runtime, precision): 5 runtimes x 4 precisions at the most
 MAX_ARTIFACTS = 32
 
@@ -121,7 +116,7 @@ def validate_manifest(m, where: str = "manifest") -> list[str]:
             errs.append(f"{where}: {k} must be a non-empty string")
     spec = m.get("input")
     shape = spec.get("shape") if isinstance(spec, dict) else None
-    if not (isinstance(shape, list) and len(shape) == 4 and all(_is_int(s) and 0 < s <= 1 << 16 for s in shape[1:])):
+    if not (isinstance(shape, list) and len(shape) == 4 and all(is_int(s) and 0 < s <= 1 << 16 for s in shape[1:])):
         errs.append(f"{where}: input.shape must be [N, bands, H, W] with positive integer bands, H and W")
     names = m.get("class_names")
     if not (isinstance(names, list) and names and all(isinstance(n, str) for n in names)):
@@ -179,7 +174,7 @@ def _inside(folder_real: str, rel: str, manifest_path: Path) -> Path:
 def _verify_file(real: Path, sha256, size_recorded, shown: str) -> None:
     if not real.is_file():
         raise BadInput(f"{shown} is listed in the manifest but does not exist; re-run `drift-edge export`")
-    if not isinstance(sha256, str) or not _SHA.match(sha256):
+    if not isinstance(sha256, str) or not SHA256_HEX.match(sha256):
         raise IntegrityError(f"{shown}: the manifest records no valid sha256 for it; cannot verify, refused")
     size = real.stat().st_size
     if size != size_recorded:
@@ -453,7 +448,7 @@ def read_metadata(path: str | os.PathLike) -> dict:
     spec = meta.get("input") if isinstance(meta, dict) else None
     shape = spec.get("shape") if isinstance(spec, dict) else None
     names = meta.get("class_names") if isinstance(meta, dict) else None
-    if not (isinstance(shape, list) and len(shape) == 4 and all(_is_int(s) and s > 0 for s in shape[1:])
+    if not (isinstance(shape, list) and len(shape) == 4 and all(is_int(s) and s > 0 for s in shape[1:])
             and isinstance(names, list) and names and all(isinstance(n, str) for n in names)):
         raise BadInput(f"{path}: embedded metadata lacks a valid input spec ([N, bands, H, W]) or class names")
     return meta

@@ -19,7 +19,6 @@ part of the slim ``drift-edge-runtime`` distribution, which has no torch, onnx o
 from __future__ import annotations
 
 import hashlib
-import math
 import os
 import re
 import time
@@ -31,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import BadInput
+from .records import SHA256_HEX, is_finite_number, is_int, plain_relative
 
 __all__ = ["BATCH", "FP32_ATOL", "KIND", "MIN_TOP1_AGREEMENT", "REFERENCE_JSON", "REFERENCE_KIND", "REFERENCE_NPZ",
            "SCHEMA_VERSION", "Bundle", "ReferenceArtifact", "ReferenceExport", "console_table", "crosscheck",
@@ -57,13 +57,10 @@ MAX_SAMPLES = 1 << 20
 MAX_CLASSES = 4096
 #: tolerances a bundle may state, in points
 MAX_TOLERANCE_PTS = 100.0
-#: what a verdict of :func:`drift_edge.retention.compare` can be
-VERDICTS = ("ok", "inconclusive", "failed-tolerance")
 #: the paired counts a recorded retention must agree with its logits on
 PAIRED = ("both_right", "b", "c", "both_wrong")
 #: array names in reference.npz, and preset/arch names
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+-]{0,127}$")
-_SHA = re.compile(r"^[0-9a-f]{64}$")
 #: header bytes a .npy member may add to its data
 _NPY_SLACK = 1 << 16
 _F32, _I64 = np.dtype("<f4"), np.dtype("<i8")
@@ -121,38 +118,9 @@ class Bundle:
     exports: tuple[ReferenceExport, ...]
 
 
-def _is_int(v) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
-
-
-def _is_num(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def _plain_relative(rel) -> bool:
-    from .records import plain_relative
-    return isinstance(rel, str) and plain_relative(rel)
-
-
 def _bad(where: str, what: str) -> BadInput:
     return BadInput(f"reference bundle {where}: {what}; make it again with `drift-edge reference` on x86 and copy "
                     "the whole folder")
-
-
-def _check_retention_doc(r, where: str) -> None:
-    if not isinstance(r, dict):
-        raise _bad(where, "retention must be an object (what retention.compare(...).to_dict() writes)")
-    for k in (*PAIRED, "n"):
-        if not _is_int(r.get(k)) or r[k] < 0:
-            raise _bad(where, f"retention.{k} must be a non-negative integer")
-    for k in ("drop_pts", "accuracy", "reference_accuracy"):
-        if not _is_num(r.get(k)):
-            raise _bad(where, f"retention.{k} must be a finite number")
-    ci = r.get("drop_ci_pts")
-    if not (isinstance(ci, list) and len(ci) == 2 and all(_is_num(v) for v in ci)):
-        raise _bad(where, "retention.drop_ci_pts must be two finite numbers")
-    if r.get("verdict") not in VERDICTS:
-        raise _bad(where, f"retention.verdict must be one of {', '.join(VERDICTS)}")
 
 
 def _expected_arrays(doc: dict, where: str) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
@@ -182,18 +150,18 @@ def _expected_arrays(doc: dict, where: str) -> dict[str, tuple[tuple[int, ...], 
         if (e["preset"], e["arch"]) in seen:
             raise _bad(w, f"{e['preset']}/{e['arch']} is listed twice")
         seen.add((e["preset"], e["arch"]))
-        if not _plain_relative(e.get("manifest")) or not e["manifest"].endswith("manifest.json"):
+        if not plain_relative(e.get("manifest")) or not e["manifest"].endswith("manifest.json"):
             raise _bad(w, "manifest must be a plain relative path to a manifest.json under the export root")
         names = e.get("class_names")
         if not (isinstance(names, list) and 1 <= len(names) <= MAX_CLASSES and all(isinstance(c, str) for c in names)):
             raise _bad(w, "class_names must be a non-empty list of strings")
         shape = e.get("input_shape")
-        if not (isinstance(shape, list) and len(shape) == 3 and all(_is_int(s) and 0 < s <= 1 << 16 for s in shape)):
+        if not (isinstance(shape, list) and len(shape) == 3 and all(is_int(s) and 0 < s <= 1 << 16 for s in shape)):
             raise _bad(w, "input_shape must be [bands, H, W] of positive integers")
         n, pn = e.get("n"), e.get("parity_n")
-        if not _is_int(n) or not 1 <= n <= MAX_SAMPLES:
+        if not is_int(n) or not 1 <= n <= MAX_SAMPLES:
             raise _bad(w, f"n must be an integer in 1..{MAX_SAMPLES}")
-        if not _is_int(pn) or not 1 <= pn <= n:
+        if not is_int(pn) or not 1 <= pn <= n:
             raise _bad(w, "parity_n must be an integer in 1..n")
         c = len(names)
         need(e.get("x"), (n, *shape), _F32, w)
@@ -214,9 +182,9 @@ def _expected_arrays(doc: dict, where: str) -> dict[str, tuple[tuple[int, ...], 
             if (a["runtime"], a["precision"]) in keys:
                 raise _bad(wa, f"{a['runtime']}:{a['precision']} is listed twice")
             keys.add((a["runtime"], a["precision"]))
-            if not _plain_relative(a.get("path")):
+            if not plain_relative(a.get("path")):
                 raise _bad(wa, "path must be a plain relative path inside the export folder")
-            if not isinstance(a.get("sha256"), str) or not _SHA.match(a["sha256"]):
+            if not isinstance(a.get("sha256"), str) or not SHA256_HEX.match(a["sha256"]):
                 raise _bad(wa, "sha256 must be 64 lower-case hex digits")
             if not isinstance(a.get("status"), str):
                 raise _bad(wa, "status must be a string")
@@ -224,7 +192,9 @@ def _expected_arrays(doc: dict, where: str) -> dict[str, tuple[tuple[int, ...], 
             if a.get("n") != rows:
                 raise _bad(wa, f"n must be {rows} ({'parity_n' if rows == pn else 'n'} of its export)")
             if a["precision"] != "fp32":
-                _check_retention_doc(a.get("retention"), wa)
+                problems = _retention_problems(a.get("retention"), "retention", recorded=True)
+                if problems:
+                    raise _bad(wa, problems[0])
             need(a.get("logits"), (rows, c), _F32, wa)
     return want
 
@@ -286,16 +256,16 @@ def read_bundle(folder: str | os.PathLike) -> Bundle:
     where = str(jp)
     if not isinstance(doc, dict) or doc.get("kind") != REFERENCE_KIND:
         raise _bad(where, f"not a drift-edge reference bundle (kind must be {REFERENCE_KIND!r})")
-    if doc.get("schema_version") != SCHEMA_VERSION or not _is_int(doc.get("schema_version")):
+    if doc.get("schema_version") != SCHEMA_VERSION or not is_int(doc.get("schema_version")):
         raise _bad(where, f"schema_version must be {SCHEMA_VERSION}, this version's")
     tol = doc.get("tolerance_pts")
-    if not _is_num(tol) or abs(tol) > MAX_TOLERANCE_PTS:
+    if not is_finite_number(tol) or abs(tol) > MAX_TOLERANCE_PTS:
         raise _bad(where, f"tolerance_pts must be a finite number of points within +-{MAX_TOLERANCE_PTS:g}")
     if not isinstance(doc.get("host"), dict):
         raise _bad(where, "host must be an object (the x86 host record)")
     rec = doc.get("npz")
     if not (isinstance(rec, dict) and rec.get("file") == REFERENCE_NPZ and isinstance(rec.get("sha256"), str)
-            and _SHA.match(rec["sha256"]) and _is_int(rec.get("bytes")) and 0 < rec["bytes"] <= MAX_NPZ_BYTES):
+            and SHA256_HEX.match(rec["sha256"]) and is_int(rec.get("bytes")) and 0 < rec["bytes"] <= MAX_NPZ_BYTES):
         raise _bad(where, f"npz must record file {REFERENCE_NPZ!r}, its sha256 and its size (at most "
                           f"{MAX_NPZ_BYTES >> 30} GB)")
     want = _expected_arrays(doc, where)
@@ -398,9 +368,9 @@ def crosscheck(exports_dir, bundle: Bundle, *, threads: int | None = None, sampl
     from .retention import compare
     from .runtime import load
     threads = check_threads(threads)
-    if samples is not None and (not _is_int(samples) or samples < 1):
+    if samples is not None and (not is_int(samples) or samples < 1):
         raise BadInput(f"samples must be a positive integer, got {samples!r}")
-    if not _is_num(fp32_atol) or fp32_atol <= 0:
+    if not is_finite_number(fp32_atol) or fp32_atol <= 0:
         raise BadInput(f"the fp32 tolerance must be a positive number, got {fp32_atol!r}")
     for e in bundle.exports:
         if samples is not None and samples > e.n:
@@ -507,23 +477,19 @@ def console_table(doc: dict) -> str:
 MAX_ROWS = MAX_EXPORTS * MAX_ARTIFACTS
 
 
-def _retention_problems(r, w: str) -> list[str]:
-    if r is None:
+#: the retention fields a results row must hold (the report reads them), and a bundle's x86 retention
+_ROW_RETENTION = ("n", *PAIRED, "drop_pts", "drop_ci_pts")
+_RECORDED_RETENTION = (*_ROW_RETENTION, "accuracy", "reference_accuracy", "verdict")
+
+
+def _retention_problems(r, w: str, *, recorded: bool = False) -> list[str]:
+    """Problems with one retention document named ``w`` (:func:`drift_edge.retention.document_problems`):
+    null allowed in a results row; ``recorded`` (a bundle's x86 retention) needs it, both accuracies
+    and a verdict too."""
+    from .retention import document_problems
+    if r is None and not recorded:
         return []
-    if not isinstance(r, dict):
-        return [f"{w} must be an object or null"]
-    errs = []
-    for k in ("n", *PAIRED):
-        if not _is_int(r.get(k)) or r[k] < 0:
-            errs.append(f"{w}.{k} must be a non-negative integer")
-    if not _is_num(r.get("drop_pts")):
-        errs.append(f"{w}.drop_pts must be a finite number")
-    ci = r.get("drop_ci_pts")
-    if not (isinstance(ci, list) and len(ci) == 2 and all(_is_num(v) for v in ci)):
-        errs.append(f"{w}.drop_ci_pts must be two finite numbers")
-    if r.get("verdict") is not None and r.get("verdict") not in VERDICTS:
-        errs.append(f"{w}.verdict must be one of {', '.join(VERDICTS)} or null")
-    return errs
+    return document_problems(r, w, required=_RECORDED_RETENTION if recorded else _ROW_RETENTION)
 
 
 def validate_results(doc) -> list[str]:
@@ -534,7 +500,7 @@ def validate_results(doc) -> list[str]:
     if doc.get("kind") != KIND:
         return [f"not a drift-edge crosscheck results file (kind must be {KIND!r})"]
     errs = []
-    if not _is_int(doc.get("schema_version")) or doc.get("schema_version") != SCHEMA_VERSION:
+    if not is_int(doc.get("schema_version")) or doc.get("schema_version") != SCHEMA_VERSION:
         errs.append(f"schema_version must be {SCHEMA_VERSION}")
     host = doc.get("host")
     if not isinstance(host, dict):
@@ -548,7 +514,7 @@ def validate_results(doc) -> list[str]:
         if host.get("emulator") is not None and not isinstance(host.get("emulator"), str):
             errs.append("host.emulator must be a string or null")
     ref = doc.get("reference")
-    if not isinstance(ref, dict) or not isinstance(ref.get("host"), dict) or not _is_num(ref.get("tolerance_pts")) \
+    if not isinstance(ref, dict) or not isinstance(ref.get("host"), dict) or not is_finite_number(ref.get("tolerance_pts")) \
             or not isinstance(ref.get("sha256"), str):
         errs.append("reference must be an object with host, sha256 and tolerance_pts")
     elif any(not isinstance(v, str) for v in ref["host"].values()):
@@ -571,18 +537,18 @@ def validate_results(doc) -> list[str]:
         for k in ("preset", "arch", "path", "runtime", "precision", "sha256"):
             if not isinstance(r.get(k), str):
                 errs.append(f"{w}.{k} must be a string")
-        if not _is_int(r.get("n")) or r["n"] < 1:
+        if not is_int(r.get("n")) or r["n"] < 1:
             errs.append(f"{w}.n must be a positive integer")
         p, g = r.get("parity"), r.get("agreement")
         if (p is None) == (g is None):
             errs.append(f"{w} must hold parity (fp32) or agreement (int8), one of them")
-        if p is not None and not (isinstance(p, dict) and _is_num(p.get("max_abs_diff")) and _is_num(p.get("atol"))
-                                  and _is_num(p.get("top1_agreement")) and isinstance(p.get("passed"), bool)
-                                  and _is_int(p.get("n"))):
+        if p is not None and not (isinstance(p, dict) and is_finite_number(p.get("max_abs_diff")) and is_finite_number(p.get("atol"))
+                                  and is_finite_number(p.get("top1_agreement")) and isinstance(p.get("passed"), bool)
+                                  and is_int(p.get("n"))):
             errs.append(f"{w}.parity must hold n, max_abs_diff, top1_agreement, atol and passed")
         if g is not None:
-            if not (isinstance(g, dict) and _is_num(g.get("top1_agreement")) and _is_int(g.get("n_differ"))
-                    and _is_int(g.get("n")) and _is_num(g.get("max_abs_diff")) and isinstance(g.get("passed"), bool)):
+            if not (isinstance(g, dict) and is_finite_number(g.get("top1_agreement")) and is_int(g.get("n_differ"))
+                    and is_int(g.get("n")) and is_finite_number(g.get("max_abs_diff")) and isinstance(g.get("passed"), bool)):
                 errs.append(f"{w}.agreement must hold n, top1_agreement, n_differ, max_abs_diff and passed")
             elif r.get("retention_target") is None:
                 errs.append(f"{w}.retention_target must be given for an int8 row")

@@ -22,6 +22,7 @@ Only the standard library is imported here: the deploy path reads records withou
 """
 from __future__ import annotations
 
+import math
 import os
 import re
 from dataclasses import dataclass, field, replace
@@ -49,11 +50,18 @@ _ORDER = ("path", "runtime", "precision", "sha256", "bytes", "status", "parity",
           "int8_mac_share")
 _OPTIONAL = ("parity", "retention", "companions", "reason", "error", "failure")
 _TYPED = frozenset(_ORDER) | {"retention", "stats", "companions", "reason", "error", "failure"}
-_SHA = re.compile(r"^[0-9a-f]{64}$")
+#: a sha256 as every record and bundle writes it: 64 lower-case hex digits
+SHA256_HEX = re.compile(r"^[0-9a-f]{64}$")
 
 
-def _is_int(v) -> bool:
+def is_int(v) -> bool:
+    """An int that is not a bool (JSON's ``true`` reads as 1 otherwise)."""
     return isinstance(v, int) and not isinstance(v, bool)
+
+
+def is_finite_number(v) -> bool:
+    """An int or float, not a bool, and finite."""
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
 def _is_number(v) -> bool:
@@ -76,10 +84,10 @@ def file_problems(rec: Mapping, where: str, *, need_file: bool) -> list[str]:
         errs.append(f"{where}.path {p!r} is not a plain relative path inside the export folder; refused")
     sha, size = rec.get("sha256"), rec.get("bytes")
     if need_file or sha is not None or size is not None:
-        if not isinstance(sha, str) or not _SHA.match(sha):
+        if not isinstance(sha, str) or not SHA256_HEX.match(sha):
             errs.append(f"{where}.sha256 must be 64 hex digits (got {sha!r}); an artifact without its hash "
                         "cannot be verified")
-        if not _is_int(size) or size < 0:
+        if not is_int(size) or size < 0:
             errs.append(f"{where}.bytes must be a non-negative integer (got {size!r})")
     return errs
 

@@ -51,6 +51,7 @@ import numpy as np
 
 from .errors import BadInput
 from .metrics import logit_cosine, macro_f1
+from .records import is_finite_number, is_int
 
 EXACT_MAX = 20000          # exact integer binomial sums up to this many discordant pairs
 N_DECIDE_MAX = 10 ** 9     # n_to_decide beyond this is reported as None
@@ -199,6 +200,54 @@ def n_to_decide(n11, b, c, n00, tolerance: float, alpha: float = 0.05) -> int | 
         mid = (lo + hi) // 2
         lo, hi = (lo, mid) if fails(mid) else (mid, hi)
     return hi
+
+
+#: what :func:`verdict` can say
+VERDICTS = ("ok", "inconclusive", "failed-tolerance")
+
+
+#: retention fields a verdict is computed from: the paired table (non-negative integers) and the
+#: figures shown beside it (finite numbers; fractions <= 1 where marked)
+_RET_INT = ("n", "both_right", "b", "c", "both_wrong", "n_to_decide")
+_RET_NUM = ("accuracy", "reference_accuracy", "accuracy_delta", "drop", "drop_pts", "mcnemar_p",
+            "top1_agreement", "kl_mean", "logit_cosine", "tolerance_pts")
+_RET_SIGNED = ("drop", "drop_pts", "logit_cosine", "accuracy_delta")
+_RET_FRACTION = ("accuracy", "reference_accuracy", "mcnemar_p", "top1_agreement")
+_RET_PAIRS = ("accuracy_ci", "reference_accuracy_ci", "drop_ci", "drop_ci_pts")
+
+
+def document_problems(ret, at: str, *, required: tuple[str, ...] = ()) -> list[str]:
+    """Problems with a retention read back from a file (what :meth:`Retention.to_dict` writes),
+    named ``at``: an object or null; where its fields are present they have their types, its
+    fractions lie in 0..1, its intervals are ``[low, high]`` and its paired table sums to ``n``.
+    ``required``: fields that must be there (not null), so that null itself is refused too."""
+    if ret is None:
+        return [f"{at} must be an object (what Retention.to_dict() writes)"] if required else []
+    if not isinstance(ret, dict):
+        return [f"{at} must be an object or null, got {ret!r}"]
+    errs = [f"{at}.{k} missing" for k in required if ret.get(k) is None]
+    for k in _RET_INT:
+        if ret.get(k) is not None and not (is_int(ret[k]) and ret[k] >= 0):
+            errs.append(f"{at}.{k} must be a non-negative integer or null, got {ret[k]!r}")
+    for k in _RET_NUM:
+        v = ret.get(k)
+        if v is None:
+            continue
+        if not is_finite_number(v) or (k not in _RET_SIGNED and v < 0):
+            errs.append(f"{at}.{k} must be a finite{'' if k in _RET_SIGNED else ' non-negative'} number or null, "
+                        f"got {v!r}")
+        elif k in _RET_FRACTION and v > 1:
+            errs.append(f"{at}.{k} is a fraction (0..1), got {v!r}")
+    for k in _RET_PAIRS:
+        v = ret.get(k)
+        if v is not None and not (isinstance(v, list) and len(v) == 2 and all(is_finite_number(x) for x in v) and v[0] <= v[1]):
+            errs.append(f"{at}.{k} must be [low, high] (finite, low <= high) or null, got {v!r}")
+    if ret.get("verdict") is not None and ret["verdict"] not in VERDICTS:
+        errs.append(f"{at}.verdict {ret['verdict']!r} not one of {', '.join(VERDICTS)} or null")
+    cells = [ret.get(k) for k in ("both_right", "b", "c", "both_wrong")]
+    if all(is_int(x) and x >= 0 for x in cells) and is_int(ret.get("n")) and sum(cells) != ret["n"]:
+        errs.append(f"{at}: both_right + b + c + both_wrong = {sum(cells)} != n = {ret['n']}")
+    return errs
 
 
 @dataclass

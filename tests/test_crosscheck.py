@@ -272,8 +272,11 @@ def _labels_out_of_range(doc, arrays):
     (_edit_json(lambda d: d.update(tolerance_pts="1")), "tolerance_pts must be a finite number"),
     (_edit_json(lambda d: d["exports"][0].update(manifest="../../etc/manifest.json")), "plain relative path"),
     (_edit_json(lambda d: d["exports"][0].update(n=d["exports"][0]["n"] - 1)), "n must be"),
-    (_edit_json(lambda d: _int8(d)["retention"].update(b=_int8(d)["retention"]["b"] + 1)),
+    # one sample moved from both-right to b: a consistent table (it still sums to n) that the logits do not give
+    (_edit_json(lambda d: _int8(d)["retention"].update(b=_int8(d)["retention"]["b"] + 1,
+                                                       both_right=_int8(d)["retention"]["both_right"] - 1)),
      "is not what its logits give"),
+    (_edit_json(lambda d: _int8(d)["retention"].update(b=_int8(d)["retention"]["b"] + 1)), "!= n ="),
     (_rebuild(_extra_array), "which reference.json does not name"),
     (_rebuild(_x_as_int32), "expected <f4"),
     (_rebuild(_labels_out_of_range), "lie outside"),

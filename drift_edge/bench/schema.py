@@ -15,6 +15,9 @@ from . import SCHEMA_VERSION
 from ..artifacts import PRECISIONS as _ARTIFACT_PRECISIONS
 from ..catalog import BUILTIN_RUNTIMES, runtimes
 from ..catalog import info as backend_info
+from ..records import is_finite_number, is_int
+from ..retention import VERDICTS
+from ..retention import document_problems as retention_problems
 
 #: ``torch`` is eager PyTorch from the checkpoint; the others run an exported artifact. The
 #: built-in ones: a backend plugin adds its own, so checks ask :func:`drift_edge.catalog.info`
@@ -138,55 +141,8 @@ _NUM_LISTS = ("round_p50_ms", "round_p90_ms")
 _LISTS = ("stopped_by",)
 
 
-def _is_num(v) -> bool:
-    import math
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def _is_int(v) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
-
-
-#: retention fields a verdict is computed from: the paired table (non-negative integers) and the
-#: figures shown beside it (finite numbers; fractions <= 1 where marked)
-_RET_INT = ("n", "both_right", "b", "c", "both_wrong", "n_to_decide")
-_RET_NUM = ("accuracy", "reference_accuracy", "accuracy_delta", "drop", "drop_pts", "mcnemar_p",
-            "top1_agreement", "kl_mean", "logit_cosine", "tolerance_pts")
-_RET_SIGNED = ("drop", "drop_pts", "logit_cosine", "accuracy_delta")
-_RET_FRACTION = ("accuracy", "reference_accuracy", "mcnemar_p", "top1_agreement")
-_RET_PAIRS = ("accuracy_ci", "reference_accuracy_ci", "drop_ci", "drop_ci_pts")
-RETENTION_VERDICTS = ("ok", "inconclusive", "failed-tolerance")
-
-
-def _retention_problems(ret, at: str) -> list[str]:
-    """``retention`` is an object or null; where its fields are present they have their types."""
-    if ret is None:
-        return []
-    if not isinstance(ret, dict):
-        return [f"{at} must be an object or null, got {ret!r}"]
-    errs = []
-    for k in _RET_INT:
-        if ret.get(k) is not None and not (_is_int(ret[k]) and ret[k] >= 0):
-            errs.append(f"{at}.{k} must be a non-negative integer or null, got {ret[k]!r}")
-    for k in _RET_NUM:
-        v = ret.get(k)
-        if v is None:
-            continue
-        if not _is_num(v) or (k not in _RET_SIGNED and v < 0):
-            errs.append(f"{at}.{k} must be a finite{'' if k in _RET_SIGNED else ' non-negative'} number or null, "
-                        f"got {v!r}")
-        elif k in _RET_FRACTION and v > 1:
-            errs.append(f"{at}.{k} is a fraction (0..1), got {v!r}")
-    for k in _RET_PAIRS:
-        v = ret.get(k)
-        if v is not None and not (isinstance(v, list) and len(v) == 2 and all(_is_num(x) for x in v) and v[0] <= v[1]):
-            errs.append(f"{at}.{k} must be [low, high] (finite, low <= high) or null, got {v!r}")
-    if ret.get("verdict") is not None and ret["verdict"] not in RETENTION_VERDICTS:
-        errs.append(f"{at}.verdict {ret['verdict']!r} not one of {', '.join(RETENTION_VERDICTS)} or null")
-    cells = [ret.get(k) for k in ("both_right", "b", "c", "both_wrong")]
-    if all(_is_int(x) and x >= 0 for x in cells) and _is_int(ret.get("n")) and sum(cells) != ret["n"]:
-        errs.append(f"{at}: both_right + b + c + both_wrong = {sum(cells)} != n = {ret['n']}")
-    return errs
+#: what a retention's verdict can be (drift_edge.retention.verdict)
+RETENTION_VERDICTS = VERDICTS
 
 
 def _result_problems(r: dict, at: str, complete: bool) -> list[str]:
@@ -204,13 +160,13 @@ def _result_problems(r: dict, at: str, complete: bool) -> list[str]:
     if isinstance(r.get("precision"), str) and r["precision"] not in PRECISIONS:
         errs.append(f"{at}.precision {r['precision']!r} not one of {', '.join(PRECISIONS)}")
     for k, hi in (("threads", MAX_THREADS), ("batch", MAX_BATCH)):
-        if k in r and not (_is_int(r[k]) and 1 <= r[k] <= hi):
+        if k in r and not (is_int(r[k]) and 1 <= r[k] <= hi):
             errs.append(f"{at}.{k} must be a positive integer up to {hi}, got {r[k]!r}")
     for k, lo in _INT.items():
-        if k in r and not (_is_int(r[k]) and r[k] >= lo):
+        if k in r and not (is_int(r[k]) and r[k] >= lo):
             errs.append(f"{at}.{k} must be an integer >= {lo}, got {r[k]!r}")
     for k, lo in _INT_OR_NULL.items():
-        if r.get(k) is not None and not (_is_int(r[k]) and r[k] >= lo):
+        if r.get(k) is not None and not (is_int(r[k]) and r[k] >= lo):
             errs.append(f"{at}.{k} must be an integer >= {lo} or null, got {r[k]!r}")
     for k in _BOOL:
         if k in r and not isinstance(r[k], bool):
@@ -219,7 +175,7 @@ def _result_problems(r: dict, at: str, complete: bool) -> list[str]:
         if r.get(k) is not None and not isinstance(r[k], bool):
             errs.append(f"{at}.{k} must be true, false or null, got {r[k]!r}")
     for k in _NUM_LISTS:
-        if k in r and not (isinstance(r[k], list) and all(_is_num(x) and x >= 0 for x in r[k])):
+        if k in r and not (isinstance(r[k], list) and all(is_finite_number(x) and x >= 0 for x in r[k])):
             errs.append(f"{at}.{k} must be a list of finite non-negative numbers, got {r[k]!r}")
     for k in _LISTS:
         if k in r and not isinstance(r[k], list):
@@ -227,15 +183,15 @@ def _result_problems(r: dict, at: str, complete: bool) -> list[str]:
     timing = [k for k in r if k.endswith("_ms") and k not in _NUM_LISTS and k not in _SIGNED_OR_NULL]
     for k in (*timing, *_NUM_OR_NULL):
         v = r.get(k)
-        if v is not None and not (_is_num(v) and v >= 0):
+        if v is not None and not (is_finite_number(v) and v >= 0):
             errs.append(f"{at}.{k} must be a finite non-negative number or null, got {v!r}")
         elif k in _FRACTION and v is not None and v > 1:
             errs.append(f"{at}.{k} is a fraction (0..1), got {v!r}")
     for k in _SIGNED_OR_NULL:
-        if r.get(k) is not None and not _is_num(r[k]):
+        if r.get(k) is not None and not is_finite_number(r[k]):
             errs.append(f"{at}.{k} must be a finite number or null, got {r[k]!r}")
-    errs += _retention_problems(r.get("retention"), f"{at}.retention")
-    errs += _retention_problems(r.get("retention_measured"), f"{at}.retention_measured")
+    errs += retention_problems(r.get("retention"), f"{at}.retention")
+    errs += retention_problems(r.get("retention_measured"), f"{at}.retention_measured")
     return errs
 
 
@@ -247,18 +203,18 @@ def _host_problems(host: dict, at: str, complete: bool) -> list[str]:
         if host.get(k) is not None and not isinstance(host[k], str):
             errs.append(f"{at}.{k} must be a string, got {host[k]!r}")
     for k in ("cores_logical", "cores_physical", "cores_usable"):
-        if host.get(k) is not None and not (_is_int(host[k]) and 1 <= host[k] <= 1 << 20):
+        if host.get(k) is not None and not (is_int(host[k]) and 1 <= host[k] <= 1 << 20):
             errs.append(f"{at}.{k} must be a positive integer, got {host[k]!r}")
     for k in ("isa", "versions"):
         if k in host and not isinstance(host[k], dict):
             errs.append(f"{at}.{k} must be an object, got {host[k]!r}")
     for k in ("loadavg", "loadavg_before", "loadavg_after"):
         v = host.get(k)
-        if v is not None and not (isinstance(v, list) and all(_is_num(x) and x >= 0 for x in v)):
+        if v is not None and not (isinstance(v, list) and all(is_finite_number(x) and x >= 0 for x in v)):
             errs.append(f"{at}.{k} must be a list of non-negative numbers or null, got {v!r}")
     for k in ("gemm_gflops", "gemm_unit_ms"):
         v = host.get(k)
-        if v is not None and not (isinstance(v, dict) and all(_is_num(x) and x > 0 for x in v.values())):
+        if v is not None and not (isinstance(v, dict) and all(is_finite_number(x) and x > 0 for x in v.values())):
             errs.append(f"{at}.{k} must map thread counts to positive numbers, got {v!r}")
     # run under a user-mode emulator (drift_edge.hostinfo.emulation): no latency of it is one
     if host.get("emulated") is not None and not isinstance(host["emulated"], bool):
