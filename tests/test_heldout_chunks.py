@@ -2,10 +2,17 @@
 array, handed out as views, the same samples whichever way it is made."""
 from __future__ import annotations
 
+import errno
+import os
+
 import numpy as np
 import pytest
 
-from drift_edge.data import DEFAULT_SPLIT_SIZES, synthetic
+from drift_edge import data
+from drift_edge.data import DEFAULT_SPLIT_SIZES, backing, synthetic
+from drift_edge.errors import BadInput
+
+from cli_run import run
 
 
 def test_edge_held_out_side_can_judge_a_one_point_tolerance():
@@ -13,17 +20,17 @@ def test_edge_held_out_side_can_judge_a_one_point_tolerance():
 
 
 def test_a_large_array_lives_in_a_temporary_file(monkeypatch):
-    monkeypatch.setattr(synthetic, "IN_MEMORY_BYTES", 1000)
-    a = synthetic.allocate((10, 6, 8, 8))
+    monkeypatch.setattr(backing, "IN_MEMORY_BYTES", 1000)
+    a = backing.allocate((10, 6, 8, 8))
     assert isinstance(a, np.memmap) and a.shape == (10, 6, 8, 8) and a.dtype == np.float32
     a[:] = 1.5
     assert float(a.sum()) == 1.5 * a.size
-    assert not isinstance(synthetic.allocate((2, 2)), np.memmap)
+    assert not isinstance(backing.allocate((2, 2)), np.memmap)
 
 
 def test_chunked_file_backed_split_equals_the_in_memory_one(monkeypatch):
     ref = synthetic.generate_split("rededge-p", 150, 300, (16, 16), seed=5)
-    monkeypatch.setattr(synthetic, "IN_MEMORY_BYTES", 1 << 10)
+    monkeypatch.setattr(backing, "IN_MEMORY_BYTES", 1 << 10)
     sp = synthetic.generate_split("rededge-p", 150, 300, (16, 16), seed=5)
     assert isinstance(sp.x, np.memmap)
     assert np.array_equal(np.asarray(sp.x), np.asarray(ref.x)) and np.array_equal(sp.y, ref.y)
@@ -69,3 +76,64 @@ def test_fp32_artifacts_validated_on_a_subset_record_how_many(tmp_path, monkeypa
     assert fp32["onnxruntime"]["parity"]["n_samples"] == fp32["openvino"]["parity"]["n_samples"]
     int8 = [a for a in m["artifacts"] if a["precision"] == "int8-static" and a["runtime"] == "onnxruntime"]
     assert "accuracy_n_samples" not in int8[0]                      # int8 is judged on every sample
+
+
+def _capture_temp_files(monkeypatch):
+    made = []
+    real = backing.tempfile.TemporaryFile
+
+    def temporary_file(*a, **k):
+        made.append(real(*a, **k))
+        return made[-1]
+    monkeypatch.setattr(backing.tempfile, "TemporaryFile", temporary_file)
+    return made
+
+
+def test_a_file_backed_array_has_its_blocks_reserved_before_it_is_written(monkeypatch):
+    # a sparse file (truncated to size) faults with SIGBUS when the folder fills mid-write
+    monkeypatch.setattr(backing, "IN_MEMORY_BYTES", 1 << 10)
+    made = _capture_temp_files(monkeypatch)
+    a = backing.allocate((64, 6, 16, 16))
+    assert isinstance(a, np.memmap) and len(made) == 1
+    st = os.fstat(made[0].fileno())
+    assert st.st_size == a.nbytes and st.st_blocks * 512 >= a.nbytes
+
+
+def _full_temporary_folder(monkeypatch):
+    monkeypatch.setattr(backing, "IN_MEMORY_BYTES", 1 << 10)
+
+    def no_room(fd, nbytes):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+    monkeypatch.setattr(backing, "reserve", no_room)
+
+
+def test_a_full_temporary_folder_keeps_the_array_in_memory_when_memory_has_room(monkeypatch):
+    _full_temporary_folder(monkeypatch)
+    monkeypatch.setattr(backing, "available_memory", lambda: 1 << 30)
+    made = _capture_temp_files(monkeypatch)
+    a = backing.allocate((64, 6, 16, 16))
+    assert type(a) is np.ndarray and a.shape == (64, 6, 16, 16)
+    assert made and made[0].closed                         # the refused file is not kept open
+
+
+def test_a_full_temporary_folder_and_no_memory_is_bad_input_naming_tmpdir_and_the_size(monkeypatch, tmp_path):
+    _full_temporary_folder(monkeypatch)
+    monkeypatch.setattr(backing, "available_memory", lambda: 1 << 10)
+    monkeypatch.setattr(backing.tempfile, "tempdir", str(tmp_path))
+    with pytest.raises(BadInput) as e:
+        backing.allocate((1024, 6, 32, 32))
+    msg = str(e.value)
+    assert "\n" not in msg and str(tmp_path) in msg and "TMPDIR" in msg and "24 MiB" in msg
+    assert "No space left" in msg
+
+
+def test_train_on_a_full_temporary_folder_exits_2_before_any_work(monkeypatch, capsys, tmp_path):
+    _full_temporary_folder(monkeypatch)
+    monkeypatch.setattr(backing, "available_memory", lambda: 1 << 10)
+    monkeypatch.setattr(data, "_CACHE", {})            # generate, whatever an earlier test made
+    out = tmp_path / "ckpt"
+    assert run("train", "--preset", "tiny", "--arch", "raw-only", "--seeds", "42", "--epochs", "1",
+               "--n-samples", "64", "--n-test", "64", "--out", out, "--no-progress") == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "TMPDIR" in err
+    assert not out.exists()

@@ -20,7 +20,7 @@ SPLIT_RANDOM_STATE = 42
 #: disjoint sessions. The held-out side is far larger than 80/20 would give, so that accuracy
 #: retention can resolve a fraction of a point (docs/models-and-training.md, "Data and training"); multiples of 24 keep
 #: the classes balanced on the hard scenes. The edge held-out side (2016 x 6 x 128 x 128 float32,
-#: 793 MB) is generated chunk by chunk into a file-backed array (``synthetic.allocate``).
+#: 793 MB) is generated chunk by chunk into a file-backed array (``backing.allocate``).
 DEFAULT_SPLIT_SIZES = {"tiny": (768, 2016), "edge": (384, 2016), "paper": (160, 96)}
 #: a validation side generated apart from the training side (disjoint sessions, as the held-out
 #: side is), per preset; elsewhere validation is carved from the training side by sequence (80/20).

@@ -45,6 +45,7 @@ import numpy as np
 
 from ..bands import get_sensor
 from ..errors import BadInput
+from .backing import allocate
 
 DN_MAX = 65535.0
 GENERATOR_VERSION = 2          # recorded in dataset specs; bump when the scenes change
@@ -685,28 +686,6 @@ class SyntheticSplit:
         val = f"val={s['n_val']}," if s.get("n_val") else ""
         return (f"synthetic:{self.extras['scenario']}(train={s['n_train']},{val}test={s['n_test']},seed={s['seed']},"
                 f"difficulty={d},v{s['generator_version']})")
-
-
-#: a generated array larger than this lives in an anonymous temporary file (np.memmap) instead of
-#: anonymous memory: the held-out side of the edge preset (2016 x 6 x 128 x 128 float32, 793 MB)
-#: is then paged by the OS like any file, and generation holds one chunk (144 samples) at a time
-IN_MEMORY_BYTES = 256 << 20
-
-
-def allocate(shape, dtype=np.float32) -> np.ndarray:
-    """An uninitialised array of ``shape``: in memory up to :data:`IN_MEMORY_BYTES`, above that
-    backed by an unnamed temporary file (removed by the OS when the array is freed; a host
-    without a writable temporary folder keeps it in memory)."""
-    nbytes = int(np.prod(shape)) * np.dtype(dtype).itemsize
-    if nbytes <= IN_MEMORY_BYTES:
-        return np.empty(shape, dtype)
-    import tempfile
-    try:
-        f = tempfile.TemporaryFile(prefix="drift-edge-scenes-")
-        f.truncate(nbytes)
-        return np.memmap(f, dtype=dtype, mode="w+", shape=tuple(shape))
-    except OSError:
-        return np.empty(shape, dtype)
 
 
 def generate_side(sensor: str, side: str, n_samples: int, size=(32, 32), seed: int = 42,

@@ -182,8 +182,8 @@ def load_eval_data(cfg, data: str, *, need_calib: bool, weights: str, train_info
 
 def _with_cases(cases: np.ndarray, ex: np.ndarray) -> np.ndarray:
     """The validation inputs: edge cases first, then the held-out samples, in one array
-    (file-backed when large, :func:`drift_edge.data.synthetic.allocate`), filled chunk by chunk."""
-    from ..data.synthetic import allocate
+    (file-backed when large, :func:`drift_edge.data.backing.allocate`), filled chunk by chunk."""
+    from ..data.backing import allocate
     vx = allocate((len(cases) + len(ex),) + tuple(ex.shape[1:]))
     vx[:len(cases)] = cases
     for i in range(0, len(ex), EVAL_CHUNK):
