@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from drift_edge import train as T
+from drift_edge.train import loop, runs
 from drift_edge.checkpoint import load_checkpoint
 from drift_edge.cli import main
 from drift_edge.errors import BadInput
@@ -91,7 +92,7 @@ def test_early_stopping_stops_after_patience(monkeypatch):
         r["loss"] = float(calls["n"])     # validation loss only ever rises
         return r
 
-    monkeypatch.setattr(T, "evaluate_arrays", worse_every_epoch)
+    monkeypatch.setattr(loop, "evaluate_arrays", worse_every_epoch)
     overrides = {"input_size": (16, 16)}
     x, y, seqs = _separable()
     d = T.prepare_arrays(x, y, seqs, ["soil", "oil"], make_config("drift", "tiny", **overrides))
@@ -112,7 +113,7 @@ def test_ensure_checkpoint_trains_once(tmp_path, monkeypatch):
         return real(arch, preset, **{**k, "recipe": T.recipe_for(arch, preset, epochs=1),
                                      "data": T.TrainData(n_samples=N)})
 
-    monkeypatch.setattr(T, "train_model", spy)
+    monkeypatch.setattr(runs, "train_model", spy)
     p = T.ensure_checkpoint("tiny", "raw-only", root=tmp_path, progress=False)
     assert p == tmp_path / "tiny" / "raw-only.safetensors" and p.is_file()
     assert T.ensure_checkpoint("tiny", "raw-only", root=tmp_path, progress=False) == p
@@ -181,7 +182,7 @@ def test_augmentation_hook_transforms_every_training_batch_and_nothing_else(monk
         return xb
 
     def train(transform):
-        monkeypatch.setattr(T, "batch_augmenter", hook(transform))
+        monkeypatch.setattr(loop, "batch_augmenter", hook(transform))
         m, _ = T.train_model("raw-only", "tiny", recipe=recipe, prepared=d, seed=3, model_overrides=overrides,
                              progress=False)
         return torch.cat([p.detach().flatten() for p in m.parameters()])
@@ -294,7 +295,7 @@ def _fit_with_val(monkeypatch, accs, recipe):
         r["accuracy"], r["loss"] = next(it), 1.0
         return r
 
-    monkeypatch.setattr(T, "evaluate_arrays", scripted)
+    monkeypatch.setattr(loop, "evaluate_arrays", scripted)
     overrides = {"input_size": (16, 16)}
     x, y, seqs = _separable()
     d = T.prepare_arrays(x, y, seqs, ["soil", "oil"], make_config("raw-only", "tiny", **overrides))
