@@ -5,10 +5,11 @@ import pytest
 
 from drift_edge.bands import get_sensor
 from drift_edge.data import load_split, normalization_stats
-from drift_edge.data.synthetic import (EASY, HARD, LIGHTS, Difficulty, _grass_reflectance, _light_shape, _shift_bands,
-                                       best_threshold, chunk_size, difficulty_record, generate, generate_side, generate_split,
-                                       ratio_rule_baseline, ratio_statistics, regenerate, resolve_difficulty,
-                                       rule_accuracy)
+from drift_edge.data.synthetic import (EASY, HARD, LIGHTS, Difficulty, best_threshold, chunk_size, difficulty_record,
+                                       generate, generate_side, generate_split, ratio_rule_baseline, ratio_statistics,
+                                       regenerate, resolve_difficulty, rule_accuracy)
+from drift_edge.data.synthetic.acquisition import _shift_bands
+from drift_edge.data.synthetic.water_on_grass import _grass_reflectance, _light_shape
 from drift_edge.errors import BadInput
 from drift_edge.models import make_config
 

@@ -320,10 +320,10 @@ def test_plateau_gain_counts_what_the_last_five_epochs_added():
 
 
 def test_training_without_the_held_out_side_generates_none_of_it(monkeypatch):
-    from drift_edge.data import synthetic
+    from drift_edge.data.synthetic import sides as synthetic_sides
     sides = []
-    real = synthetic.generate_side
-    monkeypatch.setattr(synthetic, "generate_side", lambda sensor, side, *a, **k: sides.append(side) or
+    real = synthetic_sides.generate_side
+    monkeypatch.setattr(synthetic_sides, "generate_side", lambda sensor, side, *a, **k: sides.append(side) or
                         real(sensor, side, *a, **k))
     data = T.TrainData(n_samples=96, n_test=48, seed=3)
     _, meta = T.train_model("raw-only", "tiny", recipe=T.recipe_for("raw-only", "tiny", epochs=1), data=data,
