@@ -1,24 +1,39 @@
 """What the commands print: the bench results and the budget verdicts as console tables, through
-the one renderer (:mod:`drift_edge.mdtable`); how a host is named (:func:`host_label`) and how
-skipped variants are told (:func:`skipped_lines`), the same way in the console and the report."""
+the one renderer (:mod:`drift_edge.mdtable`); how a host is named (:func:`host_label`), how
+skipped variants are told (:func:`skipped_lines`) and how a time in ms is written (:func:`fmt_ms`),
+the same way in the console and the report. A name, reason or note read from a results file is
+printed on one line with its control characters made visible (:func:`drift_edge.mdtable.one_line`):
+never a terminal escape sequence."""
 from __future__ import annotations
 
 import re
 
 from . import mdtable
 
-__all__ = ["bench_table", "cpu_name", "host_label", "skipped_lines", "verdict_table"]
+__all__ = ["bench_table", "cpu_name", "fmt_ms", "host_label", "skipped_lines", "verdict_table"]
 
 #: trademark marks, and the filler words of a ``/proc/cpuinfo`` model name: "CPU" before the clock,
 #: "Processor" before the clock or at the end
 _CPU_NOISE = re.compile(r"\((?:R|TM)\)|\sCPU(?=\s*@)|\sProcessor(?=\s*(?:@|$))", re.IGNORECASE)
 
 
+def fmt_ms(x) -> str:
+    """A time in ms (a budget, a latency) with the digits that matter: 3 decimals under 1 ms, 2 under
+    100, 1 above, and 3 significant digits under 0.01 ms, so a time that is not zero never reads as
+    zero (a 0.0001 ms budget is ``0.0001``, never ``0.000``); "—" for what is not a number."""
+    if not isinstance(x, (int, float)) or isinstance(x, bool):
+        return "—"
+    a = abs(x)
+    if 0 < a < 0.01:
+        return f"{x:.3g}"
+    return f"{x:.3f}" if a < 1 else f"{x:.2f}" if a < 100 else f"{x:.1f}"
+
+
 def cpu_name(model) -> str:
     """A CPU model name without its trademark marks and filler words: ``Intel(R) Xeon(R) Processor
     @ 2.60GHz`` -> ``Intel Xeon @ 2.60GHz``; ``unknown CPU`` where none was recorded."""
     name = re.sub(r"\s+", " ", _CPU_NOISE.sub(" ", str(model or ""))).strip()
-    return name or "unknown CPU"
+    return mdtable.one_line(name) or "unknown CPU"
 
 
 def host_label(host: dict | None) -> str:
@@ -33,7 +48,7 @@ def host_label(host: dict | None) -> str:
     what = [host_class_of(host)] + ([f"{cores} core{'s' if cores != 1 else ''}"] if cores else [])
     if host.get("emulated") is True:     # drift_edge.hostinfo.emulation: an emulated CPU, never the board
         what.append(f"emulated by {host.get('emulator') or 'an emulator'}")
-    return f"{cpu_name(host.get('cpu_model'))} ({', '.join(what)})"
+    return mdtable.one_line(f"{cpu_name(host.get('cpu_model'))} ({', '.join(what)})")
 
 
 def skipped_lines(skipped, label=None) -> list[str]:
@@ -59,7 +74,8 @@ def skipped_lines(skipped, label=None) -> list[str]:
             by_preset.setdefault(str(preset), []).append(str(arch))
         which = "; ".join(f"{p}: {', '.join(a)}" for p, a in by_preset.items())
         n = len(members)
-        out.append(f"{label(rt, prec)} skipped for {n} variant{'s' if n != 1 else ''} ({which}): {reason}")
+        out.append(mdtable.one_line(f"{label(rt, prec)} skipped for {n} variant{'s' if n != 1 else ''} ({which}): "
+                                    f"{reason}"))
     return out
 
 
@@ -127,13 +143,13 @@ def bench_table(doc: dict) -> str:
     h = doc["host"]
     peaks = "; ".join(f"{t} thr " + ", ".join(f"{p} {pk['gflops_per_s']:.0f}" for p, pk in pp.items())
                       for t, pp in h.get("gemm_peaks", {}).items())
-    return "\n".join([
-        table,
+    notes = [
         f"host: {host_label(h)}; "
         f"GEMM peaks GFLOP/s: {peaks or 'n/a'}; loadavg {h.get('loadavg_before')} -> {h.get('loadavg_after')}",
         "p50: Classifier.predict (what deploys: input checks, copy, softmax); bare: the runtime call alone; "
         "vs eager: p50 speed-up over PyTorch eager fp32 at the same threads; peak%: 2*fvcore GFLOPs*batch/p50 "
-        "as a share of the GEMM peak of the record's own precision", *_off_target_lines(doc["results"])])
+        "as a share of the GEMM peak of the record's own precision", *_off_target_lines(doc["results"])]
+    return "\n".join([table, *map(mdtable.one_line, notes)])
 
 
 def verdict_table(verdicts, fmt) -> str:

@@ -14,15 +14,18 @@ before passing them when the digits matter. ``align`` is one letter per column, 
 non-missing cell reads as a number (optionally with a unit such as ``ms``, ``%``, ``x``,
 ``kB``) is right-aligned, any other column left-aligned.
 
-Markdown cells are not padded (the rendered page aligns them); ``|`` inside a cell is escaped
-and a newline becomes a space, so a cell can never break the table.
+Every cell is text, never markup: markdown cells are not padded (the rendered page aligns them),
+are escaped by :func:`markdown_text` (emphasis, code, links, raw HTML and control characters shown
+as written), ``|`` inside a cell is escaped and a newline becomes a space, so a cell can never
+break the table or its row. Console cells have their control characters made visible
+(:func:`printable`) and newlines flattened.
 """
 from __future__ import annotations
 
 import re
 from collections.abc import Iterable, Sequence
 
-__all__ = ["ALIGNMENTS", "console", "markdown", "printable", "resolve_align"]
+__all__ = ["ALIGNMENTS", "console", "markdown", "markdown_text", "one_line", "printable", "resolve_align"]
 
 ALIGNMENTS = ("l", "r", "c")
 _NUMBER = re.compile(r"^[-+~<>≤≥]?\s?\d[\d,_]*(\.\d+)?([eE][-+]?\d+)?"
@@ -39,8 +42,44 @@ def printable(text: str) -> str:
     return _CONTROL.sub(lambda m: f"\\x{ord(m.group()):02x}", text)
 
 
+_LINE_BREAKS = re.compile(r"\r\n|[\r\n\u2028\u2029]")
+
+
+def one_line(text: str) -> str:
+    r"""``text`` on one line: each line break (``\n``, ``\r``, U+2028/9) a space, and every other control
+    character shown as ``\xNN`` (:func:`printable`), so a value read from a file cannot start a new line
+    of a console table or a markdown block."""
+    return printable(_LINE_BREAKS.sub(" ", text))
+
+
+#: what markdown would read as structure inside a line: a backslash, code and emphasis marks,
+#: GitHub's math ``$``, raw HTML and entities, the ``](`` of a link or image, ``~`` that can strike
+#: through (not a lone one between spaces, as in ``1.2 ~``), ``_`` runs not inside a word
+_MD_INLINE = re.compile(r"[\\`*$<>&]|\](?=\()|~(?=\S)|(?<=\S)~|_+")
+_ENTITY = {"<": "&lt;", ">": "&gt;", "&": "&amp;"}
+
+
+def _md_escape(m: re.Match) -> str:
+    c, s = m.group(), m.string
+    if c in _ENTITY:
+        return _ENTITY[c]
+    if c[0] == "_":
+        before = s[m.start() - 1] if m.start() else " "
+        after = s[m.end()] if m.end() < len(s) else " "
+        return c if before.isalnum() and after.isalnum() else "\\_" * len(c)   # snake_case stays as it is
+    return "\\" + c
+
+
+def markdown_text(text: str) -> str:
+    """``text`` as markdown that shows it as written, on one line (:func:`one_line`): ``*``, backticks,
+    ``\\``, ``$``, ``~`` and word-edge ``_`` backslash-escaped, ``<``, ``>`` and ``&`` as entities, a
+    link's ``](`` broken. For values read from files (a name, an error message, a note): what the
+    data says can never become emphasis, code, a link or raw HTML."""
+    return _MD_INLINE.sub(_md_escape, one_line(text))
+
+
 def _text(cell, missing: str) -> str:
-    return missing if cell is None else printable(str(cell))
+    return missing if cell is None else one_line(str(cell))
 
 
 def _is_number(text: str) -> bool:
@@ -75,10 +114,9 @@ def _cells(columns: Sequence, rows: Iterable[Sequence], missing: str) -> tuple[l
 
 
 def _md_cell(text: str) -> str:
-    """A markdown cell that stays text: ``|`` escaped, newlines flattened, and ``&``, ``<``, ``>``
-    as entities, so raw HTML from a results file or manifest is shown, never rendered."""
-    text = text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
-    return text.replace("|", "\\|").replace("\r", " ").replace("\n", " ")
+    """A markdown cell that stays text (:func:`markdown_text`), with ``|`` escaped: it can neither end
+    the cell nor, with a line break, the row."""
+    return markdown_text(text).replace("|", "\\|")
 
 
 _MD_RULE = {"l": "---", "r": "---:", "c": ":---:"}
@@ -105,8 +143,6 @@ def console(columns: Sequence, rows: Iterable[Sequence], *, align: str | None = 
     a line of ``rule`` characters under the header (``None``: no rule); trailing spaces are
     stripped, no trailing newline. Cells are single-line (newlines become spaces)."""
     head, body = _cells(columns, rows, missing)
-    head = [c.replace("\n", " ") for c in head]
-    body = [[c.replace("\n", " ") for c in row] for row in body]
     al = resolve_align(align, head, body, missing)
     widths = [max([len(head[i])] + [len(r[i]) for r in body]) for i in range(len(head))]
 

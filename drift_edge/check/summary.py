@@ -2,6 +2,8 @@
 evaluated, what is inconclusive and what the host class means for the budgets."""
 from __future__ import annotations
 
+from ..console import fmt_ms
+from ..mdtable import one_line
 from ..profiles import Profile
 from ..records import Verdict
 from .verdicts import FAIL, INCONCLUSIVE, MISSING, NO_BUDGET
@@ -13,7 +15,7 @@ def _fmt(v, unit):
         return f"{100 * v:.1f} %"
     if unit == "convs":
         return f"{v:.0f}"
-    return f"{v:.3f} ms" if unit == "ms" else f"{v:.3f}x" if unit == "x" else f"{v:.2f} pts"
+    return f"{fmt_ms(v)} ms" if unit == "ms" else f"{v:.3f}x" if unit == "x" else f"{v:.2f} pts"
 
 
 def format_verdicts(verdicts: list[Verdict]) -> str:
@@ -23,7 +25,7 @@ def format_verdicts(verdicts: list[Verdict]) -> str:
     lines = [verdict_table(verdicts, _fmt)]
     for v in verdicts:
         if v.kind == "accuracy" and v.note and v.verdict in (INCONCLUSIVE, FAIL):
-            lines.append(f"{v.verdict}: {v.budget} {v.arch} {v.variant}: {v.note}")
+            lines.append(one_line(f"{v.verdict}: {v.budget} {v.arch} {v.variant}: {v.note}"))
     return "\n".join(lines)
 
 

@@ -2,13 +2,10 @@
 status labels, one way everywhere ("—" where there is nothing)."""
 from __future__ import annotations
 
+from ..console import fmt_ms
 from .merge import STATUS_LABEL
 
-
-def fmt_ms(x) -> str:
-    if not isinstance(x, (int, float)):
-        return "—"
-    return f"{x:.3f}" if x < 1 else f"{x:.2f}" if x < 100 else f"{x:.1f}"
+__all__ = ["fmt_bytes", "fmt_ms", "fmt_num", "fmt_pct", "fmt_pts", "fmt_share", "fmt_x", "status_label"]
 
 
 def fmt_pct(x, digits: int = 1) -> str:

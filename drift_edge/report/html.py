@@ -1,5 +1,9 @@
 """Render a :class:`~drift_edge.report.document.ReportDoc` to one self-contained HTML page:
-inline CSS, PNGs embedded as base64 data URIs, no scripts, no fonts, no network."""
+inline CSS, PNGs embedded as base64 data URIs, no scripts, no fonts, no network.
+
+Every string of the document goes through :func:`text` (HTML-escaped, control characters made
+visible); a :class:`~drift_edge.report.document.Markup`'s code spans become ``<code>``. The tags
+around them are this module's own."""
 from __future__ import annotations
 
 import base64
@@ -7,6 +11,7 @@ from html import escape
 from pathlib import Path
 
 from .. import mdtable
+from .document import Markup
 from .document import ReportDoc
 from .document import Table
 
@@ -39,19 +44,28 @@ th.num,td.num{text-align:right}
 """
 
 
+def text(s) -> str:
+    """A string of the document as HTML text: escaped (quotes too, so it may fill an attribute),
+    control characters shown as ``\\xNN`` (:func:`drift_edge.mdtable.printable`); a Markup's code
+    spans as ``<code>``."""
+    if isinstance(s, Markup):
+        return "".join(f"<code>{text(t)}</code>" if is_code else text(t) for is_code, t in s.segments())
+    return escape(mdtable.printable(str(s)))
+
+
 def table_html(t: Table) -> str:
     """A report table as a card; numeric columns right-aligned, as in the markdown
     (:func:`drift_edge.mdtable.resolve_align`)."""
     align = mdtable.resolve_align(None, t.columns, [[str(c) for c in row] for row in t.rows])
     num = [' class="num"' if a == "r" else "" for a in align]
-    head = "".join(f"<th{n}>{escape(str(c))}</th>" for c, n in zip(t.columns, num))
+    head = "".join(f"<th{n}>{text(str(c))}</th>" for c, n in zip(t.columns, num))
     body = []
     for i, row in enumerate(t.rows):
         cls = t.row_classes[i] if i < len(t.row_classes) else ""
-        cells = "".join(f"<td{n}>{escape(str(c))}</td>" for c, n in zip(row, num))
-        body.append(f'<tr class="{escape(cls)}">{cells}</tr>')
-    note = f'<p class="note">{escape(t.note)}</p>' if t.note else ""
-    return (f'<div class="card"><h3>{escape(t.title)}</h3><table><thead><tr>{head}</tr></thead>'
+        cells = "".join(f"<td{n}>{text(str(c))}</td>" for c, n in zip(row, num))
+        body.append(f'<tr class="{text(cls)}">{cells}</tr>')
+    note = f'<p class="note">{text(t.note)}</p>' if t.note else ""
+    return (f'<div class="card"><h3>{text(t.title)}</h3><table><thead><tr>{head}</tr></thead>'
             f'<tbody>{"".join(body)}</tbody></table>{note}</div>')
 
 
@@ -63,20 +77,20 @@ def render_html(doc: ReportDoc, image_dir: Path) -> str:
     """``image_dir`` holds the PNGs the sections name; each is inlined as a data URI."""
     parts = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
              '<meta name="viewport" content="width=device-width, initial-scale=1">',
-             f"<title>{escape(doc.title)}</title><style>{CSS}</style></head><body><main>",
-             f"<h1>{escape(doc.title)}</h1>", f'<p class="sub">{escape(doc.subtitle)}</p>']
+             f"<title>{text(doc.title)}</title><style>{CSS}</style></head><body><main>",
+             f"<h1>{text(doc.title)}</h1>", f'<p class="sub">{text(doc.subtitle)}</p>']
     for b in doc.banners:
-        parts.append(f'<div class="banner {escape(b.level)}">{escape(b.text)}</div>')
+        parts.append(f'<div class="banner {text(b.level)}">{text(b.text)}</div>')
     for s in doc.sections:
-        anchor = f' id="{escape(s.anchor)}"' if s.anchor else ""
-        parts.append(f"<section{anchor}><h2>{escape(s.title)}</h2>")
-        parts += [f"<p>{escape(p)}</p>" for p in s.paragraphs]
+        anchor = f' id="{text(s.anchor)}"' if s.anchor else ""
+        parts.append(f"<section{anchor}><h2>{text(s.title)}</h2>")
+        parts += [f"<p>{text(p)}</p>" for p in s.paragraphs]
         if s.bullets:
-            parts.append("<ul>" + "".join(f"<li>{escape(b)}</li>" for b in s.bullets) + "</ul>")
+            parts.append("<ul>" + "".join(f"<li>{text(b)}</li>" for b in s.bullets) + "</ul>")
         parts += [table_html(t) for t in s.tables]
         for im in s.images:
-            parts.append(f'<figure><img alt="{escape(im.caption)}" src="{data_uri(Path(image_dir) / im.file)}">'
-                         f"<figcaption>{escape(im.caption)}</figcaption></figure>")
+            parts.append(f'<figure><img alt="{text(str(im.caption))}" src="{data_uri(Path(image_dir) / im.file)}">'
+                         f"<figcaption>{text(im.caption)}</figcaption></figure>")
         parts.append("</section>")
     parts.append("</main></body></html>")
     return "\n".join(parts) + "\n"

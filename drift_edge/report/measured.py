@@ -22,6 +22,7 @@ a claim (:data:`CLAIMED`).
 from __future__ import annotations
 
 from ..retention import mcnemar_exact, paired_difference_ci, verdict, wilson_interval
+from .document import Markup
 
 MEASURED = "measured in this run (deploy session, clean held-out inputs)"
 CLAIMED = "claimed by the export manifest (not re-measured)"
@@ -113,4 +114,4 @@ def source_line(variants) -> str | None:
     if claimed:
         parts.append(f"{claimed} variant(s) {CLAIMED}; give `--robustness` with a `drift-edge robustness` JSON "
                      "of these exports to judge them on measured predictions")
-    return "Accuracy: " + "; ".join(parts) + "."
+    return Markup("Accuracy: " + "; ".join(parts) + ".")      # counts and labels only: no value to escape

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 
+from ..console import fmt_ms
 from ..errors import BadInput
 
 LATENCY_ONLY_LABEL = "latency only: random-init weights, accuracy cannot be judged"
@@ -100,7 +101,7 @@ def _pts(x: float) -> str:
 
 
 def _ms(x: float) -> str:
-    return f"{x:.3f} ms" if x < 1 else f"{x:.2f} ms"
+    return f"{fmt_ms(x)} ms"
 
 
 def _check_targets(latency_budget_ms, accuracy_tolerance_pts, metric) -> None:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 
 from . import accuracy as acc
+from .document import Markup
 from .document import Section
 from .document import Table
 from .formatting import fmt_ms, fmt_x, status_label
@@ -257,10 +258,11 @@ def pytorch_advice(variants: list[MeasuredVariant]) -> tuple[Section, list[dict]
         if not any(v.runtime in ("torchscript", "pt2") for v in vs):
             continue
         if not any(v.runtime == "pt2" for v in vs):
-            sec.bullets.append(
-                f"{where}: pt2 was not exported, so only TorchScript (deprecated) was measured. Get it with "
-                f"`drift-edge export --preset {preset} --formats torchscript,onnx,openvino,pt2` on the target CPU (or "
-                "an ISA twin), with a C++ compiler installed and the deploy thread count set, then bench it.")
+            sec.bullets.append(Markup(
+                "{where}: pt2 was not exported, so only TorchScript (deprecated) was measured. Get it with "
+                "`drift-edge export --preset {preset} --formats torchscript,onnx,openvino,pt2` on the target CPU (or "
+                "an ISA twin), with a C++ compiler installed and the deploy thread count set, then bench it."
+            ).format(where=where, preset=preset))
             data.append({"host": host, "preset": preset, "pt2_exported": False, "decisions": []})
             continue
         rows_all = []

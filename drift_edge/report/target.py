@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from .. import catalog
 from ..crosscheck import row_passed
-from .document import Section, Table
+from .document import Markup, Section, Table
 from .formatting import fmt_pts
 from .studies import load_study
 from .variants import MeasuredVariant
@@ -102,14 +102,16 @@ def _crosscheck_parts(sec: Section, doc: dict, source: str | None, manifests: di
     host = doc["host"]
     ref = doc["reference"]
     ref_host = _host_cell(ref["host"], emulated=False) if ref["host"].get("cpu_model") else "the x86 host"
-    sec.paragraphs.append(
-        f"Checked on this CPU's kernels{f' ({source})' if source else ''}: `drift-edge-deploy crosscheck` loaded the "
+    sec.paragraphs.append(Markup(
+        "Checked on this CPU's kernels{source}: `drift-edge-deploy crosscheck` loaded the "
         "x86-exported ONNX artifacts (sha256-verified, the very files of the reference) on "
-        f"{_host_cell(host, emulated=False)} and compared them with the reference bundle made on {ref_host}: "
+        "{host} and compared them with the reference bundle made on {ref_host}: "
         "fp32 logits within the tolerance on the parity samples, int8 top-1 agreement with x86's int8 of at least "
         "99 %, and the int8 accuracy retention "
         "against fp32 PyTorch on the held-out samples, judged by the same rule as everywhere (a drop beyond "
-        f"{ref['tolerance_pts']:g} pts fails only when significant) beside the x86 retention on the same samples.")
+        "{tol:g} pts fails only when significant) beside the x86 retention on the same samples.").format(
+        source=f" ({source})" if source else "", host=_host_cell(host, emulated=False), ref_host=ref_host,
+        tol=ref["tolerance_pts"]))
     if host.get("emulated") is True:
         sec.paragraphs.append(
             f"This host was emulated ({host.get('emulator') or 'emulator'}): the outputs are the Arm kernels' "
@@ -153,25 +155,25 @@ def arm_target_section(manifests: dict, variants: list[MeasuredVariant], exports
             "were exported (arithmetic, the same on the board); a latency measured on another CPU is labelled "
             f"'{catalog.info(rts[0]).off_target}' and never ranked. Copy the export folder (the manifest, the file "
             "and its sha256 travel together) to the board and bench it there:")
-        sec.bullets += [
-            f"`rsync -a {root}/{preset}/ board:drift-edge/exports/{preset}/` (each `<arch>/` holds manifest.json, "
+        sec.bullets += [Markup(b).format(root=root, preset=preset, archs=archs, rts=",".join(rts)) for b in (
+            "`rsync -a {root}/{preset}/ board:drift-edge/exports/{preset}/` (each `<arch>/` holds manifest.json, "
             "model.pte, model.int8-static.pte)",
             "on the board: `pip install -c constraints-cpu.txt -e '.[executorch]'` (aarch64 wheels: torch, "
             "onnxruntime, executorch; see docs/executorch.md)",
-            f"`drift-edge bench --exports exports --preset {preset} --arch {archs} --runtime {','.join(rts)} "
+            "`drift-edge bench --exports exports --preset {preset} --arch {archs} --runtime {rts} "
             "--threads 1,2,4 --json board.json`",
-            f"where the time goes there: `drift-edge profile --exports exports --preset {preset} --arch {archs} "
-            f"--runtime {','.join(rts)} --threads 1,2,4` (ExecuTorch's event trace, per layer)",
+            "where the time goes there: `drift-edge profile --exports exports --preset {preset} --arch {archs} "
+            "--runtime {rts} --threads 1,2,4` (ExecuTorch's event trace, per layer)",
             "back here: `drift-edge report --results <these results> board.json` (results stay per host; the board's "
-            "are ranked)"]
+            "are ranked)")]
     if crosscheck is not None or _has_onnx(manifests):
-        sec.bullets += [
-            f"ONNX on the board's kernels: here `drift-edge reference --exports {root} --preset {preset} --out "
+        sec.bullets += [Markup(b).format(root=root, preset=preset) for b in (
+            "ONNX on the board's kernels: here `drift-edge reference --exports {root} --preset {preset} --out "
             "reference` (held-out samples, fp32 PyTorch and this host's ONNX Runtime logits; docs/arm.md)",
             "deploy ONNX with the slim install: `pip install drift-edge-runtime` (numpy + onnxruntime; "
             "docs/deploy.md), then `drift-edge-deploy crosscheck --exports exports --reference reference --json "
             "crosscheck.json` (the export folder and the bundle copied together)",
-            "back here: `drift-edge report --crosscheck crosscheck.json` (the table below)"]
+            "back here: `drift-edge report --crosscheck crosscheck.json` (the table below)")]
     if pte_rows:
         sec.tables.append(Table("Artifacts to copy", ["export", "file", "precision", "status", "Δ accuracy",
                                                       "benched on the target"], pte_rows))

@@ -2,6 +2,7 @@
 whether it had reached its plateau (from the export manifests' ``checkpoint.training``)."""
 from __future__ import annotations
 
+from .document import Markup
 from .document import Section
 from .document import Table
 
@@ -46,11 +47,11 @@ def training_section(manifests: dict) -> Section | None:
     sec = Section("How the models were trained", anchor="training", tables=[Table(
         "Checkpoints", ["preset/arch", "recipe", "settings", "epochs", "stopped by", "best val accuracy",
                         "last 5 epochs", "train / val samples", "held-out accuracy (eager fp32)"], rows)])
-    sec.paragraphs.append(
+    sec.paragraphs.append(Markup(
         "The recipe of each checkpoint (`--recipe`: `paper` reproduces the paper's, `plateau` trains until "
         "validation accuracy stops improving). \"Last 5 epochs\" is how much they still raised the best "
         f"validation accuracy: under {PLATEAU_PTS} points the model had reached its plateau, so its accuracy "
         "is not an artefact of where training stopped; a validation side of its own sessions (edge) is generated "
         "apart from the training side, as the held-out side is. The held-out accuracy is the export's, on the samples "
-        "every variant's retention is measured on.")
+        "every variant's retention is measured on."))
     return sec
