@@ -206,6 +206,60 @@ def n_to_decide(n11, b, c, n00, tolerance: float, alpha: float = 0.05) -> int | 
 VERDICTS = ("ok", "inconclusive", "failed-tolerance")
 
 
+@dataclass(frozen=True)
+class Judgement:
+    """A paired table judged against a tolerance in points: the drop, its interval, the exact
+    McNemar p, the verdict, the samples that would decide an inconclusive one, and how all of it
+    is said. The one place a check budget, the int8 ladder and an export's record word it."""
+    n: int
+    b: int
+    c: int
+    drop_pts: float
+    drop_ci_pts: tuple[float, float]
+    mcnemar_p: float
+    tolerance_pts: float
+    verdict: str
+    n_to_decide: int | None
+
+    @classmethod
+    def of_table(cls, n11: int, b: int, c: int, n00: int, tolerance_pts: float, confidence: float = 0.95):
+        """Judge the paired table ``(n11, b, c, n00)`` at ``tolerance_pts`` (:func:`verdict`)."""
+        n = n11 + b + c + n00
+        tol, alpha = float(tolerance_pts) / 100.0, 1.0 - confidence
+        lo, hi = paired_difference_ci(n11, b, c, n00, confidence)
+        v = verdict(n11, b, c, n00, tol, alpha)
+        return cls(n=n, b=b, c=c, drop_pts=100.0 * (b - c) / n, drop_ci_pts=(100.0 * lo, 100.0 * hi),
+                   mcnemar_p=mcnemar_exact(b, c), tolerance_pts=float(tolerance_pts), verdict=v,
+                   n_to_decide=n_to_decide(n11, b, c, n00, tol, alpha) if v == "inconclusive" else None)
+
+    @classmethod
+    def of_stats(cls, stats: dict, tolerance_pts: float):
+        """The judgement a :meth:`Retention.to_dict` already holds (nothing recomputed)."""
+        lo, hi = stats["drop_ci_pts"]
+        return cls(n=stats["n"], b=stats["b"], c=stats["c"], drop_pts=stats["drop_pts"], drop_ci_pts=(lo, hi),
+                   mcnemar_p=stats["mcnemar_p"], tolerance_pts=float(tolerance_pts), verdict=stats["verdict"],
+                   n_to_decide=stats.get("n_to_decide"))
+
+    def evidence(self) -> str:
+        """``drop 2.17 pts, 95 % interval [-0.82, 5.16], McNemar p=0.219 (n=200, b=5, c=1)``."""
+        lo, hi = self.drop_ci_pts
+        return (f"drop {self.drop_pts:.2f} pts, 95 % interval [{lo:.2f}, {hi:.2f}], McNemar p={self.mcnemar_p:.3g} "
+                f"(n={self.n}, b={self.b}, c={self.c})")
+
+    def explain(self, against: str = "tolerance", suffix: str = "", inconclusive_means: str = "") -> str | None:
+        """Why the verdict is not ``ok`` (None where it is): ``against`` names what the tolerance
+        is (``tolerance``, ``budget``), ``suffix`` follows the evidence, ``inconclusive_means``
+        what an inconclusive verdict leads to (``, so it does not fail the check``)."""
+        if self.verdict == "ok":
+            return None
+        what = f"{self.evidence()}{suffix}"
+        if self.verdict == "failed-tolerance":
+            return f"{what}: significantly beyond the {self.tolerance_pts:g} pts {against}"
+        return (f"{what}: beyond the {self.tolerance_pts:g} pts {against} but not significantly{inconclusive_means}; "
+                + (f"about {self.n_to_decide} held-out samples would decide if the drop is real" if self.n_to_decide
+                   else "no practical sample count would decide it"))
+
+
 #: retention fields a verdict is computed from: the paired table (non-negative integers) and the
 #: figures shown beside it (finite numbers; fractions <= 1 where marked)
 _RET_INT = ("n", "both_right", "b", "c", "both_wrong", "n_to_decide")

@@ -425,7 +425,7 @@ def test_failed_tolerance_falls_back_to_accuracy_control(tiny, tmp_path, monkeyp
                              precisions=("int8-static",), threads=1)
     (r,) = recs
     assert calls == [(len(tiny["eval_x"]), -1000.0)]
-    assert r["status"] in ("failed-tolerance", "inconclusive") and "vs tolerance -1000 pts" in r["failure"]
+    assert r["status"] in ("failed-tolerance", "inconclusive") and "the -1000 pts tolerance" in r["failure"]
     # the shared ladder: NNCF's accuracy control, then the named scopes in float through plain NNCF
     assert [a["engine"] for a in r["attempts"]] == ["nncf.quantize", "nncf.quantize_with_accuracy_control",
                                                     "nncf.quantize"]

@@ -155,7 +155,7 @@ def _accuracy_verdict(b: Budget, arch: str, var, r: dict | None) -> dict:
     beyond it and significantly so (the 95 % interval of the drop above the budget and exact
     McNemar p < 0.05) -> FAIL; beyond it but not significantly -> inconclusive (exit 0,
     explained). Not measured: missing (exit 2), with the manifest's claim in the note."""
-    from ..retention import mcnemar_exact, n_to_decide, paired_difference_ci, verdict
+    from ..retention import Judgement
     tol = float(b.max_drop_pts)
     status = None if r is None else r.get("status")
     if r is not None and r.get("weights") == "random-init":
@@ -172,29 +172,16 @@ def _accuracy_verdict(b: Budget, arch: str, var, r: dict | None) -> dict:
                          "claim" + (f" (which says {100.0 * (claimed[1] - claimed[2]) / sum(claimed):.2f} pts)"
                                     if claimed else ""))
         return v
-    n11, nb, nc, n00 = cells
-    n = sum(cells)
-    lo, hi = paired_difference_ci(n11, nb, nc, n00, 0.95)
-    p = mcnemar_exact(nb, nc)
-    drop = 100.0 * (nb - nc) / n
-    v = _verdict(b, arch, var, None, "accuracy_drop", tol, drop, "pts", status=status, rule="interval")
-    v.update(n=n, b=nb, c=nc, drop_ci_pts=[100.0 * lo, 100.0 * hi], mcnemar_p=p, source="measured by check")
+    j = Judgement.of_table(*cells, tolerance_pts=tol)
+    v = _verdict(b, arch, var, None, "accuracy_drop", tol, j.drop_pts, "pts", status=status, rule="interval")
+    v.update(n=j.n, b=j.b, c=j.c, drop_ci_pts=list(j.drop_ci_pts), mcnemar_p=j.mcnemar_p, source="measured by check")
     if claimed is not None:
         v["claimed_drop_pts"] = 100.0 * (claimed[1] - claimed[2]) / sum(claimed)
-    what = (f"drop {drop:.2f} pts, 95 % interval [{100 * lo:.2f}, {100 * hi:.2f}], McNemar p={p:.3g} "
-            f"(n={n}, b={nb}, c={nc})")
-    ver = verdict(n11, nb, nc, n00, tolerance=tol / 100.0)
-    if ver == "ok":
-        v["verdict"] = PASS
-    elif ver == "failed-tolerance":
-        v["verdict"] = FAIL
-        v["note"] = f"{what}: significantly beyond the {tol:g} pts budget"
-    else:
-        nd = n_to_decide(n11, nb, nc, n00, tolerance=tol / 100.0)
-        v.update(verdict=INCONCLUSIVE, n_to_decide=nd)
-        v["note"] = (f"{what}: beyond the {tol:g} pts budget but not significantly, so it does not fail the check; "
-                     + (f"about {nd} held-out samples would decide if the drop is real" if nd else
-                        "no practical sample count would decide it"))
+    v["verdict"] = {"ok": PASS, "failed-tolerance": FAIL}.get(j.verdict, INCONCLUSIVE)
+    if j.verdict == "inconclusive":
+        v["n_to_decide"] = j.n_to_decide
+    if j.verdict != "ok":
+        v["note"] = j.explain(against="budget", inconclusive_means=", so it does not fail the check")
     return v
 
 

@@ -28,7 +28,7 @@ from pathlib import Path
 
 from ..fileio import sha256_file
 from ..records import RANDOM_SAFE
-from ..retention import within_tolerance
+from ..retention import Judgement, within_tolerance
 from .fallback import FALLBACK_BUDGET_S, Attempt, climb
 
 RANDOM_NOTE = "random weights: retention not meaningful"
@@ -49,16 +49,10 @@ def tolerance_status(stats: dict, tolerance_pts: float, suffix: str = "") -> tup
     tolerance; ``failed-tolerance`` only when the drop is beyond it *and* significant (its 95 %
     interval excludes the tolerance, exact McNemar p < 0.05); ``inconclusive`` otherwise, with the
     sample count that would decide."""
-    v = stats.get("verdict")
-    if v == "ok":
+    if stats.get("verdict") == "ok":
         return "ok", None
-    lo, hi = stats["drop_ci_pts"]
-    what = (f"accuracy drop {stats['drop_pts']:.2f} pts [{lo:.2f}, {hi:.2f}] vs tolerance {tolerance_pts:g} pts "
-            f"(n={stats['n']}, b={stats['b']}, c={stats['c']}, McNemar p={stats['mcnemar_p']:.3g}){suffix}")
-    if v == "failed-tolerance":
-        return "failed-tolerance", what
-    more = f"; about {stats['n_to_decide']} samples would decide" if stats.get("n_to_decide") else ""
-    return "inconclusive", f"{what}: beyond the tolerance but not significantly{more}"
+    j = Judgement.of_stats(stats, tolerance_pts)
+    return j.verdict, j.explain(against="tolerance", suffix=suffix)
 
 
 def shown_stats(stats: dict | None, judged: bool) -> dict | None:
