@@ -11,6 +11,10 @@ Every consumer of an export (``runtime``, the bench runner and worker, ``robustn
 - **integrity**: every record with a file must carry its sha256 and size; a missing or empty hash
   is refused, never skipped. The bytes that are hashed are the bytes that are loaded
   (:meth:`Artifact.read_verified`), so a file swapped after the check is never run;
+- **census**: the graph of those bytes must be what the record's precision says
+  (:func:`check_census`): an ONNX ``int8-*`` record's file holds quantised ops and an ``fp32`` one
+  none, an OpenVINO ``int8-static`` IR holds FakeQuantize or 8-bit constants and a float one none,
+  so an int8 record pointing at the fp32 file is refused, never timed and labelled int8;
 - **lookup**: the manifest of a bare artifact path is looked up beside the path as the user gave
   it, never beside a symlink's target.
 
@@ -45,8 +49,10 @@ __all__ = [
     "Export",
     "IntegrityError",
     "artifact_bytes",
+    "check_census",
     "check_external_data",
     "find_exports",
+    "onnx_op_types",
     "open_export",
     "parse_ir_xml",
     "read_metadata",
@@ -213,12 +219,23 @@ class Artifact:
     def manifest(self) -> dict | None:
         return self.export.manifest if self.export else None
 
+    @property
+    def shown(self) -> str:
+        """The artifact's path for messages, as the user gave it: the export folder as given (no
+        symlink resolved) and the record's path; the real path of a bare file."""
+        if self.export is not None and self.record is not None:
+            return str(self.export.folder / self.record.path)
+        return str(self.path)
+
     def read_verified(self) -> bytes:
         """The file's bytes, hashed as they are read: the content that is loaded is the content
-        that was checked (a verified artifact is re-checked here, not trusted from before)."""
+        that was checked (a verified artifact is re-checked here, not trusted from before), and
+        a manifest record's file must hold the graph its precision says (:func:`check_census`)."""
         data = self.path.read_bytes()
         if self.verified:
             _check_digest(hashlib.sha256(data).hexdigest(), self.sha256, str(self.path))
+        if self.record is not None:
+            check_census(self.record, data, self.shown)
         return data
 
     def read_companion(self, i: int = 0) -> bytes:
@@ -476,9 +493,10 @@ class _RootReached(Exception):
     pass
 
 
-def _refuse_declarations(path: Path) -> None:
-    """Scan the prolog of ``path`` with expat up to the root element: a document type or entity
-    declaration (only allowed there) raises :class:`_DeclarationRefused` as the parser meets it."""
+def _refuse_declarations(source) -> None:
+    """Scan the prolog of ``source`` (a path or a binary file) with expat up to the root element: a
+    document type or entity declaration (only allowed there) raises :class:`_DeclarationRefused` as
+    the parser meets it."""
     from xml.parsers import expat
 
     def refuse(*_):
@@ -492,25 +510,30 @@ def _refuse_declarations(path: Path) -> None:
     p.EntityDeclHandler = refuse
     p.StartElementHandler = root
     try:
-        with open(path, "rb") as f:
-            p.ParseFile(f)
+        if hasattr(source, "read"):
+            p.ParseFile(source)
+        else:
+            with open(source, "rb") as f:
+                p.ParseFile(f)
     except _RootReached:
         pass
 
 
-def parse_ir_xml(path: str | os.PathLike):
-    """The root ``<net>`` element of an OpenVINO IR ``.xml``, parsed without OpenVINO: the one
-    reader of IR XML (metadata, weights record). A document type or entity declaration (an IR
-    never has one; entities are how XML bombs expand) is refused as the parser meets it, however
-    long a comment precedes it, before the document is parsed. BadInput on anything not an IR."""
+def parse_ir_xml(path: str | os.PathLike, data: bytes | None = None):
+    """The root ``<net>`` element of an OpenVINO IR ``.xml`` (its ``data`` where given, the bytes
+    already read and verified), parsed without OpenVINO: the one reader of IR XML (metadata,
+    weights record, census). A document type or entity declaration (an IR never has one; entities
+    are how XML bombs expand) is refused as the parser meets it, however long a comment precedes
+    it, before the document is parsed. BadInput on anything not an IR."""
+    import io
     import xml.etree.ElementTree as ET
     from xml.parsers import expat
     path = Path(path)
-    if not path.is_file():
+    if data is None and not path.is_file():
         raise BadInput(f"OpenVINO IR {path} does not exist")
     try:
-        _refuse_declarations(path)
-        root = ET.parse(path).getroot()
+        _refuse_declarations(path if data is None else io.BytesIO(data))
+        root = ET.parse(path if data is None else io.BytesIO(data)).getroot()
     except _DeclarationRefused:
         raise BadInput(f"{path}: declares a DTD/entities, which an OpenVINO IR never does; refused") from None
     except (ET.ParseError, expat.ExpatError, OSError, UnicodeDecodeError) as e:
@@ -588,3 +611,112 @@ def check_external_data(path: str | os.PathLike, proto=None) -> list[str]:
                            "model's directory; refused") from None
         files.append(loc)
     return sorted(set(files))
+
+
+# ---------------------------------------------------------------- census: the graph the bytes hold
+#: ONNX ops only a quantised graph has: quantise/dequantise, the integer and QLinear kernels (the
+#: int8 compute ops of drift_edge.backends.onnx_graph among them), and dynamic quantisation
+ONNX_QUANTISED_OPS = ("QuantizeLinear", "DequantizeLinear", "ConvInteger", "MatMulInteger", "QGemm")
+ONNX_QUANTISED_PREFIXES = ("QLinear", "DynamicQuantize")
+#: element types of an IR constant that hold quantised weights (NNCF compresses int8 weights to i8)
+IR_QUANTISED_TYPES = ("i8", "u8", "i4", "u4")
+
+
+def _varint(buf: memoryview, i: int) -> tuple[int, int]:
+    out = shift = 0
+    while True:
+        if i >= len(buf) or shift > 63:
+            raise ValueError("truncated varint")
+        b = buf[i]
+        out |= (b & 0x7F) << shift
+        i += 1
+        if b < 0x80:
+            return out, i
+        shift += 7
+
+
+def _pb_messages(buf: memoryview, field: int):
+    """The length-delimited values of ``field`` in one protobuf message; every other field is
+    stepped over by its wire type (a 100 MB initializer is one length, never read)."""
+    i = 0
+    while i < len(buf):
+        key, i = _varint(buf, i)
+        wire = key & 7
+        if wire == 0:
+            _, i = _varint(buf, i)
+        elif wire in (1, 5):
+            i += 8 if wire == 1 else 4
+        elif wire == 2:
+            n, i = _varint(buf, i)
+            if i + n > len(buf):
+                raise ValueError("truncated field")
+            if key >> 3 == field:
+                yield buf[i:i + n]
+            i += n
+        else:
+            raise ValueError(f"wire type {wire}")
+    if i != len(buf):
+        raise ValueError("truncated field")
+
+
+def onnx_op_types(data: bytes, label: str = "model") -> dict[str, int]:
+    """``{op_type: count}`` of the nodes of an ONNX model's main graph, read from the protobuf wire
+    format of ``data`` (ModelProto.graph = 7, GraphProto.node = 1, NodeProto.op_type = 4) with the
+    standard library: the slim deploy install, which ships no onnx, reads the same census. Linear in
+    the number of fields, never in the weights' bytes."""
+    from collections import Counter
+    ops: Counter = Counter()
+    try:
+        for graph in _pb_messages(memoryview(data), 7):
+            for node in _pb_messages(graph, 1):
+                op = b""
+                for v in _pb_messages(node, 4):
+                    op = bytes(v)
+                ops[op.decode("utf-8", "replace")] += 1
+    except ValueError:
+        raise BadInput(f"{label}: corrupt or not an ONNX model (its protobuf encoding is broken)") from None
+    return dict(ops)
+
+
+def _onnx_census(data: bytes, label: str) -> tuple[str, str]:
+    ops = onnx_op_types(data, label)
+    quantised = {op: n for op, n in ops.items() if op in ONNX_QUANTISED_OPS or op.startswith(ONNX_QUANTISED_PREFIXES)}
+    if not quantised:
+        return "float", (f"an fp32 graph: no {', '.join(ONNX_QUANTISED_OPS[:2])}, QLinear* or *Integer op among its "
+                         f"{sum(ops.values())} nodes")
+    kind = "int8-dynamic" if any(op.startswith("DynamicQuantize") for op in quantised) else "int8-static"
+    return kind, f"an {kind} graph: " + ", ".join(f"{op} {n}" for op, n in sorted(quantised.items()))
+
+
+def _ir_census(data: bytes, label: str) -> tuple[str, str]:
+    root = parse_ir_xml(label, data)
+    layers = list(root.iter("layer"))
+    fq = sum(1 for layer in layers if layer.get("type") == "FakeQuantize")
+    q8 = sum(1 for layer in layers if layer.get("type") == "Const"
+             and any(d.get("element_type") in IR_QUANTISED_TYPES for d in layer.findall("data")))
+    if not fq and not q8:
+        return "float", f"a float IR: no FakeQuantize layer and no 8-bit constant among its {len(layers)} layers"
+    return "int8-static", f"an int8 IR: {fq} FakeQuantize layers, {q8} 8-bit constants"
+
+
+#: the census of each format whose graph is read without its runtime: (data, label) -> (kind, what it holds)
+_CENSUS = {"onnxruntime": _onnx_census, "openvino": _ir_census}
+
+
+def check_census(rec: ArtifactRecord, data: bytes, label: str) -> None:
+    """The graph in ``data`` (a record's verified file) must be of the record's precision: an
+    ``int8-static`` / ``int8-dynamic`` ONNX graph holds quantised ops of that kind and an ``fp32``
+    one none; an OpenVINO ``int8-static`` IR holds FakeQuantize layers or 8-bit constants and an
+    ``fp32``/``bf16`` one (the same float IR) neither. IntegrityError (exit 2, one line naming the
+    record, its precision and what the file holds) otherwise: a manifest edited to point its int8
+    record at the fp32 file would have the float graph timed and labelled int8. Other formats
+    carry no census here (TorchScript and ``.pt2`` records are signed: :mod:`drift_edge.trust`)."""
+    census = _CENSUS.get(rec.runtime)
+    if census is None:
+        return
+    kind, holds = census(data, label)
+    want = "float" if rec.precision in ("fp32", "bf16") else rec.precision
+    if kind != want:
+        raise IntegrityError(f"{label}: its manifest record is {rec.runtime} {rec.precision}, but the file holds "
+                             f"{holds}; the manifest or the file was changed: re-export it")
+

@@ -11,12 +11,13 @@ Neither the training code nor ``drift_edge.models`` is ever imported.
 
 Integrity (:mod:`drift_edge.artifacts`): from a manifest, or an artifact with a ``manifest.json``
 beside the path you gave that lists it, the artifact must lie inside its export folder (real
-paths: no symlink out) and match the manifest's sha256 and size, else ``IntegrityError`` /
-``ContainmentError`` (exit 2). A bare artifact no manifest lists cannot be verified (its own
-metadata cannot hold its own hash): it is loaded from its embedded metadata with ``verified``
-False, for ad-hoc use only; ``bench``, ``check``, ``robustness`` and ``report`` never use one.
-The session (threads, options) is :func:`drift_edge.backends.open_session` (one backend per
-runtime), the same one the benchmark times.
+paths: no symlink out) and match the manifest's sha256 and size, and an ONNX or OpenVINO file
+must hold the graph its record's precision says (quantised ops for an int8 record, none for
+fp32), else ``IntegrityError`` / ``ContainmentError`` (exit 2). A bare artifact no manifest lists
+cannot be verified (its own metadata cannot hold its own hash): it is loaded from its embedded
+metadata with ``verified`` False, for ad-hoc use only; ``bench``, ``check``, ``robustness`` and
+``report`` never use one. The session (threads, options) is
+:func:`drift_edge.backends.open_session` (one backend per runtime), the same one the benchmark times.
 """
 from __future__ import annotations
 
