@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ..backends import run_batched
-from ..backends.openvino.availability import RUNTIME, openvino_available, skip_record, versions
+from ..backends.openvino.availability import RUNTIME, openvino_available, reason_of, skip_record, versions
 from ..backends.openvino.compiled import PRECISIONS, Unsupported, bf16_supported, compile_ir
 from ..backends.openvino.export import export_ir
 from ..backends.openvino.ir import IR_NAMES, bin_path
@@ -141,7 +141,7 @@ def openvino_variants(onnx_fp32, out_dir, *, metadata: dict, val_x: np.ndarray, 
 
 def _failed(rec: dict, exc: BaseException) -> dict:
     rec["status"] = "failed"
-    rec["error"] = f"{type(exc).__name__}: {exc}"[:500]
+    rec["error"] = f"{type(exc).__name__}: {reason_of(exc, 500)}"   # the reason, not core.cpp:105 (traceback below)
     rec["traceback"] = traceback.format_exc(limit=6)
     return rec
 

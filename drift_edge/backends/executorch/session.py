@@ -16,6 +16,10 @@
 - **Batch**: the program is exported for a fixed input shape (batch 1, as for a ``.pt2``); a batch of N
   runs as N calls. The input shape comes from the method's own meta and is checked before a
   call (``info["input_shape"]``, which ``runtime.load`` compares with the manifest).
+- **Size**: bounded as a ``.pt2`` is (:func:`check_pte_size`), from the file's size and its first
+  bytes before the rest is read: at most :data:`MAX_PTE_BYTES`, and no more than the program and
+  segments its extended header declares (ExecuTorch ignores bytes appended after them, which
+  would otherwise be read, hashed and loaded as a verified program).
 """
 from __future__ import annotations
 
@@ -31,6 +35,62 @@ from .availability import METADATA_METHOD
 RUNTIME = "executorch"
 PRECISIONS = ("fp32", "int8-static")
 METHOD = "forward"
+#: the largest .pte accepted, a .pt2's largest member (pt2.runtime.MAX_MEMBER_BYTES; the toolkit's
+#: largest program, paper DRIFT fp32, is ~0.2 GB)
+MAX_PTE_BYTES = 4 << 30
+#: bytes a .pte may hold past the end its extended header declares: ExecuTorch writes none after
+#: its last segment; one segment alignment of slack
+PTE_SLACK = 4096
+#: the head of a .pte that holds its extended header ("eh00" at byte 8: its length, program size,
+#: segment base offset and, from ExecuTorch 1.0, the segment data size; little-endian)
+PTE_HEAD = 64
+
+
+# ---------------------------------------------------------------- size
+def pte_extent(head: bytes) -> int | None:
+    """The length of a ``.pte`` as its extended header declares it: the segments' end
+    (``segment_base_offset + segment_data_size``), or the program's size where it has no segment;
+    None where the header does not say (none, or one older than the segment data size)."""
+    if len(head) < 40 or head[8:10] != b"eh" or int.from_bytes(head[12:16], "little") < 32:
+        return None
+    program, base, segments = (int.from_bytes(head[o:o + 8], "little") for o in (16, 24, 32))
+    return base + segments if base else program
+
+
+def check_pte_size(size: int, head: bytes, label: str) -> None:
+    """Refuse (BadInput) a ``.pte`` of ``size`` bytes beginning with ``head`` that is larger than
+    :data:`MAX_PTE_BYTES`, or not the length its extended header declares (data appended, or
+    truncated), before the rest of it is read."""
+    if size > MAX_PTE_BYTES:
+        raise BadInput(f"{label}: {size:,} bytes, more than the {MAX_PTE_BYTES:,} a .pte may hold; "
+                       "not a drift-edge program, refusing it")
+    end = pte_extent(head)
+    if end is not None and not end <= size <= end + PTE_SLACK:
+        what = f"{size - end:,} bytes appended after them" if size > end else "truncated"
+        raise BadInput(f"{label}: {size:,} bytes, but its header declares {end:,} (program and segments): "
+                       f"{what}; refusing it, re-export the .pte")
+
+
+def _head(path: Path, label: str) -> tuple[int, bytes]:
+    """The size and first :data:`PTE_HEAD` bytes of a file, read from the one open file."""
+    import os
+    try:
+        with open(path, "rb") as f:
+            return os.fstat(f.fileno()).st_size, f.read(PTE_HEAD)
+    except OSError as e:
+        raise BadInput(f"{label}: cannot be read ({e.strerror or type(e).__name__})") from None
+
+
+def _read_pte(path: Path, label: str) -> bytes:
+    """A ``.pte``'s bytes, its size checked (:func:`check_pte_size`) before they are read, and
+    the bytes read checked again (the file may have changed in between)."""
+    check_pte_size(*_head(path, label), label)
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise BadInput(f"{label}: cannot be read ({e.strerror or type(e).__name__})") from None
+    check_pte_size(len(data), data[:PTE_HEAD], label)
+    return data
 
 
 # ---------------------------------------------------------------- threads
@@ -82,12 +142,9 @@ def _metadata_of(program, label: str) -> str:
 
 
 def read_metadata(path) -> str:
-    """The embedded drift-edge JSON (text) of a ``.pte``."""
+    """The embedded drift-edge JSON (text) of a ``.pte``, its size checked first."""
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise BadInput(f"{path}: cannot be read ({e.strerror or type(e).__name__})") from None
+    data = _read_pte(path, str(path))
     return _metadata_of(_program(data, str(path)), str(path))
 
 
@@ -96,6 +153,7 @@ class PteModel:
     ``etdump``: the program records ExecuTorch's event trace (the profiler's; :meth:`write_etdump`)."""
 
     def __init__(self, data: bytes, label: str, threads: int | None, etdump: bool = False):
+        check_pte_size(len(data), data[:PTE_HEAD], label)
         self._data = data                    # the program reads from this buffer: keep it alive
         self.label = label
         self.threads = int(threads) if threads else None
@@ -142,16 +200,13 @@ class PteModel:
         prog.write_etdump_result_to_file(str(path), str(Path(path).with_suffix(".debug.bin")))
 
 
-def load_pte(source, threads: int | None = None, etdump: bool = False) -> PteModel:
-    """A ``.pte`` from a path or its (verified) bytes."""
+def load_pte(source, threads: int | None = None, etdump: bool = False, label: str | None = None) -> PteModel:
+    """A ``.pte`` from a path or its (verified) bytes; ``label``: the path messages name (the one
+    the user gave, for bytes read from it)."""
     if isinstance(source, (bytes, bytearray, memoryview)):
-        return PteModel(bytes(source), "<bytes>", threads, etdump)
+        return PteModel(bytes(source), label or "<bytes>", threads, etdump)
     path = Path(source)
-    try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise BadInput(f"{path}: cannot be read ({e.strerror or type(e).__name__})") from None
-    return PteModel(data, str(path), threads, etdump)
+    return PteModel(_read_pte(path, label or str(path)), label or str(path), threads, etdump)
 
 
 def _session(m: PteModel, precision: str | None) -> Session:
@@ -170,8 +225,10 @@ def file_session(path, threads: int | None = None) -> Session:
 
 def open_artifact(art, threads: int | None = None, spin: bool = True, etdump: bool = False) -> Session:
     """A ``.pte`` loaded from its verified bytes; ``spin`` has no meaning for XNNPACK's pool;
-    ``etdump``: the same session recording ExecuTorch's event trace (:mod:`.profile`)."""
-    return _session(load_pte(art.read_verified(), threads, etdump), art.precision)
+    ``etdump``: the same session recording ExecuTorch's event trace (:mod:`.profile`). Its size is
+    checked (:func:`check_pte_size`) before its bytes are read; messages name the path as given."""
+    check_pte_size(*_head(art.path, art.shown), art.shown)
+    return _session(load_pte(art.read_verified(), threads, etdump, label=art.shown), art.precision)
 
 
 def export_fp32(model, path, example, metadata: str) -> dict:

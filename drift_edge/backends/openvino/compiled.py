@@ -25,8 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from ...errors import BadInput, reason_line
-from .availability import DEVICE, openvino_available
+from ...errors import BadInput
+from .availability import DEVICE, openvino_available, reason_of
 
 PRECISIONS = ("fp32", "bf16", "int8-static")
 HINTS = {"fp32": "f32", "bf16": "bf16"}
@@ -271,7 +271,7 @@ def compile_ir(xml_path: str | os.PathLike, *, threads: int | None, precision: s
         else:
             model = c.read_model(str(xml_path))
     except Exception as e:  # noqa: BLE001
-        raise BadInput(f"{xml_path}: OpenVINO cannot read it: {reason_line(e)}") from None
+        raise BadInput(f"{xml_path}: OpenVINO cannot read it: {reason_of(e)}") from None
     as_read = model
     if batch is not None:
         import openvino as ov
@@ -283,7 +283,7 @@ def compile_ir(xml_path: str | os.PathLike, *, threads: int | None, precision: s
         compiled = c.compile_model(model, DEVICE, cfg)
     except Exception as e:  # noqa: BLE001
         raise Unsupported(f"OpenVINO cannot compile {xml_path.name} for the CPU with {cfg}: "
-                          f"{reason_line(e)}") from None
+                          f"{reason_of(e)}") from None
     compile_ms = (time.perf_counter() - t0) * 1e3
     props = read_back(compiled)
     rt = runtime_precisions(compiled)

@@ -23,9 +23,10 @@ import tempfile
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-from ...errors import BadInput, reason_line
+from ...errors import BadInput
 from ...fileio import sha256_file
 from ...telemetry import disable_telemetry
+from .availability import reason_of
 
 METADATA_KEY = "drift_edge"
 WEIGHTS_KEY = "drift_edge_weights"
@@ -49,7 +50,7 @@ def convert_onnx(onnx_path: str | os.PathLike):
     try:
         return ov.convert_model(str(onnx_path))
     except Exception as e:  # noqa: BLE001 - OVC raises its own error types
-        raise BadInput(f"{onnx_path}: OpenVINO cannot convert it: {reason_line(e)}") from None
+        raise BadInput(f"{onnx_path}: OpenVINO cannot convert it: {reason_of(e)}") from None
 
 
 def convert_to_ir(onnx_path: str | os.PathLike, out_dir: str | os.PathLike, metadata: dict, *,

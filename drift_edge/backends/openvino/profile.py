@@ -13,8 +13,9 @@ from __future__ import annotations
 import numpy as np
 
 from ...artifacts import Artifact
-from ...errors import BadInput, reason_line
+from ...errors import BadInput
 from ...telemetry import disable_telemetry
+from .availability import reason_of
 
 TOOL = "OpenVINO CPU plugin counters (PERF_COUNT, get_profiling_info, runtime model)"
 
@@ -58,7 +59,7 @@ def profile_artifact(art: Artifact, x: np.ndarray, *, threads: int | None, runs:
     except BadInput:
         raise
     except Exception as e:  # noqa: BLE001 - OpenVINO raises its own RuntimeError types
-        raise BadInput(f"{art.path}: OpenVINO cannot compile it: {reason_line(e)}") from None
+        raise BadInput(f"{art.path}: OpenVINO cannot compile it: {reason_of(e)}") from None
     req = c.compiled_model.create_infer_request()
     x = np.ascontiguousarray(x, dtype=np.float32)
     per_node: dict[str, list[float]] = {}

@@ -3,9 +3,10 @@ when the artifact is in a manifest."""
 from __future__ import annotations
 
 from ...artifacts import Artifact
-from ...errors import BadInput, reason_line
+from ...errors import BadInput
 from ...telemetry import disable_telemetry
 from ..base import Session
+from .availability import reason_of
 
 RUNTIME = "openvino"
 PRECISIONS = ("fp32", "bf16", "int8-static")
@@ -24,7 +25,7 @@ def open_artifact(art: Artifact, threads: int | None = None, spin: bool = True) 
     except BadInput:
         raise
     except Exception as e:  # noqa: BLE001 - OpenVINO raises its own RuntimeError types
-        raise BadInput(f"{art.path}: OpenVINO cannot compile it: {reason_line(e)}") from None
+        raise BadInput(f"{art.path}: OpenVINO cannot compile it: {reason_of(e)}") from None
     rec = c.record()
     return Session(c, {"threads_in_force": c.threads_in_force, "execution_precision": c.execution_precision,
                        "openvino": rec, "input_shape": c.input_shape()})

@@ -10,9 +10,13 @@ relative name (no ``..``, no absolute path, no backslash or NUL), a regular file
 symlink, device or FIFO), no duplicate, no encryption, and sizes that cannot fill the disk
 (``MAX_MEMBER_BYTES`` each, in all at most ``MAX_INFLATION`` x the archive or ``MAX_TOTAL_BYTES``).
 The package is then copied into a private folder (mode 0700) that the loader owns, torch's
-extraction is pointed there (``TMPDIR``), and the folder is removed once the model is loaded. The compiled code runs in
-the calling thread and follows ``torch.set_num_threads`` (``OMP_NUM_THREADS`` is read once, at
-``import torch``), so :class:`Pt2Model` sets the count for each call and restores the caller's.
+extraction is pointed there (``TMPDIR``), and the folder is removed once the model is loaded. Its
+shared library is loaded once (:func:`_load_privately`: one ``AOTIModelPackageLoader``, not
+``aoti_load_package``, which loads it a second time when the first load raises), and a failure
+names the package as the user gave it and the member inside, never the private copy. The
+compiled code runs in the calling thread and follows ``torch.set_num_threads`` (``OMP_NUM_THREADS``
+is read once, at ``import torch``), so :class:`Pt2Model` sets the count for each call and restores
+the caller's.
 """
 from __future__ import annotations
 
@@ -178,14 +182,40 @@ class Pt2Model:
         return out.numpy()
 
 
-def _load_privately(data: bytes):
-    """``aoti_load_package`` on ``data`` copied into a private folder, with torch's extraction
-    pointed into it; the folder is removed once the model is loaded (the shared library stays
-    mapped). Python's own temporary folder is used as the base (it skips a TMPDIR that does not
-    exist), so a missing or unwritable TMPDIR does not break loading."""
+#: the AOTI model of a package (``<root>/data/aotinductor/model/``), the one torch's default loads
+AOTI_MODEL = "model"
+
+
+def _aoti_loader(pkg: str):
+    """The package's library loaded once: one ``AOTIModelPackageLoader`` (what torch's
+    ``load_package`` builds), with no retry. ``aoti_load_package`` first tries the archive reader
+    and, when that raises a RuntimeError (a library whose initialisation fails after its
+    constructors ran, a model of another name), loads the package again as an "outdated" one, so
+    the library's constructors would run twice."""
+    from torch._inductor.package.package import AOTICompiledModel
+    return AOTICompiledModel(torch._C._aoti.AOTIModelPackageLoader(pkg, AOTI_MODEL, False, 1, -1))
+
+
+def _named_for_user(text: str, private: Path) -> str:
+    """``text`` with the private copy named as what it is: ``<private>/<extraction folder>/`` is
+    dropped (a member's path inside the package remains), the copy itself is "the package"."""
+    import re
+    root = re.escape(str(private))
+    text = re.sub(root + r"/[^/\s]+/", "", text)
+    return re.sub(root + r"(/model\.pt2)?", "the package", text)
+
+
+def _load_privately(data: bytes, label: str = "<bytes>"):
+    """The package in ``data`` loaded (:func:`_aoti_loader`) from a copy in a private folder, with
+    torch's extraction pointed into it; the folder is removed once the model is loaded (the shared
+    library stays mapped). Python's own temporary folder is used as the base (it skips a TMPDIR
+    that does not exist), so a missing or unwritable TMPDIR does not break loading. A failure is
+    BadInput naming ``label`` (the path the user gave) and the member, not the private copy."""
     import os
     import shutil
     import tempfile
+
+    from ...errors import reason_line
     private = Path(tempfile.mkdtemp(prefix="drift-edge-pt2-"))      # mode 0700
     try:
         pkg = private / "model.pt2"
@@ -197,7 +227,10 @@ def _load_privately(data: bytes):
                 with warnings.catch_warnings():
                     # torch's own pytree deprecation noise on every load; nothing of ours
                     warnings.filterwarnings("ignore", message=r".*LeafSpec.*", category=FutureWarning)
-                    return torch._inductor.aoti_load_package(str(pkg))
+                    return _aoti_loader(str(pkg))
+            except Exception as e:  # noqa: BLE001 - torch raises RuntimeError (dlopen, a corrupt member)
+                raise BadInput(f"{label}: AOTInductor cannot load it: "
+                               f"{_named_for_user(reason_line(e), private)}") from None
             finally:
                 if before is None:
                     os.environ.pop("TMPDIR", None)
@@ -207,14 +240,15 @@ def _load_privately(data: bytes):
         shutil.rmtree(private, ignore_errors=True)
 
 
-def load_pt2(source, threads: int | None = None) -> Pt2Model:
-    """Load a ``.pt2`` (a path, or its verified bytes) with ``torch._inductor.aoti_load_package``
-    only (no compiler, no drift-edge model code). Refuses a package compiled for a vector ISA
-    this CPU lacks (``ValueError``)."""
+def load_pt2(source, threads: int | None = None, label: str | None = None) -> Pt2Model:
+    """Load a ``.pt2`` (a path, or its verified bytes) with torch's AOTInductor package loader
+    only (no compiler, no drift-edge model code), its library once. Refuses a package compiled for
+    a vector ISA this CPU lacks (BadInput). ``label``: the path messages name (the one the user
+    gave, for bytes read from it)."""
     if isinstance(source, (bytes, bytearray, memoryview)):
-        data, label = bytes(source), "<bytes>"
+        data, label = bytes(source), label or "<bytes>"
     else:
-        label = str(source)
+        label = label or str(source)
         try:
             data = Path(source).read_bytes()
         except OSError as e:
@@ -241,7 +275,7 @@ def load_pt2(source, threads: int | None = None) -> Pt2Model:
             raise BadInput(f"{label}: compiled for CPU ISA {isa!r}; this CPU supports "
                              f"{', '.join(host) or 'no vector ISA known to inductor'}; "
                              "re-export the .pt2 on the target")
-    loaded = _load_privately(data)
+    loaded = _load_privately(data, label)
     # what the compiled library itself carries (AOTI metadata is compiled into the .so): the zip's
     # copies are plain files anyone can edit, so they must agree with it, and the library's rule
     try:

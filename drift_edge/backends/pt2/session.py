@@ -12,14 +12,15 @@ PRECISIONS = ("fp32", "int8-static")
 
 def open_artifact(art: Artifact, threads: int | None = None, spin: bool = True) -> Session:
     """An AOTInductor package loaded from its verified bytes (torch only, no compiler); the thread
-    count is set around each call and restored (:mod:`drift_edge.backends.pt2.runtime`)."""
+    count is set around each call and restored (:mod:`drift_edge.backends.pt2.runtime`); messages
+    name the path as the user gave it."""
     from .runtime import load_pt2
     try:
-        m = load_pt2(art.read_verified(), threads)
+        m = load_pt2(art.read_verified(), threads, label=art.shown)
     except BadInput:
         raise
     except Exception as e:  # noqa: BLE001 - torch raises RuntimeError on a corrupt package
-        raise BadInput(f"{art.path}: AOTInductor cannot load it: {reason_line(e)}") from None
+        raise BadInput(f"{art.shown}: AOTInductor cannot load it: {reason_line(e)}") from None
 
     def run(x):
         return m(x)
