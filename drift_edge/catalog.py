@@ -40,7 +40,15 @@ class BackendInfo:
     ``target_machines``: where a runtime is built for a CPU family other than the one it may be
     measured on (ExecuTorch + XNNPACK: ``aarch64``), the ``platform.machine()`` names of that
     family; a latency measured elsewhere carries ``off_target`` as its label
-    (:func:`latency_note`) and is never ranked as the target's."""
+    (:func:`latency_note`) and is never ranked as the target's.
+
+    What every list of runtimes (report labels and order, robustness order, plot markers and
+    colours, export formats, the profiler's runtimes) reads instead of a list of its own:
+    ``order`` (where the runtime stands in a report, a plot or a robustness table: lower first,
+    the name breaking ties), ``marker`` (matplotlib marker of its points), ``colors`` (precision
+    -> plot colour), ``default_format`` (``export`` builds it without ``--formats``),
+    ``profiled`` (``drift-edge profile`` has a per-layer profiler for it) and ``not_profiled``
+    (why not, where it has none)."""
     runtime: str
     module: str
     precisions: tuple[str, ...]
@@ -53,6 +61,12 @@ class BackendInfo:
     builtin: bool = False
     target_machines: tuple[str, ...] = ()
     off_target: str | None = None
+    order: int = 100
+    marker: str = "o"
+    colors: dict = field(default_factory=dict)
+    default_format: bool = False
+    profiled: bool = False
+    not_profiled: str | None = None
 
     @property
     def is_artifact(self) -> bool:
@@ -62,27 +76,40 @@ class BackendInfo:
 
 _B = "drift_edge.backends"
 _BUILTIN = (
-    BackendInfo("torch", f"{_B}.torch_eager.session", ("fp32",), "PyTorch eager", torch_threads=True, builtin=True),
+    BackendInfo("torch", f"{_B}.torch_eager.session", ("fp32",), "PyTorch eager", torch_threads=True, builtin=True,
+                order=0, marker="o", colors={"fp32": "#555555"},
+                not_profiled="eager PyTorch is the reference, not a deployed artifact"),
     BackendInfo("torchscript", f"{_B}.torchscript.session", ("fp32", "int8-dynamic", "int8-static"), "TorchScript",
                 suffixes=(".ts", ".pt", ".torchscript"), format="torchscript", runs_code=True, torch_threads=True,
                 artifacts={"fp32": "model.ts", "int8-dynamic": "model.int8-dynamic.ts",
-                           "int8-static": "model.int8-static.ts"}, builtin=True),
+                           "int8-static": "model.int8-static.ts"}, builtin=True,
+                order=1, marker="s", colors={"fp32": "#1f77b4", "int8-dynamic": "#9ecae1", "int8-static": "#08519c"},
+                default_format=True, profiled=True),
     BackendInfo("onnxruntime", f"{_B}.onnxruntime.session", ("fp32", "int8-dynamic", "int8-static"), "ONNX Runtime",
                 suffixes=(".onnx",), format="onnx",
                 artifacts={"fp32": "model.onnx", "int8-dynamic": "model.int8-dynamic.onnx",
-                           "int8-static": "model.int8-static.onnx"}, builtin=True),
+                           "int8-static": "model.int8-static.onnx"}, builtin=True,
+                order=3, marker="^", colors={"fp32": "#ff7f0e", "int8-dynamic": "#fdd0a2", "int8-static": "#a63603"},
+                default_format=True, profiled=True),
     BackendInfo("openvino", f"{_B}.openvino.session", ("fp32", "bf16", "int8-static"), "OpenVINO",
                 suffixes=(".xml",), format="openvino",
                 artifacts={"fp32": "model.xml", "bf16": "model.xml", "int8-static": "model.int8-static.xml"},
-                builtin=True),
+                builtin=True, order=4, marker="v",
+                colors={"fp32": "#bcbddc", "bf16": "#807dba", "int8-static": "#3f007d"},
+                default_format=True, profiled=True),
     BackendInfo("pt2", f"{_B}.pt2.session", ("fp32", "int8-static"), "PyTorch AOTInductor (.pt2)",
                 suffixes=(".pt2",), format="pt2", runs_code=True, torch_threads=True,
-                artifacts={"fp32": "model.pt2", "int8-static": "model.int8-static.pt2"}, builtin=True),
+                artifacts={"fp32": "model.pt2", "int8-static": "model.int8-static.pt2"}, builtin=True,
+                order=2, marker="D", colors={"fp32": "#74c476", "int8-static": "#006d2c"},
+                not_profiled="AOTInductor compiles the graph into generated C++ kernels that fuse the work of "
+                             "several layers and carry no layer names: per-kernel times could not be mapped to "
+                             "the model's layers"),
     # a .pte is a flatbuffer (no code runs on load); XNNPACK runs on its own threadpool, not torch's
     BackendInfo("executorch", f"{_B}.executorch.session", ("fp32", "int8-static"), "ExecuTorch + XNNPACK (.pte)",
                 suffixes=(".pte",), format="executorch",
                 artifacts={"fp32": "model.pte", "int8-static": "model.int8-static.pte"}, builtin=True,
-                target_machines=("aarch64", "arm64"), off_target="x86 XNNPACK, not the Arm target"),
+                target_machines=("aarch64", "arm64"), off_target="x86 XNNPACK, not the Arm target",
+                order=5, marker="P", colors={"fp32": "#fdae6b", "int8-static": "#e6550d"}, profiled=True),
 )
 
 #: the built-in runtime names: every runtime, and those of artifact files (eager ``torch`` runs the checkpoint)
@@ -212,6 +239,47 @@ def suffix_runtime(suffix: str | None = None) -> dict[str, str]:
         if suffix in hit:
             return hit
     return {s: i.runtime for i in infos() for s in i.suffixes}
+
+
+def order_key(runtime: str) -> tuple:
+    """Where ``runtime`` stands in every list of runtimes shown (reports, plots, robustness):
+    the backend's ``order``, then the name; a runtime no backend has comes last."""
+    i = info(runtime)
+    return (1000 if i is None else i.order, runtime)
+
+
+def ordered(runtimes) -> list[str]:
+    """``runtimes`` in :func:`order_key` order."""
+    return sorted(runtimes, key=order_key)
+
+
+def marker(runtime: str) -> str:
+    i = info(runtime)
+    return "o" if i is None else i.marker
+
+
+def color(runtime: str, precision: str, default: str = "#2ca02c") -> str:
+    i = info(runtime)
+    return default if i is None else i.colors.get(precision, default)
+
+
+def default_formats() -> tuple[str, ...]:
+    """What ``drift-edge export`` builds without ``--formats``."""
+    return tuple(i.format for i in _BUILTIN if i.format and i.default_format)
+
+
+def builtin_formats() -> tuple[str, ...]:
+    return tuple(i.format for i in _BUILTIN if i.format)
+
+
+def profiled_runtimes() -> tuple[str, ...]:
+    """The built-in runtimes ``drift-edge profile`` has a per-layer profiler for."""
+    return tuple(i.runtime for i in _BUILTIN if i.profiled)
+
+
+def not_profiled_reason(runtime: str) -> str | None:
+    i = info(runtime)
+    return None if i is None else i.not_profiled
 
 
 def label(runtime: str) -> str:

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import sys
 
+from .. import catalog
 from ..errors import BadInput, CheckFailed
 from ..models import get_preset, resolve_archs
 from ..records import ArtifactRecord
@@ -29,7 +30,7 @@ def add_arguments(p):
     p.add_argument("--checkpoint", nargs="+", metavar="PATH", default=None,
                    help="checkpoint(s), one per architecture in --arch order")
     p.add_argument("--out", default="exports", help="output root (default: exports)")
-    p.add_argument("--formats", default="torchscript,onnx,openvino",
+    p.add_argument("--formats", default=",".join(catalog.default_formats()),
                    help="torchscript,onnx,openvino,pt2,executorch (default: torchscript,onnx,openvino; openvino is "
                         "converted from the onnx; pt2, an AOTInductor package compiled for this CPU, needs a C++ "
                         "compiler and about half a minute per model; executorch, a .pte for Arm (XNNPACK), needs "

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from .. import catalog
 from ..artifacts import check_external_data
 from ..errors import BadInput, CheckFailed, InternalError, StorageError, storage_error, storage_message
 from ..records import ArtifactRecord
@@ -19,11 +20,14 @@ from ..fileio import atomic_write_json, check_output_dir, replace_dir, sha256_fi
 from .manifest import ARTIFACT_NAMES, CHECKPOINT_NAME, ONNX_METADATA_KEY, build_manifest, metadata_json, model_metadata
 from .validate import edge_cases, failure_table, tolerance_for, validate_artifact, with_cases_subset
 
-#: the built-in formats; a backend plugin adds its own (drift_edge.catalog.formats)
-FORMATS = ("torchscript", "onnx", "openvino", "pt2")
-#: what ``drift-edge export`` writes without --formats: ``pt2`` (an AOTInductor package: a C++
-#: compile per model, tied to this CPU's ISA) is opt-in
-DEFAULT_FORMATS = ("torchscript", "onnx", "openvino")
+#: the built-in formats (drift_edge.catalog); a backend plugin adds its own (drift_edge.catalog.formats)
+FORMATS = catalog.builtin_formats()
+#: what ``drift-edge export`` writes without --formats (the catalog's ``default_format``): ``pt2``
+#: (an AOTInductor package: a C++ compile per model, tied to this CPU's ISA) and ``executorch``
+#: (a .pte for Arm) are opt-in
+DEFAULT_FORMATS = catalog.default_formats()
+#: the formats exported by a branch of their own below (the others through their backend's export_fp32)
+_BRANCHED = ("torchscript", "onnx", "openvino", "pt2")
 QUANT_MODES = ("dynamic", "static")
 TRAINABLE_PRESETS = ("tiny", "edge")
 #: held-out samples used for parity and accuracy (None: the whole held-out side, so retention can
@@ -331,8 +335,8 @@ def _export_arch(arch, preset, out, *, checkpoint, formats, quantize, random_ini
                             par_names, par_ref_eval, len(cases), par_ey, cfg.num_classes, trained, progress, arch)
             failures += [{"arch": arch, "artifact": rec["path"], **f} for f in rec.pop("_failures", [])]
             artifacts.append(rec)
-        for fmt in (f for f in formats if f not in FORMATS):      # backend plugins (drift_edge.catalog)
-            rec = _plugin_fp32(fmt, model, stage, example, meta_s, par_x, par_ref, tol, par_names, par_ref_eval,
+        for fmt in (f for f in formats if f not in _BRANCHED):    # through the backend (drift_edge.catalog)
+            rec = _backend_fp32(fmt, model, stage, example, meta_s, par_x, par_ref, tol, par_names, par_ref_eval,
                                len(cases), par_ey, cfg.num_classes, trained, progress, arch)
             failures += [{"arch": arch, "artifact": rec["path"], **f} for f in rec.pop("_failures", [])]
             artifacts.append(rec)
@@ -421,9 +425,9 @@ def _validated(rec: dict, path: Path, run, vx, ref, tol, names, ref_eval, n_case
     return par
 
 
-def _plugin_fp32(fmt: str, model, stage: Path, example, meta_s: str, vx, ref, tol, names, ref_eval, n_cases, ey,
+def _backend_fp32(fmt: str, model, stage: Path, example, meta_s: str, vx, ref, tol, names, ref_eval, n_cases, ey,
                  num_classes, trained, progress, arch) -> dict:
-    """A backend plugin's fp32 artifact: its exporter writes the file, its own session runs it,
+    """A backend's fp32 artifact (ExecuTorch, a plugin): its exporter writes the file, its own session runs it,
     and it is validated against eager like every built-in format (parity, accuracy, sha256)."""
     import importlib
 

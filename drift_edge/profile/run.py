@@ -10,16 +10,14 @@ import sys
 
 import numpy as np
 
+from .. import catalog
 from ..errors import BadInput
 
 SCHEMA_VERSION = 1
 KIND = "drift-edge-profile"
-#: runtimes with a per-layer profiler (the others are listed as skipped with the reason)
-PROFILED = ("onnxruntime", "openvino", "torchscript", "executorch")
-#: why a runtime is not profiled (the skip record's reason)
-NOT_PROFILED = {"pt2": "AOTInductor compiles the graph into generated C++ kernels that fuse the work of several "
-                       "layers and carry no layer names: per-kernel times could not be mapped to the model's layers",
-                "torch": "eager PyTorch is the reference, not a deployed artifact"}
+#: runtimes with a per-layer profiler (the others are listed as skipped with the reason their
+#: backend gives, drift_edge.catalog.BackendInfo.not_profiled)
+PROFILED = catalog.profiled_runtimes()
 MAX_RUNS = 1000
 SQNR_SAMPLES = 16
 #: a layer group counts towards the host's best rate only with this much compute time (ms): less is noise
@@ -165,7 +163,7 @@ def run_profile(*, exports="exports", preset="tiny", archs="all", runtimes=None,
             bar.set_postfix_str(f"{v.arch} {v.runtime}:{v.precision} @{t}")
             if v.runtime not in PROFILED:
                 skipped.append({"arch": v.arch, "runtime": v.runtime, "precision": v.precision, "threads": t,
-                                "status": "skipped", "reason": NOT_PROFILED.get(v.runtime) or
+                                "status": "skipped", "reason": catalog.not_profiled_reason(v.runtime) or
                                 f"no per-layer profiler for {v.runtime} (profiled: {', '.join(PROFILED)})"})
                 bar.update(1)
                 continue

@@ -13,22 +13,19 @@ from ..errors import BadInput
 from ..records import ArtifactRecord
 
 SCHEMA_VERSION = 1
-RUNTIME_LABEL = {"torch": "PyTorch eager", "torchscript": "TorchScript", "pt2": "PyTorch AOTInductor (.pt2)",
-                 "onnxruntime": "ONNX Runtime", "openvino": "OpenVINO"}
 PRECISION_ORDER = ("fp32", "bf16", "int8-dynamic", "int8-static")
-RUNTIME_ORDER = ("torch", "torchscript", "pt2", "onnxruntime", "openvino")
 STATUS_LABEL = {"ok": "ok", "failed-validation": "failed validation", "failed-tolerance": "failed tolerance",
                 "inconclusive": "inconclusive", "failed": "failed", "skipped": "skipped"}
 
 
 def variant_key(runtime: str, precision: str) -> tuple:
-    r = RUNTIME_ORDER.index(runtime) if runtime in RUNTIME_ORDER else len(RUNTIME_ORDER)
+    """Runtimes in the catalog's order (:func:`drift_edge.catalog.order_key`), then precisions."""
     p = PRECISION_ORDER.index(precision) if precision in PRECISION_ORDER else len(PRECISION_ORDER)
-    return (r, p, runtime, precision)
+    return (catalog.order_key(runtime)[0], p, runtime, precision)
 
 
 def variant_label(runtime: str, precision: str) -> str:
-    return f"{RUNTIME_LABEL.get(runtime) or catalog.label(runtime)} {precision}"
+    return f"{catalog.label(runtime)} {precision}"
 
 
 def _read_json(path: Path, what: str) -> dict:

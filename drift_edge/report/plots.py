@@ -8,22 +8,17 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from .. import catalog
 from ..figures import new_figure, png_bytes
-from .merge import PRECISION_ORDER, RUNTIME_ORDER, variant_key
+from .merge import PRECISION_ORDER, variant_key
 from .variants import MeasuredVariant, p50_of, thread_counts
 
-_MARKERS = {"torch": "o", "torchscript": "s", "pt2": "D", "onnxruntime": "^", "openvino": "v"}
 _LINESTYLES = ["-", "--", ":", "-."]
-_COLORS = {("torch", "fp32"): "#555555", ("torchscript", "fp32"): "#1f77b4",
-           ("torchscript", "int8-dynamic"): "#9ecae1", ("torchscript", "int8-static"): "#08519c",
-           ("onnxruntime", "fp32"): "#ff7f0e", ("onnxruntime", "int8-dynamic"): "#fdd0a2",
-           ("onnxruntime", "int8-static"): "#a63603", ("pt2", "fp32"): "#74c476", ("pt2", "int8-static"): "#006d2c",
-           ("openvino", "fp32"): "#bcbddc", ("openvino", "bf16"): "#807dba", ("openvino", "int8-static"): "#3f007d"}
 _ARCH_COLORS = {"raw-only": "#1b9e77", "ratio-only": "#d95f02", "concat-fusion": "#7570b3", "drift": "#e7298a"}
 
 
 def _color(v: MeasuredVariant) -> str:
-    return _COLORS.get((v.runtime, v.precision), "#2ca02c")
+    return catalog.color(v.runtime, v.precision)
 
 
 def _save(fig, path: Path) -> Path:
@@ -74,7 +69,7 @@ def plot_latency_threads(variants: list[MeasuredVariant], path: Path) -> Path:
                 ts = [t for t, _ in group]
                 p50 = [r["p50_ms"] for _, r in group]
                 up = [max(0.0, (r.get("p90_ms") or r["p50_ms"]) - r["p50_ms"]) for _, r in group]
-                ax.errorbar(ts, p50, yerr=[[0.0] * len(up), up], marker=_MARKERS.get(v.runtime, "o"), linestyle=style,
+                ax.errorbar(ts, p50, yerr=[[0.0] * len(up), up], marker=catalog.marker(v.runtime), linestyle=style,
                             color=_color(v), capsize=4, label=label if i == 0 or not fair else None,
                             mfc="none" if i == 1 else _color(v))
         ax.set_title(arch)
@@ -129,7 +124,7 @@ def plot_pareto(variants: list[MeasuredVariant], path: Path, *, random_init: boo
             pts.append((r["p50_ms"], scale * getattr(v, attr)))
             labels.append(f"{v.arch} {v.runtime} {v.precision} @{t}t" + ("" if v.status == "ok" else f" ({v.status})"))
             cols.append(_ARCH_COLORS.get(v.arch, "#333333"))
-            marks.append(_MARKERS.get(v.runtime, "o"))
+            marks.append(catalog.marker(v.runtime))
             hollow.append(v.status != "ok")
         for (x, y), c, m, h in zip(pts, cols, marks, hollow):
             ax.scatter([x], [y], marker=m, s=45, zorder=3, edgecolors=c, facecolors="none" if h else c)
@@ -146,7 +141,8 @@ def plot_pareto(variants: list[MeasuredVariant], path: Path, *, random_init: boo
         for arch, c in _ARCH_COLORS.items():
             if c in cols:
                 ax.scatter([], [], color=c, label=arch)
-        for rt, m in _MARKERS.items():
+        for rt in catalog.ordered(catalog.runtimes()):
+            m = catalog.marker(rt)
             if m in marks:
                 ax.scatter([], [], color="grey", marker=m, label=rt)
         ax.set_xlabel("p50 latency (ms), fastest thread count")
@@ -178,7 +174,7 @@ def plot_speedup(variants: list[MeasuredVariant], path: Path) -> Path:
                 if base and val:
                     xs.append(i + (k - (len(kinds) - 1) / 2) * width)
                     ys.append(base / val)
-            ax.bar(xs, ys, width=width, color=_COLORS.get((rt, pr), "#2ca02c"), label=f"{rt} {pr}")
+            ax.bar(xs, ys, width=width, color=catalog.color(rt, pr), label=f"{rt} {pr}")
         ax.axhline(1.0, color="black", linewidth=0.8)
         if ax.patches:
             ax.set_yscale("log")
@@ -218,7 +214,7 @@ def plot_size(variants: list[MeasuredVariant], path: Path) -> Path:
                 if v.arch == arch and (v.runtime, v.precision) == kind:
                     xs.append(i + (k - (len(kinds) - 1) / 2) * width)
                     ys.append(v.bytes / 1e6)
-        ax.bar(xs, ys, width=width, color=_COLORS.get(kind, "#2ca02c"), label=f"{kind[0]} {kind[1]}")
+        ax.bar(xs, ys, width=width, color=catalog.color(*kind), label=f"{kind[0]} {kind[1]}")
     ax.set_xticks(range(len(archs)))
     ax.set_xticklabels(archs)
     ax.set_ylabel("file size (MB)")
@@ -247,4 +243,4 @@ def make_plots(variants: list[MeasuredVariant], out_dir: Path, *, random_init: b
 
 
 __all__ = ["make_plots", "pareto_front", "plot_latency_threads", "plot_pareto", "plot_speedup", "plot_size",
-           "PRECISION_ORDER", "RUNTIME_ORDER"]
+           "PRECISION_ORDER"]
