@@ -33,33 +33,41 @@ def _headline(doc: dict) -> str:
 
 def plot_layer_groups(doc: dict, path: Path) -> Path:
     """Stacked bars: per comparison an fp32 and an int8 bar, each segment one layer group's ms."""
+    import numpy as np
     comps = doc["comparisons"]
     groups = list(dict.fromkeys(g["group"] for c in comps for g in c["groups"]))
+    row = {name: k for k, name in enumerate(groups)}
+    # ms[k, j]: layer group k in bar j (two bars per comparison, fp32 then int8), drawn as one
+    # collection per group of the segments it has: the time goes with the document's group rows
+    # (bounded by drift_edge.profile.schema), not with one artist per group and bar
+    ms = np.zeros((len(groups), 2 * len(comps)))
+    labels = []
+    for i, c in enumerate(comps):
+        for g in c["groups"]:
+            ms[row[g["group"]], 2 * i: 2 * i + 2] += (g["fp32_ms"], g["int8_ms"])
+        off = "\n(off-target)" if c.get("latency_note") else ""
+        labels += [f"{c['arch']}\n{c['runtime']}\n{prec} @{c['threads']}T{off}" for prec in ("fp32", "int8")]
+    bottom = np.cumsum(ms, axis=0) - ms
+    x = np.arange(2 * len(comps)) + 0.5 * (np.arange(2 * len(comps)) // 2)   # a gap between comparisons
     fig = new_figure(figsize=(max(6.0, 1.6 * len(comps) + 3), 4.5))
     ax = fig.add_subplot(1, 1, 1)
-    cmap = __import__("matplotlib").colormaps["tab20"]
-    labels, x = [], 0
-    for c in comps:
-        by = {g["group"]: g for g in c["groups"]}
-        for prec, key in (("fp32", "fp32_ms"), ("int8", "int8_ms")):
-            bottom = 0.0
-            for k, name in enumerate(groups):
-                ms = by.get(name, {}).get(key) or 0.0
-                ax.bar(x, ms, bottom=bottom, color=cmap(k % 20), label=name if x == 0 else None, width=0.7)
-                bottom += ms
-            off = "\n(off-target)" if c.get("latency_note") else ""
-            labels.append(f"{c['arch']}\n{c['runtime']}\n{prec} @{c['threads']}T{off}")
-            x += 1
-        x += 0.5
-    ticks = []
-    pos = 0.0
-    for _ in comps:
-        ticks += [pos, pos + 1]
-        pos += 2.5
-    ax.set_xticks(ticks, labels, fontsize=7)
+    from matplotlib import colormaps
+    from matplotlib.collections import PolyCollection
+    from matplotlib.patches import Patch
+    cmap, handles = colormaps["tab20"], []
+    for k, name in enumerate(groups):
+        has = ms[k] > 0
+        x0, x1, y0 = x[has] - 0.35, x[has] + 0.35, bottom[k][has]
+        y1 = y0 + ms[k][has]
+        corners = np.stack([np.stack(c, axis=1) for c in ((x0, y0), (x0, y1), (x1, y1), (x1, y0))], axis=1)
+        ax.add_collection(PolyCollection(corners, facecolors=[cmap(k % 20)], edgecolors="none"))
+        handles.append(Patch(color=cmap(k % 20), label=name))
+    ax.autoscale_view()
+    ax.set_ylim(bottom=0)
+    ax.set_xticks(x, labels, fontsize=7)
     ax.set_ylabel("ms per image (per-node sum, profiled)")
     ax.set_title("Layer-group time, fp32 against int8")
-    ax.legend(fontsize=7, ncol=2, loc="upper right")
+    ax.legend(handles=handles, fontsize=7, ncol=max(2, -(-len(groups) // 16)), loc="upper right")
     path.write_bytes(png_bytes(fig))
     return path
 
