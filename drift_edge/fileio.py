@@ -1,6 +1,7 @@
 """Atomic file writes and hashing: nothing half-written is ever left behind."""
 from __future__ import annotations
 
+import errno
 import hashlib
 import json
 import os
@@ -388,6 +389,29 @@ def _glob_escape(s: str) -> str:
     return glob.escape(s)
 
 
+def missing_parents(path: str | os.PathLike) -> list[Path]:
+    """The folders above ``path`` that do not exist yet, innermost first: what writing ``path``
+    creates, for :func:`remove_empty_dirs` to take back when that write fails."""
+    out = []
+    for p in Path(path).parents:
+        if p.exists() or p.is_symlink():
+            break
+        out.append(p)
+    return out
+
+
+def remove_empty_dirs(folders) -> None:
+    """Remove each of ``folders`` (innermost first, as :func:`missing_parents` gives them) while it
+    is an empty folder; stop at the first that is not (somebody else's files are never touched)."""
+    for p in folders:
+        try:
+            if p.is_symlink():
+                break
+            p.rmdir()
+        except OSError:
+            break
+
+
 def staging_dir(final: Path, *, kind: str = "output") -> Path:
     """A fresh, marked staging folder next to ``final`` (``.<name>.staging-XXXX``), for
     :func:`replace_dir`. Stale staging folders of dead drift-edge processes are removed first."""
@@ -402,6 +426,46 @@ def staging_dir(final: Path, *, kind: str = "output") -> Path:
         shutil.rmtree(stage, ignore_errors=True)
         raise
     return stage
+
+
+def try_lock(path: str | os.PathLike):
+    """An exclusive ``flock`` on ``path`` (created, with its folder, where missing), not waiting:
+    ``(the open lock file, None)`` when taken, this process's id written in it; ``(None, the id
+    its holder wrote)`` when another process holds it. The lock lasts while the file stays open
+    and ends with the process, however it ends (a killed run leaves nothing to clean up); the
+    file stays (removing it would let two processes lock two different files). A symbolic link
+    or anything but a regular file at ``path`` is refused (BadInput), never followed or written."""
+    import fcntl
+    import stat
+
+    from .errors import BadInput
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    flags = (os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0)
+             | getattr(os, "O_CLOEXEC", 0))
+    try:
+        fd = os.open(path, flags, 0o644)
+    except OSError as e:
+        if e.errno == errno.ELOOP:
+            raise BadInput(f"the lock file {path} is a symbolic link; remove it (drift-edge makes its own)") from None
+        raise
+    f = os.fdopen(fd, "r+", encoding="utf-8")
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise BadInput(f"the lock file {path} is not a regular file; remove it (drift-edge makes its own)")
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = f.read(64).strip() or None
+            f.close()
+            return None, holder
+        f.truncate(0)
+        f.write(f"{os.getpid()}\n")
+        f.flush()
+    except BaseException:
+        f.close()
+        raise
+    return f, None
 
 
 def refuse_inside_export(path: str | os.PathLike, flag: str) -> None:

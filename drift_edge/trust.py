@@ -44,7 +44,7 @@ import stat
 from collections.abc import Mapping
 from pathlib import Path
 
-from .errors import BadInput
+from .errors import STORAGE_ERRNOS, BadInput, StorageError, storage_message
 
 #: the signature scheme of code-bearing records; v1 (sha256, runtime, precision, path) no longer verifies
 SCHEME = "hmac-sha256/v2"
@@ -52,6 +52,9 @@ KEY_ENV = "DRIFT_EDGE_KEY_FILE"
 KEY_BYTES = 32
 #: what a signature binds of the export an artifact was made for (:func:`export_identity`)
 IDENTITY_KEYS = ("preset", "arch", "weights", "checkpoint_sha256")
+#: a key that cannot be written for these is a full or failing disk (exit 2 naming the key), not a
+#: home drift-edge may not write (EACCES, EROFS: the export goes on and says its code is unsigned)
+_DISK_FULL = STORAGE_ERRNOS - {errno.EROFS}
 TRUST_HINT = ("load it only if you trust where it came from: pass --trust-code (CLI) or allow_code=True "
               "(drift_edge.runtime.load), or re-export it on this machine")
 
@@ -137,28 +140,44 @@ def _read_key(path: Path) -> bytes | None:
 
 def load_key(create: bool = False) -> bytes | None:
     """This installation's key; created (0600, complete before it is visible, never replaced) when
-    absent and ``create``. None where there is none and it cannot be made; BadInput where the file
-    at :func:`key_path` is not a key drift-edge would use (:func:`_read_key`)."""
+    absent and ``create``. None where there is none and it cannot be made (a home drift-edge may not
+    write); StorageError (exit 2, naming the key) where the disk is full or failing; BadInput where
+    the file at :func:`key_path` is not a key drift-edge would use (:func:`_read_key`). Whatever
+    fails, no temporary file is left and no short key is ever linked into place."""
     path = key_path()
     key = _read_key(path)
     if key is not None or not create:
         return key
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+    made = False
     try:
         path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
         fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0), 0o600)
+        made = True
         try:
-            os.write(fd, secrets.token_bytes(KEY_BYTES))
+            data = memoryview(secrets.token_bytes(KEY_BYTES))
+            while data:                   # a short write (a disk filling up) is written on, never linked short
+                n = os.write(fd, data)
+                if n <= 0:
+                    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+                data = data[n:]
+            os.fsync(fd)
         finally:
             os.close(fd)
         try:
             os.link(tmp, path)        # create-if-absent: two processes making a key keep the first one
         except FileExistsError:
             pass
-        finally:
-            os.unlink(tmp)
-    except OSError:
-        return None
+    except OSError as e:
+        if e.errno in _DISK_FULL:     # the disk, not the home's permissions: stop, naming the key
+            raise StorageError(storage_message(OSError(e.errno, e.strerror), path)) from None
+        return None                   # a read-only or foreign home: the export says its code is unsigned
+    finally:
+        if made:                      # complete or not, the temporary file never outlives this call
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
     return _read_key(path)
 
 

@@ -12,6 +12,9 @@ from types import MappingProxyType
 from typing import Mapping
 
 _SAMPLES = ("samples_ms", "bare_samples_ms", "wrapper_samples_ms")
+#: the most interleaved rounds a bench runs (``--rounds``, a profile's ``measure.rounds``): each is one
+#: fresh process per variant and thread count, so more is hours of work, not a better number
+MAX_ROUNDS = 1000
 
 
 def _samples(v, name: str) -> tuple[float, ...]:

@@ -16,7 +16,7 @@ from ..deployed import Deployed
 from .discover import carried, discover_variants
 from .gemm import PRECISIONS as GEMM_PRECISIONS
 from .gemm import peak_precision
-from .rounds import Round
+from .rounds import MAX_ROUNDS, Round
 from ..catalog import host_latency_note
 from ..catalog import runtimes as known_runtimes
 from .schema import PRECISIONS, BenchRecord
@@ -138,6 +138,47 @@ def gemm_peaks(threads: int, *, pin: bool = False, repeats: int = 5, timeout: fl
     return _GEMM_CACHE[key]
 
 
+#: how the parent knows, before it starts a worker, that a runtime cannot run on this host: the
+#: backend's availability probe, ``(ok, why)``, never raising, cached per process. The other
+#: runtimes come with drift-edge's own dependencies; a worker still reports any that will not load.
+AVAILABILITY = {"executorch": ("drift_edge.backends.executorch.availability", "runtime_available"),
+                "openvino": ("drift_edge.backends.openvino.availability", "openvino_available")}
+
+
+def unavailable(runtimes) -> dict[str, str]:
+    """Why each of ``runtimes`` that cannot run here cannot (:data:`AVAILABILITY`), by runtime."""
+    import importlib
+    out = {}
+    for rt in dict.fromkeys(runtimes):
+        if rt in AVAILABILITY:
+            module, fn = AVAILABILITY[rt]
+            ok, why = getattr(importlib.import_module(module), fn)()
+            if not ok:
+                out[rt] = why
+    return out
+
+
+def _runnable(jobs: list, skipped: list, *, named: set, log) -> tuple[list, list]:
+    """``jobs`` whose runtime can run here, before any worker starts. A runtime that cannot is
+    refused (BadInput) where ``--runtime`` named it (``named``) or nothing else is left to time;
+    else its variants join ``skipped`` (status ``skipped``, the probe's reason) and the others are
+    timed."""
+    missing = unavailable(v.runtime for v, _ in jobs)
+    if not missing:
+        return jobs, skipped
+    if named & set(missing) or all(v.runtime in missing for v, _ in jobs):
+        raise BadInput("cannot bench " + "; ".join(f"{rt} on this host: {why}" for rt, why in missing.items())
+                       + f"; or leave {', '.join(missing)} out of --runtime (nothing was timed)")
+    for rt, why in missing.items():
+        log(f"warning: {rt} variants are not timed: {why}")
+    gone = {v.key: v for v, _ in jobs if v.runtime in missing}
+    for v in gone.values():
+        skipped = skipped + [{"arch": v.arch, "runtime": v.runtime, "precision": v.precision,
+                              "path": None if v.path is None else str(v.path), "status": "skipped",
+                              "reason": missing[v.runtime], "error": None}]
+    return [(v, t) for v, t in jobs if v.key not in gone], skipped
+
+
 def _loadavg():
     try:
         return [round(x, 2) for x in os.getloadavg()]
@@ -168,8 +209,8 @@ def run_bench(*, exports="exports", preset: str = "tiny", archs="all", runtimes=
     base_rule, base_rounds = get_mode(mode)
     rule = rule or base_rule
     rounds = int(rounds or base_rounds)
-    if rounds < 1:
-        raise BadInput(f"rounds must be >= 1, got {rounds}")
+    if not 1 <= rounds <= MAX_ROUNDS:
+        raise BadInput(f"rounds must be in 1..{MAX_ROUNDS}, got {rounds}")
     skipped = []
     if variants is None:
         variants, skipped = discover_variants(exports, preset, arch_list, rt_list, pr_list, random_init=random_init,
@@ -181,6 +222,8 @@ def run_bench(*, exports="exports", preset: str = "tiny", archs="all", runtimes=
             "marked oversubscribed")
     jobs = [(v, t) for t in thr for v in variants
             if select is None or (v.arch, v.runtime, v.precision, t) in select]
+    named = set() if runtimes is None or rt_list == list(known_runtimes()) else set(rt_list)   # --runtime names
+    jobs, skipped = _runnable(jobs, skipped, named=named, log=log)
     if not jobs:
         raise BadInput("nothing to benchmark for the given selection")
     gemm_threads = sorted({t for _, t in jobs}) if gemm else []
@@ -248,7 +291,7 @@ def run_bench(*, exports="exports", preset: str = "tiny", archs="all", runtimes=
         records.append(_aggregate(v, t, batch, results[(v.key, t)], gemm_best.get(t), usable, pin, spin, noisy_cv))
         records[-1].host_class = host["host_class"]
         records[-1].latency_note = host_latency_note(v.runtime, host)   # emulated / off-target
-    hold_peaks(records, gemm_best, log)
+    hold_peaks(records, gemm_best, log, witnesses={v.key for v in variants if peak_witness(v)})
     host["gemm_peaks"] = {str(t): {p: {k: (round(v, 3) if isinstance(v, float) else v) for k, v in pk.items()}
                                    for p, pk in g.items()} for t, g in gemm_best.items()}
     _speedups(records)
@@ -315,15 +358,36 @@ def _best_peaks(gemm_res: dict[int, list[dict]], log) -> dict[int, dict[str, dic
     return out
 
 
-def hold_peaks(records: list[BenchRecord], peaks: dict[int, dict[str, dict]], log=_log) -> None:
+def peak_witness(v: Deployed) -> bool:
+    """Whether what ``v`` achieves may raise the host's peak (:func:`hold_peaks`): drift-edge's own
+    eager model, a graph (ONNX, OpenVINO IR: it runs what it holds, verified against its manifest),
+    or code this installation signed for its export (drift_edge.trust). Never a TorchScript or .pt2
+    that loads only with --trust-code: it may do less work than its manifest's GFLOPs say, and a
+    peak raised to its rate would rescale every peak fraction of the run."""
+    from ..catalog import runs_code
+    from ..trust import made_here
+    if not runs_code(v.runtime):
+        return True
+    return v.record is not None and made_here(v.record, v.manifest)
+
+
+def hold_peaks(records: list[BenchRecord], peaks: dict[int, dict[str, dict]], log=_log, *,
+               witnesses: set | None = None) -> None:
     """A peak is at least what the host was seen to do: where a record's achieved FLOP/s exceeds
     the calibrated peak of its precision at its thread count, the calibration missed the host's
     best kernel, so that peak is raised to the record's rate (``kernel`` names the record,
     ``measured_gflops_per_s`` keeps the calibration's) and the fractions of that precision and
-    thread count are recomputed. No ``peak_fraction`` is ever above 1."""
+    thread count are recomputed. Only a record whose ``(arch, runtime, precision)`` is in
+    ``witnesses`` (:func:`peak_witness`; None: none) raises a peak; another one above its peak is
+    only capped. No ``peak_fraction`` is ever above 1."""
     for r in records:
         peak = (peaks.get(r.threads) or {}).get(r.peak_precision or "")
         if peak and r.gflops_per_s and r.gflops_per_s > peak["gflops_per_s"]:
+            if (r.arch, r.runtime, r.precision) not in (witnesses or ()):
+                log(f"note: {r.arch} {r.runtime}:{r.precision} @{r.threads} reached {r.gflops_per_s:.0f} GFLOP/s, "
+                    f"above the calibrated {r.peak_precision} peak {peak['gflops_per_s']:.0f}; it is code this "
+                    "installation did not sign (--trust-code), so the peak stays and its fraction is capped at 1")
+                continue
             log(f"note: {r.arch} {r.runtime}:{r.precision} @{r.threads} reached {r.gflops_per_s:.0f} GFLOP/s, above "
                 f"the calibrated {r.peak_precision} peak {peak['gflops_per_s']:.0f}; that peak is raised to it")
             peaks[r.threads][r.peak_precision] = {
@@ -350,6 +414,9 @@ def _aggregate(v: Deployed, t: int, batch: int, runs: list[Round], gemm: dict | 
             if r.ok and v.sha256 and r.sha256 != v.sha256 else r
             for r in runs]   # a round that timed another file than the one discovered is not this variant's
     ok = [r for r in runs if r.ok]
+    rec.rounds_dropped = len(runs) - len(ok)
+    rec.rounds_dropped_why = [f"round {i + 1}: " + " ".join((r.error or "no result").split())
+                              for i, r in enumerate(runs) if not r.ok]
     rss = [r.peak_rss_mb for r in runs if r.peak_rss_mb is not None]
     rec.peak_rss_mb = round(max(rss), 2) if rss else None
     if not ok:
@@ -357,7 +424,7 @@ def _aggregate(v: Deployed, t: int, batch: int, runs: list[Round], gemm: dict | 
         rec.error = runs[-1].error if runs else "not run"
         return rec
     if len(ok) < len(runs):
-        rec.error = f"{len(runs) - len(ok)} of {len(runs)} rounds failed: " + next(r.error for r in runs if not r.ok)
+        rec.error = f"{len(runs) - len(ok)} of {len(runs)} rounds dropped: " + next(r.error for r in runs if not r.ok)
     pooled = [s / 1e3 for r in ok for s in r.samples_ms]
     st = summarize(pooled, batch=batch, noisy_cv=noisy_cv)
     for k, val in st.items():
@@ -408,5 +475,22 @@ def save_results(doc: dict, json_path=None, reports_dir="reports") -> list[Path]
 
 
 def format_table(doc: dict) -> str:
+    """The console table, then one line per record that dropped rounds (:func:`dropped_lines`)."""
     from ..console import bench_table
-    return bench_table(doc)
+    return "\n".join([bench_table(doc), *dropped_lines(doc)])
+
+
+def dropped_lines(doc: dict, limit: int = 3) -> list[str]:
+    """``dropped k of n rounds of <arch> <runtime>:<precision> @<t>: <why>`` for each record whose
+    timing leaves rounds out (at most ``limit`` reasons each, then how many more): its numbers come
+    from the rounds that were kept only."""
+    out = []
+    for r in doc.get("results", []):
+        k = r.get("rounds_dropped") or 0
+        if not k:
+            continue
+        why = list(r.get("rounds_dropped_why") or [])
+        more = f"; +{len(why) - limit} more" if len(why) > limit else ""
+        what = f"{r['arch']} {r['runtime']}:{r['precision']} @{r['threads']}"
+        out.append(f"dropped {k} of {k + (r.get('rounds') or 0)} rounds of {what}: " + "; ".join(why[:limit]) + more)
+    return out

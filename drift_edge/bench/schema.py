@@ -75,6 +75,10 @@ class BenchRecord:
     host_class: str | None = None             # the CPU class that measured it (drift_edge.hostinfo)
     latency_note: str | None = None           # not the target CPU's latency (drift_edge.catalog.latency_note)
     rounds: int = 0
+    # rounds run but not kept (a worker that failed, a round that loaded another file than the one
+    # discovered), and why, one "round k: reason" each; absent from files written before: 0 and []
+    rounds_dropped: int = 0
+    rounds_dropped_why: list = field(default_factory=list)
     round_p50_ms: list = field(default_factory=list)
     round_p90_ms: list = field(default_factory=list)
     stopped_by: list = field(default_factory=list)
@@ -128,7 +132,7 @@ IDENTITY_RESULT = ("arch", "runtime", "precision", "threads")
 _STR = ("arch", "preset", "runtime", "precision", "status", "variant", "weights")
 _STR_OR_NULL = ("artifact", "sha256", "error", "host", "execution_precision", "peak_precision", "host_class",
                 "latency_note")
-_INT = {"n_runs": 0, "rounds": 0}                                     # field: minimum
+_INT = {"n_runs": 0, "rounds": 0, "rounds_dropped": 0}                # field: minimum
 _INT_OR_NULL = {"file_bytes": 0, "params": 0, "interop_threads": 0, "threads_in_force": 1,
                 "float_conv_unexpected": 0}
 _NUM_OR_NULL = ("cv", "throughput_ips", "peak_rss_mb", "gflops", "gflops_per_s", "peak_fraction",
@@ -139,6 +143,7 @@ _BOOL = ("noisy", "oversubscribed", "pinned", "remeasured")
 _BOOL_OR_NULL = ("spin", "verified")
 _NUM_LISTS = ("round_p50_ms", "round_p90_ms")
 _LISTS = ("stopped_by",)
+_STR_LISTS = ("rounds_dropped_why",)
 
 
 #: what a retention's verdict can be (drift_edge.retention.verdict)
@@ -180,6 +185,9 @@ def _result_problems(r: dict, at: str, complete: bool) -> list[str]:
     for k in _LISTS:
         if k in r and not isinstance(r[k], list):
             errs.append(f"{at}.{k} must be a list, got {r[k]!r}")
+    for k in _STR_LISTS:
+        if k in r and not (isinstance(r[k], list) and all(isinstance(x, str) for x in r[k])):
+            errs.append(f"{at}.{k} must be a list of strings, got {r[k]!r}")
     timing = [k for k in r if k.endswith("_ms") and k not in _NUM_LISTS and k not in _SIGNED_OR_NULL]
     for k in (*timing, *_NUM_OR_NULL):
         v = r.get(k)

@@ -5,7 +5,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from ._common import add_arch, add_json, add_preset, add_trust_code, int_range, positive_int
+from ..bench.rounds import MAX_ROUNDS
+from ._common import add_arch, add_json, add_preset, add_trust_code, int_range
 
 NAME = "bench"
 HELP = "time exported variants (torch eager, TorchScript, ONNX Runtime; fp32/int8) across thread counts"
@@ -22,7 +23,9 @@ def add_common_measure_args(p) -> None:
                    help="short measurement: 1 round, >= 10 runs and 0.1 s per variant")
     g.add_argument("--thorough", dest="mode", action="store_const", const="thorough",
                    help="long measurement: 5 rounds, >= 100 runs and 2 s per variant")
-    p.add_argument("--rounds", type=positive_int, default=None, help="override the number of interleaved rounds")
+    p.add_argument("--rounds", type=int_range(1, MAX_ROUNDS), default=None,
+                   help=f"override the number of interleaved rounds (1..{MAX_ROUNDS}; each round starts one process "
+                        "per variant and thread count)")
     p.add_argument("--pin", action="store_true", help="pin each worker to the first N cores (N = threads)")
     p.add_argument("--spin", choices=("on", "off"), default="on",
                    help="ONNX Runtime intra-op thread spinning (session.intra_op.allow_spinning; default on)")

@@ -16,6 +16,8 @@ from ._common import add_arch, add_force, add_preset, add_recipe, int_range, non
 
 NAME = "run"
 STUDY_RESULTS = "latest-latency-study.json"
+#: the lock file a run holds in its export root and reports root while it runs (drift_edge.fileio.try_lock)
+RUN_LOCK = ".drift-edge-run.lock"
 #: int8 modes per preset unless --quantize: at edge size ONNX Runtime's dynamic int8 (ConvInteger)
 #: runs 5-6x slower than fp32 and PyTorch's quantises only the head (docs/export-and-int8.md, "Int8 quantisation"), so the edge
 #: study builds static int8 only; ask for dynamic with --quantize dynamic,static
@@ -185,6 +187,40 @@ def run(args) -> int:
 
 
 def _run(args) -> int:
+    v = validate(args)
+    locks = _lock_outputs(args)      # after validation (a refused run makes no folder), before any work
+    try:
+        return _pipeline(args, v)
+    finally:
+        for f in locks:
+            f.close()
+
+
+def _lock_outputs(args) -> list:
+    """The run lock (:data:`RUN_LOCK`, :func:`drift_edge.fileio.try_lock`) of the export root and
+    of the reports root: two runs writing the same exports or reports would time each other and
+    replace each other's files, so the second is refused (BadInput) before it writes anything.
+    Roots whose lock file exists are tried first, so a run refused there creates no other one."""
+    import os
+
+    from ..fileio import try_lock
+    roots = {}
+    for root in (args.exports, args.reports):
+        roots.setdefault(os.path.realpath(root), Path(root))
+    held = []
+    for root in sorted(roots.values(), key=lambda r: not (r / RUN_LOCK).exists()):
+        f, holder = try_lock(root / RUN_LOCK)
+        if f is None:
+            for g in held:
+                g.close()
+            who = f"pid {holder}" if holder and holder.isdigit() else "another process"
+            raise BadInput(f"another `drift-edge run` ({who}) is writing {root}/; wait until it ends, or give this "
+                           f"run other --exports and --reports folders")
+        held.append(f)
+    return held
+
+
+def _pipeline(args, v: dict) -> int:
     from ..artifacts import open_export
     from ..bench.runner import format_table, run_bench, save_results
     from ..export import export_arch, parse_formats, parse_quantize
@@ -193,7 +229,6 @@ def _run(args) -> int:
     from ..resume import reusable_export
     from ..train import default_checkpoint_path
 
-    v = validate(args)
     archs, threads, profiles, study = v["archs"], v["threads"], v["profiles"], v["study"]
     t0 = time.perf_counter()
     stage = _Stages((0 if args.random_init else 1) + len(archs) + 3 + (2 if study else 0))

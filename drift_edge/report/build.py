@@ -8,8 +8,9 @@ from datetime import date
 from pathlib import Path
 
 from ..console import skipped_lines
-from ..errors import BadInput
-from ..fileio import atomic_write_json, atomic_write_text, check_output_dir, replace_dir, staging_dir
+from ..errors import BadInput, StorageError, storage_error, storage_message
+from ..fileio import (atomic_write_json, atomic_write_text, check_output_dir, missing_parents, remove_empty_dirs,
+                      replace_dir, staging_dir)
 from . import accuracy as acc
 from .document import Banner, Image, ReportDoc, Section
 from .target import arm_target_section, load_crosscheck
@@ -407,8 +408,9 @@ def build_report(results_paths, exports_dir, out_dir, name=None, profiles=None, 
     recs = make_recommendations(variants, merged, constraints, random_init=ri)
     summaries = (int8_summary(variants), pytorch_advice(variants))
 
-    stage = staging_dir(final, kind="report")
+    made, stage = missing_parents(final), None    # a report that fails leaves no folder it made
     try:
+        stage = staging_dir(final, kind="report")
         plots = make_plots(variants, stage, random_init=False)   # per panel, from each preset's weights
         doc = assemble(merged, manifests, variants, recs, plots, name=name, random_init=ri, profile_notes=notes,
                        summaries=summaries, host_warnings=host_class_warnings(constraints, merged["hosts"]) + accuracy_notes)
@@ -440,9 +442,14 @@ def build_report(results_paths, exports_dir, out_dir, name=None, profiles=None, 
             os.chmod(f, 0o644)
         os.chmod(stage, 0o755)
         replace_dir(stage, final, force=force, flag="--out/--name")
-    except BaseException:
+    except BaseException as e:
         import shutil
-        shutil.rmtree(stage, ignore_errors=True)
+        if stage is not None:
+            shutil.rmtree(stage, ignore_errors=True)
+        remove_empty_dirs(made)
+        se = storage_error(e)
+        if se is not None and not isinstance(e, StorageError):   # a full disk: name the report's file, not the stage's
+            raise StorageError(storage_message(se, final, stage)) from e
         raise
     return final
 
