@@ -173,7 +173,10 @@ def test_a_round_that_timed_another_file_than_the_one_discovered_is_refused(tiny
     d = tmp_path / "exports" / "tiny" / "raw-only"
     shutil.copytree(tiny_exports / "tiny" / "raw-only", d)
     variants, _ = discover_variants(tmp_path / "exports", "tiny", ["raw-only"], ["onnxruntime"], ["fp32"])
-    shutil.copyfile(d / "model.int8-static.onnx", d / "model.onnx")          # the "new export"
+    import onnx
+    m = onnx.load(str(d / "model.onnx"))
+    m.doc_string = "re-exported while the bench ran"                         # the "new export": same graph,
+    onnx.save(m, str(d / "model.onnx"))                                      # other bytes
     man = json.loads((d / "manifest.json").read_text())
     new = (d / "model.onnx").read_bytes()
     for a in man["artifacts"]:
