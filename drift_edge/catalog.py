@@ -48,7 +48,10 @@ class BackendInfo:
     the name breaking ties), ``marker`` (matplotlib marker of its points), ``colors`` (precision
     -> plot colour), ``default_format`` (``export`` builds it without ``--formats``),
     ``profiled`` (``drift-edge profile`` has a per-layer profiler for it) and ``not_profiled``
-    (why not, where it has none)."""
+    (why not, where it has none). How it is built: ``builder`` (the module of its Builder verbs,
+    ``drift_edge.backends.base.Builder``; default ``module``), ``requires`` (the formats its fp32
+    artifact is built from: OpenVINO converts the validated ONNX) and ``int8_requires`` (the
+    formats its int8 variants are built from)."""
     runtime: str
     module: str
     precisions: tuple[str, ...]
@@ -67,6 +70,15 @@ class BackendInfo:
     default_format: bool = False
     profiled: bool = False
     not_profiled: str | None = None
+    builder: str | None = None
+    requires: tuple[str, ...] = ()
+    int8_requires: tuple[str, ...] = ()
+
+    @property
+    def build_module(self) -> str:
+        """The module of its :class:`~drift_edge.backends.base.Builder` verbs (export, metadata,
+        file session, int8): ``builder``, else the backend module itself (a plugin's one module)."""
+        return self.builder or self.module
 
     @property
     def is_artifact(self) -> bool:
@@ -84,23 +96,23 @@ _BUILTIN = (
                 artifacts={"fp32": "model.ts", "int8-dynamic": "model.int8-dynamic.ts",
                            "int8-static": "model.int8-static.ts"}, builtin=True,
                 order=1, marker="s", colors={"fp32": "#1f77b4", "int8-dynamic": "#9ecae1", "int8-static": "#08519c"},
-                default_format=True, profiled=True),
+                default_format=True, profiled=True, builder=f"{_B}.torchscript.build", int8_requires=("onnx",)),
     BackendInfo("onnxruntime", f"{_B}.onnxruntime.session", ("fp32", "int8-dynamic", "int8-static"), "ONNX Runtime",
                 suffixes=(".onnx",), format="onnx",
                 artifacts={"fp32": "model.onnx", "int8-dynamic": "model.int8-dynamic.onnx",
                            "int8-static": "model.int8-static.onnx"}, builtin=True,
                 order=3, marker="^", colors={"fp32": "#ff7f0e", "int8-dynamic": "#fdd0a2", "int8-static": "#a63603"},
-                default_format=True, profiled=True),
+                default_format=True, profiled=True, builder=f"{_B}.onnxruntime.build", int8_requires=("onnx",)),
     BackendInfo("openvino", f"{_B}.openvino.session", ("fp32", "bf16", "int8-static"), "OpenVINO",
                 suffixes=(".xml",), format="openvino",
                 artifacts={"fp32": "model.xml", "bf16": "model.xml", "int8-static": "model.int8-static.xml"},
                 builtin=True, order=4, marker="v",
                 colors={"fp32": "#bcbddc", "bf16": "#807dba", "int8-static": "#3f007d"},
-                default_format=True, profiled=True),
+                default_format=True, profiled=True, builder=f"{_B}.openvino.build", requires=("onnx",)),
     BackendInfo("pt2", f"{_B}.pt2.session", ("fp32", "int8-static"), "PyTorch AOTInductor (.pt2)",
                 suffixes=(".pt2",), format="pt2", runs_code=True, torch_threads=True,
                 artifacts={"fp32": "model.pt2", "int8-static": "model.int8-static.pt2"}, builtin=True,
-                order=2, marker="D", colors={"fp32": "#74c476", "int8-static": "#006d2c"},
+                order=2, marker="D", colors={"fp32": "#74c476", "int8-static": "#006d2c"}, builder=f"{_B}.pt2.build",
                 not_profiled="AOTInductor compiles the graph into generated C++ kernels that fuse the work of "
                              "several layers and carry no layer names: per-kernel times could not be mapped to "
                              "the model's layers"),
@@ -109,7 +121,8 @@ _BUILTIN = (
                 suffixes=(".pte",), format="executorch",
                 artifacts={"fp32": "model.pte", "int8-static": "model.int8-static.pte"}, builtin=True,
                 target_machines=("aarch64", "arm64"), off_target="x86 XNNPACK, not the Arm target",
-                order=5, marker="P", colors={"fp32": "#fdae6b", "int8-static": "#e6550d"}, profiled=True),
+                order=5, marker="P", colors={"fp32": "#fdae6b", "int8-static": "#e6550d"}, profiled=True,
+                builder=f"{_B}.executorch.build"),
 )
 
 #: the built-in runtime names: every runtime, and those of artifact files (eager ``torch`` runs the checkpoint)
@@ -232,6 +245,12 @@ def runtime_of_format(fmt: str) -> str:
     return next(i.runtime for i in infos() if i.format == fmt)
 
 
+def built_for(formats) -> tuple[BackendInfo, ...]:
+    """The backends that build ``formats``, in the catalog's order (what ``export_arch`` loops over)."""
+    wanted = set(formats)
+    return tuple(i for i in infos() if i.format in wanted)
+
+
 def suffix_runtime(suffix: str | None = None) -> dict[str, str]:
     """``{suffix: runtime}``; given a built-in ``suffix``, without loading any plugin."""
     if suffix is not None:
@@ -261,6 +280,11 @@ def marker(runtime: str) -> str:
 def color(runtime: str, precision: str, default: str = "#2ca02c") -> str:
     i = info(runtime)
     return default if i is None else i.colors.get(precision, default)
+
+
+def builtin_infos() -> tuple[BackendInfo, ...]:
+    """The built-in backends (no plugin is looked for)."""
+    return _BUILTIN
 
 
 def default_formats() -> tuple[str, ...]:

@@ -99,7 +99,7 @@ def test_a_host_without_executorch_gets_skip_records(monkeypatch, tmp_path):
     from drift_edge.backends.executorch import availability
     from drift_edge.backends.executorch.export import export_pte
     from drift_edge.models import create_model
-    from drift_edge.quantize.executorch_int8 import executorch_static_variant
+    from drift_edge.backends.executorch.int8 import executorch_static_variant
     from drift_edge.records import ArtifactRecord
     why = "the ExecuTorch runtime cannot be used here (ModuleNotFoundError: simulated)"
     for name in ("runtime_available", "export_available", "quantizer_available"):
@@ -248,7 +248,7 @@ def test_a_build_beyond_the_tolerance_climbs_the_shared_ladder(et, tmp_path):
     every stage this runtime has; the attempts table and fallback block are every runtime's, the
     smallest drop is published, and no attempt folder is left behind."""
     from drift_edge.models import create_model
-    from drift_edge.quantize.executorch_int8 import STAGES, executorch_static_variant
+    from drift_edge.backends.executorch.int8 import STAGES, executorch_static_variant
     model = create_model("drift", "tiny").eval()
     y = np.arange(16) % 2
     rec = executorch_static_variant(model, tmp_path, calib_x=_x(8), eval_x=_x(16, 1), eval_y=y, metadata={},

@@ -12,7 +12,8 @@ import torch
 
 from drift_edge import cli
 from drift_edge.checkpoint import load_checkpoint
-from drift_edge.export import export_arch, fold_batchnorm, validate_artifact
+from drift_edge.backends.onnxruntime.export import fold_batchnorm
+from drift_edge.export import export_arch, validate_artifact
 from drift_edge.backends.onnxruntime import export as onnx_export
 from drift_edge.export import validate
 from drift_edge.fileio import sha256_file

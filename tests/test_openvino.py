@@ -84,7 +84,7 @@ def test_available_reports_a_reason():
 
 def test_not_installed_gives_skip_records_not_a_crash(monkeypatch, fresh_availability, tmp_path):
     from drift_edge.backends.openvino import compiled
-    from drift_edge.export.openvino import openvino_variants
+    from drift_edge.backends.openvino.build import openvino_variants
     monkeypatch.setitem(sys.modules, "openvino", None)   # `import openvino` now raises ImportError
     ok, reason = availability.openvino_available(refresh=True)
     assert not ok and "not installed" in reason
@@ -245,7 +245,7 @@ def test_bf16_runs_where_supported_and_is_labelled_bf16(ir, tiny):
 def test_host_without_bf16_skips_bf16_and_keeps_int8_float_layers_f32(tiny, ir, tmp_path, monkeypatch):
     pytest.importorskip("nncf")
     from drift_edge.backends.openvino import compiled
-    from drift_edge.export.openvino import openvino_variants
+    from drift_edge.backends.openvino.build import openvino_variants
     real = compiled.host_precisions()
     monkeypatch.setattr(compiled, "host_precisions", lambda: {**real, "reduced": None, "device": "old CPU",
                                                               "optimization_capabilities": ["FP32", "INT8"]})
@@ -359,7 +359,7 @@ def test_accuracy_aware_quantisation_runs(quantized, tiny):
 
 # ---------------------------------------------------------------- records
 def test_missing_nncf_gives_an_int8_skip_record(tiny, tmp_path, monkeypatch):
-    from drift_edge.export.openvino import openvino_variants
+    from drift_edge.backends.openvino.build import openvino_variants
     monkeypatch.setitem(sys.modules, "nncf", None)
     (r,) = openvino_variants(tiny["onnx"], tmp_path, metadata=tiny["meta"], val_x=tiny["vx"], val_ref=tiny["ref"],
                              tolerance=tolerance_for("tiny"), n_cases=tiny["n_cases"], calib_x=tiny["calib"],
@@ -371,7 +371,7 @@ def test_missing_nncf_gives_an_int8_skip_record(tiny, tmp_path, monkeypatch):
 @pytest.mark.isa_sensitive
 def test_records_have_the_manifest_shape(tiny, tmp_path):
     from drift_edge.fileio import sha256_file
-    from drift_edge.export.openvino import openvino_variants
+    from drift_edge.backends.openvino.build import openvino_variants
     pytest.importorskip("nncf")
     recs = openvino_variants(tiny["onnx"], tmp_path, metadata=tiny["meta"], val_x=tiny["vx"], val_ref=tiny["ref"],
                              tolerance=tolerance_for("tiny"), val_names=tiny["names"], n_cases=tiny["n_cases"],
@@ -410,7 +410,7 @@ def test_failed_tolerance_falls_back_to_accuracy_control(tiny, tmp_path, monkeyp
     """Control flow on trained weights: plain int8 that misses the tolerance is rebuilt with
     quantize_with_accuracy_control (a stand-in here, to keep the test fast)."""
     pytest.importorskip("nncf")
-    from drift_edge.export.openvino import openvino_variants
+    from drift_edge.backends.openvino.build import openvino_variants
     from drift_edge.backends.openvino import quantize as nncf_int8
     calls = []
 

@@ -69,7 +69,7 @@ def test_export_without_a_compiler_is_a_skip_record_and_writes_nothing(no_compil
 
 
 def test_int8_pt2e_without_a_compiler_is_a_skip_record(no_compiler, tmp_path):
-    from drift_edge.quantize.pt2e import pt2e_static_variant
+    from drift_edge.backends.pt2.int8 import pt2e_static_variant
     x = _x(4)
     rec = pt2e_static_variant(_model(), tmp_path, calib_x=x, eval_x=x, eval_y=np.zeros(4, np.int64),
                               metadata=json.loads(_meta_json()), weights="random-init")
@@ -217,7 +217,7 @@ def test_a_dynamic_batch_package_runs_batches_1_2_and_7(arch, tmp_path):
 @pytest.fixture(scope="module")
 def int8_rec(tmp_path_factory):
     from drift_edge.backends.pt2.quantize import pt2e_available
-    from drift_edge.quantize.pt2e import pt2e_static_variant
+    from drift_edge.backends.pt2.int8 import pt2e_static_variant
     ok, why = pt2e_available()
     if not ok:
         pytest.skip(why)
@@ -297,7 +297,7 @@ def scripted_evaluator(monkeypatch):
     are built, compiled and run for real, only their accuracy is not the host's. Without it the climb
     would hang on the host's int8 numerics: on an Ice Lake Xeon (AVX-512 VNNI) both PT2E builds of this
     test dropped 0.00 pts on its 8 samples, the first was kept and no scope was in float."""
-    import drift_edge.quantize.pt2e as pt2e_mod
+    import drift_edge.backends.pt2.int8 as pt2e_mod
     from drift_edge.backends.pt2 import quantize as pt2q
     from drift_edge.retention import retention
     built, wrong = [], {}
@@ -326,7 +326,7 @@ def test_int8_failing_its_tolerance_is_retried_with_sensitive_scopes_in_float(tm
     passes, the smaller drop is kept and its record names the scopes it holds in float."""
     from drift_edge.backends.pt2.quantize import pt2e_available
     from drift_edge.fileio import sha256_file
-    from drift_edge.quantize.pt2e import pt2e_static_variant
+    from drift_edge.backends.pt2.int8 import pt2e_static_variant
     from drift_edge.quantize.settings import SENSITIVE_SCOPES
     ok, why = pt2e_available()
     if not ok:

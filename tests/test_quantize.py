@@ -20,7 +20,8 @@ from drift_edge.fileio import sha256_file
 from drift_edge.hostinfo import int8_saturates
 from drift_edge.retention import retention
 from drift_edge.models import create_model, list_models
-from drift_edge.quantize import SENSITIVE_SCOPES, quantize_variants
+from drift_edge.backends.onnxruntime.variants import quantize_variants
+from drift_edge.quantize import SENSITIVE_SCOPES
 from drift_edge.backends.calibration import select_calibration
 from drift_edge.backends.onnx_graph import nodes_in_scopes, onnx_census, qdq_unwrapped_convs
 from drift_edge.backends.torch_macs import float_module_macs

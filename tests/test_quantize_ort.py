@@ -21,7 +21,8 @@ from onnxruntime.quantization import QuantType
 from drift_edge.errors import BadInput
 from drift_edge.hostinfo import int8_saturates
 from drift_edge.models import create_model
-from drift_edge.quantize import QuantSettings, quantize_variants
+from drift_edge.backends.onnxruntime.variants import quantize_variants
+from drift_edge.quantize import QuantSettings
 from drift_edge.backends.onnxruntime.activation import TimingPlan, pick_activation
 from drift_edge.backends.onnxruntime.census import ort_optimized_census
 from drift_edge.backends.onnx_graph import in_scopes, module_path

@@ -208,7 +208,7 @@ def test_an_ir_openvino_cannot_read_is_refused_with_the_reason(tmp_path):
 
 
 def test_a_failed_openvino_variant_records_the_reason_line():
-    from drift_edge.export.openvino import _failed
+    from drift_edge.backends.openvino.build import _failed
     rec = _failed({}, RuntimeError(OV_READ))
     assert rec["status"] == "failed"
     assert rec["error"] == "RuntimeError: node <layer> is missing mandatory attribute: name at offset 59"

@@ -82,7 +82,7 @@ def test_an_export_missing_a_variant_never_replaces_one_that_has_it(in_place, mo
 
     def broken(*a, **k):
         raise RuntimeError("the int8 builder broke")
-    monkeypatch.setattr("drift_edge.quantize.variants.build_variant", broken)
+    monkeypatch.setattr("drift_edge.backends.onnxruntime.variants.build_variant", broken)
     assert export_again(out) == 3
     err = capsys.readouterr().err
     assert "not replaced" in err and "the int8 builder broke" in err

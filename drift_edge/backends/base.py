@@ -4,9 +4,10 @@ library only: importing this (and the registry) imports no runtime."""
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Protocol
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -41,6 +42,90 @@ class Backend(Protocol):
     PRECISIONS: tuple[str, ...]
 
     def open_artifact(self, art: Artifact, threads: int | None, spin: bool) -> Session: ...
+
+
+class Builder(Protocol):
+    """How a runtime is built, as the module ``drift_edge.catalog.BackendInfo.builder`` names
+    (``drift_edge.backends.<runtime>.build``; a plugin's one module): what ``export_arch`` calls
+    for every backend of the catalog the export asks for, the same way for each.
+
+    - ``export_fp32(job, path) -> dict``: write the fp32 artifact at ``path`` (the backend's
+      ``artifacts["fp32"]`` name in ``job.stage``) and return the record's own fields; a host
+      that cannot build it returns ``status: "skipped"`` (``reason``) or ``"failed"``
+      (``error``) and writes no file;
+    - ``read_metadata(path) -> str``: the drift-edge metadata embedded in the file (the export
+      refuses a file that lost it);
+    - ``file_session(path, threads=None) -> Session``: the file opened with the options
+      ``open_artifact`` deploys with, through which the export validates it against eager;
+    - ``int8(job) -> list[dict]`` or ``int8 = None`` (no int8): the int8 records of the export's
+      modes, each built one attempt at a time and climbed along the one ladder
+      (``drift_edge.quantize.ladder.run_ladder``) over the stages this runtime has;
+    - optionally ``fp32(job) -> list[dict]``: a backend whose float artifacts are derived from
+      another format's (OpenVINO's IR from the validated ONNX; its bf16 compile of the same IR)
+      builds and validates them itself, in place of ``export_fp32``;
+    - optionally ``describe(path) -> dict``: fields every record of a file of it carries
+      (ONNX Runtime: ``external_data``).
+    """
+    RUNTIME: str
+
+    def export_fp32(self, job: ExportJob, path: Path) -> dict: ...
+
+    def read_metadata(self, path) -> str: ...
+
+    def file_session(self, path, threads: int | None = None) -> Session: ...
+
+
+@dataclass(frozen=True, eq=False)
+class ExportJob:
+    """One architecture's export as every backend's build sees it (frozen: no backend changes
+    what another reads). ``stage``: the staging folder the artifacts are written to;
+    ``metadata``/``metadata_json``: the fp32 metadata embedded in every file; ``val_x``/
+    ``val_ref``/``val_names``: the validation inputs (``n_cases`` edge cases first, then the
+    held-out samples) and their eager fp32 logits; ``eval_y`` the held-out labels (None: agreement
+    only); ``tolerance`` the fp32 parity tolerance; ``parity_subset`` the held-out indices the
+    fp32 artifacts are validated on (None: all); ``calib_x``/``calib_y`` the calibration samples
+    (train split); ``control`` the accuracy-control split ``(x, y)`` or None; ``modes`` the int8
+    modes asked for; ``formats`` the formats asked for; ``options`` per-format knobs (``opset``,
+    ``ort_activation``); ``memo``: what one phase of a backend hands its next (OpenVINO's
+    converted IR), private to that backend."""
+    arch: str
+    preset: str
+    stage: Path
+    model: Any
+    example: Any
+    metadata: Mapping
+    metadata_json: str
+    weights: str
+    val_x: np.ndarray
+    val_ref: np.ndarray
+    val_names: list
+    n_cases: int
+    eval_y: np.ndarray | None
+    num_classes: int
+    tolerance: Mapping
+    parity_subset: np.ndarray | None = None
+    calib_x: np.ndarray | None = None
+    calib_y: np.ndarray | None = None
+    control: tuple | None = None
+    modes: tuple[str, ...] = ()
+    formats: tuple[str, ...] = ()
+    options: Mapping = field(default_factory=dict)
+    progress: bool = True
+    say: Callable[[str], None] = print
+    memo: dict = field(default_factory=dict)
+
+    @property
+    def trained(self) -> bool:
+        """Trained weights with labels: accuracies are measured and judged."""
+        return self.weights == "trained" and self.eval_y is not None
+
+    @property
+    def eval_x(self) -> np.ndarray:
+        """The held-out samples (the validation inputs past the edge cases)."""
+        return self.val_x[self.n_cases:]
+
+    def option(self, name: str, default=None):
+        return self.options.get(name, default)
 
 
 def _usable_cores() -> int:

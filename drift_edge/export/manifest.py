@@ -10,24 +10,15 @@ from __future__ import annotations
 import json
 from datetime import datetime, timezone
 
-from .. import __version__
+from .. import __version__, catalog
 
 SCHEMA_VERSION = 1
 from ..artifacts import ONNX_METADATA_KEY, TS_EXTRA_FILE  # noqa: F401 - the constants live with the reader
 TOOL = f"drift-edge {__version__}"
 
-ARTIFACT_NAMES = {
-    ("torchscript", "fp32"): "model.ts",
-    ("onnxruntime", "fp32"): "model.onnx",
-    ("torchscript", "int8-dynamic"): "model.int8-dynamic.ts",
-    ("onnxruntime", "int8-dynamic"): "model.int8-dynamic.onnx",
-    ("torchscript", "int8-static"): "model.int8-static.ts",
-    ("onnxruntime", "int8-static"): "model.int8-static.onnx",
-    ("openvino", "fp32"): "model.xml",            # + model.bin; the bf16 record compiles the same IR
-    ("openvino", "int8-static"): "model.int8-static.xml",
-    ("pt2", "fp32"): "model.pt2",                 # AOTInductor package, compiled for this host's ISA
-    ("pt2", "int8-static"): "model.int8-static.pt2",
-}
+#: (runtime, precision) -> file name in an export folder: the catalog's ``artifacts`` of every
+#: built-in backend (OpenVINO's bf16 record compiles the fp32 IR; its .bin rides with the .xml)
+ARTIFACT_NAMES = {(i.runtime, prec): name for i in catalog.builtin_infos() for prec, name in i.artifacts.items()}
 CHECKPOINT_NAME = "model.safetensors"
 
 

@@ -2,22 +2,24 @@
 built in a staging directory and swapped in atomically."""
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import shutil
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from .. import catalog
-from ..artifacts import check_external_data
+from ..backends.base import ExportJob
 from ..errors import BadInput, CheckFailed, InternalError, StorageError, storage_error, storage_message
 from ..records import ArtifactRecord
 from ..fileio import atomic_write_json, check_output_dir, replace_dir, sha256_file, staging_dir
-from .manifest import ARTIFACT_NAMES, CHECKPOINT_NAME, ONNX_METADATA_KEY, build_manifest, metadata_json, model_metadata
+from .manifest import CHECKPOINT_NAME, build_manifest, metadata_json, model_metadata
 from .validate import edge_cases, failure_table, tolerance_for, validate_artifact, with_cases_subset
 
 #: the built-in formats (drift_edge.catalog); a backend plugin adds its own (drift_edge.catalog.formats)
@@ -26,8 +28,6 @@ FORMATS = catalog.builtin_formats()
 #: (an AOTInductor package: a C++ compile per model, tied to this CPU's ISA) and ``executorch``
 #: (a .pte for Arm) are opt-in
 DEFAULT_FORMATS = catalog.default_formats()
-#: the formats exported by a branch of their own below (the others through their backend's export_fp32)
-_BRANCHED = ("torchscript", "onnx", "openvino", "pt2")
 QUANT_MODES = ("dynamic", "static")
 TRAINABLE_PRESETS = ("tiny", "edge")
 #: held-out samples used for parity and accuracy (None: the whole held-out side, so retention can
@@ -65,8 +65,11 @@ def parse_formats(formats) -> tuple[str, ...]:
     bad = [f for f in items if f not in known]
     if bad or not items:
         raise BadInput(f"unknown format(s) {', '.join(bad) or '(none)'}; valid: {', '.join(known)}")
-    if "openvino" in items and "onnx" not in items:
-        raise BadInput("--formats openvino converts the validated fp32 ONNX: add onnx to --formats")
+    for b in catalog.built_for(items):
+        for need in b.requires:
+            if need not in items:
+                raise BadInput(f"--formats {b.format} is built from the validated fp32 {need.upper()}: "
+                               f"add {need} to --formats")
     return tuple(dict.fromkeys(items))
 
 
@@ -246,24 +249,20 @@ def _export_arch(arch, preset, out, *, checkpoint, formats, quantize, random_ini
     from ..complexity import count_gflops, count_params
     from ..hostinfo import isa_record
     from ..models import get_preset, resolve_archs
-    from ..backends.onnxruntime.export import export_onnx, onnx_runner, onnx_session
-    from ..backends.torchscript.session import file_session as torchscript_file_session
-    from ..backends.torchscript.export import export_torchscript
 
     get_preset(preset)
     if resolve_archs(arch) != [arch]:
         raise BadInput(f"export_arch exports one architecture, got {arch!r}")
     formats, modes = parse_formats(formats), parse_quantize(quantize)
-    if modes and "onnx" not in formats:
-        raise BadInput("int8 variants are built from the fp32 ONNX export: add onnx to --formats or pass --quantize none")
-    if "pt2" in formats:
-        from ..backends.pt2.export import pt2_available
-        ok, why = pt2_available()
-        if not ok:
-            _say(True, f"  {arch}: pt2 skipped: {why}")
+    backends = catalog.built_for(formats)
+    for b in backends if modes else ():
+        for need in b.int8_requires:
+            if need not in formats:
+                raise BadInput(f"int8 variants of {b.format} are built from the fp32 {need.upper()} export: "
+                               f"add {need} to --formats or pass --quantize none")
     final = Path(out) / preset / arch
     check_output_dir(final, force=force, flag="--out")   # before any training or export work
-    if {"torchscript", "pt2"} & set(formats):
+    if any(b.runs_code for b in backends):
         from ..trust import load_key
         load_key()                                       # a key drift-edge will not use: refused before any work
     model, weights, source, ck_meta = resolve_weights(arch, preset, checkpoint=checkpoint, random_init=random_init,
@@ -306,71 +305,39 @@ def _export_arch(arch, preset, out, *, checkpoint, formats, quantize, random_ini
         if weights == "trained":
             from ..train import training_summary
             checkpoint_rec["training"] = training_summary(ck_meta.get("train_info"))
-        example = torch.from_numpy(vx[:2].copy())
+        job = ExportJob(arch=arch, preset=preset, stage=stage, model=model, example=torch.from_numpy(vx[:2].copy()),
+                        metadata=embedded_meta, metadata_json=meta_s, weights=weights, val_x=vx, val_ref=ref,
+                        val_names=names, n_cases=len(cases), eval_y=ey, num_classes=cfg.num_classes, tolerance=tol,
+                        parity_subset=par_idx, calib_x=cx, calib_y=cy, control=control, modes=modes,
+                        formats=formats, options={"opset": opset, "ort_activation": ort_activation},
+                        progress=progress, say=lambda msg: _say(progress, msg))
+        parity = _Parity(par_x, par_ref, par_names, par_ref_eval, par_ey, par_idx)
+        builders = [(b, importlib.import_module(b.build_module)) for b in backends]
         artifacts, failures = [], []
-        for fmt in (f for f in formats if f in ("torchscript", "onnx")):
-            runtime = "torchscript" if fmt == "torchscript" else "onnxruntime"
-            path = stage / ARTIFACT_NAMES[(runtime, "fp32")]
-            _say(progress, f"  {arch}: exporting {fmt} fp32 -> {path.name}")
-            if fmt == "torchscript":
-                rec = export_torchscript(model, path, example, meta_s)
-                ts = torchscript_file_session(path)     # the deploy session, as for ONNX below
-                fn, embedded = ts.run, ts.info["embedded_metadata"]
+        for b, builder in builders:                  # fp32: export, validate through the file session
+            if hasattr(builder, "fp32"):             # derived from another format's file (OpenVINO)
+                recs = builder.fp32(job)
+                failures += [{"arch": arch, "artifact": f"{r['path']} ({b.runtime})", **f}
+                             for r in recs if r["precision"] == "fp32" and r["status"] == "failed-validation"
+                             for f in (r.get("failures") or [{"batch": "-", "sample": "-", "error": "parity failed"}])]
             else:
-                rec = export_onnx(model, path, example, meta_s, opset=opset)
-                fn = onnx_runner(onnx_session(path))
-                embedded = _onnx_embedded(path)
-            if embedded != meta_s:
-                raise CheckFailed(f"{arch}: {path.name} lost its embedded metadata on reload")
-            par = _validated(rec, path, fn, par_x, par_ref, tol, par_names, par_ref_eval, len(cases), par_ey,
-                             cfg.num_classes, trained)
-            if par_idx is not None:
-                rec["accuracy_n_samples"] = int(len(par_idx))
-            failures += [{"arch": arch, "artifact": path.name, **f} for f in rec.pop("_failures")]
-            artifacts.append(rec)
-            _say(progress, f"  {arch}: {path.name} {rec['status']}: max_abs {_fmt(par['max_abs'])}, "
-                           f"max_rel {_fmt(par['max_rel'])}, top-1 {par['top1_agreement']:.3f}, {rec['bytes']:,} bytes")
-        if "pt2" in formats:
-            rec = _pt2_fp32(model, stage / ARTIFACT_NAMES[("pt2", "fp32")], example, meta_s, par_x, par_ref, tol,
-                            par_names, par_ref_eval, len(cases), par_ey, cfg.num_classes, trained, progress, arch)
-            failures += [{"arch": arch, "artifact": rec["path"], **f} for f in rec.pop("_failures", [])]
-            artifacts.append(rec)
-        for fmt in (f for f in formats if f not in _BRANCHED):    # through the backend (drift_edge.catalog)
-            rec = _backend_fp32(fmt, model, stage, example, meta_s, par_x, par_ref, tol, par_names, par_ref_eval,
-                               len(cases), par_ey, cfg.num_classes, trained, progress, arch)
-            failures += [{"arch": arch, "artifact": rec["path"], **f} for f in rec.pop("_failures", [])]
-            artifacts.append(rec)
-        if "openvino" in formats:
-            ov = _openvino(stage, embedded_meta, vx, ref, tol, names, len(cases), ey, cfg.num_classes, cx, cy,
-                           weights, modes, progress, arch, fp32_subset=par_idx, control=control)
-            artifacts += ov
-            failures += [{"arch": arch, "artifact": f"{r['path']} (openvino)", **f}
-                         for r in ov if r["precision"] == "fp32" and r["status"] == "failed-validation"
-                         for f in (r.get("failures") or [{"batch": "-", "sample": "-", "error": "parity failed"}])]
+                recs = [_fp32_artifact(job, b, builder, parity)]
+                failures += [{"arch": arch, "artifact": r["path"], **f} for r in recs for f in r.pop("_failures", [])]
+            artifacts += recs
         if failures:
             raise CheckFailed(f"{arch} ({preset}): fp32 artifacts disagree with eager PyTorch "
                               f"(tolerance {tol}):\n" + failure_table(failures))
-        if modes:
-            artifacts += _quantize(model, stage, modes, cx, ex, ey, embedded_meta, weights, progress, arch,
-                                   ort_activation, formats)
-        if "pt2" in formats and "static" in modes:
-            from ..quantize.pt2e import pt2e_static_variant
-            _say(progress, f"  {arch}: PT2E int8 (torchao X86InductorQuantizer) + AOTInductor")
-            rec = pt2e_static_variant(model, stage, calib_x=cx, eval_x=ex, eval_y=ey, metadata=embedded_meta,
-                                      weights=weights)
-            _say(progress, f"  {arch}: {rec['path']} pt2 int8-static {rec.get('status')}")
-            artifacts.append(rec)
-        if "executorch" in formats and "static" in modes:
-            from ..quantize.executorch_int8 import executorch_static_variant
-            _say(progress, f"  {arch}: ExecuTorch int8 (PT2E XNNPACKQuantizer) + XNNPACK")
-            rec = executorch_static_variant(model, stage, calib_x=cx, eval_x=ex, eval_y=ey, metadata=embedded_meta,
-                                            weights=weights)
-            _say(progress, f"  {arch}: {rec['path']} executorch int8-static {rec.get('status')}"
-                           + (f" ({rec.get('reason') or rec.get('error')})" if rec.get("status") in ("skipped", "failed") else ""))
-            artifacts.append(rec)
+        for b, builder in builders if modes else ():  # int8: each backend's stages along the one ladder
+            if getattr(builder, "int8", None) is not None:
+                for r in builder.int8(job):
+                    _say(progress, f"  {arch}: {r['path']} {b.runtime} {r['precision']} {r.get('status')}"
+                         + (f" ({r.get('reason') or r.get('error')})" if r.get("status") in ("skipped", "failed")
+                            else ""))
+                    artifacts.append(r)
+        describe = {b.runtime: getattr(builder, "describe", None) for b, builder in builders}
         for rec in artifacts:
-            if rec["runtime"] == "onnxruntime" and rec.get("sha256"):
-                rec["external_data"] = check_external_data(stage / rec["path"])
+            if describe.get(rec["runtime"]) is not None and rec.get("sha256"):
+                rec.update(describe[rec["runtime"]](stage / rec["path"]))
         _sign_code(artifacts, progress, {**meta, "checkpoint": checkpoint_rec})
         records = [ArtifactRecord.from_producer(r, weights=weights) for r in artifacts]   # the one place
         manifest = build_manifest(meta, checkpoint=checkpoint_rec, eval_info=eval_info,
@@ -391,25 +358,6 @@ def _export_arch(arch, preset, out, *, checkpoint, formats, quantize, random_ini
     return manifest
 
 
-def _pt2_fp32(model, path: Path, example, meta_s: str, vx, ref, tol, names, ref_eval, n_cases, ey, num_classes,
-              trained, progress, arch) -> dict:
-    """The AOTInductor package, validated against eager like the other formats; a host without a
-    C++ compiler gets a skip record."""
-    from ..backends.pt2.export import export_pt2, load_pt2
-    _say(progress, f"  {arch}: exporting pt2 fp32 -> {path.name} (torch.export + AOTInductor compile)")
-    rec = export_pt2(model, path, example, meta_s)
-    if rec.get("status") in ("skipped", "failed"):
-        _say(progress, f"  {arch}: {path.name} {rec['status']}: {rec.get('reason') or rec.get('error')}")
-        return rec
-    fn = load_pt2(path)
-    if fn.metadata_json != meta_s:
-        raise CheckFailed(f"{arch}: {path.name} lost its embedded metadata on reload")
-    par = _validated(rec, path, fn, vx, ref, tol, names, ref_eval, n_cases, ey, num_classes, trained)
-    _say(progress, f"  {arch}: {path.name} {rec['status']}: max_abs {_fmt(par['max_abs'])}, top-1 "
-                   f"{par['top1_agreement']:.3f}, compile {rec.get('compile_s', 0):.0f} s")
-    return rec
-
-
 def _validated(rec: dict, path: Path, run, vx, ref, tol, names, ref_eval, n_cases, ey, num_classes,
                trained) -> dict:
     """Fill ``rec`` with what validating ``path`` through ``run`` (its session) against eager gave:
@@ -425,81 +373,41 @@ def _validated(rec: dict, path: Path, run, vx, ref, tol, names, ref_eval, n_case
     return par
 
 
-def _backend_fp32(fmt: str, model, stage: Path, example, meta_s: str, vx, ref, tol, names, ref_eval, n_cases, ey,
-                 num_classes, trained, progress, arch) -> dict:
-    """A backend's fp32 artifact (ExecuTorch, a plugin): its exporter writes the file, its own session runs it,
-    and it is validated against eager like every built-in format (parity, accuracy, sha256)."""
-    import importlib
+@dataclass(frozen=True, eq=False)
+class _Parity:
+    """What the fp32 artifacts are validated on (:func:`_parity_set`): inputs, eager logits, names,
+    the held-out part of the logits, labels, and the held-out indices (None: all)."""
+    x: np.ndarray
+    ref: np.ndarray
+    names: list
+    ref_eval: np.ndarray
+    ey: np.ndarray | None
+    subset: np.ndarray | None
 
-    from ..catalog import info, runtime_of_format
-    backend = info(runtime_of_format(fmt))
-    mod = importlib.import_module(backend.module)
-    path = stage / backend.artifacts["fp32"]
-    _say(progress, f"  {arch}: exporting {fmt} fp32 -> {path.name} (backend {backend.module})")
-    extra = dict(mod.export_fp32(model, path, example, meta_s) or {})
-    if extra.get("status") in ("skipped", "failed") and not path.is_file():   # not buildable here, or it broke
-        _say(progress, f"  {arch}: {path.name} {extra['status']}: {extra.get('reason') or extra.get('error')}")
-        return {"path": path.name, "runtime": backend.runtime, "precision": "fp32", **extra}
+
+def _fp32_artifact(job: ExportJob, backend, builder, parity: _Parity) -> dict:
+    """One backend's fp32 artifact: its ``export_fp32`` writes the file, its ``read_metadata``
+    must give back the metadata embedded, and its ``file_session`` (the options that deploy) runs
+    it against eager (parity, accuracy, sha256). A host that cannot build it: the backend's skip
+    (or failure) record, no file."""
+    path = job.stage / backend.artifacts["fp32"]
+    _say(job.progress, f"  {job.arch}: exporting {backend.format} fp32 -> {path.name}")
+    extra = dict(builder.export_fp32(job, path) or {})
+    rec = {"path": path.name, "runtime": backend.runtime, "precision": "fp32", **extra}
+    if rec.get("status") in ("skipped", "failed") and not path.is_file():   # not buildable here, or it broke
+        _say(job.progress, f"  {job.arch}: {path.name} {rec['status']}: {rec.get('reason') or rec.get('error')}")
+        return rec
     if not path.is_file():
         raise InternalError(f"backend {backend.runtime}: export_fp32 wrote no {path.name}")
-    if mod.read_metadata(path) != meta_s:
-        raise CheckFailed(f"{arch}: {path.name} lost its embedded metadata on reload")
-    rec = {"path": path.name, "runtime": backend.runtime, "precision": "fp32", **extra}
-    par = _validated(rec, path, mod.file_session(path).run, vx, ref, tol, names, ref_eval, n_cases, ey,
-                     num_classes, trained)
-    _say(progress, f"  {arch}: {path.name} {rec['status']}: max_abs {_fmt(par['max_abs'])}, top-1 "
-                   f"{par['top1_agreement']:.3f}")
+    if builder.read_metadata(path) != job.metadata_json:
+        raise CheckFailed(f"{job.arch}: {path.name} lost its embedded metadata on reload")
+    par = _validated(rec, path, builder.file_session(path).run, parity.x, parity.ref, job.tolerance, parity.names,
+                     parity.ref_eval, job.n_cases, parity.ey, job.num_classes, job.trained)
+    if parity.subset is not None:
+        rec["accuracy_n_samples"] = int(len(parity.subset))
+    _say(job.progress, f"  {job.arch}: {path.name} {rec['status']}: max_abs {_fmt(par['max_abs'])}, "
+                       f"max_rel {_fmt(par['max_rel'])}, top-1 {par['top1_agreement']:.3f}, {rec['bytes']:,} bytes")
     return rec
-
-
-def _openvino(stage: Path, meta, vx, ref, tol, names, n_cases, ey, num_classes, cx, cy, weights, modes,
-              progress, arch, fp32_subset=None, control=None) -> list[dict]:
-    """OpenVINO IR from the validated fp32 ONNX: fp32 (f32 hint, same parity tolerance), the host's
-    bf16 and NNCF int8 on the same calibration samples, its accuracy control on ``control`` (the
-    validation split; the calibration samples where there is none); a host without OpenVINO gets
-    skip records."""
-    from .openvino import openvino_variants
-    precs = ("fp32", "bf16") + (("int8-static",) if "static" in modes else ())
-    _say(progress, f"  {arch}: OpenVINO IR ({', '.join(precs)})")
-    records = openvino_variants(stage / "model.onnx", stage, metadata=meta, val_x=vx, val_ref=ref, tolerance=tol,
-                                val_names=names, n_cases=n_cases, eval_y=ey, num_classes=num_classes, calib_x=cx,
-                                weights=weights, precisions=precs,
-                                control_x=cx if control is None else control[0],
-                                control_y=cy if control is None else control[1],
-                                fp32_subset=fp32_subset)
-    for r in records:
-        _say(progress, f"  {arch}: {r['path']} openvino {r['precision']} {r.get('status')}"
-                       + (f" ({r.get('reason')})" if r.get("reason") else ""))
-    return records
-
-
-def _quantize(model, stage: Path, modes, cx, ex, ey, embedded_meta, weights, progress, arch,
-              ort_activation: str = "auto", formats=DEFAULT_FORMATS) -> list[dict]:
-    try:
-        from ..quantize import quantize_variants
-    except ImportError as e:
-        raise BadInput(f"--quantize {','.join(modes)} needs drift_edge.quantize, which is unavailable ({e}); "
-                       "pass --quantize none") from None
-    _say(progress, f"  {arch}: quantising ({', '.join(modes)}) with {len(cx)} calibration samples")
-    records = quantize_variants(model, stage / "model.onnx", stage, modes=modes, calib_x=cx, eval_x=ex,
-                                ort_activation=ort_activation, eval_y=ey, metadata=embedded_meta, weights=weights,
-                                runtimes=[rt for rt, fmt in (("torchscript", "torchscript"), ("onnxruntime", "onnx"))
-                                          if fmt in formats])
-    out = []
-    for r in records:
-        r = dict(r)
-        p = Path(r.get("path", ""))
-        if p.is_absolute():
-            p = p.relative_to(stage.resolve()) if p.is_relative_to(stage.resolve()) else p.relative_to(stage)
-        r["path"] = p.as_posix()
-        f = stage / p
-        if f.is_file():
-            r["sha256"], r["bytes"] = r.get("sha256") or sha256_file(f), r.get("bytes") or f.stat().st_size
-        elif r.get("status", "ok") == "ok":
-            r["status"], r["error"] = "failed", f"quantiser reported {p} but wrote no file"
-        out.append(r)
-        _say(progress, f"  {arch}: {r['path']} {r.get('status')}")
-    return out
 
 
 def _keep_what_the_old_export_has(final: Path, manifest: dict) -> None:
@@ -565,12 +473,6 @@ def _publishable(stage: Path) -> None:
     os.chmod(stage, 0o777 & ~umask)
     for f in stage.rglob("*"):
         os.chmod(f, (0o777 if f.is_dir() else 0o666) & ~umask)
-
-
-def _onnx_embedded(path: Path) -> str | None:
-    import onnx
-    props = {p.key: p.value for p in onnx.load(str(path), load_external_data=False).metadata_props}
-    return props.get(ONNX_METADATA_KEY)
 
 
 def _artifact_accuracy(ref_eval, logits, n_cases, ey, num_classes, trained) -> dict:

@@ -2,8 +2,8 @@
 
 Its file is an ONNX model under another suffix, and it runs through ONNX Runtime: what is fake is
 the name, not the arithmetic, so parity, latency and the report are real. Nothing of drift-edge
-knows it: it is found through ``DRIFT_EDGE_BACKENDS=fake_backend`` (drift_edge.catalog), as an
-ExecuTorch or vendor backend would be. Each function is the Backend protocol's
+knows it: it is found through ``DRIFT_EDGE_BACKENDS=fake_backend`` (drift_edge.catalog), as a
+vendor backend would be. Each function is the Backend or Builder protocol's
 (drift_edge.backends.base); the runtime is imported only when a file is exported or opened.
 """
 from __future__ import annotations
@@ -21,8 +21,13 @@ PRECISIONS = BACKEND.precisions
 METADATA_KEY = "drift_edge"
 
 
-def export_fp32(model, path, example, metadata: str) -> dict:
-    """Write ``path`` (ONNX bytes, drift-edge's metadata embedded); the record's own fields. Where
+#: no int8 (the Builder protocol's ``int8 = None``)
+int8 = None
+
+
+def export_fp32(job, path) -> dict:
+    """Write ``path`` (ONNX bytes, drift-edge's metadata embedded); the record's own fields.
+    ``job``: the export job (drift_edge.backends.base.ExportJob: model, example, metadata). Where
     the export already wrote and validated ``model.onnx`` beside it, that graph is carried over (as
     OpenVINO converts it); else the model is exported here. Either way it is validated again."""
     import shutil
@@ -33,7 +38,7 @@ def export_fp32(model, path, example, metadata: str) -> dict:
     from drift_edge.backends.onnxruntime.export import export_onnx
     tmp = Path(path).with_name(Path(path).name + ".tmp.onnx")
     try:
-        rec = export_onnx(model, tmp, example, metadata)
+        rec = export_onnx(job.model, tmp, job.example, job.metadata_json)
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)

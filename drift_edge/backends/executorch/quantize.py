@@ -3,7 +3,7 @@ ExecuTorch's ``XNNPACKQuantizer`` (int8 per-tensor affine activations, int8 per-
 weights: ``get_symmetric_quantization_config(is_per_channel=True)``) -> calibration on the given
 samples -> ``convert_pt2e`` -> ``torch.export`` again -> lowered to XNNPACK like the fp32 file
 (:mod:`.export`). Which settings to try, and which build to keep, is the shared fallback ladder's
-business (``drift_edge.quantize.executorch_int8``), not this module's.
+business (``drift_edge.backends.executorch.int8``), not this module's.
 
 Scopes kept in float (``Int8Settings.excluded``, and always the ratio/normalisation front end,
 as every runtime's int8 does) are left unannotated through the quantizer's filter function

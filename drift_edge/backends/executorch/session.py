@@ -229,9 +229,3 @@ def open_artifact(art, threads: int | None = None, spin: bool = True, etdump: bo
     checked (:func:`check_pte_size`) before its bytes are read; messages name the path as given."""
     check_pte_size(*_head(art.path, art.shown), art.shown)
     return _session(load_pte(art.read_verified(), threads, etdump, label=art.shown), art.precision)
-
-
-def export_fp32(model, path, example, metadata: str) -> dict:
-    """The export's entry (``drift_edge.export.pipeline``): :func:`.export.export_pte`."""
-    from .export import export_pte
-    return export_pte(model, path, example, metadata)

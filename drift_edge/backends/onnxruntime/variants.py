@@ -13,16 +13,16 @@ import time
 import warnings
 from pathlib import Path
 
-from ..backends.calibration import labelled_samples, select_calibration
-from ..backends.torch_macs import float_module_macs
-from ..backends.torchscript.quantize import run_torch
-from ..errors import BadInput, storage_error
-from ..fileio import sha256_file
-from ..hostinfo import int8_saturates, isa_record
-from ..warninglines import warning_lines
+from ..calibration import labelled_samples, select_calibration
+from ..torch_macs import float_module_macs
+from ..torchscript.quantize import run_torch
+from ...errors import BadInput, storage_error
+from ...fileio import sha256_file
+from ...hostinfo import int8_saturates, isa_record
+from ...warninglines import warning_lines
 from .builds import OnnxWork, QuantJob, build_variant, rank_sensitivity
-from .fallback import STAGES, Attempt, ladder
-from .ladder import (
+from ...quantize.fallback import STAGES, Attempt, ladder
+from ...quantize.ladder import (
     RANDOM_NOTE,
     Built,
     Staging,
@@ -34,7 +34,7 @@ from .ladder import (
     shown_stats,
     tolerance_status,
 )
-from .settings import MODES, RUNTIMES, SENSITIVE_SCOPES, WEIGHTS, QuantSettings, artifact_name
+from ...quantize.settings import MODES, RUNTIMES, SENSITIVE_SCOPES, WEIGHTS, QuantSettings, artifact_name
 
 _RETENTION = ("accuracy", "f1", "accuracy_delta", "top1_agreement", "logit_cosine")
 _CENSUS = ("int8_mac_share", "op_census", "float_islands", "float_island_modules", "macs_total", "macs_int8")
@@ -205,5 +205,34 @@ __all__ = [
     "build_variant",
     "judge",
     "passes",
+    "int8_records",
     "quantize_variants",
 ]
+
+
+# ----------------------------------------------------------------------------- the export's entry
+def int8_records(job, runtime: str) -> list[dict]:
+    """The int8 records of ``runtime`` (``torchscript`` | ``onnxruntime``) for an export job
+    (:class:`drift_edge.backends.base.ExportJob`): every mode asked for, built from the job's
+    validated ``model.onnx`` and calibration samples; each record's path relative to the stage,
+    with its file's sha256 and size (a variant reported without a file is ``failed``)."""
+    stage = Path(job.stage)
+    job.say(f"  {job.arch}: {runtime} int8 ({', '.join(job.modes)}) with {len(job.calib_x)} calibration samples")
+    records = quantize_variants(job.model, stage / "model.onnx", stage, modes=job.modes, calib_x=job.calib_x,
+                                eval_x=job.eval_x, ort_activation=job.option("ort_activation", "auto"),
+                                eval_y=job.eval_y, metadata=dict(job.metadata), weights=job.weights,
+                                runtimes=[runtime])
+    out = []
+    for r in records:
+        r = dict(r)
+        p = Path(r.get("path", ""))
+        if p.is_absolute():
+            p = p.relative_to(stage.resolve()) if p.is_relative_to(stage.resolve()) else p.relative_to(stage)
+        r["path"] = p.as_posix()
+        f = stage / p
+        if f.is_file():
+            r["sha256"], r["bytes"] = r.get("sha256") or sha256_file(f), r.get("bytes") or f.stat().st_size
+        elif r.get("status", "ok") == "ok":
+            r["status"], r["error"] = "failed", f"quantiser reported {p} but wrote no file"
+        out.append(r)
+    return out

@@ -16,16 +16,16 @@ from pathlib import Path
 
 import numpy as np
 
-from ..backends.openvino.availability import RUNTIME, nncf_available
-from ..backends.openvino.census import int8_mac_share
-from ..backends.openvino.compiled import Unsupported, bf16_supported, compile_ir
-from ..backends.openvino.ir import IR_NAMES, bin_path
-from ..backends.openvino.quantize import NNCFSettings, build_int8_ir, ops_in_scopes
-from ..errors import BadInput
-from ..hostinfo import isa_record
-from .fallback import Attempt, ladder
-from .ladder import Built, Staging, record_fallback, run_ladder
-from .settings import SENSITIVE_SCOPES
+from .availability import RUNTIME, nncf_available
+from .census import int8_mac_share
+from .compiled import Unsupported, bf16_supported, compile_ir
+from .ir import IR_NAMES, bin_path
+from .quantize import NNCFSettings, build_int8_ir, ops_in_scopes
+from ...errors import BadInput
+from ...hostinfo import isa_record
+from ...quantize.fallback import Attempt, ladder
+from ...quantize.ladder import Built, Staging, record_fallback, run_ladder
+from ...quantize.settings import SENSITIVE_SCOPES
 
 #: OpenVINO's stage of the fallback ladder (drift_edge.quantize.fallback): NNCF's own accuracy
 #: control, which returns the layers it ranks most harmful to float on the validation split
@@ -40,9 +40,10 @@ def _columns(b: Built, first: Built) -> dict:
 
 
 def nncf_int8(rec: dict, fp32_model, calib_x, settings: NNCFSettings | None, float_precision: str,
-              accuracy_aware: bool, control: tuple[np.ndarray, np.ndarray], ctx: dict,
+              accuracy_aware: bool, control: tuple[np.ndarray, np.ndarray], job,
               evaluate: Callable[[dict, Path, object], dict]) -> dict:
-    """The record of ``model.int8-static.xml`` (``rec``: its base). ``ctx``: ``out_dir``,
+    """The record of ``model.int8-static.xml`` (``rec``: its base). ``job``
+    (:class:`.build.OvJob`): ``out_dir``,
     ``metadata``, ``weights``, ``ver`` (OpenVINO versions), ``threads``, ``trained``,
     ``tolerance_pts``. ``evaluate(rec, xml, compiled) -> rec``: the measured record of one
     attempt (parity figures, retention, status)."""
@@ -56,26 +57,26 @@ def nncf_int8(rec: dict, fp32_model, calib_x, settings: NNCFSettings | None, flo
     if float_precision == "bf16" and not bf16_supported()[0]:
         float_precision = "f32"
     settings = settings or NNCFSettings()
-    final = ctx["out_dir"] / IR_NAMES["int8-static"]
+    final = job.out_dir / IR_NAMES["int8-static"]
     cx, cy = control
 
     def metadata_of(info: dict) -> dict:
-        return {**ctx["metadata"], "precision": "int8-static", "host_isa": isa_record(),
-                "openvino": {"version": ctx["ver"].get("openvino"), "inference_precision": float_precision},
+        return {**job.metadata, "precision": "int8-static", "host_isa": isa_record(),
+                "openvino": {"version": job.ver.get("openvino"), "inference_precision": float_precision},
                 "quantization": {"precision": "int8-static", "runtime": RUNTIME, "engine": info["engine"],
                                  "nncf_version": info["nncf_version"], "settings": info["settings"],
-                                 "n_calib": info["n_calib"], "weights": ctx["weights"],
+                                 "n_calib": info["n_calib"], "weights": job.weights,
                                  "ignored_ops": info["ignored_ops"]}}
 
-    with Staging.under(ctx["out_dir"], ".ov-int8-") as staging:   # one folder per attempt, the kept one moved
+    with Staging.under(job.out_dir, ".ov-int8-") as staging:   # one folder per attempt, the kept one moved
         def build(att: Attempt) -> Built:
             t0 = time.perf_counter()
             xml = staging.attempt_path(final.name)
             s = replace(settings, excluded_scopes=list(dict.fromkeys((*settings.excluded_scopes, *att.excluded))))
             qmodel, info = build_int8_ir(fp32_model, calib_x, s, xml, metadata_of,
                                          control=(cx, cy) if att.stage == ACCURACY_CONTROL else None,
-                                         max_drop_pts=ctx["tolerance_pts"])
-            c = compile_ir(xml, threads=ctx["threads"], precision="int8-static")
+                                         max_drop_pts=job.tolerance_pts)
+            c = compile_ir(xml, threads=job.threads, precision="int8-static")
             r = evaluate(dict(rec), xml, c)
             r.update(int8_mac_share(c.compiled_model, qmodel))
             r["nncf"] = {k: info[k] for k in ("engine", "nncf_version", "settings", "n_calib", "ignored_ops",
@@ -95,8 +96,8 @@ def nncf_int8(rec: dict, fp32_model, calib_x, settings: NNCFSettings | None, flo
         # then the named scopes in float through plain NNCF (ignored_scope), as every runtime's last stage
         present = tuple(sc for sc in SENSITIVE_SCOPES if ops_in_scopes(fp32_model, [sc]))
         named_scopes = ladder(RUNTIME, saturates=False, ranked=lambda best: [], named_scopes=present)[-1]
-        chosen, builds, fallback = run_ladder(Attempt(), build, tolerance_pts=ctx["tolerance_pts"],
-                                              enabled=ctx["trained"] and accuracy_aware,
+        chosen, builds, fallback = run_ladder(Attempt(), build, tolerance_pts=job.tolerance_pts,
+                                              enabled=job.trained and accuracy_aware,
                                               stages=[accuracy_control, named_scopes],
                                               stage_names=[ACCURACY_CONTROL, "named-scopes"])
         Staging.publish((chosen.path, final), (bin_path(chosen.path), bin_path(final)))

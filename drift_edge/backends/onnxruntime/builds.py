@@ -18,19 +18,19 @@ import numpy as np
 import onnx
 import torch
 
-from ..backends import run_batched
-from ..backends.calibration import FLOAT_FRONTEND
-from ..backends.onnx_graph import compute_scopes, nodes_in_scopes, onnx_census
-from ..backends.onnxruntime import quantize as ort_quantize
-from ..backends.onnxruntime.activation import ACTIVATION_DTYPES, ACTIVATIONS, choose_activation
-from ..backends.onnxruntime.census import ort_optimized_census
-from ..backends.torchscript import quantize as ts_quantize
-from ..backends.torchscript.census import torch_census
-from ..backends.torchscript.session import file_session as torchscript_file_session
-from ..retention import retention
-from .fallback import RANK_SAMPLES, Attempt, rank_layers
-from .ladder import Built, Staging
-from .settings import QuantSettings
+from ..base import run_batched
+from ..calibration import FLOAT_FRONTEND
+from ..onnx_graph import compute_scopes, nodes_in_scopes, onnx_census
+from . import quantize as ort_quantize
+from .activation import ACTIVATION_DTYPES, ACTIVATIONS, choose_activation
+from .census import ort_optimized_census
+from ..torchscript import quantize as ts_quantize
+from ..torchscript.census import torch_census
+from ..torchscript.session import file_session as torchscript_file_session
+from ...retention import retention
+from ...quantize.fallback import RANK_SAMPLES, Attempt, rank_layers
+from ...quantize.ladder import Built, Staging
+from ...quantize.settings import QuantSettings
 
 
 @dataclass(frozen=True)

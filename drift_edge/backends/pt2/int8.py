@@ -16,18 +16,18 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..backends.calibration import FLOAT_FRONTEND, check_method, labelled_samples, select_calibration
-from ..backends.pt2 import quantize as pt2q
-from ..backends.torch_macs import float_module_macs
-from ..backends.torchscript.quantize import run_torch
-from ..errors import storage_error
-from ..fileio import sha256_file
-from ..hostinfo import int8_saturates, isa_record
-from ..retention import retention
-from ..warninglines import warning_lines
-from .fallback import Attempt, ladder
-from .ladder import Built, Staging, record_failure, record_kept, run_ladder
-from .settings import SENSITIVE_SCOPES, check_weights
+from ..calibration import FLOAT_FRONTEND, check_method, labelled_samples, select_calibration
+from . import quantize as pt2q
+from ..torch_macs import float_module_macs
+from ..torchscript.quantize import run_torch
+from ...errors import storage_error
+from ...fileio import sha256_file
+from ...hostinfo import int8_saturates, isa_record
+from ...retention import retention
+from ...warninglines import warning_lines
+from ...quantize.fallback import Attempt, ladder
+from ...quantize.ladder import Built, Staging, record_failure, record_kept, run_ladder
+from ...quantize.settings import SENSITIVE_SCOPES, check_weights
 
 __all__ = ["pt2e_static_variant"]
 

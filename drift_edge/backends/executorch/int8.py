@@ -21,14 +21,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..backends.calibration import labelled_samples, select_calibration
-from ..errors import storage_error
-from ..fileio import sha256_file
-from ..hostinfo import isa_record
-from ..warninglines import warning_lines
-from .fallback import Attempt, ladder
-from .ladder import Built, Staging, record_failure, record_kept, run_ladder
-from .settings import SENSITIVE_SCOPES, check_weights
+from ..calibration import labelled_samples, select_calibration
+from ...errors import storage_error
+from ...fileio import sha256_file
+from ...hostinfo import isa_record
+from ...warninglines import warning_lines
+from ...quantize.fallback import Attempt, ladder
+from ...quantize.ladder import Built, Staging, record_failure, record_kept, run_ladder
+from ...quantize.settings import SENSITIVE_SCOPES, check_weights
 
 __all__ = ["ARTIFACT_NAME", "executorch_static_variant", "settings_of"]
 
@@ -38,14 +38,14 @@ STAGES = ("calibration", "named-scopes")
 
 def settings_of(attempt: Attempt):
     """The build settings of a fallback :class:`~drift_edge.quantize.fallback.Attempt`."""
-    from ..backends.executorch.quantize import Int8Settings
+    from .quantize import Int8Settings
     cal = "moving-average" if attempt.moving_average else attempt.calibration
     return Int8Settings(calibration=cal, excluded=tuple(attempt.excluded))
 
 
 def _embedded(metadata: dict, settings, weights: str, n_calib: int) -> dict:
-    from ..backends.executorch.availability import executorch_version
-    from ..backends.executorch.quantize import QUANTIZER
+    from .availability import executorch_version
+    from .quantize import QUANTIZER
     q = {"precision": "int8-static", "runtime": "executorch", "engine": QUANTIZER, "host_isa": isa_record(),
          "weights": weights, **settings.to_dict(), "n_calib": int(n_calib), "executorch": executorch_version(),
          "activation_dtype": "int8 per-tensor affine", "weight_dtype": "int8 per-channel symmetric"}
@@ -55,7 +55,7 @@ def _embedded(metadata: dict, settings, weights: str, n_calib: int) -> dict:
 def _base_record(calib, eval_x, weights, tolerance_pts) -> dict:
     import torch
 
-    from ..backends.executorch.availability import executorch_version
+    from .availability import executorch_version
     return {"path": ARTIFACT_NAME, "runtime": "executorch", "precision": "int8-static", "sha256": None, "bytes": None,
             "status": None, "int8_mac_share": None, "float_islands": None, "excluded": [],
             "accuracy": None, "f1": None, "accuracy_delta": None, "top1_agreement": None, "logit_cosine": None,
@@ -76,11 +76,11 @@ def executorch_static_variant(model, out_dir, *, calib_x: np.ndarray, eval_x: np
                               n_calib: int | None = None) -> dict:
     """Write ``out_dir/model.int8-static.pte``; return its record (shaped like the PT2E one:
     retention, census, ``attempts`` and ``fallback`` where the ladder was climbed)."""
-    from ..backends.base import run_batched, torch_call
-    from ..backends.executorch import availability
-    from ..backends.executorch.quantize import build_int8_pte
-    from ..backends.executorch.session import file_session
-    from ..retention import retention
+    from ..base import run_batched, torch_call
+    from . import availability
+    from .quantize import build_int8_pte
+    from .session import file_session
+    from ...retention import retention
     check_weights(weights)
     eval_x, eval_y = labelled_samples(eval_x, eval_y)
     calib = select_calibration(calib_x, n_calib)
