@@ -308,7 +308,7 @@ def _phase(job, precisions, **int8) -> list[dict]:
     ov = _job_of(job)
     model, failed = _converted(job, ov, precisions)
     records = failed or _variants(ov, model, precisions, **int8)
-    for r in records:
+    for r in records if not int8 else ():    # the int8 records are announced by the export's int8 loop
         job.say(f"  {job.arch}: {r['path']} openvino {r['precision']} {r.get('status')}"
                 + (f" ({r.get('reason')})" if r.get("reason") else ""))
     return records
