@@ -44,6 +44,13 @@ class FakeWorkers:
         return res if override is None else {**res, **override}
 
 
+@pytest.fixture(autouse=True)
+def _no_peaks_from_earlier_tests(monkeypatch):
+    """Each test calibrates through its fake workers: GEMM peaks are cached per process, and a real
+    calibration by an earlier test in this worker would stand in for the fake one."""
+    monkeypatch.setattr(runner, "_GEMM_CACHE", {})
+
+
 @pytest.fixture
 def exports(tiny_exports, tmp_path):
     out = tmp_path / "exports"

@@ -19,10 +19,10 @@ from .calibrate import calibrate, write_profile
 from .measure import exports_at_hand, measure_accuracy, measure_profile, profile_rule, stale_records
 from .remeasure import breached_keys, check, merge
 from .summary import failure_summary, format_verdicts, host_class_notes, inconclusive_summary, missing_summary
-from .verdicts import (FAIL, INCONCLUSIVE, LATENCY_KINDS, MISSING, NA, NO_BUDGET, PAIRED, PASS, evaluate, exit_code,
+from .verdicts import (FAIL, INCONCLUSIVE, LATENCY_KINDS, MISSING, NA, NO_BUDGET, PAIRED, PASS, evaluate, exit_code, outcome,
                        host_record_blank, paired_counts, round_metric, unjudged_latency)
 
 __all__ = ["FAIL", "INCONCLUSIVE", "LATENCY_KINDS", "MISSING", "NA", "NO_BUDGET", "PAIRED", "PASS", "breached_keys", "calibrate",
-           "check", "evaluate", "exit_code", "exports_at_hand", "failure_summary", "format_verdicts", "host_class_notes", "host_record_blank",
+           "check", "evaluate", "exit_code", "outcome", "exports_at_hand", "failure_summary", "format_verdicts", "host_class_notes", "host_record_blank",
            "inconclusive_summary", "measure_accuracy", "measure_profile", "merge", "missing_summary",
            "paired_counts", "profile_rule", "round_metric", "stale_records", "unjudged_latency", "write_profile"]

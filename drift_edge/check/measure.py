@@ -63,8 +63,6 @@ def stale_records(doc: dict, exports="exports") -> list[str]:
     """One line per record whose sha256 is not the one the export under ``exports`` now lists for
     that variant (the export changed after the measurement). Records of exports that are not at
     hand are not judged here."""
-    from pathlib import Path
-
     from ..fileio import read_json_file
     out, manifests = [], {}
     for r in doc.get("results", []):

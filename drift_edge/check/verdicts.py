@@ -5,6 +5,7 @@ other classes is measured and shown, never judged)."""
 from __future__ import annotations
 
 from ..bench.stats import median
+from ..errors import EXIT_OK, BadInput, CheckFailed, DriftEdgeError
 from ..profiles import Budget, Profile
 from ..records import Verdict
 
@@ -267,9 +268,16 @@ def unjudged_latency(profile: Profile, doc: dict, verdicts: list[Verdict]) -> st
               "without host_class), or set allow_unjudged_latency = true in the profile if that is intended")
 
 
-def exit_code(verdicts: list[Verdict], unjudged: str | None = None) -> int:
-    """2 a budget could not be evaluated, 1 a budget broken or nothing judged that should have
-    been (:func:`unjudged_latency`), else 0."""
+def outcome(verdicts: list[Verdict], unjudged: str | None = None) -> type[DriftEdgeError] | None:
+    """The error a check ends with: BadInput where a budget could not be evaluated, CheckFailed
+    where one broke or nothing was judged that should have been (:func:`unjudged_latency`), None
+    when every budget holds. The exit code is the class's (drift_edge.errors), never a number here."""
     if any(v.verdict == MISSING for v in verdicts):
-        return 2
-    return 1 if unjudged or any(v.verdict == FAIL for v in verdicts) else 0
+        return BadInput
+    return CheckFailed if unjudged or any(v.verdict == FAIL for v in verdicts) else None
+
+
+def exit_code(verdicts: list[Verdict], unjudged: str | None = None) -> int:
+    """The exit code of :func:`outcome` (what a results file records as ``check_exit_code``)."""
+    failure = outcome(verdicts, unjudged)
+    return EXIT_OK if failure is None else failure.exit_code

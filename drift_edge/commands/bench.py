@@ -55,7 +55,7 @@ def add_arguments(p):
 
 def run(args) -> int:
     from ..bench.runner import format_table, parse_threads, run_bench, save_results
-    from ..errors import reported_bad_input
+    from ..errors import BadInput, InternalError, reported_bad_input
     from ..fileio import check_output_file
     threads = parse_threads(args.threads) if args.threads is not None else None
     if args.json:                      # every output path is acceptable before the first measurement
@@ -77,15 +77,13 @@ def run(args) -> int:
     if nothing and all(reported_bad_input(r.get("error")) for r in failed):
         # every variant refused what this host could not load (a runtime not installed): the user's to
         # fix, and nothing was measured, so no results file is written
-        print(f"drift-edge bench: no variant could be measured: {failed[0]['arch']} {failed[0]['runtime']}:"
-              f"{failed[0]['precision']}: {failed[0].get('error')}", file=sys.stderr)
-        return 2
+        raise BadInput(f"no variant could be measured: {failed[0]['arch']} {failed[0]['runtime']}:"
+                       f"{failed[0]['precision']}: {failed[0].get('error')}")
     for path in save_results(doc, args.json, args.reports or None):
         print(f"wrote {path}")
     if nothing:
         # nothing could be measured, and not for a reason the user can fix: not a failed check (1)
-        print(f"drift-edge bench: no variant could be measured ({len(failed)} failed); first error: "
-              f"{failed[0]['arch']} {failed[0]['runtime']}:{failed[0]['precision']}: {failed[0].get('error')}",
-              file=sys.stderr)
-        return 3
+        raise InternalError(f"no variant could be measured ({len(failed)} failed); first error: "
+                            f"{failed[0]['arch']} {failed[0]['runtime']}:{failed[0]['precision']}: "
+                            f"{failed[0].get('error')}")
     return 0

@@ -52,6 +52,7 @@ def run(args) -> int:
         host_class_notes,
         measure_profile,
         missing_summary,
+        outcome,
         unjudged_latency,
         write_profile,
     )
@@ -137,8 +138,8 @@ def run(args) -> int:
     doc["verdicts"] = [v.to_dict() for v in verdicts]
     doc["profile"] = {"name": profile.name, "path": str(profile.path)}
     unjudged = unjudged_latency(profile, doc, verdicts)
-    code = exit_code(verdicts, unjudged)
-    doc["check_exit_code"] = code
+    failure = outcome(verdicts, unjudged)
+    doc["check_exit_code"] = exit_code(verdicts, unjudged)
     if unjudged:
         doc["unjudged_latency"] = unjudged
     from ..trust import sign_results
@@ -148,9 +149,9 @@ def run(args) -> int:
         print(f"wrote {args.json}")
     if args.reports:
         atomic_write_json(Path(args.reports) / "latest-check.json", doc)
-    if code == 2:
+    if failure is BadInput:
         raise BadInput(missing_summary(verdicts))
-    if code == 1:
+    if failure is CheckFailed:
         broken = [failure_summary(verdicts)] if any(v.verdict == FAIL for v in verdicts) else []
         raise CheckFailed("; ".join(broken + ([unjudged] if unjudged else [])))
     from ..check import inconclusive_summary

@@ -44,7 +44,7 @@ def run(args) -> int:
     import sys
 
     from ..bench.runner import parse_threads
-    from ..errors import reported_bad_input
+    from ..errors import BadInput, InternalError, reported_bad_input
     from ..fileio import check_output_file, write_results
     from ..profile import run_profile
     from ..profile.tables import render
@@ -61,12 +61,10 @@ def run(args) -> int:
     if any(p.get("weights") == "random-init" for p in doc["profiles"]):
         print("NOTE: RANDOM-INIT weights: per-layer times are real, SQNR has no accuracy meaning", file=sys.stderr)
     if doc["failed"] and not doc["profiles"] and all(reported_bad_input(f.get("error")) for f in doc["failed"]):
-        print(f"drift-edge profile: no variant could be profiled: {doc['failed'][0]['error']}", file=sys.stderr)
-        return 2                          # a runtime this host cannot use: nothing profiled, nothing written
+        # a runtime this host cannot use: nothing profiled, nothing written
+        raise BadInput(f"no variant could be profiled: {doc['failed'][0]['error']}")
     for path in write_results(doc, "profile", args.preset, args.json, args.reports):
         print(f"wrote {path}")
     if doc["failed"] and not doc["profiles"]:
-        print(f"drift-edge profile: no variant could be profiled; first error: {doc['failed'][0]['error']}",
-              file=sys.stderr)
-        return 3
+        raise InternalError(f"no variant could be profiled; first error: {doc['failed'][0]['error']}")
     return 0
