@@ -133,6 +133,17 @@ def test_a_pte_bench_without_executorch_exits_2_before_any_worker(pte_export, tm
     assert not (tmp_path / "b.json").exists() and not (tmp_path / "reports").exists()
 
 
+def test_a_pte_profile_without_executorch_exits_2_before_any_worker(pte_export, tmp_path, monkeypatch, capsys):
+    fake = FakeWorkers()
+    monkeypatch.setattr(runner, "run_child", fake)
+    assert run("profile", "--exports", pte_export, "--arch", "raw-only", "--runtime", "executorch", "--threads", "1",
+               "--no-progress", "--reports", tmp_path / "reports", "--json", tmp_path / "p.json") == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "cannot profile executorch" in err[0] and "drift-edge[executorch]" in err[0]
+    assert fake.calls == []
+    assert not (tmp_path / "p.json").exists() and not (tmp_path / "reports").exists()
+
+
 def test_all_runtimes_bench_the_others_and_skip_the_pte(pte_export, tmp_path, monkeypatch, capsys):
     fake = FakeWorkers()
     monkeypatch.setattr(runner, "run_child", fake)

@@ -158,7 +158,7 @@ def unavailable(runtimes) -> dict[str, str]:
     return out
 
 
-def _runnable(jobs: list, skipped: list, *, named: set, log) -> tuple[list, list]:
+def runnable(jobs: list, skipped: list, *, named: set, log, verb: str = "bench") -> tuple[list, list]:
     """``jobs`` whose runtime can run here, before any worker starts. A runtime that cannot is
     refused (BadInput) where ``--runtime`` named it (``named``) or nothing else is left to time;
     else its variants join ``skipped`` (status ``skipped``, the probe's reason) and the others are
@@ -167,10 +167,10 @@ def _runnable(jobs: list, skipped: list, *, named: set, log) -> tuple[list, list
     if not missing:
         return jobs, skipped
     if named & set(missing) or all(v.runtime in missing for v, _ in jobs):
-        raise BadInput("cannot bench " + "; ".join(f"{rt} on this host: {why}" for rt, why in missing.items())
-                       + f"; or leave {', '.join(missing)} out of --runtime (nothing was timed)")
+        raise BadInput(f"cannot {verb} " + "; ".join(f"{rt} on this host: {why}" for rt, why in missing.items())
+                       + f"; or leave {', '.join(missing)} out of --runtime (nothing was measured)")
     for rt, why in missing.items():
-        log(f"warning: {rt} variants are not timed: {why}")
+        log(f"warning: {rt} variants are not {'timed' if verb == 'bench' else verb + 'd'}: {why}")
     gone = {v.key: v for v, _ in jobs if v.runtime in missing}
     for v in gone.values():
         skipped = skipped + [{"arch": v.arch, "runtime": v.runtime, "precision": v.precision,
@@ -223,7 +223,7 @@ def run_bench(*, exports="exports", preset: str = "tiny", archs="all", runtimes=
     jobs = [(v, t) for t in thr for v in variants
             if select is None or (v.arch, v.runtime, v.precision, t) in select]
     named = set() if runtimes is None or rt_list == list(known_runtimes()) else set(rt_list)   # --runtime names
-    jobs, skipped = _runnable(jobs, skipped, named=named, log=log)
+    jobs, skipped = runnable(jobs, skipped, named=named, log=log)
     if not jobs:
         raise BadInput("nothing to benchmark for the given selection")
     gemm_threads = sorted({t for _, t in jobs}) if gemm else []

@@ -128,7 +128,7 @@ def run_profile(*, exports="exports", preset="tiny", archs="all", runtimes=None,
                 runs: int = 30, warmup: int = 3, pin: bool = False, peaks: bool = True, sqnr: bool = True,
                 progress: bool = True, allow_code: bool = False, log=_log) -> dict:
     from ..artifacts import open_export
-    from ..bench.runner import gemm_peaks, parse_choice, parse_threads, run_child
+    from ..bench.runner import gemm_peaks, parse_choice, parse_threads, run_child, runnable
     from ..bench.schema import PRECISIONS
     from ..bench.stats import get_mode
     from ..catalog import artifact_runtimes, host_latency_note
@@ -155,6 +155,8 @@ def run_profile(*, exports="exports", preset="tiny", archs="all", runtimes=None,
     maps = {}
     profiles, failed = [], []
     todo = [(v, t) for t in thr for v in variants]
+    named = set() if runtimes is None or rt_list == list(artifact_runtimes()) else set(rt_list)   # --runtime names
+    todo, skipped = runnable(todo, skipped, named=named, log=log, verb="profile")   # before any worker starts
     from tqdm import tqdm
     bar = tqdm(total=len(todo), desc=f"profile {preset}", unit="variant", file=sys.stderr,
                disable=not progress, leave=False)
