@@ -353,4 +353,5 @@ def file_session(path, threads: int | None = None):
     """The IR compiled as it deploys (fp32 hint), behind a Session."""
     from ..base import Session
     c = compile_ir(Path(path), threads=threads, precision="fp32")
-    return Session(c, {"threads_in_force": threads, "execution_precision": "fp32", **c.record()})
+    return Session(c, {"threads_in_force": c.threads_in_force, "execution_precision": c.execution_precision,
+                       "openvino": c.record()})
