@@ -19,20 +19,22 @@ Every consumer of an export (``runtime``, the bench runner and worker, ``robustn
   it, never beside a symlink's target.
 
 Only the standard library and numpy are imported here; ``onnx`` is imported lazily to read an
-ONNX file's metadata and check its external data.
+ONNX file's metadata and check its external data. What a file declares (its embedded metadata,
+an IR's XML) is read by :mod:`drift_edge.embedded`, its graph's census by :mod:`drift_edge.census`.
+The checks themselves stay in this one module (about 480 lines) on purpose: it is the one place to audit.
 """
 from __future__ import annotations
 
 import hashlib
 import json
 import os
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .catalog import info as backend_info
-from .catalog import suffix_runtime
 from .errors import BadInput
+from .census import census_mismatch, onnx_op_types
+from .embedded import (ONNX_METADATA_KEY, OPENVINO_RT_KEY, PT2_METADATA_FILE, TS_EXTRA_FILE, load_onnx_proto,
+                       parse_ir_xml, read_metadata, runtime_of)
 from .records import (PRECISIONS, RUNTIMES, SHA256_HEX, ArtifactRecord, file_problems, is_int, plain_relative,
                       record_problems)
 
@@ -63,10 +65,6 @@ __all__ = [
 ]
 
 MANIFEST = "manifest.json"
-TS_EXTRA_FILE = "drift_edge.json"        # TorchScript ``_extra_files`` name
-ONNX_METADATA_KEY = "drift_edge"         # ONNX ``metadata_props`` key
-OPENVINO_RT_KEY = "drift_edge"           # OpenVINO IR ``rt_info`` key
-PT2_METADATA_FILE = "drift_edge.json"    # file inside an AOTInductor ``.pt2`` package (a zip)
 #: what an artifact's embedded metadata says of the export it was made for (Artifact.check_identity)
 IDENTITY_FIELDS = ("preset", "arch", "weights")
 _CHUNK = 1 << 20
@@ -96,14 +94,14 @@ def artifact_bytes(rec: ArtifactRecord | dict) -> int:
     return int(rec["bytes"]) + sum(int(c.get("bytes") or 0) for c in rec.get("companions") or [])
 
 
-def runtime_of(path: str | os.PathLike) -> str:
-    """The runtime of an artifact file, by its suffix (:func:`drift_edge.catalog.suffix_runtime`)."""
-    suffix = Path(path).suffix
-    known = suffix_runtime(suffix)
-    if suffix not in known:
-        raise BadInput(f"{path}: unknown artifact type {suffix or '(no suffix)'!r}; expected one of "
-                       + ", ".join(sorted(known)))
-    return known[suffix]
+
+
+def check_census(rec: ArtifactRecord, data: bytes, label: str) -> None:
+    """IntegrityError (exit 2, one line) where the graph in ``data`` is not of the record's precision
+    (:func:`drift_edge.census.census_mismatch`)."""
+    why = census_mismatch(rec, data, label)
+    if why:
+        raise IntegrityError(why)
 
 
 # ---------------------------------------------------------------- manifest schema
@@ -439,133 +437,7 @@ def resolve(path: str | os.PathLike, *, runtime: str | None = None, precision: s
     return Artifact(Path(os.path.realpath(p)), rt, prec, False, None, None, comps)
 
 
-# ---------------------------------------------------------------- embedded metadata
-def read_metadata(path: str | os.PathLike) -> dict:
-    """The drift-edge metadata embedded in an artifact, read without loading it into a runtime."""
-    path = Path(path)
-    if not path.is_file():
-        raise BadInput(f"artifact {path} does not exist")
-    rt = runtime_of(path)
-    if rt in ("torchscript", "pt2"):
-        raw = _zip_member(path, TS_EXTRA_FILE if rt == "torchscript" else PT2_METADATA_FILE)
-    elif rt == "openvino":
-        raw = _openvino_rt_info(path)
-    elif rt == "executorch" or not backend_info(rt).builtin:   # a plugin, ExecuTorch: the backend reads its format
-        import importlib
-        raw = importlib.import_module(backend_info(rt).module).read_metadata(path)
-    else:
-        props = {p.key: p.value for p in load_onnx_proto(path).metadata_props}
-        if ONNX_METADATA_KEY not in props:
-            raise BadInput(f"{path}: no embedded drift-edge metadata (metadata_props[{ONNX_METADATA_KEY!r}])")
-        raw = props[ONNX_METADATA_KEY]
-    try:
-        meta = json.loads(raw)
-    except (json.JSONDecodeError, UnicodeDecodeError, TypeError):
-        raise BadInput(f"{path}: embedded metadata is not valid JSON") from None
-    spec = meta.get("input") if isinstance(meta, dict) else None
-    shape = spec.get("shape") if isinstance(spec, dict) else None
-    names = meta.get("class_names") if isinstance(meta, dict) else None
-    if not (isinstance(shape, list) and len(shape) == 4 and all(is_int(s) and s > 0 for s in shape[1:])
-            and isinstance(names, list) and names and all(isinstance(n, str) for n in names)):
-        raise BadInput(f"{path}: embedded metadata lacks a valid input spec ([N, bands, H, W]) or class names")
-    return meta
-
-
-def _zip_member(path: Path, name: str) -> bytes:
-    try:
-        with zipfile.ZipFile(path) as z:
-            names = [n for n in z.namelist() if n == name or n.endswith(f"/{name}")]
-            if not names:
-                raise BadInput(f"{path}: no embedded drift-edge metadata ({name})")
-            info = z.getinfo(names[0])
-            if info.file_size > 16 << 20:
-                raise BadInput(f"{path}: embedded metadata of {info.file_size} bytes is implausibly large")
-            return z.read(names[0])
-    except (zipfile.BadZipFile, OSError, EOFError, KeyError) as e:
-        raise BadInput(f"{path}: corrupt or not a zip archive ({type(e).__name__})") from None
-
-
-class _DeclarationRefused(Exception):
-    pass
-
-
-class _RootReached(Exception):
-    pass
-
-
-def _refuse_declarations(source) -> None:
-    """Scan the prolog of ``source`` (a path or a binary file) with expat up to the root element: a
-    document type or entity declaration (only allowed there) raises :class:`_DeclarationRefused` as
-    the parser meets it."""
-    from xml.parsers import expat
-
-    def refuse(*_):
-        raise _DeclarationRefused
-
-    def root(*_):
-        raise _RootReached
-
-    p = expat.ParserCreate()
-    p.StartDoctypeDeclHandler = refuse
-    p.EntityDeclHandler = refuse
-    p.StartElementHandler = root
-    try:
-        if hasattr(source, "read"):
-            p.ParseFile(source)
-        else:
-            with open(source, "rb") as f:
-                p.ParseFile(f)
-    except _RootReached:
-        pass
-
-
-def parse_ir_xml(path: str | os.PathLike, data: bytes | None = None):
-    """The root ``<net>`` element of an OpenVINO IR ``.xml`` (its ``data`` where given, the bytes
-    already read and verified), parsed without OpenVINO: the one reader of IR XML (metadata,
-    weights record, census). A document type or entity declaration (an IR never has one; entities
-    are how XML bombs expand) is refused as the parser meets it, however long a comment precedes
-    it, before the document is parsed. BadInput on anything not an IR."""
-    import io
-    import xml.etree.ElementTree as ET
-    from xml.parsers import expat
-    path = Path(path)
-    if data is None and not path.is_file():
-        raise BadInput(f"OpenVINO IR {path} does not exist")
-    try:
-        _refuse_declarations(path if data is None else io.BytesIO(data))
-        root = ET.parse(path if data is None else io.BytesIO(data)).getroot()
-    except _DeclarationRefused:
-        raise BadInput(f"{path}: declares a DTD/entities, which an OpenVINO IR never does; refused") from None
-    except (ET.ParseError, expat.ExpatError, OSError, UnicodeDecodeError) as e:
-        raise BadInput(f"{path}: corrupt or not an OpenVINO IR ({type(e).__name__})") from None
-    if root.tag != "net":
-        raise BadInput(f"{path}: not an OpenVINO IR (root element <{root.tag}>, expected <net>)")
-    return root
-
-
-def _openvino_rt_info(path: Path) -> str:
-    """``<rt_info><drift_edge value="..."/></rt_info>`` of an IR ``.xml``, without OpenVINO."""
-    node = parse_ir_xml(path).find(f"rt_info/{OPENVINO_RT_KEY}")
-    if node is None or node.get("value") is None:
-        raise BadInput(f"{path}: no embedded drift-edge metadata (rt_info/{OPENVINO_RT_KEY})")
-    return node.get("value")
-
-
-def load_onnx_proto(path: Path, data: bytes | None = None):
-    try:
-        import onnx
-    except ModuleNotFoundError:   # the slim deploy install (drift-edge-runtime) ships no onnx
-        raise BadInput(f"{path}: reading an ONNX file without its export folder needs the onnx package (its "
-                       "metadata and external-data references are checked with it): load the export folder or "
-                       "its manifest.json, which carries both, or `pip install onnx`") from None
-    try:
-        if data is not None:
-            return onnx.load_from_string(data)
-        return onnx.load(str(path), load_external_data=False)
-    except Exception as e:  # noqa: BLE001 - protobuf DecodeError and friends
-        raise BadInput(f"{path}: corrupt or not an ONNX model ({type(e).__name__})") from None
-
-
+# ---------------------------------------------------------------- external data (containment)
 def _onnx_tensors(graph):
     yield from graph.initializer
     for sp in graph.sparse_initializer:
@@ -611,112 +483,3 @@ def check_external_data(path: str | os.PathLike, proto=None) -> list[str]:
                            "model's directory; refused") from None
         files.append(loc)
     return sorted(set(files))
-
-
-# ---------------------------------------------------------------- census: the graph the bytes hold
-#: ONNX ops only a quantised graph has: quantise/dequantise, the integer and QLinear kernels (the
-#: int8 compute ops of drift_edge.backends.onnx_graph among them), and dynamic quantisation
-ONNX_QUANTISED_OPS = ("QuantizeLinear", "DequantizeLinear", "ConvInteger", "MatMulInteger", "QGemm")
-ONNX_QUANTISED_PREFIXES = ("QLinear", "DynamicQuantize")
-#: element types of an IR constant that hold quantised weights (NNCF compresses int8 weights to i8)
-IR_QUANTISED_TYPES = ("i8", "u8", "i4", "u4")
-
-
-def _varint(buf: memoryview, i: int) -> tuple[int, int]:
-    out = shift = 0
-    while True:
-        if i >= len(buf) or shift > 63:
-            raise ValueError("truncated varint")
-        b = buf[i]
-        out |= (b & 0x7F) << shift
-        i += 1
-        if b < 0x80:
-            return out, i
-        shift += 7
-
-
-def _pb_messages(buf: memoryview, field: int):
-    """The length-delimited values of ``field`` in one protobuf message; every other field is
-    stepped over by its wire type (a 100 MB initializer is one length, never read)."""
-    i = 0
-    while i < len(buf):
-        key, i = _varint(buf, i)
-        wire = key & 7
-        if wire == 0:
-            _, i = _varint(buf, i)
-        elif wire in (1, 5):
-            i += 8 if wire == 1 else 4
-        elif wire == 2:
-            n, i = _varint(buf, i)
-            if i + n > len(buf):
-                raise ValueError("truncated field")
-            if key >> 3 == field:
-                yield buf[i:i + n]
-            i += n
-        else:
-            raise ValueError(f"wire type {wire}")
-    if i != len(buf):
-        raise ValueError("truncated field")
-
-
-def onnx_op_types(data: bytes, label: str = "model") -> dict[str, int]:
-    """``{op_type: count}`` of the nodes of an ONNX model's main graph, read from the protobuf wire
-    format of ``data`` (ModelProto.graph = 7, GraphProto.node = 1, NodeProto.op_type = 4) with the
-    standard library: the slim deploy install, which ships no onnx, reads the same census. Linear in
-    the number of fields, never in the weights' bytes."""
-    from collections import Counter
-    ops: Counter = Counter()
-    try:
-        for graph in _pb_messages(memoryview(data), 7):
-            for node in _pb_messages(graph, 1):
-                op = b""
-                for v in _pb_messages(node, 4):
-                    op = bytes(v)
-                ops[op.decode("utf-8", "replace")] += 1
-    except ValueError:
-        raise BadInput(f"{label}: corrupt or not an ONNX model (its protobuf encoding is broken)") from None
-    return dict(ops)
-
-
-def _onnx_census(data: bytes, label: str) -> tuple[str, str]:
-    ops = onnx_op_types(data, label)
-    quantised = {op: n for op, n in ops.items() if op in ONNX_QUANTISED_OPS or op.startswith(ONNX_QUANTISED_PREFIXES)}
-    if not quantised:
-        return "float", (f"an fp32 graph: no {', '.join(ONNX_QUANTISED_OPS[:2])}, QLinear* or *Integer op among its "
-                         f"{sum(ops.values())} nodes")
-    kind = "int8-dynamic" if any(op.startswith("DynamicQuantize") for op in quantised) else "int8-static"
-    return kind, f"an {kind} graph: " + ", ".join(f"{op} {n}" for op, n in sorted(quantised.items()))
-
-
-def _ir_census(data: bytes, label: str) -> tuple[str, str]:
-    root = parse_ir_xml(label, data)
-    layers = list(root.iter("layer"))
-    fq = sum(1 for layer in layers if layer.get("type") == "FakeQuantize")
-    q8 = sum(1 for layer in layers if layer.get("type") == "Const"
-             and any(d.get("element_type") in IR_QUANTISED_TYPES for d in layer.findall("data")))
-    if not fq and not q8:
-        return "float", f"a float IR: no FakeQuantize layer and no 8-bit constant among its {len(layers)} layers"
-    return "int8-static", f"an int8 IR: {fq} FakeQuantize layers, {q8} 8-bit constants"
-
-
-#: the census of each format whose graph is read without its runtime: (data, label) -> (kind, what it holds)
-_CENSUS = {"onnxruntime": _onnx_census, "openvino": _ir_census}
-
-
-def check_census(rec: ArtifactRecord, data: bytes, label: str) -> None:
-    """The graph in ``data`` (a record's verified file) must be of the record's precision: an
-    ``int8-static`` / ``int8-dynamic`` ONNX graph holds quantised ops of that kind and an ``fp32``
-    one none; an OpenVINO ``int8-static`` IR holds FakeQuantize layers or 8-bit constants and an
-    ``fp32``/``bf16`` one (the same float IR) neither. IntegrityError (exit 2, one line naming the
-    record, its precision and what the file holds) otherwise: a manifest edited to point its int8
-    record at the fp32 file would have the float graph timed and labelled int8. Other formats
-    carry no census here (TorchScript and ``.pt2`` records are signed: :mod:`drift_edge.trust`)."""
-    census = _CENSUS.get(rec.runtime)
-    if census is None:
-        return
-    kind, holds = census(data, label)
-    want = "float" if rec.precision in ("fp32", "bf16") else rec.precision
-    if kind != want:
-        raise IntegrityError(f"{label}: its manifest record is {rec.runtime} {rec.precision}, but the file holds "
-                             f"{holds}; the manifest or the file was changed: re-export it")
-

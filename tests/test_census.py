@@ -143,7 +143,7 @@ def test_a_broken_protobuf_is_bad_input_not_a_crash(export_dir):
 
 def test_the_census_counts_every_int8_op_of_the_onnx_graph_helpers():
     """The ops drift_edge.backends.onnx_graph counts as int8 by construction are quantised for the census."""
-    from drift_edge.artifacts import _onnx_census
+    from drift_edge.census import _onnx_census
     from drift_edge.backends.onnx_graph import _ONNX_COMPUTE
     from drift_edge.records import ArtifactRecord
 
