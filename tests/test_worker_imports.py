@@ -74,10 +74,10 @@ def _spec(manifest: Path, runtime: str, precision: str) -> str:
     from drift_edge.bench.stats import get_mode
     shape = json.loads(manifest.read_text())["input"]["shape"]
     rule = get_mode("quick")[0].with_overrides(min_s=0.01, warmup_s=0.0, max_s=0.2)
-    return json.dumps({"runtime": runtime, "precision": precision, "arch": "drift", "preset": "tiny",
-                       "manifest": str(manifest), "random_init": False, "threads": 1, "batch": 1,
-                       "input_shape": [1, *shape[1:]], "rule": rule.to_dict(), "pin": False, "spin": True,
-                       "seed": 0, "allow_code": False})
+    from drift_edge.bench.rounds import RoundSpec
+    return json.dumps(RoundSpec(runtime=runtime, precision=precision, arch="drift", preset="tiny",
+                                manifest=str(manifest), threads=1, input_shape=(1, *shape[1:]),
+                                rule=rule.to_dict()).to_dict())
 
 
 @pytest.mark.slow

@@ -16,7 +16,7 @@ from ..deployed import Deployed
 from .discover import carried, discover_variants
 from .gemm import PRECISIONS as GEMM_PRECISIONS
 from .gemm import peak_precision
-from .rounds import MAX_ROUNDS, Round
+from .rounds import MAX_ROUNDS, Round, RoundSpec
 from ..catalog import host_latency_note
 from ..catalog import runtimes as known_runtimes
 from .schema import PRECISIONS, BenchRecord
@@ -261,13 +261,13 @@ def run_bench(*, exports="exports", preset: str = "tiny", archs="all", runtimes=
         for r, order in enumerate(plan):
             for v, t in order:
                 bar.set_postfix_str(f"round {r + 1}/{rounds} {v.name} @{t}")
-                spec = {"runtime": v.runtime, "precision": v.precision, "arch": v.arch, "preset": v.preset,
-                        "manifest": None if v.manifest_path is None else str(v.manifest_path),
-                        "random_init": v.manifest_path is None, "threads": t,
-                        "batch": batch, "input_shape": [batch, *v.input_shape], "rule": rule.to_dict(),
-                        "pin": pin, "spin": spin, "seed": 0, "allow_code": allow_code}
+                spec = RoundSpec(runtime=v.runtime, precision=v.precision, arch=v.arch, preset=v.preset,
+                                 manifest=None if v.manifest_path is None else str(v.manifest_path),
+                                 random_init=v.manifest_path is None, threads=t, batch=batch,
+                                 input_shape=(batch, *v.input_shape), rule=rule.to_dict(), pin=pin, spin=spin,
+                                 allow_code=allow_code)
                 results.setdefault((v.key, t), []).append(
-                    Round.parse(run_child("drift_edge.bench.worker", spec, t, timeout)))
+                    Round.parse(run_child("drift_edge.bench.worker", spec.to_dict(), t, timeout)))
                 bar.update(1)
     finally:
         bar.close()

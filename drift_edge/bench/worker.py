@@ -37,8 +37,10 @@ import os
 import sys
 import time
 from pathlib import Path
+from types import MappingProxyType
 
 from ..errors import BadInput
+from .rounds import Round, RoundSpec, SessionInfo
 
 MARK = "@@DRIFT_EDGE_RESULT@@"
 THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
@@ -111,26 +113,32 @@ def sample_input(shape, seed: int):
     return rng.uniform(0.0, 0.6, size=shape).astype(np.float32)
 
 
-def _eager(spec, threads: int):
-    """Eager PyTorch fp32 (the reference), behind the same ``Classifier.predict`` as an artifact:
-    the checkpoint is contained and sha256-verified through the export's manifest, and opened by
-    the torch backend (:mod:`drift_edge.backends.torch_eager.session`)."""
-    from drift_edge.artifacts import Artifact, open_export
-    from drift_edge.backends.torch_eager.session import module_session, open_artifact
-    from drift_edge.runtime import Classifier
-    if spec.get("random_init"):
-        import torch
+def _random_eager(arch: str, preset: str, seed: int, threads: int):
+    """Eager PyTorch fp32 with untrained weights (``--random-init``): no export, nothing verified."""
+    import torch
 
-        from drift_edge.models import create_model
-        torch.manual_seed(spec.get("seed", 0))
-        model = create_model(spec["arch"], spec["preset"]).eval()
-        cfg = model.config
-        meta = {"input": {"name": "bands", "shape": ["N", cfg.n_bands, *cfg.input_size]},
-                "class_names": list(cfg.class_names),
-                "normalization": {"band_mean": cfg.band_mean, "band_std": cfg.band_std}}
-        art = Artifact(path=Path("<random-init>"), runtime="torch", precision="fp32", verified=False)
-        return Classifier(art, module_session(model, threads), meta)
-    export = open_export(spec["manifest"])
+    from drift_edge.artifacts import Artifact
+    from drift_edge.backends.torch_eager.session import module_session
+    from drift_edge.models import create_model
+    from drift_edge.runtime import Classifier
+    torch.manual_seed(seed)
+    model = create_model(arch, preset).eval()
+    cfg = model.config
+    meta = {"input": {"name": "bands", "shape": ["N", cfg.n_bands, *cfg.input_size]},
+            "class_names": list(cfg.class_names),
+            "normalization": {"band_mean": cfg.band_mean, "band_std": cfg.band_std}}
+    art = Artifact(path=Path("<random-init>"), runtime="torch", precision="fp32", verified=False)
+    return Classifier(art, module_session(model, threads), meta)
+
+
+def eager_classifier(manifest, threads: int | None):
+    """Eager PyTorch fp32 (the reference) of an export, behind the same ``Classifier.predict`` as an
+    artifact: the checkpoint is contained and sha256-verified through the export's manifest, and
+    opened by the torch backend (:mod:`drift_edge.backends.torch_eager.session`)."""
+    from drift_edge.artifacts import Artifact, open_export
+    from drift_edge.backends.torch_eager.session import open_artifact
+    from drift_edge.runtime import Classifier
+    export = open_export(str(manifest))
     ck = export.checkpoint()
     m = export.manifest
     meta = {"input": m["input"], "class_names": m["class_names"], "normalization": m.get("normalization")}
@@ -139,19 +147,17 @@ def _eager(spec, threads: int):
     return Classifier(art, open_artifact(art, threads), meta)
 
 
-def eager_classifier(manifest, threads: int | None):
-    """Eager PyTorch fp32 of an export behind ``Classifier`` (its verified checkpoint)."""
-    return _eager({"manifest": str(manifest), "random_init": False}, threads)
-
-
-def load_variant(spec: dict, threads: int):
+def load_variant(spec: RoundSpec, threads: int):
     """What a robot runs: ``runtime.load`` (manifest lookup, containment, sha256 of the bytes that
-    are loaded, the backend session of :mod:`drift_edge.backends`)."""
-    if spec["runtime"] == "torch":
-        return _eager(spec, threads)
+    are loaded, the backend session of :mod:`drift_edge.backends`); eager torch through its
+    verified checkpoint (or untrained, ``spec.random_init``)."""
+    if spec.runtime == "torch":
+        if spec.random_init:
+            return _random_eager(spec.arch, spec.preset, spec.seed, threads)
+        return eager_classifier(spec.manifest, threads)
     from drift_edge.runtime import load
-    return load(spec["manifest"], runtime=spec["runtime"], precision=spec["precision"], threads=threads,
-                allow_failed=True, spin=spec.get("spin", True), allow_code=bool(spec.get("allow_code")))
+    return load(spec.manifest, runtime=spec.runtime, precision=spec.precision, threads=threads,
+                allow_failed=True, spin=spec.spin, allow_code=spec.allow_code)
 
 
 def torch_threads(threads: int) -> None:
@@ -185,22 +191,22 @@ def import_runtime(rt: str, threads: int) -> float:
     return time.perf_counter() - t0
 
 
-def run(spec: dict) -> dict:
+def run(spec: RoundSpec) -> Round:
+    """Time ``spec`` in this process (module docstring): the round this worker prints."""
     from drift_edge.telemetry import disable_telemetry
     disable_telemetry()   # before any runtime import: ONNX Runtime, OpenVINO and NNCF send nothing
-    threads = int(spec["threads"])
+    threads = spec.threads
     for k in THREAD_ENV:  # the parent sets these too; make sure before any runtime import
         os.environ[k] = str(threads)
-    affinity = pin_to(threads) if spec.get("pin") else None
-    delay_ms = injected_delay_ms(spec["arch"], spec["runtime"], spec["precision"])
-    rt = spec["runtime"]
-    import_s = import_runtime(rt, threads)     # numpy comes with the deploy loader, so it counts here
+    affinity = pin_to(threads) if spec.pin else None
+    delay_ms = injected_delay_ms(spec.arch, spec.runtime, spec.precision)
+    import_s = import_runtime(spec.runtime, threads)   # numpy comes with the deploy loader, so it counts here
     import numpy as np
 
-    from drift_edge.bench.stats import StopRule, measure
+    from drift_edge.bench.stats import measure
 
-    rule = StopRule(**spec["rule"])
-    x = sample_input(spec["input_shape"], spec.get("seed", 0))
+    rule = spec.stop_rule()
+    x = sample_input(list(spec.input_shape), spec.seed)
     # cold start: load (verification included) + first predict, as a robot starting up pays it
     t0 = time.perf_counter()
     clf = load_variant(spec, threads)
@@ -230,24 +236,25 @@ def run(spec: dict) -> dict:
         aff_now = sorted(os.sched_getaffinity(0))
     except AttributeError:
         aff_now = None
-    info = {k: v for k, v in clf.session.info.items() if k not in ("runtime", "embedded_metadata")}
-    return {
-        "ok": True, "runtime": rt, "precision": spec["precision"], "arch": spec["arch"],
-        "threads_requested": threads, **info, "affinity": aff_now, "pinned": affinity is not None,
-        "verified": clf.verified, "artifact": str(clf.path),
+    session = SessionInfo.of(clf.session.info)     # read after it ran: some runtimes read their pool back in a call
+
+    def ms(samples_s):
+        return tuple(s * 1e3 for s in samples_s)
+    return Round(
+        ok=True, arch=spec.arch, runtime=spec.runtime, precision=spec.precision,
+        threads_requested=threads, threads_in_force=session.threads_in_force,
+        interop_threads=session.interop_threads, execution_precision=session.execution_precision,
+        verified=clf.verified, artifact=str(clf.path),
         # the bytes this process loaded (verified against the manifest it read): the parent refuses a
         # round whose file is not the one it discovered (an export replaced during the bench)
-        "sha256": clf.artifact.sha256,
-        "weights": (clf.manifest or {}).get("weights"),
-        "env": {k: os.environ.get(k) for k in THREAD_ENV},
-        "import_ms": import_s * 1e3, "load_ms": load_s * 1e3, "first_ms": first_s * 1e3,
-        "cold_start_ms": (load_s + first_s) * 1e3,
-        "samples_ms": [s * 1e3 for s in m["samples_s"]], "warmup_runs": m["warmup_runs"],
-        "bare_samples_ms": [s * 1e3 for s in mb["samples_s"]],
-        "wrapper_samples_ms": [s * 1e3 for s in mw["samples_s"]],
-        "stopped_by": m["stopped_by"], "peak_rss_mb": peak_rss_mb(), "injected_delay_ms": delay_ms or None,
-        "pid": os.getpid(),
-    }
+        sha256=clf.artifact.sha256, weights=(clf.manifest or {}).get("weights"),
+        import_ms=import_s * 1e3, load_ms=load_s * 1e3, first_ms=first_s * 1e3,
+        cold_start_ms=(load_s + first_s) * 1e3,
+        samples_ms=ms(m["samples_s"]), bare_samples_ms=ms(mb["samples_s"]), wrapper_samples_ms=ms(mw["samples_s"]),
+        warmup_runs=m["warmup_runs"], stopped_by=m["stopped_by"], peak_rss_mb=peak_rss_mb(),
+        injected_delay_ms=delay_ms or None,
+        info=MappingProxyType({**session.reported, "affinity": aff_now, "pinned": affinity is not None,
+                               "env": {k: os.environ.get(k) for k in THREAD_ENV}, "pid": os.getpid()}))
 
 
 def main(argv=None) -> int:
@@ -255,10 +262,8 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m drift_edge.bench.worker")
     p.add_argument("--spec", required=True, help="JSON measurement spec (written by the bench runner)")
     args = p.parse_args(argv)
-    spec = json.loads(args.spec)
-    from drift_edge.bench.rounds import Round
     try:
-        res = Round.parse(run(spec))
+        res = run(RoundSpec.from_dict(json.loads(args.spec)))
         code = 0 if res.ok else 3
     except Exception as e:  # noqa: BLE001 - reported to the parent as a failed record
         msg = str(e).strip().splitlines()[0] if str(e).strip() else ""

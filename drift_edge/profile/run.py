@@ -129,6 +129,7 @@ def run_profile(*, exports="exports", preset="tiny", archs="all", runtimes=None,
                 progress: bool = True, allow_code: bool = False, log=_log) -> dict:
     from ..artifacts import open_export
     from ..bench.runner import gemm_peaks, parse_choice, parse_threads, run_child, runnable
+    from ..bench.rounds import RoundSpec
     from ..bench.schema import PRECISIONS
     from ..bench.stats import get_mode
     from ..catalog import artifact_runtimes, host_latency_note
@@ -171,9 +172,10 @@ def run_profile(*, exports="exports", preset="tiny", archs="all", runtimes=None,
                 continue
             if v.arch not in maps:
                 maps[v.arch] = layer_map(open_export(v.manifest_path))
-            spec = {"arch": v.arch, "runtime": v.runtime, "precision": v.precision, "threads": t,
-                    "manifest": str(v.manifest_path), "input_shape": [1, *v.input_shape], "rule": rule.to_dict(),
-                    "runs": runs, "warmup": warmup, "seed": 0, "pin": pin, "allow_code": allow_code}
+            spec = {"round": RoundSpec(runtime=v.runtime, precision=v.precision, arch=v.arch, preset=v.preset,
+                                       threads=t, manifest=str(v.manifest_path), input_shape=(1, *v.input_shape),
+                                       rule=rule.to_dict(), pin=pin, allow_code=allow_code).to_dict(),
+                    "runs": runs, "warmup": warmup}
             res = run_child("drift_edge.profile.worker", spec, t, timeout=600)
             bar.update(1)
             if not res.get("ok"):

@@ -16,6 +16,7 @@ import json
 import os
 import sys
 
+from ..bench.rounds import RoundSpec, SessionInfo
 from ..bench.worker import MARK, THREAD_ENV, import_runtime, load_variant, peak_rss_mb, pin_to, sample_input
 from ..errors import BadInput
 
@@ -36,32 +37,34 @@ def profiler(runtime: str):
     return fn
 
 
-def run(spec: dict) -> dict:
+def run(doc: dict) -> dict:
+    """``doc``: ``{"round": RoundSpec.to_dict(), "runs": n, "warmup": k}`` (drift_edge.profile.run)."""
     from drift_edge.telemetry import disable_telemetry
     disable_telemetry()
-    threads = int(spec["threads"])
+    spec = RoundSpec.from_dict(doc.get("round") if isinstance(doc, dict) else None)
+    threads = spec.threads
     for k in THREAD_ENV:
         os.environ[k] = str(threads)
-    pinned = pin_to(threads) if spec.get("pin") else None
+    pinned = pin_to(threads) if spec.pin else None
     import numpy as np
 
-    from drift_edge.bench.stats import StopRule, measure
-    rt = spec["runtime"]
+    from drift_edge.bench.stats import measure
+    rt = spec.runtime
     import_runtime(rt, threads)
     fn = profiler(rt)
     if fn is None:
         return {"ok": False, "skipped": True, "reason": f"the {rt} backend has no per-layer profiler"}
-    x = sample_input(spec["input_shape"], spec.get("seed", 0))
+    x = sample_input(list(spec.input_shape), spec.seed)
     clf = load_variant(spec, threads)
     clf.predict(x)
-    m = measure(lambda: clf.predict(x), StopRule(**spec["rule"]))
+    m = measure(lambda: clf.predict(x), spec.stop_rule())
     samples = [s * 1e3 for s in m["samples_s"]]
-    prof = fn(clf.artifact, x, threads=threads, runs=int(spec["runs"]), warmup=int(spec.get("warmup", 3)),
-              spin=spec.get("spin", True))
-    return {"ok": True, "runtime": rt, "precision": spec["precision"], "arch": spec["arch"], "threads": threads,
+    prof = fn(clf.artifact, x, threads=threads, runs=int(doc["runs"]), warmup=int(doc.get("warmup", 3)),
+              spin=spec.spin)
+    return {"ok": True, "runtime": rt, "precision": spec.precision, "arch": spec.arch, "threads": threads,
             "pinned": pinned is not None, "sha256": clf.artifact.sha256, "artifact": str(clf.path),
             "bench_samples_ms": samples, "bench_p50_ms": float(np.median(samples)),
-            "execution_precision": clf.session.info.get("execution_precision"),
+            "execution_precision": SessionInfo.of(clf.session.info).execution_precision,
             "peak_rss_mb": peak_rss_mb(), **prof}
 
 
