@@ -19,7 +19,7 @@ from drift_edge.profile.aggregate import summarise
 from drift_edge.profile.compare import across, compare
 from drift_edge.profile.run import KIND, effective_peaks
 from drift_edge.profile.schema import validate_profile
-from drift_edge import robustness as rob_mod
+from drift_edge.robustness import schema as rob_mod
 from drift_edge.robustness import evaluate_predictions, retention_summary, validate_robustness
 from cli_run import run
 from test_hostile_inputs import one_error_line, results_doc

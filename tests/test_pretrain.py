@@ -63,7 +63,7 @@ def test_an_error_in_one_training_process_reaches_the_caller(tmp_path, monkeypat
 
 
 def test_robustness_predictions_do_not_depend_on_how_many_run_at_once():
-    from drift_edge.robustness import _predict_all
+    from drift_edge.robustness.run import _predict_all
 
     class V:
         def __init__(self, i):
