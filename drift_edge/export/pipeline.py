@@ -24,9 +24,8 @@ from .validate import edge_cases, failure_table, tolerance_for, validate_artifac
 
 #: the built-in formats (drift_edge.catalog); a backend plugin adds its own (drift_edge.catalog.formats)
 FORMATS = catalog.builtin_formats()
-#: what ``drift-edge export`` writes without --formats (the catalog's ``default_format``): ``pt2``
-#: (an AOTInductor package: a C++ compile per model, tied to this CPU's ISA) and ``executorch``
-#: (a .pte for Arm) are opt-in
+#: what ``drift-edge export`` writes without --formats (the catalog's ``default_format``; a C++
+#: compile per model tied to this CPU's ISA, or a file for another CPU family, is opt-in)
 DEFAULT_FORMATS = catalog.default_formats()
 QUANT_MODES = ("dynamic", "static")
 TRAINABLE_PRESETS = ("tiny", "edge")
@@ -431,8 +430,9 @@ def _keep_what_the_old_export_has(final: Path, manifest: dict) -> None:
 
 
 def _sign_code(artifacts: list[dict], progress: bool, export: dict) -> None:
-    """Sign every TorchScript and .pt2 record with this installation's key (drift_edge.trust) for
-    ``export`` (the manifest being built: preset, arch, weights, checkpoint), so they load without
+    """Sign every record of a runtime whose files are code (``catalog.runs_code``) with this
+    installation's key (drift_edge.trust) for ``export`` (the manifest being built: preset, arch,
+    weights, checkpoint), so they load without
     --trust-code here, in this export, and nowhere else."""
     from ..catalog import runs_code
     from ..trust import key_path, sign

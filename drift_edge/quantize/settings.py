@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from .. import catalog
 from ..backends.calibration import check_method
 from ..backends.onnxruntime.activation import TimingPlan, check_activation
 from ..errors import BadInput
@@ -12,7 +13,6 @@ from ..hostinfo import int8_saturates
 from .fallback import FALLBACK_BUDGET_S, STAGES, Attempt
 
 MODES = ("dynamic", "static")
-RUNTIMES = ("torchscript", "onnxruntime")
 WEIGHTS = ("trained", "random-init")
 # Kept in float by the accuracy-aware fallback: the first convolution of the ratio stream, the
 # differential branch (|F_X - F_R| and its conv) and the MLP head.
@@ -20,7 +20,8 @@ SENSITIVE_SCOPES = ("enc_r.stem.0", "diff", "head")
 
 
 def artifact_name(mode: str, runtime: str) -> str:
-    return f"model.int8-{mode}.{'ts' if runtime == 'torchscript' else 'onnx'}"
+    """The file name of ``runtime``'s ``int8-<mode>`` artifact (the catalog's ``artifacts``)."""
+    return catalog.info(runtime).artifacts[f"int8-{mode}"]
 
 
 def check_weights(weights: str) -> str:
@@ -97,4 +98,4 @@ class QuantSettings:
                        excluded=tuple(self.float_scopes))
 
 
-__all__ = ["MODES", "RUNTIMES", "SENSITIVE_SCOPES", "WEIGHTS", "QuantSettings", "artifact_name", "check_weights"]
+__all__ = ["MODES", "SENSITIVE_SCOPES", "WEIGHTS", "QuantSettings", "artifact_name", "check_weights"]

@@ -34,7 +34,10 @@ from ...quantize.ladder import (
     shown_stats,
     tolerance_status,
 )
-from ...quantize.settings import MODES, RUNTIMES, SENSITIVE_SCOPES, WEIGHTS, QuantSettings, artifact_name
+from ...quantize.settings import MODES, SENSITIVE_SCOPES, WEIGHTS, QuantSettings, artifact_name
+
+#: the runtimes whose int8 this module builds (their measured sensitivity is ONNX Runtime's)
+RUNTIMES = ("torchscript", "onnxruntime")
 
 _RETENTION = ("accuracy", "f1", "accuracy_delta", "top1_agreement", "logit_cosine")
 _CENSUS = ("int8_mac_share", "op_census", "float_islands", "float_island_modules", "macs_total", "macs_int8")
