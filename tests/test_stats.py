@@ -3,7 +3,9 @@ import math
 import numpy as np
 import pytest
 
-from drift_edge.bench.stats import StopRule, cv, mean, measure, percentile, std, summarize
+from drift_edge.bench.rounds import Round
+from drift_edge.bench.schema import BenchRecord
+from drift_edge.bench.stats import StopRule, cv, mean, measure, percentile, std
 from drift_edge.bench.worker import injected_delay_ms, parse_inject
 
 
@@ -31,13 +33,45 @@ def test_mean_std_cv():
     assert std([1.0]) == 0.0 and cv([0.0, 0.0]) == 0.0
 
 
-def test_summarize_fields_and_noisy_flag():
-    s = summarize([0.001] * 10, batch=4)
-    assert s["p50_ms"] == pytest.approx(1.0) and s["min_ms"] == pytest.approx(1.0)
-    assert s["throughput_ips"] == pytest.approx(4000.0)
-    assert s["cv"] == 0.0 and s["noisy"] is False and s["n_runs"] == 10
-    noisy = summarize([0.001, 0.002] * 5)
-    assert noisy["noisy"] is True and noisy["p50_ms"] <= noisy["p90_ms"] <= noisy["p99_ms"]
+def _round(samples_ms, **kw):
+    return Round(ok=True, samples_ms=tuple(samples_ms), load_ms=1.0, cold_start_ms=2.0, threads_in_force=1, **kw)
+
+
+ID = dict(arch="drift", preset="tiny", runtime="onnxruntime", precision="fp32", threads=1)
+
+
+def test_a_record_derives_its_statistics_from_the_pooled_samples_of_its_rounds():
+    rec = BenchRecord.from_rounds([_round([1.0] * 10)], batch=4, **ID)
+    assert rec.samples_ms == (1.0,) * 10 and rec.n_runs == 10
+    assert rec.p50_ms == pytest.approx(1.0) and rec.min_ms == pytest.approx(1.0)
+    assert rec.throughput_ips == pytest.approx(4000.0)
+    assert rec.cv == 0.0 and rec.noisy is False
+    noisy = BenchRecord.from_rounds([_round([1.0, 2.0] * 3), _round([1.0, 2.0] * 2)], batch=1, **ID)
+    assert noisy.samples_ms == (1.0, 2.0) * 5 and noisy.n_runs == 10 and noisy.rounds == 2
+    assert noisy.noisy is True and noisy.p50_ms <= noisy.p90_ms <= noisy.p99_ms
+    assert noisy.p50_ms == pytest.approx(percentile(noisy.samples_ms, 50))
+    assert noisy.std_ms == pytest.approx(std(noisy.samples_ms), abs=1e-6)
+    assert noisy.cv == pytest.approx(cv(noisy.samples_ms), abs=1e-6)
+    assert len(noisy.round_p50_ms) == 2
+    assert BenchRecord.from_rounds([_round([1.0, 2.0] * 5)], batch=1, noisy_cv=0.9, **ID).noisy is False
+
+
+def test_pooled_samples_never_reach_the_results_file():
+    rec = BenchRecord.from_rounds([_round([1.0, 3.0])], batch=1, gflops=0.5, **ID)
+    d = rec.to_dict()
+    assert "samples_ms" not in d and d["p50_ms"] == rec.p50_ms == 2.0
+    assert d["gflops_per_s"] == pytest.approx(2 * 0.5 / 2e-3)
+    back = BenchRecord.from_dict({**d, "samples_ms": [9.0]})     # a file's statistics stand as written
+    assert back.samples_ms == () and back.p50_ms == 2.0 and back.to_dict() == d
+
+
+def test_a_record_of_no_kept_round_is_a_failed_bench_saying_why():
+    rec = BenchRecord.from_rounds([Round.failed("worker exited -9: Killed", peak_rss_mb=12.0),
+                                   _round([1.0]).refused("the artifact changed")], batch=1, **ID)
+    assert rec.status == "failed-bench" and rec.error == "the artifact changed" and rec.p50_ms is None
+    assert rec.rounds_dropped == 2 and rec.rounds_dropped_why == ["round 1: worker exited -9: Killed",
+                                                                  "round 2: the artifact changed"]
+    assert rec.peak_rss_mb == 12.0 and rec.samples_ms == ()
 
 
 class FakeClock:

@@ -20,7 +20,7 @@ from .rounds import MAX_ROUNDS, Round, RoundSpec
 from ..catalog import host_latency_note
 from ..catalog import runtimes as known_runtimes
 from .schema import PRECISIONS, BenchRecord
-from .stats import NOISY_CV, StopRule, get_mode, median, percentile, summarize
+from .stats import NOISY_CV, StopRule, get_mode
 from .worker import MARK, THREAD_ENV
 
 GEMM_N = 1024
@@ -402,58 +402,20 @@ def hold_peaks(records: list[BenchRecord], peaks: dict[int, dict[str, dict]], lo
 
 def _aggregate(v: Deployed, t: int, batch: int, runs: list[Round], gemm: dict | None, usable: int,
                pin: bool, spin: bool, noisy_cv: float) -> BenchRecord:
-    rec = BenchRecord(arch=v.arch, preset=v.preset, runtime=v.runtime, precision=v.precision, threads=t,
-                      batch=batch, file_bytes=v.bytes, params=v.params, gflops=v.gflops,
-                      weights=v.weights, artifact=None if v.path is None else str(v.path), sha256=v.sha256,
-                      status=v.status,
-                      oversubscribed=t > usable, pinned=pin, spin=spin if v.runtime == "onnxruntime" else None,
-                      **carried(v))
     runs = [r.refused(f"the artifact changed during the bench: this round loaded sha256 {str(r.sha256)[:12]}..., "
                       f"the bench started on {v.sha256[:12]}... (an export replaced the folder?); its timing is "
                       "not kept")
             if r.ok and v.sha256 and r.sha256 != v.sha256 else r
             for r in runs]   # a round that timed another file than the one discovered is not this variant's
-    ok = [r for r in runs if r.ok]
-    rec.rounds_dropped = len(runs) - len(ok)
-    rec.rounds_dropped_why = [f"round {i + 1}: " + " ".join((r.error or "no result").split())
-                              for i, r in enumerate(runs) if not r.ok]
-    rss = [r.peak_rss_mb for r in runs if r.peak_rss_mb is not None]
-    rec.peak_rss_mb = round(max(rss), 2) if rss else None
-    if not ok:
-        rec.status = "failed-bench"
-        rec.error = runs[-1].error if runs else "not run"
-        return rec
-    if len(ok) < len(runs):
-        rec.error = f"{len(runs) - len(ok)} of {len(runs)} rounds dropped: " + next(r.error for r in runs if not r.ok)
-    pooled = [s / 1e3 for r in ok for s in r.samples_ms]
-    st = summarize(pooled, batch=batch, noisy_cv=noisy_cv)
-    for k, val in st.items():
-        setattr(rec, k, val if isinstance(val, (bool, int)) else round(val, 6))
-    rec.round_p50_ms = [round(median(r.samples_ms), 6) for r in ok]
-    rec.round_p90_ms = [round(percentile(r.samples_ms, 90), 6) for r in ok]
-    rec.rounds = len(ok)
-    rec.stopped_by = [r.stopped_by for r in ok]
-    rec.cold_start_ms = round(median([r.cold_start_ms for r in ok]), 3)
-    rec.load_ms = round(median([r.load_ms for r in ok]), 3)
-    tif = {r.threads_in_force for r in ok}
-    rec.threads_in_force = ok[-1].threads_in_force if len(tif) == 1 else sorted(tif, key=lambda x: (x is None, x))[0]
-    rec.interop_threads = ok[-1].interop_threads
-    rec.execution_precision = ok[-1].execution_precision
-    rec.verified = all(r.verified for r in ok)
-    bare = [s for r in ok for s in r.bare_samples_ms]
-    if bare:
-        rec.bare_p50_ms = round(median(bare), 6)
-        rec.bare_p90_ms = round(percentile(bare, 90), 6)
-    wrap = [s for r in ok for s in r.wrapper_samples_ms]
-    if wrap:   # timed on its own (the wrapper's checks and softmax), so not the difference of two noisy p50s
-        rec.overhead_ms = round(median(wrap), 6)
-    rec.injected_delay_ms = ok[-1].injected_delay_ms
-    if rec.gflops and rec.p50_ms:
-        rec.gflops_per_s = round(2 * rec.gflops * batch / (rec.p50_ms / 1e3), 4)
-        peak = (gemm or {}).get(peak_precision(rec.precision))
-        if peak:
-            rec.peak_precision = peak_precision(rec.precision)
-            rec.peak_fraction = round(rec.gflops_per_s / peak["gflops_per_s"], 5)
+    rec = BenchRecord.from_rounds(
+        runs, noisy_cv=noisy_cv, arch=v.arch, preset=v.preset, runtime=v.runtime, precision=v.precision, threads=t,
+        batch=batch, file_bytes=v.bytes, params=v.params, gflops=v.gflops, weights=v.weights,
+        artifact=None if v.path is None else str(v.path), sha256=v.sha256, status=v.status,
+        oversubscribed=t > usable, pinned=pin, spin=spin if v.runtime == "onnxruntime" else None, **carried(v))
+    peak = (gemm or {}).get(peak_precision(rec.precision))
+    if rec.gflops_per_s is not None and peak:
+        rec.peak_precision = peak_precision(rec.precision)
+        rec.peak_fraction = round(rec.gflops_per_s / peak["gflops_per_s"], 5)
     return rec
 
 

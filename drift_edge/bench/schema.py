@@ -97,6 +97,10 @@ class BenchRecord:
     retention_measured: dict | None = None
     injected_delay_ms: float | None = None
     error: str | None = None
+    # the pooled samples (ms) of every kept round that the statistics above were derived from
+    # (:meth:`from_rounds`); not written to a results file, whose shape stays: a record read back
+    # (:meth:`from_dict`) carries the statistics it was written with and no samples
+    samples_ms: tuple = field(default=(), repr=False, compare=False)
 
     def __post_init__(self):
         if not self.variant:
@@ -107,12 +111,65 @@ class BenchRecord:
         return (self.arch, self.runtime, self.precision, self.threads)
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        out = asdict(self)
+        del out["samples_ms"]
+        return out
 
     @classmethod
     def from_dict(cls, d: dict) -> "BenchRecord":
-        names = {f.name for f in fields(cls)}
+        names = {f.name for f in fields(cls)} - {"samples_ms"}
         return cls(**{k: v for k, v in d.items() if k in names})
+
+    @classmethod
+    def from_rounds(cls, rounds, *, noisy_cv: float | None = None, **identity) -> "BenchRecord":
+        """The record of one (variant, thread count) from its rounds (:class:`~.rounds.Round`), the
+        failed ones included: ``identity`` is what the bench knows of the variant (arch ... status,
+        file_bytes, gflops...). The kept rounds' samples are pooled (:attr:`samples_ms`) and every
+        statistic derives from them: p50 / p90 / p99 / mean / std (n - 1) / min / cv, throughput,
+        ``noisy`` (cv above ``noisy_cv``), FLOP/s; per round its p50 and p90 (what ``check`` takes
+        the median of); the cold start, load and bare-call figures; the rounds not kept and why.
+        No round kept: ``failed-bench`` with the last round's error."""
+        from .stats import NOISY_CV, cv, mean, median, percentile, std
+        runs = list(rounds)
+        ok = [r for r in runs if r.ok]
+        rss = [r.peak_rss_mb for r in runs if r.peak_rss_mb is not None]
+        base = {**identity, "rounds_dropped": len(runs) - len(ok), "peak_rss_mb": round(max(rss), 2) if rss else None,
+                "rounds_dropped_why": [f"round {i + 1}: " + " ".join((r.error or "no result").split())
+                                       for i, r in enumerate(runs) if not r.ok]}
+        if not ok:
+            return cls(**{**base, "status": "failed-bench", "error": runs[-1].error if runs else "not run"})
+        if len(ok) < len(runs):
+            base["error"] = (f"{len(runs) - len(ok)} of {len(runs)} rounds dropped: "
+                             + next(r.error for r in runs if not r.ok))
+        pooled = tuple(s for r in ok for s in r.samples_ms)
+        m, c = mean(pooled), cv(pooled)
+        batch = identity["batch"]
+        tif = {r.threads_in_force for r in ok}
+        bare = [s for r in ok for s in r.bare_samples_ms]
+        wrap = [s for r in ok for s in r.wrapper_samples_ms]
+        rec = cls(
+            **base, samples_ms=pooled,
+            p50_ms=round(percentile(pooled, 50), 6), p90_ms=round(percentile(pooled, 90), 6),
+            p99_ms=round(percentile(pooled, 99), 6), mean_ms=round(m, 6), std_ms=round(std(pooled), 6),
+            min_ms=round(min(pooled), 6), cv=round(c, 6), n_runs=len(pooled),
+            throughput_ips=round(batch / (m / 1e3), 6) if m > 0 else 0.0,
+            noisy=bool(c > (NOISY_CV if noisy_cv is None else noisy_cv)),
+            round_p50_ms=[round(median(r.samples_ms), 6) for r in ok],
+            round_p90_ms=[round(percentile(r.samples_ms, 90), 6) for r in ok],
+            rounds=len(ok), stopped_by=[r.stopped_by for r in ok],
+            cold_start_ms=round(median([r.cold_start_ms for r in ok]), 3),
+            load_ms=round(median([r.load_ms for r in ok]), 3),
+            threads_in_force=ok[-1].threads_in_force if len(tif) == 1 else sorted(tif, key=lambda x: (x is None, x))[0],
+            interop_threads=ok[-1].interop_threads, execution_precision=ok[-1].execution_precision,
+            verified=all(r.verified for r in ok),
+            bare_p50_ms=round(median(bare), 6) if bare else None,
+            bare_p90_ms=round(percentile(bare, 90), 6) if bare else None,
+            # timed on its own (the wrapper's checks and softmax), not the difference of two noisy p50s
+            overhead_ms=round(median(wrap), 6) if wrap else None,
+            injected_delay_ms=ok[-1].injected_delay_ms)
+        if rec.gflops and rec.p50_ms:
+            rec.gflops_per_s = round(2 * rec.gflops * batch / (rec.p50_ms / 1e3), 4)
+        return rec
 
 
 REQUIRED_RESULT = ("arch", "preset", "runtime", "precision", "threads", "batch", "p50_ms", "p90_ms", "p99_ms",

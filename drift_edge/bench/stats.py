@@ -49,19 +49,6 @@ def cv(samples: Sequence[float]) -> float:
     return std(samples) / m if m > 0 else 0.0
 
 
-def summarize(samples_s: Sequence[float], *, batch: int = 1, noisy_cv: float = NOISY_CV) -> dict:
-    """Latency summary of per-call times in seconds -> milliseconds fields of a bench record."""
-    ms = [s * 1e3 for s in samples_s]
-    m = mean(ms)
-    c = cv(ms)
-    return {
-        "min_ms": min(ms), "p50_ms": percentile(ms, 50), "p90_ms": percentile(ms, 90),
-        "p99_ms": percentile(ms, 99), "mean_ms": m, "std_ms": std(ms), "cv": c,
-        "n_runs": len(ms), "throughput_ips": (batch / (m / 1e3)) if m > 0 else 0.0,
-        "noisy": bool(c > noisy_cv),
-    }
-
-
 @dataclass(frozen=True)
 class StopRule:
     """Warm up until both ``warmup_runs`` and ``warmup_s`` are reached (or ``max_warmup_s``),
