@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .crosscheck import (
+from .crosscheck.bundle import (
     MAX_NPZ_BYTES,
     REFERENCE_JSON,
     REFERENCE_KIND,

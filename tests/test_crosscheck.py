@@ -55,7 +55,8 @@ def _imports(path: Path) -> set[str]:
     return out
 
 
-@pytest.mark.parametrize("module", ["drift_edge/crosscheck.py", "drift_edge/deploy_commands/crosscheck.py"])
+@pytest.mark.parametrize("module", [*(f"drift_edge/crosscheck/{m}.py" for m in ("__init__", "bundle", "check", "results")),
+                                    "drift_edge/deploy_commands/crosscheck.py"])
 def test_the_target_side_imports_only_what_the_slim_install_ships(module):
     bad = []
     for name in sorted(_imports(ROOT / module)):

@@ -49,7 +49,7 @@ def load_predictor(variant: Deployed, threads: int | None = None, allow_code: bo
     """A numpy ``[N, B, H, W] -> logits [N, C]`` callable for the artifact, loaded by the
     deploy-side loader (:func:`drift_edge.runtime.load` on the manifest: contained and
     sha256-verified)."""
-    from . import runtime
+    from .. import runtime
     clf = runtime.load(variant.manifest_path, runtime=variant.runtime, precision=variant.precision,
                        threads=threads, allow_failed=True, allow_code=allow_code)
     return clf.logits
