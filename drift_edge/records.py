@@ -331,6 +331,16 @@ class ArtifactRecord:
         return self.extras.get(key, default)
 
 
+#: what a record's ``tolerance`` says where no accuracy is judged (random-init weights)
+NOT_APPLIED = "not-applied"
+
+
+def tolerance_field(judged: bool, tolerance_pts: float):
+    """A record's ``tolerance``: the accuracy drop it was judged against, where it was judged
+    (trained weights), else :data:`NOT_APPLIED`. The one rule of every producer."""
+    return {"max_accuracy_drop_pts": float(tolerance_pts)} if judged else NOT_APPLIED
+
+
 def skipped_artifact(path: str, runtime: str, precision: str, reason: str, **extra) -> dict:
     """The manifest dict of :meth:`ArtifactRecord.skipped` (for producers that still return dicts)."""
     return ArtifactRecord.skipped(path, runtime, precision, reason, **extra).to_dict()

@@ -161,3 +161,20 @@ def test_records_are_frozen():
         rec.retention.accuracy = 1.0
     assert rec.total_bytes == 15 and rec.key == ("onnxruntime", "fp32")
     assert isinstance(rec.retention, Retention) and rec.retention.empty
+
+
+def test_the_tolerance_rule_is_one_function_every_int8_producer_uses():
+    """#38: trained weights state the drop they were judged against, random-init ones 'not-applied',
+    in every runtime's int8 record (the rule was written four times)."""
+    import inspect
+
+    from drift_edge.backends.executorch import int8 as et
+    from drift_edge.backends.onnxruntime import variants
+    from drift_edge.backends.openvino import build as ov
+    from drift_edge.backends.pt2 import int8 as pt2
+    from drift_edge.records import NOT_APPLIED, tolerance_field
+    assert tolerance_field(True, 1) == {"max_accuracy_drop_pts": 1.0}
+    assert tolerance_field(False, 1.0) == NOT_APPLIED == "not-applied"
+    for mod in (et, variants, ov, pt2):
+        src = inspect.getsource(mod)
+        assert "tolerance_field(" in src and '"max_accuracy_drop_pts"' not in src, mod.__name__

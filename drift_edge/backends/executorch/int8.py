@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from ..calibration import labelled_samples, select_calibration
+from ...records import tolerance_field
 from ...errors import storage_error
 from ...fileio import sha256_file
 from ...hostinfo import isa_record
@@ -61,7 +62,7 @@ def _base_record(calib, eval_x, weights, tolerance_pts) -> dict:
             "accuracy": None, "f1": None, "accuracy_delta": None, "top1_agreement": None, "logit_cosine": None,
             "n_samples": len(eval_x), "calibration": "minmax", "n_calib": len(calib), "host_isa": isa_record(),
             "weights": weights,
-            "tolerance": ({"max_accuracy_drop_pts": float(tolerance_pts)} if weights == "trained" else "not-applied"),
+            "tolerance": tolerance_field(weights == "trained", tolerance_pts),
             "engine": "ExecuTorch PT2E XNNPACKQuantizer + XNNPACK delegate",
             "versions": {"torch": torch.__version__, "executorch": executorch_version()}}
 

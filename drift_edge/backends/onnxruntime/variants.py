@@ -16,6 +16,7 @@ from pathlib import Path
 from ..calibration import labelled_samples, select_calibration
 from ..torch_macs import float_module_macs
 from ..torchscript.quantize import run_torch
+from ...records import tolerance_field
 from ...errors import BadInput, storage_error
 from ...fileio import sha256_file
 from ...hostinfo import int8_saturates, isa_record
@@ -108,7 +109,7 @@ def _base_record(mode: str, runtime: str, job: QuantJob, settings: QuantSettings
             "n_calib": len(job.calib) if static else 0,
             "host_isa": job.host_isa, "reduce_range": settings.reduce_range,
             "weights": settings.weights,
-            "tolerance": ({"max_accuracy_drop_pts": settings.tolerance_pts} if settings.judged else "not-applied")}
+            "tolerance": tolerance_field(settings.judged, settings.tolerance_pts)}
 
 
 def _shown_retention(r: dict, settings: QuantSettings) -> dict:

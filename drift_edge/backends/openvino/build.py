@@ -29,6 +29,7 @@ from .availability import RUNTIME, openvino_available, reason_of, skip_record, v
 from .compiled import PRECISIONS, Unsupported, bf16_supported, compile_ir
 from .export import export_ir
 from .ir import IR_NAMES, bin_path
+from ...records import NOT_APPLIED, tolerance_field
 from ...errors import BadInput, storage_error
 from ...fileio import sha256_file
 from ...quantize.ladder import RANDOM_NOTE, shown_stats, tolerance_status
@@ -94,7 +95,7 @@ def _base(path: str, precision: str, weights: str, n_samples: int, tolerance_pts
             "parity": None, "accuracy": None, "f1": None, "accuracy_delta": None, "top1_agreement": None,
             "logit_cosine": None, "int8_mac_share": None, "companions": [], "n_samples": int(n_samples),
             "weights": weights,
-            "tolerance": ({"max_accuracy_drop_pts": float(tolerance_pts)} if weights == "trained" else "not-applied")}
+            "tolerance": tolerance_field(weights == "trained", tolerance_pts)}
 
 
 def openvino_variants(onnx_fp32, out_dir, *, metadata: dict, val_x: np.ndarray, val_ref: np.ndarray,
@@ -233,7 +234,7 @@ def _reduced(rec: dict, xml: Path, c, job: OvJob) -> dict:
     out = run_batched(c, job.val_x, 7)
     cmp = compare(job.val_ref, out, job.tolerance)
     rec["parity"] = {"max_abs": cmp["max_abs"], "max_rel": cmp["max_rel"], "top1_agreement": cmp["top1_agreement"],
-                     "ties": cmp["ties"], "batches": [7], "n_samples": len(out), "tolerance": "not-applied",
+                     "ties": cmp["ties"], "batches": [7], "n_samples": len(out), "tolerance": NOT_APPLIED,
                      "edge_case_top1_agreement": (float((out[:job.n_cases].argmax(1) ==
                                                          job.val_ref[:job.n_cases].argmax(1)).mean())
                                                   if job.n_cases else None)}

@@ -20,6 +20,7 @@ from ..calibration import FLOAT_FRONTEND, check_method, labelled_samples, select
 from . import quantize as pt2q
 from ..torch_macs import float_module_macs
 from ..torchscript.quantize import run_torch
+from ...records import tolerance_field
 from ...errors import storage_error
 from ...fileio import sha256_file
 from ...hostinfo import int8_saturates, isa_record
@@ -38,7 +39,7 @@ def _base_record(calib, eval_x, calibration, weights, tolerance_pts, reduce_rang
             "excluded": [], "accuracy": None, "f1": None, "accuracy_delta": None, "top1_agreement": None,
             "logit_cosine": None, "n_samples": len(eval_x), "calibration": calibration, "n_calib": len(calib),
             "host_isa": isa_record(), "reduce_range": bool(reduce_range), "weights": weights,
-            "tolerance": ({"max_accuracy_drop_pts": float(tolerance_pts)} if weights == "trained" else "not-applied"),
+            "tolerance": tolerance_field(weights == "trained", tolerance_pts),
             "engine": pt2q.ENGINE, "versions": {"torch": torch.__version__, "torchao": pt2q.torchao_version()}}
 
 
