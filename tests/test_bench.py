@@ -2,7 +2,7 @@ import json
 import shutil
 import pytest
 
-from drift_edge.bench.runner import parse_threads, plan_rounds
+from drift_edge.bench.plan import parse_threads, plan_rounds
 from drift_edge.bench.schema import validate_results
 from drift_edge.errors import BadInput
 from cli_run import run
@@ -135,13 +135,13 @@ def test_bench_exit_code_when_no_variant_could_be_measured(monkeypatch, tmp_path
 
 
 def test_a_peak_is_never_below_the_peak_at_fewer_threads():
-    from drift_edge.bench.runner import _best_peaks
+    from drift_edge.bench.peaks import best_peaks
 
     def res(fp32, int8):
         return [{"ok": True, "peaks": {"fp32": {"gflops_per_s": fp32, "kernel": "k", "n": 2048},
                                        "int8": {"gflops_per_s": int8, "kernel": "k", "n": 2048}}}]
     # the 2-thread calibration ran while the other core was busy: its int8 peak came out below 1 thread's
-    peaks = _best_peaks({1: res(160.0, 1600.0), 2: res(330.0, 1400.0)}, log=lambda m: None)
+    peaks = best_peaks({1: res(160.0, 1600.0), 2: res(330.0, 1400.0)}, log=lambda m: None)
     assert peaks[2]["fp32"]["gflops_per_s"] == 330.0 and "from_threads" not in peaks[2]["fp32"]
     assert peaks[2]["int8"]["gflops_per_s"] == 1600.0
     assert peaks[2]["int8"]["from_threads"] == 1 and peaks[2]["int8"]["measured_gflops_per_s"] == 1400.0
@@ -152,7 +152,7 @@ def test_a_peak_is_never_below_the_peak_at_fewer_threads():
 def test_children_import_nothing_from_the_working_directory(shadow, tmp_path, monkeypatch):
     """A module in the folder the user's shell is in (a stray json.py, a drift_edge/ checkout of
     another version) must not run in a bench child: `python -m` would put that folder first."""
-    from drift_edge.bench.runner import run_child
+    from drift_edge.bench.child import run_child
     marker = tmp_path / "ran"
     f = tmp_path / shadow
     f.parent.mkdir(parents=True, exist_ok=True)

@@ -33,10 +33,10 @@ def test_the_maximum_is_in_the_help(capsys):
 
 
 def test_run_bench_itself_refuses_too_many_rounds(tmp_path, monkeypatch):
-    from drift_edge.bench import runner
+    from drift_edge.bench import child, runner
 
     def no_worker(*a, **k):
         raise AssertionError("a worker started")
-    monkeypatch.setattr(runner, "run_child", no_worker)
+    monkeypatch.setattr(child, "run_child", no_worker)
     with pytest.raises(BadInput, match=f"rounds must be in 1..{MAX_ROUNDS}"):
         runner.run_bench(exports=tmp_path, random_init=True, archs="raw-only", rounds=MAX_ROUNDS + 1)

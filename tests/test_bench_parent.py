@@ -11,7 +11,7 @@ import shutil
 import pytest
 
 from cli_run import run
-from drift_edge.bench import runner
+from drift_edge.bench import child, peaks
 from drift_edge.bench.schema import BenchRecord, validate_results
 from drift_edge.trust import KEY_ENV
 
@@ -19,7 +19,7 @@ CALIBRATED = 100.0       # GFLOP/s of every precision in the fake calibration
 
 
 class FakeWorkers:
-    """``runner.run_child`` without processes: the GEMM calibration says :data:`CALIBRATED`, a
+    """``child.run_child`` without processes: the GEMM calibration says :data:`CALIBRATED`, a
     worker returns ``p50[(runtime, precision)]`` ms (1 ms where not given) for the bytes its
     manifest names, or what ``rounds[(runtime, precision)][k]`` says for its k-th round."""
 
@@ -48,7 +48,7 @@ class FakeWorkers:
 def _no_peaks_from_earlier_tests(monkeypatch):
     """Each test calibrates through its fake workers: GEMM peaks are cached per process, and a real
     calibration by an earlier test in this worker would stand in for the fake one."""
-    monkeypatch.setattr(runner, "_GEMM_CACHE", {})
+    monkeypatch.setattr(peaks, "_GEMM_CACHE", {})
 
 
 @pytest.fixture
@@ -69,7 +69,7 @@ def bench(exports, tmp_path, *extra):
     ({"sha256": "0" * 64}, "the artifact changed during the bench")])
 def test_dropped_rounds_are_counted_with_their_reason(exports, tmp_path, monkeypatch, capsys, override, why):
     fake = FakeWorkers(rounds={("onnxruntime", "fp32"): {1: override}})
-    monkeypatch.setattr(runner, "run_child", fake)
+    monkeypatch.setattr(child, "run_child", fake)
     assert bench(exports, tmp_path, "--runtime", "onnxruntime", "--precision", "fp32", "--rounds", "3") == 0
     doc = json.loads((tmp_path / "b.json").read_text())
     (r,) = doc["results"]
@@ -81,7 +81,7 @@ def test_dropped_rounds_are_counted_with_their_reason(exports, tmp_path, monkeyp
 
 
 def test_a_bench_that_dropped_nothing_says_nothing(exports, tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(runner, "run_child", FakeWorkers())
+    monkeypatch.setattr(child, "run_child", FakeWorkers())
     assert bench(exports, tmp_path, "--runtime", "onnxruntime", "--precision", "fp32", "--rounds", "2") == 0
     (r,) = json.loads((tmp_path / "b.json").read_text())["results"]
     assert r["rounds"] == 2 and r["rounds_dropped"] == 0 and r["rounds_dropped_why"] == []
@@ -89,7 +89,7 @@ def test_a_bench_that_dropped_nothing_says_nothing(exports, tmp_path, monkeypatc
 
 
 def test_results_written_before_the_count_still_load(exports, tmp_path, monkeypatch):
-    monkeypatch.setattr(runner, "run_child", FakeWorkers())
+    monkeypatch.setattr(child, "run_child", FakeWorkers())
     assert bench(exports, tmp_path, "--runtime", "onnxruntime", "--precision", "fp32") == 0
     doc = json.loads((tmp_path / "b.json").read_text())
     old = copy.deepcopy(doc)
@@ -125,7 +125,7 @@ def pte_export(exports, monkeypatch):
 
 def test_a_pte_bench_without_executorch_exits_2_before_any_worker(pte_export, tmp_path, monkeypatch, capsys):
     fake = FakeWorkers()
-    monkeypatch.setattr(runner, "run_child", fake)
+    monkeypatch.setattr(child, "run_child", fake)
     assert bench(pte_export, tmp_path, "--runtime", "executorch", "--reports", tmp_path / "reports") == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "cannot bench executorch" in err[0] and "drift-edge[executorch]" in err[0]
@@ -135,7 +135,7 @@ def test_a_pte_bench_without_executorch_exits_2_before_any_worker(pte_export, tm
 
 def test_a_pte_profile_without_executorch_exits_2_before_any_worker(pte_export, tmp_path, monkeypatch, capsys):
     fake = FakeWorkers()
-    monkeypatch.setattr(runner, "run_child", fake)
+    monkeypatch.setattr(child, "run_child", fake)
     assert run("profile", "--exports", pte_export, "--arch", "raw-only", "--runtime", "executorch", "--threads", "1",
                "--no-progress", "--reports", tmp_path / "reports", "--json", tmp_path / "p.json") == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -146,7 +146,7 @@ def test_a_pte_profile_without_executorch_exits_2_before_any_worker(pte_export, 
 
 def test_all_runtimes_bench_the_others_and_skip_the_pte(pte_export, tmp_path, monkeypatch, capsys):
     fake = FakeWorkers()
-    monkeypatch.setattr(runner, "run_child", fake)
+    monkeypatch.setattr(child, "run_child", fake)
     assert bench(pte_export, tmp_path, "--precision", "fp32") == 0
     assert not [c for c in fake.calls if c[1] == "executorch"]
     doc = json.loads((tmp_path / "b.json").read_text())
@@ -164,7 +164,7 @@ def fraction(doc, runtime):
 def test_unsigned_code_under_trust_code_never_raises_the_peak(exports, tmp_path, monkeypatch, capsys):
     monkeypatch.setenv(KEY_ENV, str(tmp_path / "another-installation" / "export.key"))   # its signatures: not ours
     fake = FakeWorkers(p50={("torchscript", "fp32"): 1e-4})   # far more GFLOP/s than any GEMM: less work than claimed
-    monkeypatch.setattr(runner, "run_child", fake)
+    monkeypatch.setattr(child, "run_child", fake)
     assert bench(exports, tmp_path, "--runtime", "torchscript,onnxruntime", "--precision", "fp32", "--trust-code") == 0
     doc = json.loads((tmp_path / "b.json").read_text())
     assert doc["host"]["gemm_peaks"]["1"]["fp32"]["gflops_per_s"] == CALIBRATED
@@ -179,7 +179,7 @@ def test_unsigned_code_under_trust_code_never_raises_the_peak(exports, tmp_path,
 
 def test_a_graph_above_the_calibration_still_raises_the_peak(exports, tmp_path, monkeypatch):
     fake = FakeWorkers(p50={("onnxruntime", "fp32"): 1e-4})
-    monkeypatch.setattr(runner, "run_child", fake)
+    monkeypatch.setattr(child, "run_child", fake)
     assert bench(exports, tmp_path, "--runtime", "onnxruntime,torch", "--precision", "fp32") == 0
     doc = json.loads((tmp_path / "b.json").read_text())
     peak = doc["host"]["gemm_peaks"]["1"]["fp32"]
@@ -189,7 +189,7 @@ def test_a_graph_above_the_calibration_still_raises_the_peak(exports, tmp_path, 
 
 def test_code_signed_here_may_raise_the_peak(exports, tmp_path, monkeypatch):
     fake = FakeWorkers(p50={("torchscript", "fp32"): 1e-4})
-    monkeypatch.setattr(runner, "run_child", fake)
+    monkeypatch.setattr(child, "run_child", fake)
     assert bench(exports, tmp_path, "--runtime", "torchscript", "--precision", "fp32") == 0
     peak = json.loads((tmp_path / "b.json").read_text())["host"]["gemm_peaks"]["1"]["fp32"]
     assert peak["gflops_per_s"] > CALIBRATED and "above calibration" in peak["kernel"]

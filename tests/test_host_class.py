@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from drift_edge.bench.runner import hold_peaks
+from drift_edge.bench.peaks import hold_peaks
 from drift_edge.bench.schema import BenchRecord
 from drift_edge.check import NO_BUDGET, evaluate, exit_code, host_class_notes
 from drift_edge.errors import BadInput
@@ -205,7 +205,7 @@ def test_no_record_is_above_the_peak_of_its_precision():
         rec.peak_precision = "int8" if r["precision"].startswith("int8") else r["precision"]
         records.append(rec)
     notes = []
-    hold_peaks(records, peaks, notes.append)
+    hold_peaks(records, peaks, notes.append, witnesses={(r.arch, r.runtime, r.precision) for r in records})
     assert all(r.peak_fraction <= 1.0 for r in records)
     ov = next(r for r in records if (r.runtime, r.precision, r.threads) == ("openvino", "int8-static", 1))
     assert ov.peak_fraction == 1.0 and "openvino:int8-static" in peaks[1]["int8"]["kernel"]

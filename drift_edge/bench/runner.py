@@ -1,182 +1,28 @@
-"""Parent side of the bench: find variants, plan interleaved rounds, run one subprocess per
-(artifact, thread count) per round, aggregate, and build the results document."""
+"""Parent side of the bench: run one subprocess per (artifact, thread count) per round, in the
+order :mod:`.plan` decided, with the host's GEMM peaks of :mod:`.peaks`, and build the results
+document from the rounds (:meth:`.schema.BenchRecord.from_rounds`); write and print it."""
 from __future__ import annotations
 
 import datetime as _dt
-import json
 import os
-import subprocess
 import sys
 from pathlib import Path
 
-from ..errors import BadInput
-from ..backends import check_threads
-from . import SCHEMA_VERSION
-from ..deployed import Deployed
-from .discover import carried, discover_variants
-from .gemm import PRECISIONS as GEMM_PRECISIONS
-from .gemm import peak_precision
-from .rounds import MAX_ROUNDS, Round, RoundSpec
 from ..catalog import host_latency_note
 from ..catalog import runtimes as known_runtimes
+from ..deployed import Deployed
+from ..errors import BadInput
+from . import SCHEMA_VERSION, child, peaks
+from .discover import carried, discover_variants
+from .gemm import peak_precision
+from .plan import default_threads, parse_choice, parse_threads, plan_rounds, runnable
+from .rounds import MAX_ROUNDS, Round, RoundSpec
 from .schema import PRECISIONS, BenchRecord
 from .stats import NOISY_CV, StopRule, get_mode
-from .worker import MARK, THREAD_ENV
-
-GEMM_N = 1024
-#: GEMM peaks measured in this process, by (threads, pin, sizes): one calibration per run, so the
-#: two benches of ``drift-edge run`` and a check's re-measurement reuse the first one's peaks
-_GEMM_CACHE: dict[tuple, dict] = {}
 
 
 def _log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
-
-
-# ---------------------------------------------------------------- argument parsing helpers
-def parse_threads(text) -> list[int]:
-    """``"1,2,4"`` -> [1, 2, 4]; 0, negatives, non-integers or an empty list raise BadInput."""
-    if isinstance(text, (list, tuple)):
-        items = [str(t) for t in text]
-    else:
-        items = [t.strip() for t in str(text if text is not None else "").split(",")]
-    if not items or any(t == "" for t in items):
-        raise BadInput(f"--threads {text!r}: give positive integers separated by commas, e.g. 1,2,4")
-    out = []
-    for t in items:
-        try:
-            v = int(t)
-        except ValueError:
-            raise BadInput(f"--threads: {t!r} is not an integer; give e.g. 1,2,4") from None
-        if v < 1:
-            raise BadInput(f"--threads: {v} is not a positive thread count; give e.g. 1,2,4")
-        check_threads(v, "--threads")
-        if v not in out:
-            out.append(v)
-    return out
-
-
-def default_threads() -> list[int]:
-    return [2] if os.environ.get("CI") else [1, 2]
-
-
-def parse_choice(text, valid, flag: str) -> list[str]:
-    if text is None:
-        return list(valid)
-    items = text if isinstance(text, (list, tuple)) else [t.strip() for t in str(text).split(",") if t.strip()]
-    if not items:
-        raise BadInput(f"{flag}: empty; valid: {', '.join(valid)}")
-    if "all" in items:
-        return list(valid)
-    for t in items:
-        if t not in valid:
-            raise BadInput(f"{flag}: unknown {t!r}; valid: {', '.join(valid)}")
-    return list(dict.fromkeys(items))
-
-
-# ---------------------------------------------------------------- planning and running
-def plan_rounds(jobs: list, rounds: int) -> list[list]:
-    """Round r runs every job once; the order is rotated by r * len / rounds so that no
-    variant always runs first (or last) while the machine drifts."""
-    n = len(jobs)
-    out = []
-    for r in range(rounds):
-        off = (r * n) // rounds if n else 0
-        out.append(jobs[off:] + jobs[:off])
-    return out
-
-
-#: the package's parent folder: site-packages when installed, the source tree otherwise
-PKG_ROOT = str(Path(__file__).resolve().parents[2])
-#: how a child starts: ``python -c`` puts the working directory first on sys.path, so it is removed
-#: before anything is imported (only the built-in ``sys`` is), the package's own root goes first
-#: instead, then the module runs as ``__main__``. ``python -m`` would import a ``numpy.py`` or
-#: ``onnxruntime.py`` from the folder the user's shell is in.
-_SAFE_MAIN = ("import sys; del sys.path[0]; root = {root!r}; "
-              "root in sys.path or sys.path.insert(0, root); "
-              "import runpy; runpy.run_module({module!r}, run_name='__main__', alter_sys=True)")
-
-
-def child_command(module: str, *args: str) -> list[str]:
-    """The command line of a drift-edge child process (bench worker, GEMM calibration) that
-    imports nothing from the working directory."""
-    return [sys.executable, "-c", _SAFE_MAIN.format(root=PKG_ROOT, module=module), *args]
-
-
-def _child_env(threads: int) -> dict:
-    env = dict(os.environ)
-    for k in THREAD_ENV:
-        env[k] = str(threads)
-    return env
-
-
-def run_child(module: str, spec: dict, threads: int, timeout: float) -> dict:
-    cmd = child_command(module, "--spec", json.dumps(spec))
-    try:
-        cp = subprocess.run(cmd, env=_child_env(threads), capture_output=True, text=True, timeout=timeout)
-    except subprocess.TimeoutExpired:
-        return {"ok": False, "error": f"timed out after {timeout:.0f} s"}
-    for line in reversed(cp.stdout.splitlines()):
-        if line.startswith(MARK):
-            return json.loads(line[len(MARK):])
-    tail = (cp.stderr or cp.stdout or "").strip().splitlines()
-    return {"ok": False, "error": f"worker exited {cp.returncode}: {tail[-1] if tail else 'no output'}"[:500]}
-
-
-def gemm_peaks(threads: int, *, pin: bool = False, repeats: int = 5, timeout: float = 300) -> dict:
-    """The host's GEMM peaks per precision at ``threads`` threads (:mod:`.gemm`, in a child
-    process), measured once per process and (threads, pin) like the bench's own."""
-    sizes = sorted({GEMM_N, 2 * GEMM_N})
-    key = (threads, pin, tuple(sizes))
-    if key not in _GEMM_CACHE:
-        spec = {"threads": threads, "pin": pin, "sizes": sizes, "precisions": list(GEMM_PRECISIONS),
-                "repeats": repeats}
-        res = run_child("drift_edge.bench.gemm", spec, threads, timeout)
-        if not res.get("ok"):
-            return res
-        _GEMM_CACHE[key] = res
-    return _GEMM_CACHE[key]
-
-
-#: how the parent knows, before it starts a worker, that a runtime cannot run on this host: the
-#: backend's availability probe, ``(ok, why)``, never raising, cached per process. The other
-#: runtimes come with drift-edge's own dependencies; a worker still reports any that will not load.
-AVAILABILITY = {"executorch": ("drift_edge.backends.executorch.availability", "runtime_available"),
-                "openvino": ("drift_edge.backends.openvino.availability", "openvino_available")}
-
-
-def unavailable(runtimes) -> dict[str, str]:
-    """Why each of ``runtimes`` that cannot run here cannot (:data:`AVAILABILITY`), by runtime."""
-    import importlib
-    out = {}
-    for rt in dict.fromkeys(runtimes):
-        if rt in AVAILABILITY:
-            module, fn = AVAILABILITY[rt]
-            ok, why = getattr(importlib.import_module(module), fn)()
-            if not ok:
-                out[rt] = why
-    return out
-
-
-def runnable(jobs: list, skipped: list, *, named: set, log, verb: str = "bench") -> tuple[list, list]:
-    """``jobs`` whose runtime can run here, before any worker starts. A runtime that cannot is
-    refused (BadInput) where ``--runtime`` named it (``named``) or nothing else is left to time;
-    else its variants join ``skipped`` (status ``skipped``, the probe's reason) and the others are
-    timed."""
-    missing = unavailable(v.runtime for v, _ in jobs)
-    if not missing:
-        return jobs, skipped
-    if named & set(missing) or all(v.runtime in missing for v, _ in jobs):
-        raise BadInput(f"cannot {verb} " + "; ".join(f"{rt} on this host: {why}" for rt, why in missing.items())
-                       + f"; or leave {', '.join(missing)} out of --runtime (nothing was measured)")
-    for rt, why in missing.items():
-        log(f"warning: {rt} variants are not {'timed' if verb == 'bench' else verb + 'd'}: {why}")
-    gone = {v.key: v for v, _ in jobs if v.runtime in missing}
-    for v in gone.values():
-        skipped = skipped + [{"arch": v.arch, "runtime": v.runtime, "precision": v.precision,
-                              "path": None if v.path is None else str(v.path), "status": "skipped",
-                              "reason": missing[v.runtime], "error": None}]
-    return [(v, t) for v, t in jobs if v.key not in gone], skipped
 
 
 def _loadavg():
@@ -189,7 +35,7 @@ def _loadavg():
 def run_bench(*, exports="exports", preset: str = "tiny", archs="all", runtimes=None, precisions=None,
               threads=None, batch: int = 1, mode: str = "default", rule: StopRule | None = None,
               rounds: int | None = None, pin: bool = False, spin: bool = True, random_init: bool = False,
-              progress: bool = True, select=None, gemm: bool = True, gemm_n: int = GEMM_N,
+              progress: bool = True, select=None, gemm: bool = True, gemm_n: int = peaks.GEMM_N,
               noisy_cv: float = NOISY_CV, variants: list[Deployed] | None = None, log=_log,
               allow_code: bool = False) -> dict:
     """Benchmark and return the results document (schema in docs/interfaces.md).
@@ -240,24 +86,17 @@ def run_bench(*, exports="exports", preset: str = "tiny", archs="all", runtimes=
     gemm_res: dict[int, list[dict]] = {}
     started = _dt.datetime.now(_dt.timezone.utc)
     from tqdm import tqdm
-    sizes = sorted({gemm_n, 2 * gemm_n})
-    to_calibrate = [t for t in gemm_threads if (t, pin, tuple(sizes)) not in _GEMM_CACHE]
+    to_calibrate = peaks.uncalibrated(gemm_threads, pin=pin, gemm_n=gemm_n)
     bar = tqdm(total=len(to_calibrate) + sum(len(r) for r in plan), desc=f"bench {preset}", unit="run",
                file=sys.stderr, disable=not progress, leave=False)
     try:
         for t in gemm_threads:     # once per thread count and process, at most gemm.BUDGET_S each
-            key = (t, pin, tuple(sizes))
-            if key not in _GEMM_CACHE:
+            if t in to_calibrate:
                 bar.set_postfix_str(f"GEMM peaks @{t}")
-                spec = {"threads": t, "pin": pin, "sizes": sizes, "precisions": list(GEMM_PRECISIONS),
-                        "repeats": max(5, rule.min_runs // 2)}
-                res = run_child("drift_edge.bench.gemm", spec, t, timeout)
-                if res.get("ok"):
-                    _GEMM_CACHE[key] = res
-                gemm_res[t] = [res]
+            gemm_res[t] = [peaks.calibrate(t, pin=pin, gemm_n=gemm_n, repeats=max(5, rule.min_runs // 2),
+                                           timeout=timeout)]
+            if t in to_calibrate:
                 bar.update(1)
-            else:
-                gemm_res[t] = [_GEMM_CACHE[key]]
         for r, order in enumerate(plan):
             for v, t in order:
                 bar.set_postfix_str(f"round {r + 1}/{rounds} {v.name} @{t}")
@@ -267,33 +106,21 @@ def run_bench(*, exports="exports", preset: str = "tiny", archs="all", runtimes=
                                  input_shape=(batch, *v.input_shape), rule=rule.to_dict(), pin=pin, spin=spin,
                                  allow_code=allow_code)
                 results.setdefault((v.key, t), []).append(
-                    Round.parse(run_child("drift_edge.bench.worker", spec.to_dict(), t, timeout)))
+                    Round.parse(child.run_child("drift_edge.bench.worker", spec.to_dict(), t, timeout)))
                 bar.update(1)
     finally:
         bar.close()
     host["loadavg_after"] = _loadavg()
-    gemm_best = _best_peaks(gemm_res, log)
-    host["gemm_n"] = gemm_n
-    host["gemm_flop_convention"] = ("2*n^3 operations per n x n x n GEMM; model FLOPs = 2 * fvcore GFLOPs (MACs); "
-                                    "each precision's peak is the best of several kernels and sizes (bench/gemm.py)")
-    host["gemm_gflops"] = {str(t): round(g["fp32"]["gflops_per_s"], 3) for t, g in gemm_best.items()}
-    host["gemm_unit_ms"] = {str(t): round(2 * 1024 ** 3 / g["fp32"]["gflops_per_s"] / 1e6, 4)
-                            for t, g in gemm_best.items()}
-    host["gemm_threads_in_force"] = {str(t): r.get("threads_in_force") for t, rs in gemm_res.items()
-                                     for r in rs[-1:] if r.get("ok")}
-    host["gemm_calibration_s"] = {str(t): r.get("seconds") for t, rs in gemm_res.items() for r in rs[-1:]
-                                  if r.get("ok")}
-    host["gemm_dropped"] = {str(t): r.get("errors") for t, rs in gemm_res.items() for r in rs[-1:]
-                            if r.get("ok") and r.get("errors")}
+    gemm_best = peaks.best_peaks(gemm_res, log)
+    host.update(peaks.host_fields(gemm_res, gemm_best, gemm_n))
 
     records = []
     for v, t in jobs:
         records.append(_aggregate(v, t, batch, results[(v.key, t)], gemm_best.get(t), usable, pin, spin, noisy_cv))
         records[-1].host_class = host["host_class"]
         records[-1].latency_note = host_latency_note(v.runtime, host)   # emulated / off-target
-    hold_peaks(records, gemm_best, log, witnesses={v.key for v in variants if peak_witness(v)})
-    host["gemm_peaks"] = {str(t): {p: {k: (round(v, 3) if isinstance(v, float) else v) for k, v in pk.items()}
-                                   for p, pk in g.items()} for t, g in gemm_best.items()}
+    peaks.hold_peaks(records, gemm_best, log, witnesses={v.key for v in variants if peaks.peak_witness(v)})
+    host["gemm_peaks"] = peaks.rounded(gemm_best)
     _speedups(records)
     settings = {
         "mode": mode, "rule": rule.to_dict(), "rounds": rounds, "threads": thr, "batch": batch,
@@ -330,74 +157,6 @@ def provenance(variants) -> dict:
     return {"command": shlex.join(sys.argv), "tool": f"drift-edge {__version__}", "hostname": platform.node(),
             "host_class": host_class(), "manifests": manifests,
             "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
-
-
-def _best_peaks(gemm_res: dict[int, list[dict]], log) -> dict[int, dict[str, dict]]:
-    """Per thread count and precision, the best peak over every round, and never below the peak
-    measured at fewer threads (t threads can always do what fewer did: a calibration slowed by a
-    busy neighbour core must not put records above 100 % of their peak); such a peak says
-    ``from_threads``."""
-    out: dict[int, dict[str, dict]] = {}
-    for t, rs in gemm_res.items():
-        ok = [g for g in rs if g.get("ok")]
-        if not ok:
-            log(f"warning: GEMM calibration at {t} thread(s) failed: {rs[-1].get('error')}")
-            continue
-        best: dict[str, dict] = {}
-        for g in ok:
-            for prec, pk in g["peaks"].items():
-                if prec not in best or pk["gflops_per_s"] > best[prec]["gflops_per_s"]:
-                    best[prec] = pk
-        out[t] = best
-    for t in sorted(out):
-        for prec, pk in out[t].items():
-            lower = [(out[u][prec]["gflops_per_s"], u) for u in sorted(out) if u < t and prec in out[u]]
-            if lower and max(lower)[0] > pk["gflops_per_s"]:
-                g, u = max(lower)
-                out[t][prec] = {**out[u][prec], "from_threads": u, "measured_gflops_per_s": pk["gflops_per_s"]}
-    return out
-
-
-def peak_witness(v: Deployed) -> bool:
-    """Whether what ``v`` achieves may raise the host's peak (:func:`hold_peaks`): drift-edge's own
-    eager model, a graph (ONNX, OpenVINO IR: it runs what it holds, verified against its manifest),
-    or code this installation signed for its export (drift_edge.trust). Never a TorchScript or .pt2
-    that loads only with --trust-code: it may do less work than its manifest's GFLOPs say, and a
-    peak raised to its rate would rescale every peak fraction of the run."""
-    from ..catalog import runs_code
-    from ..trust import made_here
-    if not runs_code(v.runtime):
-        return True
-    return v.record is not None and made_here(v.record, v.manifest)
-
-
-def hold_peaks(records: list[BenchRecord], peaks: dict[int, dict[str, dict]], log=_log, *,
-               witnesses: set | None = None) -> None:
-    """A peak is at least what the host was seen to do: where a record's achieved FLOP/s exceeds
-    the calibrated peak of its precision at its thread count, the calibration missed the host's
-    best kernel, so that peak is raised to the record's rate (``kernel`` names the record,
-    ``measured_gflops_per_s`` keeps the calibration's) and the fractions of that precision and
-    thread count are recomputed. Only a record whose ``(arch, runtime, precision)`` is in
-    ``witnesses`` (:func:`peak_witness`; None: none) raises a peak; another one above its peak is
-    only capped. No ``peak_fraction`` is ever above 1."""
-    for r in records:
-        peak = (peaks.get(r.threads) or {}).get(r.peak_precision or "")
-        if peak and r.gflops_per_s and r.gflops_per_s > peak["gflops_per_s"]:
-            if (r.arch, r.runtime, r.precision) not in (witnesses or ()):
-                log(f"note: {r.arch} {r.runtime}:{r.precision} @{r.threads} reached {r.gflops_per_s:.0f} GFLOP/s, "
-                    f"above the calibrated {r.peak_precision} peak {peak['gflops_per_s']:.0f}; it is code this "
-                    "installation did not sign (--trust-code), so the peak stays and its fraction is capped at 1")
-                continue
-            log(f"note: {r.arch} {r.runtime}:{r.precision} @{r.threads} reached {r.gflops_per_s:.0f} GFLOP/s, above "
-                f"the calibrated {r.peak_precision} peak {peak['gflops_per_s']:.0f}; that peak is raised to it")
-            peaks[r.threads][r.peak_precision] = {
-                "gflops_per_s": r.gflops_per_s, "kernel": f"model {r.arch} {r.runtime}:{r.precision} (above calibration)",
-                "n": None, "best_ms": r.p50_ms,
-                "measured_gflops_per_s": peak.get("measured_gflops_per_s", peak["gflops_per_s"])}
-    for r in records:
-        peak = (peaks.get(r.threads) or {}).get(r.peak_precision or "")
-        if peak and r.gflops_per_s:
-            r.peak_fraction = round(min(1.0, r.gflops_per_s / peak["gflops_per_s"]), 5)
 
 
 def _aggregate(v: Deployed, t: int, batch: int, runs: list[Round], gemm: dict | None, usable: int,

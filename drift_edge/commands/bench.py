@@ -54,7 +54,8 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from ..bench.runner import format_table, parse_threads, run_bench, save_results
+    from ..bench.plan import parse_threads
+    from ..bench.runner import format_table, run_bench, save_results
     from ..errors import BadInput, InternalError, reported_bad_input
     from ..fileio import check_output_file
     threads = parse_threads(args.threads) if args.threads is not None else None

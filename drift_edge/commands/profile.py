@@ -43,7 +43,7 @@ def add_arguments(p):
 def run(args) -> int:
     import sys
 
-    from ..bench.runner import parse_threads
+    from ..bench.plan import parse_threads
     from ..errors import BadInput, InternalError, reported_bad_input
     from ..fileio import check_output_file, write_results
     from ..profile import run_profile

@@ -76,11 +76,11 @@ def validate(args) -> dict:
     folders or files that could not be written or that drift-edge would not replace."""
     import math
 
-    from ..bench.runner import parse_threads
+    from ..bench.plan import parse_threads
     from ..export import parse_quantize
     from ..fileio import check_output_dir, check_output_file
     from ..models import get_preset, resolve_archs
-    from ..report.recommend import resolve_profiles
+    from ..report.constraints import resolve_profiles
 
     get_preset(args.preset)
     archs = resolve_archs(args.arch)

@@ -128,7 +128,9 @@ def run_profile(*, exports="exports", preset="tiny", archs="all", runtimes=None,
                 runs: int = 30, warmup: int = 3, pin: bool = False, peaks: bool = True, sqnr: bool = True,
                 progress: bool = True, allow_code: bool = False, log=_log) -> dict:
     from ..artifacts import open_export
-    from ..bench.runner import gemm_peaks, parse_choice, parse_threads, run_child, runnable
+    from ..bench import child
+    from ..bench.peaks import gemm_peaks
+    from ..bench.plan import parse_choice, parse_threads, runnable
     from ..bench.rounds import RoundSpec
     from ..bench.schema import PRECISIONS
     from ..bench.stats import get_mode
@@ -176,7 +178,7 @@ def run_profile(*, exports="exports", preset="tiny", archs="all", runtimes=None,
                                        threads=t, manifest=str(v.manifest_path), input_shape=(1, *v.input_shape),
                                        rule=rule.to_dict(), pin=pin, allow_code=allow_code).to_dict(),
                     "runs": runs, "warmup": warmup}
-            res = run_child("drift_edge.profile.worker", spec, t, timeout=600)
+            res = child.run_child("drift_edge.profile.worker", spec, t, timeout=600)
             bar.update(1)
             if not res.get("ok"):
                 row = {"arch": v.arch, "runtime": v.runtime, "precision": v.precision, "threads": t}
