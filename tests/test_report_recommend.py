@@ -4,8 +4,9 @@ import pytest
 from drift_edge.errors import BadInput
 from drift_edge.report import Candidate, Constraint, merge_results, recommend
 from drift_edge.report.plots import pareto_front
+from drift_edge.report.constraints import resolve_profiles
 from drift_edge.report.recommend import (LATENCY_ONLY_LABEL, MEETS, MISSES_ACCURACY, MISSES_BOTH, MISSES_LATENCY,
-                                         NO_CANDIDATE, decide, explain, resolve_profiles)
+                                         NO_CANDIDATE, decide, explain)
 
 
 def C(name, p50, delta=0.0, status="ok", p90=None):

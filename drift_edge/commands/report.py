@@ -51,7 +51,7 @@ def _check_results(paths) -> None:
 
 def run(args) -> int:
     from ..report import DEFAULT_RESULTS, build_report
-    from ..report.recommend import resolve_profiles
+    from ..report.constraints import resolve_profiles
 
     results = args.results or [DEFAULT_RESULTS]
     exports = args.exports

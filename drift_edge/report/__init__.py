@@ -10,7 +10,8 @@ model and the p50 rule), ``tables``, ``summary``, ``accuracy``, ``recommend``, `
 """
 from .build import DEFAULT_RESULTS, assemble, build_report, default_name, make_recommendations
 from .merge import load_manifests, load_results_file, merge_results
-from .recommend import Candidate, Constraint, Recommendation, recommend
+from .constraints import Constraint
+from .recommend import Candidate, Recommendation, recommend
 from .variants import MeasuredVariant, collect_variants
 
 __all__ = ["DEFAULT_RESULTS", "Candidate", "Constraint", "MeasuredVariant", "Recommendation", "assemble",

@@ -22,8 +22,8 @@ from .studies import load_robustness, robustness_section
 from .merge import (load_manifests, load_results_file, merge_results, stale_measurements, variant_label,
                     weights_of)
 from .plots import make_plots
-from .recommend import (LATENCY_ONLY_LABEL, Candidate, Constraint, ProfileConstraint, Recommendation, profile_breaches,
-                        host_class_warnings, recommend, resolve_profiles)
+from .constraints import Constraint, ProfileConstraint, host_class_warnings, profile_breaches, resolve_profiles
+from .recommend import LATENCY_ONLY_LABEL, Candidate, Recommendation, recommend
 from .summary import int8_summary, pytorch_advice
 from .training import training_section
 from .document import Table
