@@ -51,7 +51,10 @@ class BackendInfo:
     (why not, where it has none). How it is built: ``builder`` (the module of its Builder verbs,
     ``drift_edge.backends.base.Builder``; default ``module``), ``requires`` (the formats its fp32
     artifact is built from: OpenVINO converts the validated ONNX) and ``int8_requires`` (the
-    formats its int8 variants are built from)."""
+    formats its int8 variants are built from); ``int8_knobs``: what of its int8 build the fallback
+    ladder (``drift_edge.quantize.fallback``) may turn besides the shared stages:
+    ``calibration-levels`` (percentile levels and entropy ranges), ``activation`` (uint8 or int8
+    activations), ``weight-type`` (uint8 weights, per-tensor weights)."""
     runtime: str
     module: str
     precisions: tuple[str, ...]
@@ -73,6 +76,7 @@ class BackendInfo:
     builder: str | None = None
     requires: tuple[str, ...] = ()
     int8_requires: tuple[str, ...] = ()
+    int8_knobs: tuple[str, ...] = ()
 
     @property
     def build_module(self) -> str:
@@ -102,7 +106,8 @@ _BUILTIN = (
                 artifacts={"fp32": "model.onnx", "int8-dynamic": "model.int8-dynamic.onnx",
                            "int8-static": "model.int8-static.onnx"}, builtin=True,
                 order=3, marker="^", colors={"fp32": "#ff7f0e", "int8-dynamic": "#fdd0a2", "int8-static": "#a63603"},
-                default_format=True, profiled=True, builder=f"{_B}.onnxruntime.build", int8_requires=("onnx",)),
+                default_format=True, profiled=True, builder=f"{_B}.onnxruntime.build", int8_requires=("onnx",),
+                int8_knobs=("calibration-levels", "activation", "weight-type")),
     BackendInfo("openvino", f"{_B}.openvino.session", ("fp32", "bf16", "int8-static"), "OpenVINO",
                 suffixes=(".xml",), format="openvino",
                 artifacts={"fp32": "model.xml", "bf16": "model.xml", "int8-static": "model.int8-static.xml"},

@@ -72,9 +72,16 @@ class Attempt:
         return d
 
 
+def _knobs(runtime: str) -> tuple[str, ...]:
+    """What of ``runtime``'s int8 build the ladder may turn (the catalog's ``int8_knobs``)."""
+    from .. import catalog
+    info = catalog.info(runtime)
+    return () if info is None else info.int8_knobs
+
+
 def calibration_steps(runtime: str) -> list[dict]:
     """Stage 1: other activation ranges (keyword changes of an :class:`Attempt`)."""
-    if runtime == "onnxruntime":
+    if "calibration-levels" in _knobs(runtime):
         return [dict(calibration="percentile", percentile=99.99), dict(calibration="percentile", percentile=99.9),
                 dict(calibration="entropy"), dict(calibration="minmax", moving_average=True)]
     return [dict(calibration="percentile"), dict(calibration="minmax", moving_average=True)]
@@ -95,25 +102,28 @@ def ladder(runtime: str, *, saturates: bool, ranked: Callable[[Attempt], list[st
            named_scopes: tuple[str, ...]) -> list[Callable[[Attempt], list[Attempt]]]:
     """The stages after the first build: each maps the best attempt so far to the attempts to try.
     ``ranked(best)`` gives the layers to keep in float, most helpful first (measured lazily, only
-    if the stage is reached); ``saturates``: the host's U8S8 products can saturate."""
+    if the stage is reached); ``saturates``: the host's U8S8 products can saturate. The stages a
+    runtime's build cannot take (the catalog's ``int8_knobs``) give no attempt."""
+    knobs = _knobs(runtime)
+
     def calibration(best: Attempt) -> list[Attempt]:
         return [best.but(_describe(c), "calibration", **c) for c in calibration_steps(runtime)
                 if any(getattr(best, k) != v for k, v in c.items())]
 
     def activation(best: Attempt) -> list[Attempt]:
-        if runtime != "onnxruntime" or best.activation is None:
+        if "activation" not in knobs or best.activation is None:
             return []
         other = "int8" if best.activation == "uint8" else "uint8"
         return [best.but(f"{other} activations", "activation", activation=other)]
 
     def weights(best: Attempt) -> list[Attempt]:
         out = []
-        if runtime == "onnxruntime" and saturates and best.activation == "uint8":
+        if "weight-type" in knobs and saturates and best.activation == "uint8":
             out.append(best.but("uint8 weights, 8-bit without saturation (U8U8)", "weights", weight="uint8",
                                 reduce_range=False))
         elif not saturates and not best.reduce_range:
             out.append(best.but("7-bit weights (reduce_range)", "weights", reduce_range=True))
-        if runtime == "onnxruntime":
+        if "weight-type" in knobs:
             out.append(best.but("per-tensor weights", "weights", per_channel=False))
         return out
 
