@@ -117,8 +117,10 @@ class BenchRecord:
 
     @classmethod
     def from_dict(cls, d: dict) -> "BenchRecord":
+        """A results file's record; a partial one (``validate_results(complete=False)``: only its
+        :data:`IDENTITY_RESULT`, as ``report`` merges older files) reads with no preset or batch (None)."""
         names = {f.name for f in fields(cls)} - {"samples_ms"}
-        return cls(**{k: v for k, v in d.items() if k in names})
+        return cls(**{"preset": None, "batch": None, **{k: v for k, v in d.items() if k in names}})
 
     @classmethod
     def from_rounds(cls, rounds, *, noisy_cv: float | None = None, **identity) -> "BenchRecord":

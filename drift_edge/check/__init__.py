@@ -20,9 +20,9 @@ from .measure import exports_at_hand, measure_accuracy, measure_profile, profile
 from .remeasure import breached_keys, check, merge
 from .summary import failure_summary, format_verdicts, host_class_notes, inconclusive_summary, missing_summary
 from .verdicts import (FAIL, INCONCLUSIVE, LATENCY_KINDS, MISSING, NA, NO_BUDGET, PAIRED, PASS, evaluate, exit_code, outcome,
-                       host_record_blank, paired_counts, round_metric, unjudged_latency)
+                       host_record_blank, paired_counts, records, round_metric, unjudged_latency)
 
 __all__ = ["FAIL", "INCONCLUSIVE", "LATENCY_KINDS", "MISSING", "NA", "NO_BUDGET", "PAIRED", "PASS", "breached_keys", "calibrate",
            "check", "evaluate", "exit_code", "outcome", "exports_at_hand", "failure_summary", "format_verdicts", "host_class_notes", "host_record_blank",
            "inconclusive_summary", "measure_accuracy", "measure_profile", "merge", "missing_summary",
-           "paired_counts", "profile_rule", "round_metric", "stale_records", "unjudged_latency", "write_profile"]
+           "paired_counts", "profile_rule", "records", "round_metric", "stale_records", "unjudged_latency", "write_profile"]

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from ..errors import BadInput
 from ..profiles import Profile
-from .verdicts import round_metric
+from .verdicts import records, round_metric
 
 def calibrate(profile: Profile, doc: dict, margin: float) -> dict:
     """A new profile dict: the source profile with its absolute budgets replaced by measured
@@ -20,12 +20,12 @@ def calibrate(profile: Profile, doc: dict, margin: float) -> dict:
     cpu = host.get("cpu_model", "?")
     today = _dt.date.today().isoformat()
     new = []
-    for r in doc["results"]:
-        if (r["runtime"], r["precision"]) not in profile.variants or r.get("p50_ms") is None:
+    for r in records(doc):
+        if (r.runtime, r.precision) not in profile.variants or r.p50_ms is None:
             continue
         p50, p90 = round_metric(r, "p50"), round_metric(r, "p90")
-        new.append({"kind": "absolute", "name": f"calibrated {r['arch']} {r['runtime']}:{r['precision']} @{r['threads']}",
-                    "arch": r["arch"], "variant": f"{r['runtime']}:{r['precision']}", "threads": r["threads"],
+        new.append({"kind": "absolute", "name": f"calibrated {r.arch} {r.runtime}:{r.precision} @{r.threads}",
+                    "arch": r.arch, "variant": f"{r.runtime}:{r.precision}", "threads": r.threads,
                     "p50_ms": round(p50 * (1 + margin), 4), "p90_ms": round(p90 * (1 + margin), 4),
                     "source": "calibrated",
                     "note": f"measured p50 {p50:.4f} ms, p90 {p90:.4f} ms on {cpu}, {today}, margin {margin:g}"})

@@ -3,9 +3,11 @@ hook), its accuracy budgets through the deploy session on the export's held-out 
 which records describe a file the export no longer holds."""
 from __future__ import annotations
 
+from ..bench.schema import BenchRecord
 from ..bench.stats import StopRule, get_mode
 from ..errors import BadInput
 from ..profiles import Profile
+from .verdicts import records
 
 def profile_rule(profile: Profile, quick: bool = False) -> tuple[str, StopRule, int]:
     m = profile.measure
@@ -49,14 +51,14 @@ def measure_profile(profile: Profile, *, exports="exports", quick: bool = False,
     return doc, remeasure
 
 
-def _manifest_path(exports, r: dict):
+def _manifest_path(exports, r: BenchRecord):
     from pathlib import Path
-    return Path(exports) / str(r.get("preset")) / str(r.get("arch")) / "manifest.json"
+    return Path(exports) / str(r.preset) / str(r.arch) / "manifest.json"
 
 
 def exports_at_hand(doc: dict, exports="exports") -> set[tuple]:
     """The ``(preset, arch)`` of a results file's records whose export is under ``exports``."""
-    return {(r.get("preset"), r.get("arch")) for r in doc.get("results", []) if _manifest_path(exports, r).is_file()}
+    return {(r.preset, r.arch) for r in records(doc) if _manifest_path(exports, r).is_file()}
 
 
 def stale_records(doc: dict, exports="exports") -> list[str]:
@@ -65,8 +67,8 @@ def stale_records(doc: dict, exports="exports") -> list[str]:
     hand are not judged here."""
     from ..fileio import read_json_file
     out, manifests = [], {}
-    for r in doc.get("results", []):
-        key = (r.get("preset"), r.get("arch"))
+    for r in records(doc):
+        key = (r.preset, r.arch)
         if key not in manifests:
             path = _manifest_path(exports, r)
             try:
@@ -74,16 +76,16 @@ def stale_records(doc: dict, exports="exports") -> list[str]:
             except BadInput:
                 manifests[key] = None
         m = manifests[key]
-        if not isinstance(m, dict) or not r.get("sha256"):
+        if not isinstance(m, dict) or not r.sha256:
             continue
-        if r["runtime"] == "torch":
+        if r.runtime == "torch":
             now = (m.get("checkpoint") or {}).get("sha256")
         else:
             now = next((a.get("sha256") for a in m.get("artifacts", [])
-                        if (a.get("runtime"), a.get("precision")) == (r["runtime"], r["precision"])), None)
-        if now and now != r["sha256"]:
-            out.append(f"{r['arch']} {r['runtime']}:{r['precision']} @{r['threads']} was timed on sha256 "
-                       f"{r['sha256'][:12]}..., the export now holds {now[:12]}...")
+                        if (a.get("runtime"), a.get("precision")) == (r.runtime, r.precision)), None)
+        if now and now != r.sha256:
+            out.append(f"{r.arch} {r.runtime}:{r.precision} @{r.threads} was timed on sha256 "
+                       f"{r.sha256[:12]}..., the export now holds {now[:12]}...")
     return out
 
 
@@ -107,8 +109,8 @@ def measure_accuracy(profile: Profile, doc: dict, exports="exports", *, log=None
                 wanted.setdefault(a, [])
                 wanted[a] += [v for v in b.variants if v not in wanted[a]]
     for arch, variants in wanted.items():
-        recs = {v: [r for r in doc.get("results", []) if (r["arch"], r["runtime"], r["precision"]) == (arch, *v)]
-                for v in variants}
+        recs = {v: [r for r in doc.get("results", []) if BenchRecord.from_dict(r).key[:3] == (arch, *v)]
+                for v in variants}     # the file's own entries: what check measures is stored on them
         path = Path(exports) / profile.preset / arch / "manifest.json"
         if not path.is_file() or not any(recs.values()):
             continue

@@ -6,7 +6,8 @@ from typing import Callable
 
 from ..profiles import Profile
 from ..records import Verdict
-from .verdicts import FAIL, PASS, _index, evaluate
+from ..bench.schema import BenchRecord
+from .verdicts import FAIL, PASS, evaluate
 
 def breached_keys(verdicts: list[Verdict]) -> set[tuple]:
     """(arch, runtime, precision, threads) to re-measure: the breached latency variants and their
@@ -23,10 +24,9 @@ def breached_keys(verdicts: list[Verdict]) -> set[tuple]:
 
 def merge(doc: dict, new: dict) -> dict:
     """Fold re-measured records into ``doc``: rounds are appended, so the median runs over all."""
-    idx = _index(doc)
+    idx = {BenchRecord.from_dict(r).key: r for r in doc.get("results", [])}    # the file's own entries, by key
     for r in new.get("results", []):
-        k = (r["arch"], r["runtime"], r["precision"], r["threads"])
-        old = idx.get(k)
+        old = idx.get(BenchRecord.from_dict(r).key)
         if old is None:
             doc["results"].append(r)
             continue

@@ -4,6 +4,7 @@ measured itself, int8 coverage from the export's census, and host classes (a bud
 other classes is measured and shown, never judged)."""
 from __future__ import annotations
 
+from ..bench.schema import BenchRecord
 from ..bench.stats import median
 from ..errors import EXIT_OK, BadInput, CheckFailed, DriftEdgeError
 from ..profiles import Budget, Profile
@@ -18,20 +19,25 @@ INCONCLUSIVE = "inconclusive"
 PAIRED = ("both_right", "b", "c", "both_wrong")     # the 2x2 table of drift_edge.retention
 
 
-def _index(doc: dict) -> dict:
-    return {(r["arch"], r["runtime"], r["precision"], r["threads"]): r for r in doc.get("results", [])}
+def records(doc: dict) -> list[BenchRecord]:
+    """The bench records of a results document (:meth:`BenchRecord.from_dict`)."""
+    return [BenchRecord.from_dict(r) for r in doc.get("results", [])]
 
 
-def round_metric(rec: dict, metric: str) -> float | None:
+def _index(doc: dict) -> dict[tuple, BenchRecord]:
+    """The records of ``doc`` by their own key, ``(arch, runtime, precision, threads)``."""
+    return {r.key: r for r in records(doc)}
+
+
+def round_metric(rec: BenchRecord, metric: str) -> float | None:
     """Median over rounds of p50 or p90 (falls back to the pooled value); ``best``: the lowest
     round p50 (profiles.RELATIVE_METRICS)."""
     if metric == "best":
-        rounds = rec.get("round_p50_ms") or []
-        return min(rounds) if rounds else rec.get("p50_ms")
-    rounds = rec.get(f"round_{metric}_ms") or []
+        return min(rec.round_p50_ms) if rec.round_p50_ms else rec.p50_ms
+    rounds = getattr(rec, f"round_{metric}_ms") or []
     if rounds:
         return median(rounds)
-    return rec.get(f"{metric}_ms")
+    return getattr(rec, f"{metric}_ms")
 
 
 def _v(variant) -> str:
@@ -86,8 +92,7 @@ def _budget_verdicts(b: Budget, doc: dict) -> list[dict]:
                 out += _coverage_verdicts(b, arch, var, idx)
                 continue
             if b.kind == "accuracy":
-                recs = [r for (a, rt, pr, _), r in idx.items() if (a, rt, pr) == (arch, *var)]
-                out.append(_accuracy_verdict(b, arch, var, recs[0] if recs else None))
+                out.append(_accuracy_verdict(b, arch, var, _any_threads(idx, arch, var)))
                 continue
             for t in b.threads:
                 r = idx.get((arch, *var, t))
@@ -132,7 +137,7 @@ def _off_target(v: dict, idx: dict, host: dict) -> None:
         return
     rt = v["variant"].split(":")[0]
     r = idx.get((v["arch"], *v["variant"].split(":"), v["threads"]))
-    note = (r or {}).get("latency_note") or host_latency_note(rt, host)   # emulated host, off-target runtime
+    note = (r.latency_note if r is not None else None) or host_latency_note(rt, host)   # emulated host, off-target
     if note:
         v.update(verdict=NO_BUDGET, margin=None,
                  note=f"measured off target ({note}): a latency budget of {rt} is judged only on results from "
@@ -150,7 +155,13 @@ def paired_counts(retention) -> tuple[int, int, int, int] | None:
     return cells
 
 
-def _accuracy_verdict(b: Budget, arch: str, var, r: dict | None) -> dict:
+def _any_threads(idx: dict[tuple, BenchRecord], arch: str, var) -> BenchRecord | None:
+    """The first record of ``arch`` ``var`` at any thread count (what an export's census and
+    accuracy are the same for)."""
+    return next((r for (a, rt, pr, _), r in idx.items() if (a, rt, pr) == (arch, *var)), None)
+
+
+def _accuracy_verdict(b: Budget, arch: str, var, r: BenchRecord | None) -> dict:
     """An accuracy budget judged like the export judges its tolerance (drift_edge.retention.verdict)
     on the paired counts check measured (``retention_measured``): within the budget -> pass;
     beyond it and significantly so (the 95 % interval of the drop above the budget and exact
@@ -158,13 +169,13 @@ def _accuracy_verdict(b: Budget, arch: str, var, r: dict | None) -> dict:
     explained). Not measured: missing (exit 2), with the manifest's claim in the note."""
     from ..retention import Judgement
     tol = float(b.max_drop_pts)
-    status = None if r is None else r.get("status")
-    if r is not None and r.get("weights") == "random-init":
+    status = None if r is None else r.status
+    if r is not None and r.weights == "random-init":
         v = _verdict(b, arch, var, None, "accuracy_drop", tol, None, "pts", status=status)
         v.update(verdict=NA, note="random-init weights: accuracy retention is not meaningful")
         return v
-    cells = None if r is None else paired_counts(r.get("retention_measured"))
-    claimed = None if r is None else paired_counts(r.get("retention"))
+    cells = None if r is None else paired_counts(r.retention_measured)
+    claimed = None if r is None else paired_counts(r.retention)
     if cells is None:
         v = _verdict(b, arch, var, None, "accuracy_drop", tol, None, "pts", status=status, rule="measured")
         if r is not None:
@@ -190,17 +201,16 @@ def _coverage_verdicts(b: Budget, arch: str, var, idx: dict) -> list[dict]:
     """How much of the graph really runs in int8, from the export's census (carried on every bench
     record of the variant): the int8 share of the MACs, and the float convolutions ONNX Runtime's
     optimised graph keeps that the accuracy fallback did not ask for."""
-    recs = [r for (a, rt, pr, _), r in idx.items() if (a, rt, pr) == (arch, *var)]
-    r = recs[0] if recs else None
+    r = _any_threads(idx, arch, var)
     out = []
     if b.min_int8_mac_share is not None:
-        share = None if r is None else r.get("int8_mac_share")
+        share = None if r is None else r.int8_mac_share
         # judged as the float share <= 1 - min, so "measured <= budget" holds for every verdict
         v = _verdict(b, arch, var, None, "float_mac_share", 1.0 - b.min_int8_mac_share,
                      None if share is None else 1.0 - share, "share")
         out.append(v)
     if b.max_float_convs is not None:
-        n = None if r is None else r.get("float_conv_unexpected")
+        n = None if r is None else r.float_conv_unexpected
         out.append(_verdict(b, arch, var, None, "float_convs", float(b.max_float_convs),
                             None if n is None else float(n), "convs"))
     for v in out:
@@ -211,14 +221,14 @@ def _coverage_verdicts(b: Budget, arch: str, var, idx: dict) -> list[dict]:
     return out
 
 
-def _with_status(v: dict, r: dict | None) -> dict:
+def _with_status(v: dict, r: BenchRecord | None) -> dict:
     if r is not None:
-        v["status"] = r.get("status")
-        v["noisy"] = r.get("noisy")
-        v["rounds"] = len(r.get("round_p50_ms") or [])
-        if r.get("status") == "failed-bench":
+        v["status"] = r.status
+        v["noisy"] = r.noisy
+        v["rounds"] = len(r.round_p50_ms or [])
+        if r.status == "failed-bench":
             v["verdict"] = FAIL
-            v["note"] = f"could not be measured: {r.get('error')}"
+            v["note"] = f"could not be measured: {r.error}"
     return v
 
 

@@ -53,6 +53,7 @@ def run(args) -> int:
         measure_profile,
         missing_summary,
         outcome,
+        records,
         unjudged_latency,
         write_profile,
     )
@@ -105,7 +106,7 @@ def run(args) -> int:
                  "manifest (give --exports DIR to compare them)"
                  + ("" if args.require_signed else "; they are judged as given, unsigned unless --require-signed "
                                                    "checks their signature"))
-        got = {r.get("preset") for r in doc["results"]}
+        got = {r.preset for r in records(doc)}
         if got - {profile.preset}:
             raise BadInput(f"results {args.results} are for preset {', '.join(sorted(map(str, got)))}, "
                            f"profile {profile.name} asks for {profile.preset}")
@@ -128,9 +129,10 @@ def run(args) -> int:
     verdicts, doc = check(profile, doc, remeasure=remeasure, log=_log)
     print(f"profile {profile.name} ({profile.path}): preset {profile.preset}, threads "
           f"{','.join(map(str, profile.threads))}, {doc['host'].get('cpu_model')}")
-    if any(r.get("injected_delay_ms") for r in doc["results"]):
+    measured = records(doc)
+    if any(r.injected_delay_ms for r in measured):
         _log("NOTE: DRIFT_EDGE_INJECT_DELAY_MS injected a delay into some variants (test/diagnostic hook)")
-    if any(r.get("weights") == "random-init" for r in doc["results"]):
+    if any(r.weights == "random-init" for r in measured):
         _log("NOTE: RANDOM-INIT weights in the measured exports: latency budgets hold, accuracy ones say nothing")
     print(format_verdicts(verdicts))
     for line in host_class_notes(profile, doc, verdicts):
