@@ -306,7 +306,7 @@ def test_check_results_cli_gives_no_budget_and_exits_1_on_an_emulated_host(emula
 
 
 def test_the_report_never_ranks_nor_recommends_an_emulated_latency():
-    from drift_edge.report.build import candidates_for
+    from drift_edge.report.recommendations import candidates_for
     from drift_edge.report.constraints import Constraint
     from drift_edge.report.tables import ranking_tables
     from drift_edge.report.variants import collect_variants

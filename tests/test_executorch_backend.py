@@ -72,7 +72,7 @@ def test_an_executorch_latency_off_arm_says_so(runtime_, machine, note):
 
 
 def test_the_report_labels_an_x86_pte_latency_and_never_ranks_it():
-    from drift_edge.report.build import candidates_for
+    from drift_edge.report.recommendations import candidates_for
     from drift_edge.report.constraints import Constraint
     from drift_edge.report.variants import collect_variants
     results = [{"host": h, "arch": "drift", "preset": "tiny", "runtime": rt, "precision": "int8-static",

@@ -8,7 +8,8 @@ model and the p50 rule), ``tables``, ``summary``, ``accuracy``, ``recommend``, `
 ``studies`` and ``plots`` (what the report says), ``document`` (the report as plain data),
 ``formatting``, ``markdown`` and ``html`` (how it is written), ``build`` (putting it together).
 """
-from .build import DEFAULT_RESULTS, assemble, build_report, default_name, make_recommendations
+from .build import DEFAULT_RESULTS, assemble, build_report, default_name
+from .recommendations import make_recommendations
 from .merge import load_manifests, load_results_file, merge_results
 from .constraints import Constraint
 from .recommend import Candidate, Recommendation, recommend
