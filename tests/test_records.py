@@ -178,3 +178,25 @@ def test_the_tolerance_rule_is_one_function_every_int8_producer_uses():
     for mod in (et, variants, ov, pt2):
         src = inspect.getsource(mod)
         assert "tolerance_field(" in src and '"max_accuracy_drop_pts"' not in src, mod.__name__
+
+
+def test_random_init_is_redacted_once_in_the_record():
+    """#38: the fp32 validation and OpenVINO's variants hand the record what they measured; the
+    record (ArtifactRecord.from_producer) is the one place random-init accuracy is taken out."""
+    import inspect
+
+    from drift_edge.backends.openvino import build as ov
+    from drift_edge.export import pipeline
+    from drift_edge.records import RANDOM_SAFE, ArtifactRecord
+    stats = {"n": 10, "top1_agreement": 0.9, "kl_mean": 0.01, "logit_cosine": 0.99, "accuracy": 0.5,
+             "accuracy_delta": -0.1, "verdict": "ok"}
+    d = {"path": "model.xml", "runtime": "openvino", "precision": "bf16", "sha256": "0" * 64, "bytes": 1,
+         "status": "ok", "accuracy": 0.5, "f1": 0.4, "accuracy_delta": -0.1, "top1_agreement": 0.9,
+         "logit_cosine": 0.99, "int8_mac_share": 0.0, "retention": stats}
+    rec = ArtifactRecord.from_producer(d, weights="random-init").to_dict()
+    assert rec["accuracy"] is rec["f1"] is rec["accuracy_delta"] is None
+    assert rec["top1_agreement"] == 0.9 and set(rec["retention"]) <= set(RANDOM_SAFE)
+    assert ArtifactRecord.from_producer(d, weights="trained").to_dict()["accuracy"] == 0.5
+    for fn in (pipeline._artifact_accuracy, ov._retention):
+        src = inspect.getsource(fn)
+        assert "accuracy=None" not in src and "shown_stats" not in src, fn.__name__

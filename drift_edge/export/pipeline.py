@@ -357,13 +357,12 @@ def _export_arch(arch, preset, out, *, checkpoint, formats, quantize, random_ini
     return manifest
 
 
-def _validated(rec: dict, path: Path, run, vx, ref, tol, names, ref_eval, n_cases, ey, num_classes,
-               trained) -> dict:
+def _validated(rec: dict, path: Path, run, vx, ref, tol, names, ref_eval, n_cases, ey, num_classes) -> dict:
     """Fill ``rec`` with what validating ``path`` through ``run`` (its session) against eager gave:
     parity, accuracy, status, sha256 and size, the failures (popped by the caller). Returns the
     parity result."""
     par = validate_artifact(run, vx, ref, tol, names)
-    rec.update(_artifact_accuracy(ref_eval, par["logits"], n_cases, ey, num_classes, trained))
+    rec.update(_artifact_accuracy(ref_eval, par["logits"], n_cases, ey, num_classes))
     rec["status"] = "ok" if par["ok"] else "failed-validation"
     rec["parity"] = {k: par[k] for k in ("max_abs", "max_rel", "top1_agreement", "ties", "batches",
                                          "n_samples", "tolerance", "per_batch")}
@@ -401,7 +400,7 @@ def _fp32_artifact(job: ExportJob, backend, builder, parity: _Parity) -> dict:
     if builder.read_metadata(path) != job.metadata_json:
         raise CheckFailed(f"{job.arch}: {path.name} lost its embedded metadata on reload")
     par = _validated(rec, path, builder.file_session(path).run, parity.x, parity.ref, job.tolerance, parity.names,
-                     parity.ref_eval, job.n_cases, parity.ey, job.num_classes, job.trained)
+                     parity.ref_eval, job.n_cases, parity.ey, job.num_classes)
     if parity.subset is not None:
         rec["accuracy_n_samples"] = int(len(parity.subset))
     _say(job.progress, f"  {job.arch}: {path.name} {rec['status']}: max_abs {_fmt(par['max_abs'])}, "
@@ -475,13 +474,13 @@ def _publishable(stage: Path) -> None:
         os.chmod(f, (0o777 if f.is_dir() else 0o666) & ~umask)
 
 
-def _artifact_accuracy(ref_eval, logits, n_cases, ey, num_classes, trained) -> dict:
+def _artifact_accuracy(ref_eval, logits, n_cases, ey, num_classes) -> dict:
+    """The artifact's retention against eager, as measured: random-init weights are redacted once,
+    by the record (drift_edge.records.ArtifactRecord.from_producer), not here."""
     if logits is None or ey is None:
         return {"accuracy": None, "f1": None, "accuracy_delta": None, "top1_agreement": None, "logit_cosine": None}
     from ..retention import retention
     r = retention(ref_eval, logits[n_cases:], ey, num_classes)
-    if not trained:
-        r.update(accuracy=None, f1=None, accuracy_delta=None)
     r.pop("n_samples", None)
     return r
 

@@ -32,7 +32,7 @@ from .ir import IR_NAMES, bin_path
 from ...records import NOT_APPLIED, tolerance_field
 from ...errors import BadInput, storage_error
 from ...fileio import sha256_file
-from ...quantize.ladder import RANDOM_NOTE, shown_stats, tolerance_status
+from ...quantize.ladder import RANDOM_NOTE, tolerance_status
 from .int8 import nncf_int8
 #: precision of an int8 IR's non-quantised layers (front end, pooling, eltwise glue). Measured on a
 #: Sapphire-Rapids-class Xeon (edge DRIFT, batch 1): bf16 is 8-14 % faster than f32 at equal accuracy
@@ -75,7 +75,9 @@ def _ov_block(c, ver: dict) -> dict:
     return {"version": ver.get("openvino"), "telemetry_version": ver.get("openvino-telemetry"), **rec}
 
 
-def _retention(ref_eval, logits_eval, eval_y, num_classes, trained, tolerance_pts: float | None = None) -> dict:
+def _retention(ref_eval, logits_eval, eval_y, num_classes, tolerance_pts: float | None = None) -> dict:
+    """The variant's retention against fp32, as measured: random-init weights are redacted once,
+    by the record (drift_edge.records.ArtifactRecord.from_producer), not here."""
     from ...retention import retention
     if eval_y is None:
         from ...metrics import logit_cosine
@@ -84,9 +86,7 @@ def _retention(ref_eval, logits_eval, eval_y, num_classes, trained, tolerance_pt
                 "logit_cosine": logit_cosine(ref_eval, logits_eval)}
     r = retention(ref_eval, logits_eval, eval_y, num_classes, tolerance_pts=tolerance_pts)
     r.pop("n_samples", None)
-    r["retention"] = shown_stats(r.pop("stats"), trained)
-    if not trained:
-        r.update(accuracy=None, f1=None, accuracy_delta=None)
+    r["retention"] = r.pop("stats")
     return r
 
 
@@ -188,8 +188,7 @@ def _failed(rec: dict, exc: BaseException) -> dict:
 
 
 def _finish(rec: dict, xml: Path, c, job: OvJob, logits_eval) -> dict:
-    rec.update(_retention(job.val_ref[job.n_cases:], logits_eval, job.eval_y, job.num_classes,
-                          job.trained, job.tolerance_pts))
+    rec.update(_retention(job.val_ref[job.n_cases:], logits_eval, job.eval_y, job.num_classes, job.tolerance_pts))
     rec["sha256"], rec["bytes"] = sha256_file(xml), xml.stat().st_size
     rec["companions"] = _companions(xml)
     rec["openvino"] = _ov_block(c, job.ver)
