@@ -22,7 +22,7 @@ BAD = {
 
 
 def results_doc(tiny_exports):
-    from test_check import doc
+    from builders import check_doc as doc
     return doc()
 
 
@@ -64,7 +64,7 @@ def test_report_results(case, tmp_path, capsys):
 
 @pytest.mark.parametrize("case", [*CASES, "malformed"])
 def test_report_robustness(case, tiny_exports, tmp_path, capsys):
-    from test_check import doc
+    from builders import check_doc as doc
     res = tmp_path / "bench.json"
     d = doc()
     for r in d["results"]:

@@ -6,6 +6,10 @@ import pytest
 
 from drift_edge.check import calibrate, check, evaluate, exit_code, merge
 from drift_edge.profiles import load_profile
+
+from builders import check_doc as doc
+from builders import measured_retention as measured
+from builders import paired_retention as retention
 from cli_run import run
 
 
@@ -40,36 +44,10 @@ max_drop_pts = 1.0
 """
 
 
-def rec(runtime, precision, rounds50, rounds90=None, arch="drift", threads=2, **kw):
-    rounds90 = rounds90 or [x * 1.1 for x in rounds50]
-    p50 = sorted(rounds50)[len(rounds50) // 2]
-    r = {"arch": arch, "preset": "tiny", "runtime": runtime, "precision": precision, "threads": threads,
-         "batch": 1, "p50_ms": p50, "p90_ms": max(rounds90), "p99_ms": max(rounds90), "mean_ms": p50,
-         "std_ms": 0.0, "min_ms": min(rounds50), "cv": 0.01, "n_runs": 20 * len(rounds50),
-         "throughput_ips": 1e3 / p50, "peak_rss_mb": 60.0, "cold_start_ms": 10.0, "file_bytes": 1000,
-         "params": 1, "gflops": 0.01, "gflops_per_s": 1.0, "peak_fraction": 0.1, "noisy": False,
-         "oversubscribed": False, "weights": "trained", "artifact": "x", "status": "ok",
-         "round_p50_ms": list(rounds50), "round_p90_ms": list(rounds90), "accuracy_delta": None}
-    r.update(kw)
-    return r
 
 
-def measured(delta, n=2000):
-    """What check measures for an int8 variant whose accuracy moved by ``delta`` (a fraction):
-    the paired table on n held-out samples (b - c = the samples lost)."""
-    lost = round(-delta * n)
-    b, c = max(lost, 0), max(-lost, 0)
-    return retention(n - 100 - b - c, b, c, 100)
 
 
-def doc(fp32=(4.0, 4.0, 4.0), int8=(1.6, 1.6, 1.6), gemm_ms=25.0, delta=-0.005):
-    return {"schema_version": 1, "host": {"cpu_model": "test", "cores_logical": 2, "cores_physical": 2, "isa": {},
-                                          "versions": {}, "loadavg_before": [0, 0, 0], "loadavg_after": [0, 0, 0],
-                                          "gemm_gflops": {"2": 80.0}, "gemm_unit_ms": {"2": gemm_ms}},
-            "settings": {"preset": "tiny"},
-            "results": [rec("onnxruntime", "fp32", fp32),
-                        rec("onnxruntime", "int8-static", int8, accuracy_delta=delta,
-                            retention_measured=None if delta is None else measured(delta))]}
 
 
 @pytest.fixture
@@ -299,12 +277,6 @@ def test_coverage_budget_needs_a_threshold(tmp_path):
 
 
 # ---------------------------------------------------------------- accuracy budgets on the interval
-def retention(n11, b, c, n00):
-    """A trained record's retention as the export writes it (the fields check reads: the table)."""
-    n = n11 + b + c + n00
-    return {"n": n, "both_right": n11, "b": b, "c": c, "both_wrong": n00, "accuracy": (n11 + c) / n,
-            "reference_accuracy": (n11 + b) / n, "drop_pts": 100 * (b - c) / n, "top1_agreement": 0.99,
-            "kl_mean": 1e-4, "logit_cosine": 0.999, "verdict": None, "tolerance_pts": None}
 
 
 def acc_doc(cells, claimed=None, **kw):

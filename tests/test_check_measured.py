@@ -45,7 +45,8 @@ def trained(tmp_path_factory):
 
 def results_doc(export_dir, rec) -> dict:
     """A results file holding the int8 record with the manifest's retention (what bench carries)."""
-    from test_check import doc, rec as bench_rec
+    from builders import check_doc as doc
+    from builders import rounds_record as bench_rec
     d = doc(delta=None)
     d["results"] = [bench_rec("onnxruntime", "int8-static", (1.0, 1.0), arch="raw-only", threads=1,
                               artifact=str(export_dir / rec["path"]), sha256=rec["sha256"], status=rec["status"],

@@ -369,7 +369,7 @@ def test_a_significant_drop_on_the_target_fails_by_the_retention_rule(exported, 
 @pytest.mark.slow
 def test_an_emulated_host_says_so_and_no_latency_is_recorded_or_reported(exported, tmp_path, monkeypatch, capsys):
     from drift_edge.report import build_report
-    from tests.test_profile import _bench_for
+    from builders import bench_for
     monkeypatch.setenv("DRIFT_EDGE_EMULATED", "1")
     out = tmp_path / "xc.json"
     assert deploy("crosscheck", "--exports", exported / "exports", "--reference", exported / "ref",
@@ -382,7 +382,7 @@ def test_an_emulated_host_says_so_and_no_latency_is_recorded_or_reported(exporte
     assert all(r["timing_note"] == doc["timing_note"] and not any("ms" in k for k in r) for r in doc["rows"])
     assert {r["retention_reference_host"]["n"] for r in doc["rows"] if r["agreement"]} == {10}
     bench = tmp_path / "bench.json"
-    bench.write_text(json.dumps(_bench_for(exported / "exports", arch="raw-only")))
+    bench.write_text(json.dumps(bench_for(exported / "exports", arch="raw-only")))
     md = (build_report([bench], exported / "exports", tmp_path / "reports", "emu", crosscheck=out)
           / "report.md").read_text()
     section = md[md.index("## On the Arm target"):]

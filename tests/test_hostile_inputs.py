@@ -22,15 +22,13 @@ from drift_edge.commands._common import float_range, int_range, non_negative_flo
 from drift_edge.errors import BadInput, CheckFailed
 from drift_edge.fileio import MARKER, check_output_dir, replace_dir, staging_dir
 from drift_edge.models import create_model
+
+from builders import one_error_line, record, results_doc
 from cli_run import run
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def one_error_line(capsys) -> str:
-    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
-    assert len(err) == 1, err
-    return err[0]
 
 
 def tree(folder: Path) -> dict:
@@ -39,25 +37,8 @@ def tree(folder: Path) -> dict:
 
 
 # ------------------------------------------------------------------------------- fixtures
-def record(**kw):
-    r = {"arch": "drift", "preset": "tiny", "runtime": "onnxruntime", "precision": "fp32", "threads": 2,
-         "batch": 1, "p50_ms": 4.0, "p90_ms": 4.4, "p99_ms": 4.6, "mean_ms": 4.1, "std_ms": 0.1, "min_ms": 3.9,
-         "cv": 0.02, "n_runs": 60, "throughput_ips": 250.0, "peak_rss_mb": 60.0, "cold_start_ms": 10.0,
-         "file_bytes": 1000, "params": 200000, "gflops": 0.011, "gflops_per_s": 5.5, "peak_fraction": 0.1,
-         "noisy": False, "oversubscribed": False, "weights": "trained", "artifact": "model.onnx", "status": "ok",
-         "round_p50_ms": [4.0, 4.0, 4.0], "round_p90_ms": [4.4, 4.4, 4.4], "accuracy_delta": None}
-    r.update(kw)
-    return r
 
 
-def results_doc(*records):
-    return {"schema_version": 1,
-            "host": {"cpu_model": "test cpu", "hostname": "box", "cores_logical": 2, "cores_physical": 2, "isa": {},
-                     "versions": {}, "loadavg_before": [0, 0, 0], "loadavg_after": [0, 0, 0],
-                     "gemm_gflops": {"2": 80.0}, "gemm_unit_ms": {"2": 25.0}},
-            "settings": {"preset": "tiny"},
-            "results": list(records) or [record(), record(precision="int8-static", p50_ms=1.6, accuracy_delta=-0.005,
-                                                        round_p50_ms=[1.6, 1.6, 1.6], round_p90_ms=[1.8, 1.8, 1.8])]}
 
 
 PROFILE = """

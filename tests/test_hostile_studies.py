@@ -22,7 +22,7 @@ from drift_edge.profile.schema import validate_profile
 from drift_edge.robustness import schema as rob_mod
 from drift_edge.robustness import evaluate_predictions, retention_summary, validate_robustness
 from cli_run import run
-from test_hostile_inputs import one_error_line, results_doc
+from builders import one_error_line, results_doc
 
 HOST = {"cpu_model": "test cpu", "hostname": "box", "cores_logical": 2, "cores_physical": 2, "cores_usable": 2,
         "isa": {"avx2": True}, "machine": "x86_64", "host_class": "avx2", "versions": {}}

@@ -13,6 +13,8 @@ from drift_edge.profile.compare import compare
 from drift_edge.profile.layers import UNMAPPED, LayerMap, group_of, layer_of
 from drift_edge.profile.run import effective_peaks
 
+from builders import bench_for
+
 
 @pytest.mark.parametrize("path,layer,group", [
     ("enc_x.stem.0", "raw stem", "raw stem"),
@@ -183,32 +185,13 @@ def test_profile_without_exports_exits_2(tmp_path, capsys):
     assert "error" in capsys.readouterr().err
 
 
-def _bench_for(exports, arch="drift") -> dict:
-    """A bench document of plausible made-up latencies over ``exports`` (the report is tested
-    here, not the bench)."""
-    import torch
-    man = json.loads((exports / "tiny" / arch / "manifest.json").read_text())
-    results = []
-    for a in man["artifacts"]:
-        if a["runtime"] not in ("onnxruntime", "openvino") or not a.get("sha256"):
-            continue
-        p50 = 1.0 if a["precision"] == "fp32" else 0.6
-        results.append({"arch": arch, "preset": "tiny", "runtime": a["runtime"], "precision": a["precision"],
-                        "threads": 1, "batch": 1, "p50_ms": p50, "p90_ms": 1.2 * p50, "n_runs": 20, "cv": 0.02,
-                        "noisy": False, "oversubscribed": False, "status": a["status"], "weights": man["weights"],
-                        "artifact": str(exports / "tiny" / arch / a["path"]), "file_bytes": a["bytes"],
-                        "peak_rss_mb": 100.0, "variant": f"{a['runtime']}:{a['precision']}"})
-    host = {"hostname": "box", "cpu_model": "Test CPU", "cores_logical": 2, "cores_physical": 2, "cores_usable": 2,
-            "isa": {"avx2": True}, "versions": {"torch": torch.__version__}, "gemm_gflops": {"1": 50.0}}
-    return {"schema_version": 1, "host": host, "settings": {"mode": "quick", "rounds": 1, "batch": 1, "threads": [1]},
-            "results": results}
 
 
 @pytest.mark.slow
 def test_report_explains_why_int8_buys_what_it_buys(profiled, tiny_exports, tmp_path):
     from drift_edge.report import build_report
     bench = tmp_path / "bench.json"
-    bench.write_text(json.dumps(_bench_for(tiny_exports)))
+    bench.write_text(json.dumps(bench_for(tiny_exports)))
     prof = tmp_path / "profile.json"
     prof.write_text(json.dumps(profiled))
     d = build_report([bench], tiny_exports, tmp_path / "reports", "why", profile_results=prof)
@@ -236,7 +219,7 @@ def test_report_refuses_a_malformed_profile_and_writes_nothing(profiled, tiny_ex
     from drift_edge.errors import BadInput
     from drift_edge.report import build_report
     bench = tmp_path / "bench.json"
-    bench.write_text(json.dumps(_bench_for(tiny_exports)))
+    bench.write_text(json.dumps(bench_for(tiny_exports)))
     doc = copy.deepcopy(profiled)
     change(doc)
     prof = tmp_path / "profile.json"

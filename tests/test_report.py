@@ -10,45 +10,18 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 
 from drift_edge.cli import main
 from drift_edge.errors import BadInput
 from drift_edge.report import build_report, default_name
 from drift_edge.report.formatting import fmt_ms
 
-ARCHS = ("raw-only", "drift")
+from builders import report_bench_doc
+from builders import REPORT_ARCHS as ARCHS
+
 VARIANTS = ["torch:fp32", "torchscript:fp32", "onnxruntime:fp32", "torchscript:int8-static", "onnxruntime:int8-static"]
-THREADS = (1, 2)
-# a made-up but plausible latency per variant (ms, 1 thread) and architecture factor, all distinct
-BASE_MS = {("torch", "fp32"): 2.0, ("torchscript", "fp32"): 1.7, ("onnxruntime", "fp32"): 1.1,
-           ("torchscript", "int8-static"): 1.3, ("onnxruntime", "int8-static"): 0.7}
-ARCH_FACTOR = {"raw-only": 1.0, "ratio-only": 1.1, "concat-fusion": 1.9, "drift": 2.3}
 
 
-def _bench_doc(exports: Path, archs=ARCHS, hostname="report-box") -> dict:
-    """A bench results document over the given exports, with known latencies: what the report
-    is given, without timing anything (the real bench -> report path is the slow test below)."""
-    results = []
-    for arch in archs:
-        man = json.loads((exports / "tiny" / arch / "manifest.json").read_text())
-        recs = {(a["runtime"], a["precision"]): a for a in man["artifacts"]}
-        for (rt, pr), base in BASE_MS.items():
-            art = recs.get((rt, pr), {})
-            for t in THREADS:
-                p50 = round(base * ARCH_FACTOR[arch] / (1.0 + 0.6 * (t - 1)), 4)
-                noisy = (arch, rt, pr, t) == ("drift", "onnxruntime", "int8-static", 2)
-                results.append({"arch": arch, "preset": "tiny", "runtime": rt, "precision": pr, "threads": t,
-                                "batch": 1, "p50_ms": p50, "p90_ms": round(1.2 * p50, 4), "n_runs": 50,
-                                "cv": 0.2 if noisy else 0.02, "noisy": noisy, "oversubscribed": False,
-                                "status": art.get("status", "ok"), "weights": man["weights"],
-                                "artifact": str(exports / "tiny" / arch / art["path"]) if art else None,
-                                "file_bytes": art.get("bytes"), "peak_rss_mb": 150.0, "variant": f"{rt}:{pr}"})
-    host = {"hostname": hostname, "cpu_model": "Test CPU (2 cores)", "cores_logical": 2, "cores_physical": 2,
-            "cores_usable": 2, "isa": {"avx2": True}, "versions": {"torch": torch.__version__},
-            "loadavg_before": [0.1, 0.1, 0.1], "loadavg_after": [0.2, 0.1, 0.1], "gemm_gflops": {"1": 50.0, "2": 95.0}}
-    return {"schema_version": 1, "host": host, "settings": {"mode": "quick", "rounds": 1, "batch": 1,
-                                                            "threads": list(THREADS)}, "results": results}
 
 
 @pytest.fixture(scope="module")
@@ -59,7 +32,7 @@ def bench(tiny_exports, tmp_path_factory):
     exports = root / "exports"
     for arch in ARCHS:
         shutil.copytree(tiny_exports / "tiny" / arch, exports / "tiny" / arch)
-    doc = _bench_doc(exports)
+    doc = report_bench_doc(exports)
     path = root / "bench.json"
     path.write_text(json.dumps(doc))
     return {"root": root, "exports": exports, "json": path, "doc": doc}

@@ -13,8 +13,7 @@ from cli_run import run
 from drift_edge.crosscheck import validate_results
 from drift_edge.report import build_report
 from drift_edge.retention import compare
-from tests.test_profile import _bench_for
-from tests.test_report_target import _with_pte
+from builders import bench_for, with_pte
 
 
 def _retention(drop: int, n: int = 400) -> dict:
@@ -59,7 +58,7 @@ def crosscheck_doc(exports, *, emulated=False, passed=True, arch="drift") -> dic
 
 def _report(exports, tmp_path, doc, name="xc") -> str:
     bench = tmp_path / "bench.json"
-    bench.write_text(json.dumps(_bench_for(exports)))
+    bench.write_text(json.dumps(bench_for(exports)))
     xc = tmp_path / "crosscheck.json"
     xc.write_text(json.dumps(doc))
     d = build_report([bench], exports, tmp_path / "reports", name, crosscheck=xc)
@@ -84,7 +83,7 @@ def test_onnx_only_exports_with_crosscheck_results_get_the_section_and_its_table
 
 def test_onnx_only_exports_without_crosscheck_results_have_no_arm_section(tiny_exports, tmp_path):
     bench = tmp_path / "bench.json"
-    bench.write_text(json.dumps(_bench_for(tiny_exports)))
+    bench.write_text(json.dumps(bench_for(tiny_exports)))
     d = build_report([bench], tiny_exports, tmp_path / "reports", "x86", crosscheck=tmp_path / "absent.json")
     assert "On the Arm target" not in (d / "report.md").read_text()
 
@@ -113,7 +112,7 @@ def test_a_row_of_an_artifact_exported_again_since_is_marked_stale(tiny_exports,
 
 
 def test_pte_and_crosscheck_tables_stand_together(tiny_exports, tmp_path):
-    exports = _with_pte(tiny_exports, tmp_path)
+    exports = with_pte(tiny_exports, tmp_path)
     sec = _arm_section(_report(exports, tmp_path, crosscheck_doc(exports)))
     assert "**Artifacts to copy**" in sec and "**Checked on this CPU's kernels**" in sec
     assert "--runtime executorch" in sec and "drift-edge-runtime" in sec
@@ -122,7 +121,7 @@ def test_pte_and_crosscheck_tables_stand_together(tiny_exports, tmp_path):
 
 def test_the_report_command_reads_the_default_crosscheck_file(tiny_exports, tmp_path):
     bench = tmp_path / "bench.json"
-    bench.write_text(json.dumps(_bench_for(tiny_exports)))
+    bench.write_text(json.dumps(bench_for(tiny_exports)))
     (tmp_path / "reports").mkdir()
     (tmp_path / "reports" / "latest-crosscheck.json").write_text(json.dumps(crosscheck_doc(tiny_exports)))
     assert run("report", "--results", bench, "--exports", tiny_exports, "--name", "dflt") == 0
@@ -165,7 +164,7 @@ def test_a_hostile_crosscheck_file_is_refused_in_one_line_and_nothing_is_written
     doc = crosscheck_doc(tiny_exports)
     change(doc)
     bench, xc = tmp_path / "bench.json", tmp_path / "bad.json"
-    bench.write_text(json.dumps(_bench_for(tiny_exports)))
+    bench.write_text(json.dumps(bench_for(tiny_exports)))
     xc.write_text(json.dumps(doc))
     assert run("report", "--results", bench, "--exports", tiny_exports, "--out", tmp_path / "reports", "--name", "r",
                "--crosscheck", xc) == 2
@@ -177,7 +176,7 @@ def test_a_hostile_crosscheck_file_is_refused_in_one_line_and_nothing_is_written
 @pytest.mark.parametrize("text", ["{not json", '{"kind": "drift-edge crosscheck", "rows": [NaN]}', "[]"])
 def test_a_crosscheck_file_that_is_not_one_is_refused(tiny_exports, tmp_path, capsys, text):
     bench, xc = tmp_path / "bench.json", tmp_path / "bad.json"
-    bench.write_text(json.dumps(_bench_for(tiny_exports)))
+    bench.write_text(json.dumps(bench_for(tiny_exports)))
     xc.write_text(text)
     assert run("report", "--results", bench, "--exports", tiny_exports, "--out", tmp_path / "reports", "--name", "r",
                "--crosscheck", xc) == 2

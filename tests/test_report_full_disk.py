@@ -10,7 +10,8 @@ import shutil
 import pytest
 
 from cli_run import run
-from test_report import ARCHS, _bench_doc
+from builders import REPORT_ARCHS as ARCHS
+from builders import report_bench_doc
 
 
 @pytest.fixture(scope="module")
@@ -18,7 +19,7 @@ def bench(tiny_exports, tmp_path_factory):
     root = tmp_path_factory.mktemp("report-full-disk")
     for arch in ARCHS:
         shutil.copytree(tiny_exports / "tiny" / arch, root / "exports" / "tiny" / arch)
-    (root / "bench.json").write_text(json.dumps(_bench_doc(root / "exports")))
+    (root / "bench.json").write_text(json.dumps(report_bench_doc(root / "exports")))
     return root
 
 
