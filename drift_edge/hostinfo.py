@@ -285,6 +285,21 @@ def cpu_model() -> str:
     return _cpuinfo()[0]
 
 
+#: the most threads drift-edge runs a variant at, or reads a measurement of, on any host (a 1-16
+#: sweep fits on every host; 4x oversubscription of a 64-core one does too): one ceiling for the
+#: CLI, profiles, results files and the deploy loader
+MAX_THREADS = 256
+
+
+def usable_cores() -> int:
+    """The cores this process may run on: its CPU affinity, where the OS has one (Linux), else
+    every logical core."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
+
+
 def core_counts() -> dict[str, int]:
     logical = os.cpu_count() or 1
     try:
@@ -292,11 +307,7 @@ def core_counts() -> dict[str, int]:
         physical = psutil.cpu_count(logical=False) or logical
     except Exception:  # noqa: BLE001
         physical = logical
-    try:
-        usable = len(os.sched_getaffinity(0))
-    except AttributeError:
-        usable = logical
-    return {"cores_logical": logical, "cores_physical": physical, "cores_usable": usable}
+    return {"cores_logical": logical, "cores_physical": physical, "cores_usable": usable_cores()}
 
 
 #: the libraries whose versions a results file, a manifest and a checkpoint record

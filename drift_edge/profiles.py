@@ -24,9 +24,9 @@ from .catalog import info as backend_info
 from .catalog import runtimes
 from .bench.stats import PRESETS as MODES
 from .errors import BadInput
+from .hostinfo import MAX_THREADS
 
 PROFILE_DIR = Path(__file__).resolve().parent / "profile_data"
-MAX_THREADS = 4096
 MAX_BATCH = 65536
 MEASURE_INT_MAX = {"rounds": 1000, "remeasure_rounds": 1000, "gemm_n": 16384, "warmup_runs": 10 ** 6,
                    "min_runs": 10 ** 7}

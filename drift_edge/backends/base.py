@@ -3,7 +3,6 @@ runtime package satisfies, thread-count checks and batched running. numpy and th
 library only: importing this (and the registry) imports no runtime."""
 from __future__ import annotations
 
-import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -12,12 +11,11 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 
 from ..errors import BadInput
+from ..hostinfo import MAX_THREADS, usable_cores
 
 if TYPE_CHECKING:
     from ..artifacts import Artifact
 
-#: hard ceiling on a thread count, whatever the host
-MAX_THREADS = 256
 
 
 @dataclass
@@ -128,17 +126,10 @@ class ExportJob:
         return self.options.get(name, default)
 
 
-def _usable_cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
-
-
 def thread_limit() -> int:
     """The largest thread count accepted: 4x the usable cores, at least 16 (so a 1-16 sweep runs,
     oversubscribed, on any host), at most :data:`MAX_THREADS`."""
-    return min(MAX_THREADS, max(16, 4 * _usable_cores()))
+    return min(MAX_THREADS, max(16, 4 * usable_cores()))
 
 
 def check_threads(threads, what: str = "threads") -> int | None:
@@ -149,7 +140,7 @@ def check_threads(threads, what: str = "threads") -> int | None:
         raise BadInput(f"{what} must be a positive integer, got {threads!r}")
     limit = thread_limit()
     if not 1 <= int(threads) <= limit:
-        raise BadInput(f"{what} {threads} is outside 1..{limit} (4x the {_usable_cores()} usable cores, "
+        raise BadInput(f"{what} {threads} is outside 1..{limit} (4x the {usable_cores()} usable cores, "
                        f"at least 16, at most {MAX_THREADS})")
     return int(threads)
 

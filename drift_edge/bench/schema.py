@@ -15,6 +15,7 @@ from . import SCHEMA_VERSION
 from ..artifacts import PRECISIONS as _ARTIFACT_PRECISIONS
 from ..catalog import BUILTIN_RUNTIMES, runtimes
 from ..catalog import info as backend_info
+from ..hostinfo import MAX_THREADS
 from ..records import is_finite_number, is_int
 from ..retention import VERDICTS
 from ..retention import document_problems as retention_problems
@@ -183,7 +184,6 @@ REQUIRED_HOST = ("cpu_model", "cores_logical", "cores_physical", "isa", "version
 
 
 # Bounds of the identity fields: beyond them a document is not a real measurement.
-MAX_THREADS = 4096
 MAX_BATCH = 65536
 MAX_ERRORS = 20
 

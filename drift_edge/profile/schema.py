@@ -12,8 +12,8 @@ from __future__ import annotations
 
 from reprlib import repr as _short
 
-from ..bench.schema import MAX_THREADS
 from ..bench.schema import _host_problems       # the one check of a host block (cpu_model, cores, isa...)
+from ..hostinfo import MAX_THREADS
 from ..records import is_finite_number, is_int
 from .run import KIND, MAX_RUNS, SCHEMA_VERSION
 
