@@ -176,3 +176,35 @@ def check_doc(fp32=(4.0, 4.0, 4.0), int8=(1.6, 1.6, 1.6), gemm_ms: float = 25.0,
                       rounds_record("onnxruntime", "int8-static", int8, accuracy_delta=delta,
                                     retention_measured=None if delta is None else measured_retention(delta))],
                      host=host, settings={"preset": "tiny"})
+
+
+# ------------------------------------------------------------------------------ ONNX files
+def export_onnx(model, path, input_shape):
+    """``model`` as a dynamo-exported fp32 ONNX file (input ``bands``, output ``logits``, batch
+    dimension dynamic) at ``path``."""
+    import warnings
+
+    import torch
+    x = torch.rand(2, *input_shape[1:])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        torch.onnx.export(model, (x,), str(path), dynamo=True, input_names=["bands"], output_names=["logits"],
+                          dynamic_shapes={"x": {0: torch.export.Dim("N")}}, verbose=False)
+    return path
+
+
+def quantize_onnx_static(fp32_path, out_path, calib_x):
+    """An int8-static (QDQ) ONNX file of ``fp32_path`` calibrated on ``calib_x`` [N, B, H, W], with
+    ONNX Runtime's own quantiser and its defaults: a real int8 graph, whatever it computes."""
+    import numpy as np
+    from onnxruntime.quantization import CalibrationDataReader, QuantFormat, quantize_static
+
+    class Reader(CalibrationDataReader):
+        def __init__(self):
+            self.samples = iter([{"bands": np.ascontiguousarray(calib_x[i:i + 1], dtype=np.float32)}
+                                 for i in range(len(calib_x))])
+
+        def get_next(self):
+            return next(self.samples, None)
+    quantize_static(str(fp32_path), str(out_path), Reader(), quant_format=QuantFormat.QDQ)
+    return out_path

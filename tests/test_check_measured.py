@@ -7,6 +7,7 @@ import hashlib
 import json
 import shutil
 
+import numpy as np
 import onnx
 import pytest
 import torch
@@ -65,7 +66,7 @@ def test_the_measurement_matches_what_the_export_recorded(trained):
 
 @pytest.mark.slow
 def test_an_int8_file_that_answers_one_class_fails_although_its_manifest_claims_no_drop(trained, tmp_path, capsys):
-    from test_quantize import export_onnx
+    from builders import export_onnx, quantize_onnx_static
     root, model = trained
     exports = tmp_path / "exports"
     shutil.copytree(root / "exports", exports)
@@ -74,7 +75,9 @@ def test_an_int8_file_that_answers_one_class_fails_although_its_manifest_claims_
     with torch.no_grad():
         broken.head[-1].bias[1] += 1e4            # always "oil"
     tmp_onnx = export_onnx(broken, tmp_path / "broken.onnx", broken.config.input_shape)
-    onnx.save(onnx.load(str(tmp_onnx)), str(d / "model.int8-static.onnx"))    # weights inside the file
+    calib = np.random.default_rng(0).uniform(0.02, 0.6, (8, *broken.config.input_shape[1:])).astype(np.float32)
+    tmp_int8 = quantize_onnx_static(tmp_onnx, tmp_path / "broken.int8.onnx", calib)    # an int8 graph (the census)
+    onnx.save(onnx.load(str(tmp_int8)), str(d / "model.int8-static.onnx"))    # weights inside the file
     man = json.loads((d / "manifest.json").read_text())
     rec = next(a for a in man["artifacts"] if a["precision"] == "int8-static" and a["runtime"] == "onnxruntime")
     data = (d / rec["path"]).read_bytes()
