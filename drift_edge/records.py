@@ -366,7 +366,8 @@ class Verdict:
     budget: str
     kind: str
     arch: str
-    variant: str                      # "runtime:precision"
+    runtime: str
+    precision: str
     threads: int | None
     metric: str
     budget_value: float | None
@@ -401,6 +402,7 @@ class Verdict:
         if unknown:
             raise InternalError(f"a verdict with fields no Verdict has: {', '.join(sorted(unknown))}")
         kw = {k: d.get(k) for k in (*VERDICT_FIELDS, *VERDICT_DETAILS) if k in d}
+        kw["runtime"], _, kw["precision"] = str(kw.pop("variant", "")).partition(":")   # the file's "rt:prec"
         for k in ("drop_ci_pts", "host_classes"):
             if isinstance(kw.get(k), list):
                 kw[k] = tuple(kw[k])
@@ -423,6 +425,10 @@ class Verdict:
         return (self.budget, self.arch, self.variant, self.threads, self.metric)
 
     @property
+    def variant(self) -> str:
+        """``runtime:precision``, as results files and profiles name a variant."""
+        return f"{self.runtime}:{self.precision}"
+
+    @property
     def runtime_precision(self) -> tuple[str, str]:
-        rt, _, prec = self.variant.partition(":")
-        return rt, prec
+        return self.runtime, self.precision

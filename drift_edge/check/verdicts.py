@@ -40,20 +40,19 @@ def round_metric(rec: BenchRecord, metric: str) -> float | None:
     return getattr(rec, f"{metric}_ms")
 
 
-def _v(variant) -> str:
-    return ":".join(variant)
-
-
-def _verdict(b: Budget, arch, variant, threads, metric, limit, measured, unit, **extra) -> dict:
+def _verdict(budget: Budget, arch, variant, threads, metric, limit, measured, unit, **details) -> Verdict:
+    """The verdict of ``measured`` against ``limit`` (missing where nothing was measured), with the
+    ``details`` it states (:data:`drift_edge.records.VERDICT_DETAILS`)."""
     if measured is None:
         status = MISSING
         margin = None
     else:
         status = PASS if measured <= limit else FAIL
         margin = (limit - measured) / limit if limit else None
-    return {"budget": b.label, "kind": b.kind, "arch": arch, "variant": _v(variant), "threads": threads,
-            "metric": metric, "budget_value": limit, "measured": measured, "unit": unit,
-            "margin": margin, "verdict": status, "source": b.source, **extra}
+    runtime, precision = variant
+    return Verdict(budget=budget.label, kind=budget.kind, arch=arch, runtime=runtime, precision=precision,
+                   threads=threads, metric=metric, budget_value=limit, measured=measured, unit=unit, margin=margin,
+                   verdict=status, source=budget.source).updated(**details)
 
 
 def evaluate(profile: Profile, doc: dict) -> list[Verdict]:
@@ -73,16 +72,13 @@ def evaluate(profile: Profile, doc: dict) -> list[Verdict]:
         elif groups[b.label][0] is b and not any(o.holds_for(cls) for o in groups[b.label]):
             stated = sorted({c for o in groups[b.label] for c in (o.host_classes or ())})
             for v in _budget_verdicts(b, doc):
-                v.update(verdict=NO_BUDGET, budget_value=None, margin=None, host_class=cls,
-                         note=f"no budget for host class {cls}: stated for {', '.join(stated)} only; "
-                              "measured, not judged")
-                out.append(v)
-    for v in out:
-        v.setdefault("host_class", cls)
-    return [Verdict.from_dict(v) for v in out]
+                out.append(v.updated(verdict=NO_BUDGET, budget_value=None, margin=None, host_class=cls,
+                                     note=f"no budget for host class {cls}: stated for {', '.join(stated)} only; "
+                                          "measured, not judged"))
+    return [v if "host_class" in v.stated else v.updated(host_class=cls) for v in out]
 
 
-def _budget_verdicts(b: Budget, doc: dict) -> list[dict]:
+def _budget_verdicts(b: Budget, doc: dict) -> list[Verdict]:
     idx = _index(doc)
     host = doc.get("host", {})
     out = []
@@ -120,28 +116,26 @@ def _budget_verdicts(b: Budget, doc: dict) -> list[dict]:
                                               reference_ms=ref_val), r)
                     out.append(v)
     if b.kind in ("absolute", "relative"):
-        for v in out:
-            _off_target(v, idx, host)
+        out = [_off_target(v, idx, host) for v in out]
     if b.host_classes is not None:
-        for v in out:
-            v["host_classes"] = list(b.host_classes)
+        out = [v.updated(host_classes=tuple(b.host_classes)) for v in out]
     return out
 
 
-def _off_target(v: dict, idx: dict, host: dict) -> None:
+def _off_target(v: Verdict, idx: dict, host: dict) -> Verdict:
     """A latency measured off its runtime's target CPU (an ExecuTorch ``.pte`` timed on x86) or on
     an emulated host is shown, never judged: :data:`NO_BUDGET`, with the record's label (else the
     host's, drift_edge.catalog.host_latency_note) as the reason."""
     from ..catalog import host_latency_note
-    if v["verdict"] not in (PASS, FAIL):
-        return
-    rt = v["variant"].split(":")[0]
-    r = idx.get((v["arch"], *v["variant"].split(":"), v["threads"]))
-    note = (r.latency_note if r is not None else None) or host_latency_note(rt, host)   # emulated host, off-target
-    if note:
-        v.update(verdict=NO_BUDGET, margin=None,
-                 note=f"measured off target ({note}): a latency budget of {rt} is judged only on results from "
-                      "its target CPU (bench it there and give those results)")
+    if v.verdict not in (PASS, FAIL):
+        return v
+    r = idx.get((v.arch, v.runtime, v.precision, v.threads))
+    note = (r.latency_note if r is not None else None) or host_latency_note(v.runtime, host)   # emulated, off-target
+    if not note:
+        return v
+    return v.updated(verdict=NO_BUDGET, margin=None,
+                     note=f"measured off target ({note}): a latency budget of {v.runtime} is judged only on results "
+                          "from its target CPU (bench it there and give those results)")
 
 
 def paired_counts(retention) -> tuple[int, int, int, int] | None:
@@ -161,7 +155,7 @@ def _any_threads(idx: dict[tuple, BenchRecord], arch: str, var) -> BenchRecord |
     return next((r for (a, rt, pr, _), r in idx.items() if (a, rt, pr) == (arch, *var)), None)
 
 
-def _accuracy_verdict(b: Budget, arch: str, var, r: BenchRecord | None) -> dict:
+def _accuracy_verdict(b: Budget, arch: str, var, r: BenchRecord | None) -> Verdict:
     """An accuracy budget judged like the export judges its tolerance (drift_edge.retention.verdict)
     on the paired counts check measured (``retention_measured``): within the budget -> pass;
     beyond it and significantly so (the 95 % interval of the drop above the budget and exact
@@ -171,33 +165,34 @@ def _accuracy_verdict(b: Budget, arch: str, var, r: BenchRecord | None) -> dict:
     tol = float(b.max_drop_pts)
     status = None if r is None else r.status
     if r is not None and r.weights == "random-init":
-        v = _verdict(b, arch, var, None, "accuracy_drop", tol, None, "pts", status=status)
-        v.update(verdict=NA, note="random-init weights: accuracy retention is not meaningful")
-        return v
+        return _verdict(b, arch, var, None, "accuracy_drop", tol, None, "pts", status=status).updated(
+            verdict=NA, note="random-init weights: accuracy retention is not meaningful")
     cells = None if r is None else paired_counts(r.retention_measured)
     claimed = None if r is None else paired_counts(r.retention)
     if cells is None:
         v = _verdict(b, arch, var, None, "accuracy_drop", tol, None, "pts", status=status, rule="measured")
         if r is not None:
-            v["note"] = ("not measured by check: accuracy budgets are judged on the variant's own predictions on the "
-                         "export's held-out samples (give --exports DIR with this export), never on the manifest's "
-                         "claim" + (f" (which says {100.0 * (claimed[1] - claimed[2]) / sum(claimed):.2f} pts)"
-                                    if claimed else ""))
+            v = v.updated(note="not measured by check: accuracy budgets are judged on the variant's own predictions on "
+                               "the export's held-out samples (give --exports DIR with this export), never on the "
+                               "manifest's claim"
+                               + (f" (which says {100.0 * (claimed[1] - claimed[2]) / sum(claimed):.2f} pts)"
+                                  if claimed else ""))
         return v
     j = Judgement.of_table(*cells, tolerance_pts=tol)
-    v = _verdict(b, arch, var, None, "accuracy_drop", tol, j.drop_pts, "pts", status=status, rule="interval")
-    v.update(n=j.n, b=j.b, c=j.c, drop_ci_pts=list(j.drop_ci_pts), mcnemar_p=j.mcnemar_p, source="measured by check")
+    v = _verdict(b, arch, var, None, "accuracy_drop", tol, j.drop_pts, "pts", status=status, rule="interval",
+                 n=j.n, b=j.b, c=j.c, drop_ci_pts=tuple(j.drop_ci_pts), mcnemar_p=j.mcnemar_p)
+    v = v.updated(source="measured by check",
+                  verdict={"ok": PASS, "failed-tolerance": FAIL}.get(j.verdict, INCONCLUSIVE))
     if claimed is not None:
-        v["claimed_drop_pts"] = 100.0 * (claimed[1] - claimed[2]) / sum(claimed)
-    v["verdict"] = {"ok": PASS, "failed-tolerance": FAIL}.get(j.verdict, INCONCLUSIVE)
+        v = v.updated(claimed_drop_pts=100.0 * (claimed[1] - claimed[2]) / sum(claimed))
     if j.verdict == "inconclusive":
-        v["n_to_decide"] = j.n_to_decide
+        v = v.updated(n_to_decide=j.n_to_decide)
     if j.verdict != "ok":
-        v["note"] = j.explain(against="budget", inconclusive_means=", so it does not fail the check")
+        v = v.updated(note=j.explain(against="budget", inconclusive_means=", so it does not fail the check"))
     return v
 
 
-def _coverage_verdicts(b: Budget, arch: str, var, idx: dict) -> list[dict]:
+def _coverage_verdicts(b: Budget, arch: str, var, idx: dict) -> list[Verdict]:
     """How much of the graph really runs in int8, from the export's census (carried on every bench
     record of the variant): the int8 share of the MACs, and the float convolutions ONNX Runtime's
     optimised graph keeps that the accuracy fallback did not ask for."""
@@ -213,22 +208,18 @@ def _coverage_verdicts(b: Budget, arch: str, var, idx: dict) -> list[dict]:
         n = None if r is None else r.float_conv_unexpected
         out.append(_verdict(b, arch, var, None, "float_convs", float(b.max_float_convs),
                             None if n is None else float(n), "convs"))
-    for v in out:
-        if r is None:
-            v["note"] = "no bench record of this variant"
-        elif v["measured"] is None:
-            v["note"] = "the export records no int8 census for this artifact"
-    return out
+    if r is None:
+        return [v.updated(note="no bench record of this variant") for v in out]
+    return [v.updated(note="the export records no int8 census for this artifact") if v.measured is None else v
+            for v in out]
 
 
-def _with_status(v: dict, r: BenchRecord | None) -> dict:
-    if r is not None:
-        v["status"] = r.status
-        v["noisy"] = r.noisy
-        v["rounds"] = len(r.round_p50_ms or [])
-        if r.status == "failed-bench":
-            v["verdict"] = FAIL
-            v["note"] = f"could not be measured: {r.error}"
+def _with_status(v: Verdict, r: BenchRecord | None) -> Verdict:
+    if r is None:
+        return v
+    v = v.updated(status=r.status, noisy=r.noisy, rounds=len(r.round_p50_ms or []))
+    if r.status == "failed-bench":
+        v = v.updated(verdict=FAIL, note=f"could not be measured: {r.error}")
     return v
 
 
