@@ -113,6 +113,17 @@ def _umask() -> int:
     return mask
 
 
+def publish(*paths: str | os.PathLike, tree: bool = False) -> None:
+    """Give files and folders the tool wrote the permissions a plain write would have given them
+    (0666 / 0777 less the umask): mkstemp and mkdtemp make 0600 / 0700, and an export or a report
+    is meant to be read, copied and deployed by others. ``tree``: each folder's contents too.
+    The one place output permissions are set."""
+    umask = _umask()
+    for p in map(Path, paths):
+        for q in ([p, *p.rglob("*")] if tree and p.is_dir() else [p]):
+            os.chmod(q, (0o777 if q.is_dir() else 0o666) & ~umask)
+
+
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -122,7 +133,7 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual permissions
+        publish(tmp)
         os.replace(tmp, path)
     except BaseException as e:
         if os.path.exists(tmp):
@@ -420,7 +431,7 @@ def staging_dir(final: Path, *, kind: str = "output") -> Path:
     remove_stale_staging(final)
     stage = Path(tempfile.mkdtemp(prefix=f".{final.name}{_STAGING}", dir=final.parent))
     try:
-        os.chmod(stage, 0o777 & ~_umask())  # mkdtemp makes 0700
+        publish(stage)
         write_marker(stage, kind)
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import importlib
 import json
-import os
 import shutil
 import sys
 import time
@@ -18,7 +17,7 @@ from .. import catalog
 from ..backends.base import ExportJob
 from ..errors import BadInput, CheckFailed, InternalError, StorageError, storage_error, storage_message
 from ..records import ArtifactRecord
-from ..fileio import atomic_write_json, check_output_dir, replace_dir, sha256_file, staging_dir
+from ..fileio import atomic_write_json, check_output_dir, publish, replace_dir, sha256_file, staging_dir
 from .manifest import CHECKPOINT_NAME, build_manifest, metadata_json, model_metadata
 from .validate import edge_cases, failure_table, tolerance_for, validate_artifact, with_cases_subset
 
@@ -344,7 +343,7 @@ def _export_arch(arch, preset, out, *, checkpoint, formats, quantize, random_ini
                                   exported_with=library_versions())
         atomic_write_json(stage / "manifest.json", manifest)
         _reopen(stage)
-        _publishable(stage)
+        publish(stage, tree=True)
         _keep_what_the_old_export_has(final, manifest)
         replace_dir(stage, final, force=force)
     except BaseException as e:
@@ -462,16 +461,6 @@ def _reopen(stage: Path) -> None:
             if why is not None:
                 raise InternalError(f"{stage / rec.path}: the signature the export wrote does not verify ({why})")
     export.checkpoint()
-
-
-def _publishable(stage: Path) -> None:
-    """mkdtemp/mkstemp create 0700/0600 entries; an export is meant to be copied and deployed,
-    so give the directory and its files the permissions the umask allows."""
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(stage, 0o777 & ~umask)
-    for f in stage.rglob("*"):
-        os.chmod(f, (0o777 if f.is_dir() else 0o666) & ~umask)
 
 
 def _artifact_accuracy(ref_eval, logits, n_cases, ey, num_classes) -> dict:

@@ -9,8 +9,8 @@ from pathlib import Path
 
 from ..console import skipped_lines
 from ..errors import BadInput, StorageError, storage_error, storage_message
-from ..fileio import (atomic_write_json, atomic_write_text, check_output_dir, missing_parents, remove_empty_dirs,
-                      replace_dir, staging_dir)
+from ..fileio import (atomic_write_json, atomic_write_text, check_output_dir, missing_parents, publish,
+                      remove_empty_dirs, replace_dir, staging_dir)
 from . import accuracy as acc
 from .document import Banner, Image, ReportDoc, Section
 from .target import arm_target_section, load_crosscheck
@@ -302,9 +302,7 @@ def build_report(results_paths, exports_dir, out_dir, name=None, profiles=None, 
         atomic_write_json(stage / "results.json", out)
         atomic_write_text(stage / "report.md", render_markdown(doc))
         atomic_write_text(stage / "index.html", render_html(doc, stage))
-        for f in stage.iterdir():
-            os.chmod(f, 0o644)
-        os.chmod(stage, 0o755)
+        publish(stage, tree=True)
         replace_dir(stage, final, force=force, flag="--out/--name")
     except BaseException as e:
         import shutil

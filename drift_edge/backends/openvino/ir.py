@@ -24,7 +24,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 from ...errors import BadInput
-from ...fileio import sha256_file
+from ...fileio import publish, sha256_file
 from ...telemetry import disable_telemetry
 from .availability import reason_of
 
@@ -81,10 +81,7 @@ def save_ir(model, xml_path: str | os.PathLike, metadata: dict) -> dict:
         ov.save_model(model, str(t_xml), compress_to_fp16=False)  # same weights, now with their hash inside
         if sha256_file(t_bin) != digest:
             raise RuntimeError("openvino.save_model wrote different weights on a second save; cannot embed their hash")
-        umask = os.umask(0)
-        os.umask(umask)
-        for f in (t_bin, t_xml):
-            os.chmod(f, 0o666 & ~umask)
+        publish(t_bin, t_xml)
         final_bin = bin_path(xml_path)
         os.replace(t_bin, final_bin)
         os.replace(t_xml, xml_path)

@@ -48,6 +48,7 @@
 from __future__ import annotations
 
 from ...errors import storage_error
+from ...fileio import publish
 
 import copy
 import os
@@ -225,9 +226,7 @@ def compile_package(ep, path, metadata_json: str, *, freezing: bool = True, thre
         _add_extra_file(tmp, PT2_METADATA_FILE, metadata_json)
         with open(tmp, "rb") as f:
             os.fsync(f.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
+        publish(tmp)
         os.replace(tmp, path)
     finally:
         shutil.rmtree(tmpdir, ignore_errors=True)
