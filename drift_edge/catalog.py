@@ -77,6 +77,10 @@ class BackendInfo:
     requires: tuple[str, ...] = ()
     int8_requires: tuple[str, ...] = ()
     int8_knobs: tuple[str, ...] = ()
+    #: ``"module:function"`` of a probe ``() -> (ok, why)`` that says, without raising and before any
+    #: worker starts, whether the runtime can run on this host (None: it comes with drift-edge's own
+    #: dependencies)
+    availability: str | None = None
 
     @property
     def build_module(self) -> str:
@@ -113,7 +117,8 @@ _BUILTIN = (
                 artifacts={"fp32": "model.xml", "bf16": "model.xml", "int8-static": "model.int8-static.xml"},
                 builtin=True, order=4, marker="v",
                 colors={"fp32": "#bcbddc", "bf16": "#807dba", "int8-static": "#3f007d"},
-                default_format=True, profiled=True, builder=f"{_B}.openvino.build", requires=("onnx",)),
+                default_format=True, profiled=True, builder=f"{_B}.openvino.build", requires=("onnx",),
+                availability=f"{_B}.openvino.availability:openvino_available"),
     BackendInfo("pt2", f"{_B}.pt2.session", ("fp32", "int8-static"), "PyTorch AOTInductor (.pt2)",
                 suffixes=(".pt2",), format="pt2", runs_code=True, torch_threads=True,
                 artifacts={"fp32": "model.pt2", "int8-static": "model.int8-static.pt2"}, builtin=True,
@@ -127,7 +132,7 @@ _BUILTIN = (
                 artifacts={"fp32": "model.pte", "int8-static": "model.int8-static.pte"}, builtin=True,
                 target_machines=("aarch64", "arm64"), off_target="x86 XNNPACK, not the Arm target",
                 order=5, marker="P", colors={"fp32": "#fdae6b", "int8-static": "#e6550d"}, profiled=True,
-                builder=f"{_B}.executorch.build"),
+                builder=f"{_B}.executorch.build", availability=f"{_B}.executorch.availability:runtime_available"),
 )
 
 #: the built-in runtime names: every runtime, and those of artifact files (eager ``torch`` runs the checkpoint)

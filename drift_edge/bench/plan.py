@@ -60,22 +60,21 @@ def plan_rounds(jobs: list, rounds: int) -> list[list]:
     return out
 
 
-#: how the parent knows, before it starts a worker, that a runtime cannot run on this host: the
-#: backend's availability probe, ``(ok, why)``, never raising, cached per process. The other
-#: runtimes come with drift-edge's own dependencies; a worker still reports any that will not load.
-AVAILABILITY = {"executorch": ("drift_edge.backends.executorch.availability", "runtime_available"),
-                "openvino": ("drift_edge.backends.openvino.availability", "openvino_available")}
-
-
 def unavailable(runtimes) -> dict[str, str]:
-    """Why each of ``runtimes`` that cannot run here cannot (:data:`AVAILABILITY`), by runtime."""
+    """Why each of ``runtimes`` that cannot run here cannot, by runtime: its backend's availability
+    probe (``catalog.BackendInfo.availability``, ``(ok, why)``, never raising, cached per process),
+    asked in the parent before any worker starts. Runtimes without a probe come with drift-edge's
+    own dependencies; a worker still reports any that will not load."""
+    from .. import catalog
     out = {}
     for rt in dict.fromkeys(runtimes):
-        if rt in AVAILABILITY:
-            module, fn = AVAILABILITY[rt]
-            ok, why = getattr(importlib.import_module(module), fn)()
-            if not ok:
-                out[rt] = why
+        info = catalog.info(rt)
+        if info is None or info.availability is None:
+            continue
+        module, fn = info.availability.split(":")
+        ok, why = getattr(importlib.import_module(module), fn)()
+        if not ok:
+            out[rt] = why
     return out
 
 

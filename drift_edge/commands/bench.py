@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from .. import catalog
 from ..bench.rounds import MAX_ROUNDS
 from ._common import add_arch, add_json, add_preset, add_trust_code, int_range
 
@@ -37,7 +38,8 @@ def add_arguments(p):
                    help="export root holding <preset>/<arch>/manifest.json (default: exports)")
     add_preset(p)
     add_arch(p)
-    p.add_argument("--runtime", default=None, help="torch,torchscript,onnxruntime (default: all)")
+    p.add_argument("--runtime", default=None,
+                   help=f"runtimes, comma separated, of {','.join(catalog.runtimes())} (default: all)")
     p.add_argument("--precision", default=None, help="fp32,int8-dynamic,int8-static (default: all)")
     p.add_argument("--threads", default=None,
                    help="thread counts, comma separated (default: 2 where $CI is set, else 1,2)")

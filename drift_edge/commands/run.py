@@ -299,11 +299,12 @@ def _run_study(args, study: tuple[str, list[str]], threads, stage, skipped: list
     are appended to ``skipped`` as ``(preset, arch, runtime, precision, reason)``."""
     from ..bench.runner import format_table, run_bench, save_results
     from ..export import export_arch
+    from ..export.pipeline import DEFAULT_FORMATS
     preset, archs = study
     stage(f"latency study: export {', '.join(archs)} ({preset}, RANDOM-INIT weights, latency only)")
     for arch in archs:
         manifest = export_arch(arch, preset, args.exports, quantize="static", random_init=True, data=args.data,
-                               formats=("torchscript", "onnx", "openvino"), force=args.force, progress=False)
+                               formats=DEFAULT_FORMATS, force=args.force, progress=False)
         skipped += [(preset, arch, a.runtime, a.precision, a.why_not_ok)
                     for a in map(ArtifactRecord.from_dict, manifest["artifacts"]) if a.status == "skipped"]
     stage(f"latency study: bench {preset} ({', '.join(archs)})")
