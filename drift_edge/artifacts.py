@@ -31,10 +31,11 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .errors import BadInput
 from .census import census_mismatch, onnx_op_types
 from .embedded import (ONNX_METADATA_KEY, OPENVINO_RT_KEY, PT2_METADATA_FILE, TS_EXTRA_FILE, load_onnx_proto,
                        parse_ir_xml, read_metadata, runtime_of)
+from .errors import BadInput
+from .fileio import sha256_file
 from .records import (PRECISIONS, RUNTIMES, SHA256_HEX, ArtifactRecord, file_problems, is_int, plain_relative,
                       record_problems)
 
@@ -60,14 +61,12 @@ __all__ = [
     "read_metadata",
     "resolve",
     "runtime_of",
-    "sha256_file",
     "validate_manifest",
 ]
 
 MANIFEST = "manifest.json"
 #: what an artifact's embedded metadata says of the export it was made for (Artifact.check_identity)
 IDENTITY_FIELDS = ("preset", "arch", "weights")
-_CHUNK = 1 << 20
 
 
 class IntegrityError(BadInput):
@@ -76,14 +75,6 @@ class IntegrityError(BadInput):
 
 class ContainmentError(BadInput):
     """A path in a manifest leaves its export folder."""
-
-
-def sha256_file(path: str | os.PathLike) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(_CHUNK), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def artifact_bytes(rec: ArtifactRecord | dict) -> int:

@@ -208,3 +208,31 @@ def quantize_onnx_static(fp32_path, out_path, calib_x):
             return next(self.samples, None)
     quantize_static(str(fp32_path), str(out_path), Reader(), quant_format=QuantFormat.QDQ)
     return out_path
+
+
+def make_data(model, n_calib: int = 48, n_eval: int = 48, seed: int = 0):
+    """Reflectance-like random scenes (per-sample brightness varies) for a random-init ``model``:
+    ``(calibration x, evaluation x, labels)``, the labels the fp32 model's own argmax, balanced
+    50/50 between the two classes by shifting the last head bias (so any int8 error is a drop)."""
+    import numpy as np
+    import torch
+    rng = np.random.default_rng(seed)
+    shape = model.config.input_shape[1:]
+    n = n_calib + n_eval
+    x = (rng.uniform(0.02, 0.6, (n, *shape)) * rng.uniform(0.2, 1.6, (n, 1, 1, 1))).astype(np.float32)
+    with torch.no_grad():
+        logits = model(torch.from_numpy(x))
+        model.head[-1].bias[1] -= float(torch.median(logits[:, 1] - logits[:, 0]))
+        y = model(torch.from_numpy(x[n_calib:])).argmax(1).numpy()
+    return x[:n_calib], x[n_calib:], y
+
+
+def by_name(records) -> dict:
+    """Manifest records by their file path."""
+    return {r["path"]: r for r in records}
+
+
+def assert_op_counts(census: dict, **expected: int) -> None:
+    """Every expected op count at once (absent op = 0), like onnxruntime's ``check_op_type_count``."""
+    wrong = {k: (census.get(k, 0), v) for k, v in expected.items() if census.get(k, 0) != v}
+    assert not wrong, "op counts (got, expected): " + ", ".join(f"{k}={g} vs {e}" for k, (g, e) in wrong.items())

@@ -18,7 +18,6 @@ from __future__ import annotations
 import importlib
 import json
 import shutil
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +25,8 @@ import pytest
 import torch
 
 from drift_edge import catalog
-from drift_edge.artifacts import Artifact, sha256_file
+from drift_edge.artifacts import Artifact
+from drift_edge.fileio import sha256_file
 from drift_edge.backends import registry
 from drift_edge.backends.base import ExportJob
 from drift_edge.errors import BadInput

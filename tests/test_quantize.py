@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import copy
 import json
-import warnings
 
 import numpy as np
 import onnx
@@ -31,6 +30,8 @@ from drift_edge.quantize.settings import QuantSettings
 from drift_edge.backends import run_batched
 from drift_edge.backends.torchscript.session import file_session as torchscript_file_session
 
+from builders import assert_op_counts, by_name, export_onnx, make_data
+
 ARCHS = list_models()
 #: the single-stream and the two-stream + differential architectures in the fast set; the other
 #: two (the same building blocks) in the slow one
@@ -39,31 +40,10 @@ ARCH_PARAMS = [pytest.param(a, marks=() if a in ("raw-only", "drift") else pytes
 FILES = {"model.int8-dynamic.ts", "model.int8-dynamic.onnx", "model.int8-static.ts", "model.int8-static.onnx"}
 
 
-def export_onnx(model, path, input_shape):
-    x = torch.rand(2, *input_shape[1:])
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        torch.onnx.export(model, (x,), str(path), dynamo=True, input_names=["bands"], output_names=["logits"],
-                          dynamic_shapes={"x": {0: torch.export.Dim("N")}}, verbose=False)
-    return path
 
 
-def make_data(model, n_calib=48, n_eval=48, seed=0):
-    """Reflectance-like random scenes (per-sample brightness varies). The last head bias is
-    shifted so that the fp32 model's own argmax labels are balanced 50/50 between the classes."""
-    rng = np.random.default_rng(seed)
-    shape = model.config.input_shape[1:]
-    n = n_calib + n_eval
-    x = (rng.uniform(0.02, 0.6, (n, *shape)) * rng.uniform(0.2, 1.6, (n, 1, 1, 1))).astype(np.float32)
-    with torch.no_grad():
-        logits = model(torch.from_numpy(x))
-        model.head[-1].bias[1] -= float(torch.median(logits[:, 1] - logits[:, 0]))
-        y = model(torch.from_numpy(x[n_calib:])).argmax(1).numpy()
-    return x[:n_calib], x[n_calib:], y
 
 
-def by_name(records):
-    return {r["path"]: r for r in records}
 
 
 @pytest.fixture(scope="module")
@@ -137,10 +117,6 @@ def test_mac_share_of_hand_built_graph(kind):
 
 
 # --------------------------------------------------------------------------- all architectures
-def assert_op_counts(census: dict, **expected: int) -> None:
-    """Every expected op count at once (absent op = 0), like onnxruntime's ``check_op_type_count``."""
-    wrong = {k: (census.get(k, 0), v) for k, v in expected.items() if census.get(k, 0) != v}
-    assert not wrong, "op counts (got, expected): " + ", ".join(f"{k}={g} vs {e}" for k, (g, e) in wrong.items())
 
 
 @pytest.mark.parametrize("arch_name", ARCH_PARAMS)

@@ -31,7 +31,8 @@ from drift_edge.backends.calibration import FLOAT_FRONTEND
 from drift_edge.backends.torchscript.quantize import (cat_consumers, fx_traceable, run_torch,
                                                   torch_static)
 from drift_edge.backends.torchscript.session import file_session as torchscript_file_session
-from test_quantize import assert_op_counts, by_name, export_onnx, make_data
+
+from builders import assert_op_counts, by_name, export_onnx, make_data
 
 CAT_WARNING = "All inputs of this cat operator must share the same quantization parameters"
 #: int8 static against fp32 on the tiny models: max |logit error| relative to max |fp32 logit|
