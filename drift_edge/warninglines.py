@@ -7,10 +7,40 @@ import logging
 import os
 import re
 import warnings
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 #: set to 1 to let the known library notices through (``drift-edge run`` hides them otherwise)
 SHOW_ENV = "DRIFT_EDGE_SHOW_LIBRARY_NOISE"
+
+
+#: the warnings an artifact record lists as ``deprecations``
+DEPRECATIONS = (DeprecationWarning, PendingDeprecationWarning, FutureWarning)
+
+
+@contextmanager
+def caught_warnings(*, reemit: bool = False):
+    """The one way drift-edge catches a library's warnings: every warning the block raises (each
+    one shown, ``"always"``: the same warning in a second export of the same process is recorded
+    too), in the list this yields. ``reemit``: emit each again once the block is done, so a
+    caller's filters (pytest, ``-W error``) still see it: nothing is swallowed. A record keeps
+    :func:`warning_lines` (first line of each) or :func:`message_lines` (the whole message)."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        yield caught
+    if reemit:
+        for w in caught:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, source=w.source)
+
+
+def message_lines(caught, kinds: tuple = (Warning,)) -> list[str]:
+    """``Category: message`` of each distinct warning of ``kinds`` in ``caught``, in order."""
+    out: list[str] = []
+    for w in caught:
+        line = f"{w.category.__name__}: {w.message}"
+        if issubclass(w.category, kinds) and line not in out:
+            out.append(line)
+    return out
 
 
 def warning_lines(caught, limit: int = 10) -> list[str]:

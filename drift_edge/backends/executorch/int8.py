@@ -16,7 +16,6 @@ from __future__ import annotations
 import copy
 import json
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +25,7 @@ from ...records import tolerance_field
 from ...errors import storage_error
 from ...fileio import sha256_file
 from ...hostinfo import isa_record
-from ...warninglines import warning_lines
+from ...warninglines import caught_warnings, warning_lines
 from ...quantize.fallback import Attempt, ladder
 from ...quantize.ladder import Built, Staging, record_failure, record_kept, run_ladder
 from ...quantize.settings import SENSITIVE_SCOPES, check_weights
@@ -100,8 +99,7 @@ def executorch_static_variant(model, out_dir, *, calib_x: np.ndarray, eval_x: np
     sensitive = tuple(s for s in SENSITIVE_SCOPES if s in present)
     judged = weights == "trained"
     t0 = time.perf_counter()
-    with warnings.catch_warnings(record=True) as caught, Staging.under(out_dir, ".executorch-int8-") as staging:
-        warnings.simplefilter("always")
+    with caught_warnings() as caught, Staging.under(out_dir, ".executorch-int8-") as staging:
         try:
             def build(att: Attempt) -> Built:
                 dst = staging.attempt_path(ARTIFACT_NAME)

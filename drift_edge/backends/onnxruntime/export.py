@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import copy
 import logging
-import warnings
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -23,6 +22,7 @@ from torch import nn
 
 from ...artifacts import ONNX_METADATA_KEY
 from ...errors import storage_error
+from ...warninglines import DEPRECATIONS, caught_warnings, message_lines
 
 DEFAULT_OPSET = 20
 LEGACY_MAX_OPSET = 20
@@ -116,9 +116,7 @@ def export_onnx(model: nn.Module, path: Path, example: torch.Tensor, metadata: s
     path = Path(path)
     m = copy.deepcopy(model).eval()
     exporter, reason = "dynamo", force_legacy
-    dep: list[str] = []
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", DeprecationWarning)
+    with caught_warnings(reemit=True) as caught:
         if reason is None:
             try:
                 _export_dynamo(m, example, path, opset)
@@ -139,11 +137,7 @@ def export_onnx(model: nn.Module, path: Path, example: torch.Tensor, metadata: s
                 raise ExportError("legacy export of a BN-folded model still has BatchNormalization nodes")
             proto = onnx.load(str(path))
             bn_folded_by = "pytorch (fuse_conv_bn_eval)"
-    for w in caught:
-        msg = f"{w.category.__name__}: {w.message}"
-        if issubclass(w.category, (DeprecationWarning, PendingDeprecationWarning, FutureWarning)) and msg not in dep:
-            dep.append(msg)
-        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, source=w.source)
+    dep = message_lines(caught, DEPRECATIONS)
 
     if any(n.op_type == "BatchNormalization" for n in proto.graph.node):
         raise ExportError("BatchNormalization nodes left in the ONNX graph after folding")

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import copy
 import time
-import warnings
 from pathlib import Path
 
 from ..calibration import labelled_samples, select_calibration
@@ -20,7 +19,7 @@ from ...records import tolerance_field
 from ...errors import BadInput, storage_error
 from ...fileio import sha256_file
 from ...hostinfo import int8_saturates, isa_record
-from ...warninglines import warning_lines
+from ...warninglines import caught_warnings, warning_lines
 from .builds import OnnxWork, QuantJob, build_variant, rank_sensitivity
 from ...quantize.fallback import STAGES, Attempt, ladder
 from ...quantize.ladder import (
@@ -150,8 +149,7 @@ def _variant(mode: str, runtime: str, job: QuantJob, settings: QuantSettings, wo
     rec = _base_record(mode, runtime, job, settings)
     final = job.out_dir / rec["path"]
     t0 = time.perf_counter()
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
+    with caught_warnings() as caught:
         try:
             def build(att: Attempt) -> Built:
                 dst = job.staging.attempt_path(final.name)    # the artifact's own name

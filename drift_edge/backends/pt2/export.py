@@ -57,7 +57,6 @@ import subprocess
 import tempfile
 import time
 import traceback
-import warnings
 import zipfile
 from pathlib import Path
 
@@ -79,7 +78,7 @@ __all__ = [
     "skipped_record",
 ]
 
-from ...warninglines import warning_lines
+from ...warninglines import caught_warnings, warning_lines
 from .runtime import (  # noqa: F401 - the deploy side reads what this side writes
     AOTI_BATCH_KEY,
     AOTI_METADATA_KEY,
@@ -215,8 +214,7 @@ def compile_package(ep, path, metadata_json: str, *, freezing: bool = True, thre
         cfg = _inductor_configs(metadata_json, freezing, inductor_configs, batch_range, torch.get_num_threads())
         t0 = time.perf_counter()
         try:
-            with warnings.catch_warnings(record=True) as caught:
-                warnings.simplefilter("always")
+            with caught_warnings() as caught:
                 with torch.no_grad():        # inductor freezes only with grad mode off
                     torch._inductor.aoti_compile_and_package(ep, package_path=str(tmp), inductor_configs=cfg)
         finally:

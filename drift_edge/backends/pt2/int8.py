@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import copy
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +24,7 @@ from ...errors import storage_error
 from ...fileio import sha256_file
 from ...hostinfo import int8_saturates, isa_record
 from ...retention import retention
-from ...warninglines import warning_lines
+from ...warninglines import caught_warnings, warning_lines
 from ...quantize.fallback import Attempt, ladder
 from ...quantize.ladder import Built, Staging, record_failure, record_kept, run_ladder
 from ...quantize.settings import SENSITIVE_SCOPES, check_weights
@@ -89,8 +88,7 @@ def pt2e_static_variant(model, out_dir, *, calib_x: np.ndarray, eval_x: np.ndarr
     sensitive = tuple(s for s in SENSITIVE_SCOPES if s in present)
     judged = weights == "trained"
     t0 = time.perf_counter()
-    with warnings.catch_warnings(record=True) as caught, Staging.under(out_dir, ".pt2e-") as staging:
-        warnings.simplefilter("always")
+    with caught_warnings() as caught, Staging.under(out_dir, ".pt2e-") as staging:
         try:
             def build(att: Attempt) -> Built:
                 dst = staging.attempt_path(pt2q.ARTIFACT_NAME)

@@ -31,12 +31,12 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from ...warninglines import caught_warnings
 from ..base import MacTally
 from ..calibration import FLOAT_FRONTEND, batches, check_method, select_calibration
 from .export import compile_package, export_program, load_pt2, package_op_census, pt2_available
@@ -212,8 +212,7 @@ def build_package(model, final: Path, excluded, *, calib: np.ndarray, float_macs
 def run_package(loaded, x: np.ndarray, batch: int = 16) -> tuple[np.ndarray, dict]:
     """The logits of ``x`` through a loaded package, and what the run showed: ``cat_warning``
     (whether the cat warning was seen) and ``threads_in_force``."""
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
+    with caught_warnings() as caught:
         logits = np.concatenate([loaded(np.ascontiguousarray(b)) for b in batches(x, batch)], 0)
     return logits, {"cat_warning": any(CAT_WARNING in str(w.message) for w in caught),
                     "threads_in_force": loaded.info["threads_in_force"]}

@@ -8,31 +8,19 @@ warnings filter the caller has.
 from __future__ import annotations
 
 import copy
-import warnings
 from pathlib import Path
 
 import torch
 
 from ...artifacts import TS_EXTRA_FILE
-
-
-def _record_warnings(caught) -> list[str]:
-    out = []
-    for w in caught:
-        msg = f"{w.category.__name__}: {w.message}"
-        if msg not in out:
-            out.append(msg)
-        # re-emit so a caller's filters (pytest, -W error) still see it: nothing is swallowed
-        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, source=w.source)
-    return out
+from ...warninglines import caught_warnings, message_lines
 
 
 def export_torchscript(model: torch.nn.Module, path: Path, example: torch.Tensor, metadata: str,
                        *, freeze: bool = True) -> dict:
     """Trace ``model`` (an eval copy) at ``example``, freeze it, save with the metadata."""
     m = copy.deepcopy(model).eval()
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", DeprecationWarning)
+    with caught_warnings(reemit=True) as caught:
         with torch.no_grad():
             # check_trace is replaced by our own parity check at batch 1, 2 and 7
             traced = torch.jit.trace(m, (example,), check_trace=False, strict=True)
@@ -41,4 +29,4 @@ def export_torchscript(model: torch.nn.Module, path: Path, example: torch.Tensor
                 traced = torch.jit.freeze(traced)
         torch.jit.save(traced, str(path), _extra_files={TS_EXTRA_FILE: metadata})
     return {"path": Path(path).name, "runtime": "torchscript", "precision": "fp32",
-            "frozen": freeze, "deprecations": _record_warnings(caught)}
+            "frozen": freeze, "deprecations": message_lines(caught)}
