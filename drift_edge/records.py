@@ -149,7 +149,7 @@ class FileRef:
 
 @dataclass(frozen=True)
 class Parity:
-    """An fp32 artifact against eager PyTorch on the same inputs (drift_edge.export.validate)."""
+    """An fp32 artifact against eager PyTorch on the same inputs (drift_edge.parity)."""
     max_abs: float | None = None
     max_rel: float | None = None
     top1_agreement: float | None = None

@@ -54,7 +54,7 @@ def _fake_plugin(monkeypatch):
 @pytest.fixture(scope="module")
 def job(tmp_path_factory) -> ExportJob:
     from drift_edge.export.manifest import metadata_json, model_metadata
-    from drift_edge.export.validate import edge_cases, tolerance_for
+    from drift_edge.parity import edge_cases, tolerance_for
     from drift_edge.models import create_model
     torch.manual_seed(0)
     model = create_model("raw-only", "tiny").eval()

@@ -15,7 +15,7 @@ from drift_edge.checkpoint import load_checkpoint
 from drift_edge.backends.onnxruntime.export import fold_batchnorm
 from drift_edge.export import export_arch, validate_artifact
 from drift_edge.backends.onnxruntime import export as onnx_export
-from drift_edge.export import validate
+from drift_edge import parity
 from drift_edge.fileio import sha256_file
 from drift_edge.models import create_model, list_models
 
@@ -167,15 +167,15 @@ def test_validation_reports_disagreement():
         out[idx == 2] *= -1
         return out
 
-    tol = validate.tolerance_for("tiny")
+    tol = parity.tolerance_for("tiny")
     res = validate_artifact(fn, x, ref, tol, names=[f"s{i}" for i in range(9)])
     assert not res["ok"] and res["top1_agreement"] < 1.0 and res["max_abs"] == pytest.approx(1.0)
     assert {f["sample"] for f in res["failures"]} == {"s2"} and {f["batch"] for f in res["failures"]} == {1, 2, 7}
-    assert "s2" in validate.failure_table([{"arch": "a", "artifact": "m", **f} for f in res["failures"]])
+    assert "s2" in parity.failure_table([{"arch": "a", "artifact": "m", **f} for f in res["failures"]])
     good = validate_artifact(lambda b: ref[b[:, 0, 0, 0].astype(int)] + 1e-6, x, ref, tol)
     assert good["ok"] and good["max_abs"] == pytest.approx(1e-6, rel=0.05) and good["failures"] == []
     # a near-tie (margin within tolerance) flipping is not a disagreement; a clear flip is
-    tie = validate.compare(np.array([[1.0, 1.0 + 1e-5]]), np.array([[1.0 + 1e-5, 1.0]]), tol)
+    tie = parity.compare(np.array([[1.0, 1.0 + 1e-5]]), np.array([[1.0 + 1e-5, 1.0]]), tol)
     assert tie["ok"] and tie["ties"] == 1
 
 
@@ -203,7 +203,7 @@ def test_cli_validation_failure_exits_1_and_keeps_previous(tmp_path, monkeypatch
     assert cli.main(args) == 0
     d = tmp_path / "tiny" / "raw-only"
     before = _snapshot(d)
-    monkeypatch.setitem(validate.TOLERANCES, "tiny", {"atol": -1.0, "rtol": 0.0, "top1": 1.0})
+    monkeypatch.setitem(parity.TOLERANCES, "tiny", {"atol": -1.0, "rtol": 0.0, "top1": 1.0})
     assert cli.main(args) == 1
     err = capsys.readouterr().err
     assert "disagree with eager PyTorch" in err and "all-zero" in err and "model.ts" in err

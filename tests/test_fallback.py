@@ -8,7 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from drift_edge.backends.onnxruntime.activation import TimingPlan, choose_activation, pick_activation
+from drift_edge.backends.onnxruntime.activation import choose_activation, pick_activation
+from drift_edge.quantize.settings import TimingPlan
 from drift_edge.quantize.fallback import Attempt, climb, ladder, mean_kl, rank_layers
 
 

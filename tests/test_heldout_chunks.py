@@ -56,7 +56,7 @@ def test_train_only_split_has_the_same_training_side():
 
 
 def test_with_cases_subset_keeps_the_edge_cases_and_the_picked_samples():
-    from drift_edge.export.validate import with_cases_subset
+    from drift_edge.parity import with_cases_subset
     x = np.arange(7 * 2, dtype=np.float32).reshape(7, 2)
     ref, names, y = x * 10, [f"n{i}" for i in range(7)], np.array([0, 1, 0, 1, 0])
     sx, sref, snames, sy = with_cases_subset(x, ref, names, 2, y, [1, 4])

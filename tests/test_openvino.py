@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from drift_edge import telemetry
-from drift_edge.export.validate import edge_cases, tolerance_for, validate_artifact
+from drift_edge.parity import edge_cases, tolerance_for, validate_artifact
 from drift_edge.backends.openvino import availability
 
 REPO = Path(__file__).resolve().parents[1]

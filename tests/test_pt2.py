@@ -14,7 +14,7 @@ import torch
 
 from drift_edge.errors import BadInput
 from drift_edge.backends.pt2 import export as pt2
-from drift_edge.export.validate import tolerance_for, validate_artifact
+from drift_edge.parity import tolerance_for, validate_artifact
 from drift_edge.models import create_model
 
 SHAPE = (6, 32, 32)

@@ -27,7 +27,7 @@ from drift_edge.backends.torch_macs import float_module_macs
 from drift_edge.backends.onnxruntime.quantize import NumpyCalibrationReader, preprocess, quantize_onnx_static, run_onnx
 from drift_edge.backends.torchscript.quantize import run_torch
 from drift_edge.quantize.settings import QuantSettings
-from drift_edge.backends import run_batched
+from drift_edge.batching import run_batched
 from drift_edge.backends.torchscript.session import file_session as torchscript_file_session
 
 from builders import assert_op_counts, by_name, export_onnx, make_data

@@ -23,7 +23,8 @@ from drift_edge.hostinfo import int8_saturates
 from drift_edge.models import create_model
 from drift_edge.backends.onnxruntime.variants import quantize_variants
 from drift_edge.quantize import QuantSettings
-from drift_edge.backends.onnxruntime.activation import TimingPlan, pick_activation
+from drift_edge.backends.onnxruntime.activation import pick_activation
+from drift_edge.quantize.settings import TimingPlan
 from drift_edge.backends.onnxruntime.census import ort_optimized_census
 from drift_edge.backends.onnx_graph import in_scopes, module_path
 from drift_edge.backends.onnxruntime.quantize import HAS_CALIBRATION_CACHE, preprocess, quantize_onnx_static, run_onnx

@@ -19,7 +19,8 @@ What several runtimes' builds share sits beside them, importing no runtime at im
     onnxruntime/  torchscript/  openvino/  pt2/  executorch/  torch_eager/
     base.py  registry.py  calibration.py  onnx_graph.py  torch_macs.py
 """
-from .base import MAX_THREADS, Backend, Session, check_threads, run_batched, thread_limit, torch_call
+from ..batching import run_batched
+from .base import MAX_THREADS, Backend, Session, check_threads, thread_limit, torch_call
 from .registry import get, open_session, register, runtimes
 
 __all__ = ["MAX_THREADS", "Backend", "Session", "check_threads", "get", "open_session", "register", "run_batched",

@@ -145,12 +145,6 @@ def check_threads(threads, what: str = "threads") -> int | None:
     return int(threads)
 
 
-def run_batched(run: Callable[[np.ndarray], np.ndarray], x: np.ndarray, batch: int = 64) -> np.ndarray:
-    """``run`` (a :class:`Session`'s, or any logits function) over ``x``, ``batch`` contiguous
-    samples at a time, the float32 logits joined."""
-    outs = [np.asarray(run(np.ascontiguousarray(x[i:i + batch])), dtype=np.float32) for i in range(0, len(x), batch)]
-    return np.concatenate(outs, 0) if outs else np.zeros((0, 0), np.float32)
-
 
 def torch_call(module, threads: int | None) -> Callable[[np.ndarray], np.ndarray]:
     """Call a torch ``module`` (eager, TorchScript) with ``threads`` intra-op threads without

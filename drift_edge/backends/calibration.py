@@ -8,19 +8,10 @@ import numpy as np
 
 from ..errors import BadInput
 
-#: the calibration methods a build may name (ONNX Runtime's ``CalibrationMethod`` names; torch.ao
-#: and PT2E map percentile/entropy to their histogram observer)
-CALIBRATION_NAMES = ("minmax", "percentile", "entropy")
 #: the ratio and normalisation front end, kept in float by every int8 build: it costs no MACs
 #: and 8-bit reflectance in front of a division is lossy (dark pixels, denominators near eps)
 FLOAT_FRONTEND = ("norm_raw", "ratios", "norm_ratio")
 
-
-def check_method(calibration: str) -> str:
-    key = str(calibration).lower()
-    if key not in CALIBRATION_NAMES:
-        raise BadInput(f"unknown calibration {calibration!r}; valid: {', '.join(CALIBRATION_NAMES)}")
-    return key
 
 
 def select_calibration(calib_x: np.ndarray, n_calib: int | None = None) -> np.ndarray:

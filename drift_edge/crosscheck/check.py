@@ -66,7 +66,8 @@ def crosscheck(exports_dir, bundle: Bundle, *, threads: int | None = None, sampl
     docs/arm.md, "The results"). ``samples``: the first this many held-out samples only (a slow
     host); ``log``: called with one line per artifact."""
     from .. import __version__
-    from ..backends import check_threads, run_batched
+    from ..backends import check_threads
+    from ..batching import run_batched
     from ..catalog import emulation_note
     from ..hostinfo import emulation, host_info
     from ..retention import compare

@@ -9,7 +9,7 @@ metadata and manifest), ``pipeline`` (``export_arch``).
 """
 from .manifest import ARTIFACT_NAMES, ONNX_METADATA_KEY, TS_EXTRA_FILE, model_metadata
 from .pipeline import FORMATS, QUANT_MODES, export_arch, parse_formats, parse_quantize, resolve_weights
-from .validate import TOLERANCES, edge_cases, tolerance_for, validate_artifact
+from ..parity import TOLERANCES, edge_cases, tolerance_for, validate_artifact
 
 __all__ = ["ARTIFACT_NAMES", "FORMATS", "ONNX_METADATA_KEY", "TS_EXTRA_FILE", "QUANT_MODES", "TOLERANCES",
            "edge_cases", "export_arch",

@@ -19,7 +19,7 @@ from ..errors import BadInput, CheckFailed, InternalError, StorageError, storage
 from ..records import ArtifactRecord
 from ..fileio import atomic_write_json, check_output_dir, publish, replace_dir, sha256_file, staging_dir
 from .manifest import CHECKPOINT_NAME, build_manifest, metadata_json, model_metadata
-from .validate import edge_cases, failure_table, tolerance_for, validate_artifact, with_cases_subset
+from ..parity import edge_cases, failure_table, tolerance_for, validate_artifact, with_cases_subset
 
 #: the built-in formats (drift_edge.catalog); a backend plugin adds its own (drift_edge.catalog.formats)
 FORMATS = catalog.builtin_formats()

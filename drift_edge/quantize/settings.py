@@ -6,13 +6,16 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from .. import catalog
-from ..backends.calibration import check_method
-from ..backends.onnxruntime.activation import TimingPlan, check_activation
 from ..errors import BadInput
 from ..hostinfo import int8_saturates
 from .fallback import FALLBACK_BUDGET_S, STAGES, Attempt
 
 MODES = ("dynamic", "static")
+#: the calibration methods a build may name (ONNX Runtime's ``CalibrationMethod`` names; torch.ao
+#: and PT2E map percentile/entropy to their histogram observer)
+CALIBRATION_NAMES = ("minmax", "percentile", "entropy")
+#: ONNX Runtime's int8 activation type: ``auto`` measures both (backends/onnxruntime/activation.py)
+ACTIVATION_CHOICES = ("auto", "uint8", "int8")
 WEIGHTS = ("trained", "random-init")
 # Kept in float by the accuracy-aware fallback: the first convolution of the ratio stream, the
 # differential branch (|F_X - F_R| and its conv) and the MLP head.
@@ -22,6 +25,33 @@ SENSITIVE_SCOPES = ("enc_r.stem.0", "diff", "head")
 def artifact_name(mode: str, runtime: str) -> str:
     """The file name of ``runtime``'s ``int8-<mode>`` artifact (the catalog's ``artifacts``)."""
     return catalog.info(runtime).artifacts[f"int8-{mode}"]
+
+
+def check_method(calibration: str) -> str:
+    key = str(calibration).lower()
+    if key not in CALIBRATION_NAMES:
+        raise BadInput(f"unknown calibration {calibration!r}; valid: {', '.join(CALIBRATION_NAMES)}")
+    return key
+
+
+def check_activation(name: str) -> str:
+    key = str(name).lower()
+    if key not in ACTIVATION_CHOICES:
+        raise BadInput(f"ort_activation must be one of {', '.join(ACTIVATION_CHOICES)}, got {name!r}")
+    return key
+
+
+@dataclass(frozen=True)
+class TimingPlan:
+    """How ``auto`` times the candidates: batch 1, ``rounds`` rounds, each running every candidate
+    ``runs_per_round`` times in turn (A,B,A,B...), p50 = median of the per-round medians.
+    Within ``tie_margin`` (relative) the candidate with fewer float convolutions after ORT
+    optimisation wins, then the host's default (backends/onnxruntime/activation.host_default)."""
+    threads: int = 1
+    rounds: int = 5
+    runs_per_round: int = 3
+    warmup: int = 2
+    tie_margin: float = 0.05
 
 
 def check_weights(weights: str) -> str:

@@ -76,7 +76,8 @@ def executorch_static_variant(model, out_dir, *, calib_x: np.ndarray, eval_x: np
                               n_calib: int | None = None) -> dict:
     """Write ``out_dir/model.int8-static.pte``; return its record (shaped like the PT2E one:
     retention, census, ``attempts`` and ``fallback`` where the ladder was climbed)."""
-    from ..base import run_batched, torch_call
+    from ...batching import run_batched
+    from ..base import torch_call
     from . import availability
     from .quantize import build_int8_pte
     from .session import file_session

@@ -20,7 +20,7 @@ import tempfile
 import time
 from collections import Counter
 from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -28,21 +28,14 @@ import onnx
 import onnxruntime as ort
 from onnxruntime.quantization import QuantType
 
-from ...errors import BadInput
+from ...quantize.settings import TimingPlan
 from .census import FLOAT_CONV_OPS
 from . import session  # looked up at each call: the one session factory
 
 ACTIVATIONS = {"uint8": QuantType.QUInt8, "int8": QuantType.QInt8}
-ACTIVATION_CHOICES = ("auto", *ACTIVATIONS)
 #: QuantType name as recorded in artifacts (``activation_dtype``)
 ACTIVATION_DTYPES = {"uint8": "QUInt8", "int8": "QInt8"}
 
-
-def check_activation(name: str) -> str:
-    key = str(name).lower()
-    if key not in ACTIVATION_CHOICES:
-        raise BadInput(f"ort_activation must be one of {', '.join(ACTIVATION_CHOICES)}, got {name!r}")
-    return key
 
 
 def host_default() -> str:
@@ -50,18 +43,6 @@ def host_default() -> str:
     activations on x86 (its VNNI/AMX kernels are U8S8), int8 elsewhere (ARM)."""
     return "uint8" if platform.machine().lower() in ("x86_64", "amd64", "i386", "i686") else "int8"
 
-
-@dataclass(frozen=True)
-class TimingPlan:
-    """How ``auto`` times the candidates: batch 1, ``rounds`` rounds, each running every candidate
-    ``runs_per_round`` times in turn (A,B,A,B...), p50 = median of the per-round medians.
-    Within ``tie_margin`` (relative) the candidate with fewer float convolutions after ORT
-    optimisation wins, then :func:`host_default`."""
-    threads: int = 1
-    rounds: int = 5
-    runs_per_round: int = 3
-    warmup: int = 2
-    tie_margin: float = 0.05
 
 
 def _session(path: Path, threads: int, optimized_to: Path | None = None) -> ort.InferenceSession:

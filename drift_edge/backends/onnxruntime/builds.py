@@ -18,7 +18,7 @@ import numpy as np
 import onnx
 import torch
 
-from ..base import run_batched
+from ...batching import run_batched
 from ..calibration import FLOAT_FRONTEND
 from ..onnx_graph import compute_scopes, nodes_in_scopes, onnx_census
 from . import quantize as ort_quantize

@@ -33,7 +33,8 @@ from onnxruntime.quantization import (
 from onnxruntime.quantization.shape_inference import quant_pre_process
 
 from ...fileio import atomic_write_bytes
-from ..calibration import batches, check_method
+from ...quantize.settings import check_method
+from ..calibration import batches
 from ..onnx_graph import nodes_in_scopes
 from . import session  # looked up at each call: the one session factory
 

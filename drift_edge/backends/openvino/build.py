@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..base import run_batched
+from ...batching import run_batched
 from .availability import RUNTIME, openvino_available, reason_of, skip_record, versions
 from .compiled import PRECISIONS, Unsupported, bf16_supported, compile_ir
 from .export import export_ir
@@ -197,7 +197,7 @@ def _finish(rec: dict, xml: Path, c, job: OvJob, logits_eval) -> dict:
 
 def _parity_job(job: OvJob) -> OvJob:
     """``job`` restricted to the edge cases and ``job.fp32_subset`` of the held-out samples."""
-    from ...export.validate import with_cases_subset
+    from ...parity import with_cases_subset
     pick = job.fp32_subset
     if pick is None:
         return job
@@ -207,7 +207,7 @@ def _parity_job(job: OvJob) -> OvJob:
 
 
 def _fp32(rec: dict, xml: Path, job: OvJob) -> dict:
-    from ...export.validate import validate_artifact
+    from ...parity import validate_artifact
     job = _parity_job(job)
     if job.fp32_subset is not None:
         rec["accuracy_n_samples"] = rec["n_samples"] = job.n_eval
@@ -229,7 +229,7 @@ def _fp32(rec: dict, xml: Path, job: OvJob) -> dict:
 
 def _reduced(rec: dict, xml: Path, c, job: OvJob) -> dict:
     """Shared by bf16 and int8: parity figures for information, accuracy retention decides."""
-    from ...export.validate import compare
+    from ...parity import compare
     out = run_batched(c, job.val_x, 7)
     cmp = compare(job.val_ref, out, job.tolerance)
     rec["parity"] = {"max_abs": cmp["max_abs"], "max_rel": cmp["max_rel"], "top1_agreement": cmp["top1_agreement"],

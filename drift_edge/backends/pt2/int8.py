@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..calibration import FLOAT_FRONTEND, check_method, labelled_samples, select_calibration
+from ...quantize.settings import check_method
+from ..calibration import FLOAT_FRONTEND, labelled_samples, select_calibration
 from . import quantize as pt2q
 from ..torch_macs import float_module_macs
 from ..torchscript.quantize import run_torch

@@ -38,7 +38,8 @@ import torch
 
 from ...warninglines import caught_warnings
 from ..base import MacTally
-from ..calibration import FLOAT_FRONTEND, batches, check_method, select_calibration
+from ...quantize.settings import check_method
+from ..calibration import FLOAT_FRONTEND, batches, select_calibration
 from .export import compile_package, export_program, load_pt2, package_op_census, pt2_available
 
 __all__ = ["ARTIFACT_NAME", "CAT_WARNING", "ENGINE", "build_package", "graph_census", "pt2e_available",

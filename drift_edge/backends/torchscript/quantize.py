@@ -30,7 +30,8 @@ import torch
 from torch import nn
 
 from ...fileio import atomic_write_bytes
-from ..calibration import FLOAT_FRONTEND, batches, check_method
+from ...quantize.settings import check_method
+from ..calibration import FLOAT_FRONTEND, batches
 
 EXTRA_FILE = "drift_edge.json"
 

@@ -14,8 +14,8 @@ from typing import Callable
 
 import numpy as np
 
-from ..errors import storage_error
-from ..backends import run_batched
+from .batching import run_batched
+from .errors import storage_error
 
 #: fp32 parity tolerances per preset (larger models accumulate more float reordering error).
 TOLERANCES: dict[str, dict[str, float]] = {
