@@ -1,4 +1,8 @@
-"""Atomic file writes and hashing: nothing half-written is ever left behind."""
+"""Atomic file writes and hashing: nothing half-written is ever left behind.
+
+Every rule of how drift-edge reads and writes a file lives here (regular files only and bounded
+reads of inputs, atomic writes, the one permissions rule, output folders the tool owns and the
+run lock), which is why it runs past 400 lines: those rules are audited in one read."""
 from __future__ import annotations
 
 import errno

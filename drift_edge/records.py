@@ -18,7 +18,9 @@ ONNX Runtime's optimised-graph census, pt2's compile ISA, a fallback's attempts)
   multiply-add), accuracy redacted once for random-init weights, and a producer that wrote a
   broken record is an internal error, not a manifest.
 
-Only the standard library is imported here: the deploy path reads records without torch.
+Only the standard library is imported here: the deploy path reads records without torch. The
+record types stay in one module (past 400 lines) so that the JSON contracts other tools read
+(manifest records, verdicts) are read and changed in one place.
 """
 from __future__ import annotations
 
