@@ -4,7 +4,7 @@ to all of them, ExecuTorch included, and none keeps a list of its own."""
 from __future__ import annotations
 
 from drift_edge import catalog
-from drift_edge.export import pipeline
+from drift_edge.export import options
 from drift_edge.profile import run as prun
 from drift_edge.report.merge import variant_key, variant_label
 
@@ -19,8 +19,8 @@ def test_every_builtin_runtime_has_its_place_marker_and_colours():
 
 
 def test_executorch_is_built_in_everywhere():
-    assert "executorch" in pipeline.FORMATS
-    assert "executorch" not in pipeline.DEFAULT_FORMATS          # a .pte for Arm is opt-in
+    assert "executorch" in options.FORMATS
+    assert "executorch" not in options.DEFAULT_FORMATS          # a .pte for Arm is opt-in
     assert catalog.marker("executorch") != "o"
     assert variant_label("executorch", "fp32") == "ExecuTorch + XNNPACK (.pte) fp32"
     assert "executorch" in prun.PROFILED and "pt2" not in prun.PROFILED

@@ -67,8 +67,8 @@ def test_with_cases_subset_keeps_the_edge_cases_and_the_picked_samples():
 
 @pytest.mark.slow
 def test_fp32_artifacts_validated_on_a_subset_record_how_many(tmp_path, monkeypatch):
-    from drift_edge.export import export_arch, pipeline
-    monkeypatch.setitem(pipeline.N_PARITY, "tiny", 20)
+    from drift_edge.export import evalset, export_arch
+    monkeypatch.setitem(evalset.N_PARITY, "tiny", 20)
     m = export_arch("raw-only", "tiny", tmp_path, random_init=True, quantize="static", progress=False,
                     ort_activation="uint8", formats=("onnx", "openvino"))
     fp32 = {a["runtime"]: a for a in m["artifacts"] if a["precision"] == "fp32"}

@@ -74,7 +74,7 @@ def run(args) -> int:
     if args.random_init:
         print("!" * 78 + "\n!! RANDOM-INIT: exporting UNTRAINED weights (latency-only work). Predictions are\n"
               "!! meaningless; every manifest says weights='random-init'.\n" + "!" * 78, file=sys.stderr)
-    from ..export.pipeline import TRAINABLE_PRESETS
+    from ..export.options import TRAINABLE_PRESETS
     if not args.checkpoint and not args.random_init and args.preset in TRAINABLE_PRESETS and len(archs) > 1:
         from ..pretrain import ensure_checkpoints   # missing checkpoints trained side by side, before any timing
         ensure_checkpoints(args.preset, archs, root=args.checkpoints_root, data=args.data)

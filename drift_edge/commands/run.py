@@ -107,7 +107,7 @@ def validate(args) -> dict:
                  for a in archs]
     resolve_profiles(profiles, presets=[args.preset] + ([study[0]] if study else []))  # every profile loads
     if not args.random_init:
-        from ..export.pipeline import TRAINABLE_PRESETS
+        from ..export.options import TRAINABLE_PRESETS
         from ..train import default_checkpoint_path
         for a in archs:
             ck = Path(default_checkpoint_path(args.preset, a, args.checkpoints_root))
@@ -224,7 +224,7 @@ def _pipeline(args, v: dict) -> int:
     from ..artifacts import open_export
     from ..bench.runner import format_table, run_bench, save_results
     from ..export import export_arch, parse_formats, parse_quantize
-    from ..export.pipeline import DEFAULT_FORMATS
+    from ..export.options import DEFAULT_FORMATS
     from ..report import build_report
     from ..resume import reusable_export
     from ..train import default_checkpoint_path
@@ -299,7 +299,7 @@ def _run_study(args, study: tuple[str, list[str]], threads, stage, skipped: list
     are appended to ``skipped`` as ``(preset, arch, runtime, precision, reason)``."""
     from ..bench.runner import format_table, run_bench, save_results
     from ..export import export_arch
-    from ..export.pipeline import DEFAULT_FORMATS
+    from ..export.options import DEFAULT_FORMATS
     preset, archs = study
     stage(f"latency study: export {', '.join(archs)} ({preset}, RANDOM-INIT weights, latency only)")
     for arch in archs:

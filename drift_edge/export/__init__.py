@@ -8,7 +8,9 @@ Modules: ``validate`` (tolerances per preset, parity at batch 1, 2, 7), ``manife
 metadata and manifest), ``pipeline`` (``export_arch``).
 """
 from .manifest import ARTIFACT_NAMES, ONNX_METADATA_KEY, TS_EXTRA_FILE, model_metadata
-from .pipeline import FORMATS, QUANT_MODES, export_arch, parse_formats, parse_quantize, resolve_weights
+from .options import FORMATS, QUANT_MODES, parse_formats, parse_quantize
+from .pipeline import export_arch
+from .weights import resolve_weights
 from ..parity import TOLERANCES, edge_cases, tolerance_for, validate_artifact
 
 __all__ = ["ARTIFACT_NAMES", "FORMATS", "ONNX_METADATA_KEY", "TS_EXTRA_FILE", "QUANT_MODES", "TOLERANCES",
