@@ -262,7 +262,7 @@ def _result_problems(r: dict, at: str, complete: bool) -> list[str]:
     return errs
 
 
-def _host_problems(host: dict, at: str, complete: bool) -> list[str]:
+def host_problems(host: dict, at: str, complete: bool) -> list[str]:
     errs = [f"{at}.{k} missing" for k in REQUIRED_HOST if k not in host] if complete else []
     if host.get("cpu_model") is not None and not isinstance(host["cpu_model"], str):
         errs.append(f"{at}.cpu_model must be a string, got {host['cpu_model']!r}")
@@ -320,7 +320,7 @@ def validate_results(doc, where: str = "results", *, complete: bool = True) -> l
     if not isinstance(host, dict):
         errs.append(f"{where}: host must be an object, got {'nothing' if host is None else repr(host)}")
     else:
-        errs += [f"{where}: {e}" for e in _host_problems(host, "host", complete)]
+        errs += [f"{where}: {e}" for e in host_problems(host, "host", complete)]
     settings = doc.get("settings")
     if (complete and not isinstance(settings, dict)) or (settings is not None and not isinstance(settings, dict)):
         errs.append(f"{where}: settings must be an object")

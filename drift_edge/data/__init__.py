@@ -146,7 +146,7 @@ def load_dataset(data: str, cfg, *, seed: int = 42, n_total: int | None = None, 
     return x, y, seqs, names, str(data)
 
 
-def _align_classes(y, names, cfg):
+def align_classes(y, names, cfg):
     """Re-index labels to the model's class order when the data's classes are among them."""
     if list(names) == list(cfg.class_names) or not set(names) <= set(cfg.class_names):
         return y, list(names)
@@ -202,7 +202,7 @@ def load_split(data: str, cfg, split: str, *, seed: int = 42, n_samples: int | N
         check_n_samples(n_samples, what="n_samples")
     if data == "synthetic":
         sp = synthetic_split(cfg, n_train=n_samples, n_test=n_test, seed=seed, difficulty=difficulty, spec=spec)
-        y, names = _align_classes(sp.y, sp.class_names, cfg)
+        y, names = align_classes(sp.y, sp.class_names, cfg)
         if split != "val":
             idx = sp.train_idx if split == "train" else sp.test_idx
         else:
@@ -211,7 +211,7 @@ def load_split(data: str, cfg, split: str, *, seed: int = 42, n_samples: int | N
                 "n_total": int(len(sp.y)), "spec": sp.spec}
         return side_view(sp.x, idx), y[idx], info      # a view: the sides are contiguous ranges
     x, y, seqs, names, source = load_dataset(data, cfg, seed=seed)
-    y, names = _align_classes(y, names, cfg)
+    y, names = align_classes(y, names, cfg)
     idx = _sequence_split(y, seqs, split)
     if n_samples is not None and n_samples < idx.size:
         idx = np.sort(np.random.default_rng(seed).choice(idx, n_samples, replace=False))
@@ -234,7 +234,7 @@ def checkpoint_split(data: str, cfg, split: str, train_info: dict | None):
         n = check_n_samples(int(ti["n_samples"]), cfg, what="train_info.n_samples")
         seed = int(ti.get("data_seed", 42))
         x, y, seqs, names, source = load_dataset(data, cfg, seed=seed, n_total=n, difficulty="easy")
-        y, names = _align_classes(y, names, cfg)
+        y, names = align_classes(y, names, cfg)
         idx = _sequence_split(y, seqs, split)
         return (np.ascontiguousarray(x[idx]), y[idx],
                 {"class_names": names, "sequences": seqs[idx], "source": source, "split": split, "n_total": n})

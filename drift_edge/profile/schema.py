@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from reprlib import repr as _short
 
-from ..bench.schema import _host_problems       # the one check of a host block (cpu_model, cores, isa...)
+from ..bench.schema import host_problems       # the one check of a host block (cpu_model, cores, isa...)
 from ..hostinfo import MAX_THREADS
 from ..records import is_finite_number, is_int
 from .run import KIND, MAX_RUNS, SCHEMA_VERSION
@@ -186,7 +186,7 @@ def validate_profile(doc) -> list[str]:
         errs.append("sqnr is not an object")
     if errs:
         return errs
-    errs += _host_problems(doc["host"], "host", complete=False)
+    errs += host_problems(doc["host"], "host", complete=False)
     errs += _fields(doc["settings"], _SETTINGS, "settings")
     for key, limit in (("profiles", MAX_PROFILES), ("comparisons", MAX_COMPARISONS), ("across", MAX_COMPARISONS),
                        ("skipped", MAX_SKIPPED)):

@@ -69,9 +69,9 @@ def prepare_arrays(x: np.ndarray, y: np.ndarray, sequences: np.ndarray, class_na
     """Split in-memory data the way every run is split (train/test by sequence, stratified 80/20,
     random_state 42; validation carved from train the same way) and compute the normalisation
     statistics of the train split for ``cfg``."""
-    from ..data import _align_classes, normalization_stats, split_indices
+    from ..data import align_classes, normalization_stats, split_indices
     x = np.ascontiguousarray(x, dtype=np.float32)
-    y, names = _align_classes(np.asarray(y, dtype=np.int64), list(class_names), cfg)
+    y, names = align_classes(np.asarray(y, dtype=np.int64), list(class_names), cfg)
     seqs = np.asarray(sequences)
     if x.ndim != 4 or x.shape[1] != cfg.n_bands or tuple(x.shape[2:]) != tuple(cfg.input_size):
         raise BadInput(f"training data has shape {list(x.shape)}, the model takes [N, {cfg.n_bands}, "
@@ -102,13 +102,13 @@ def prepare(data: TrainData, cfg, *, with_test: bool = True) -> Prepared:
     side by sequence) and the whole held-out side of :func:`drift_edge.data.synthetic_split`
     (``with_test=False``: no held-out side generated, only recorded in the spec); captures:
     :func:`prepare_arrays` (80/20)."""
-    from ..data import _align_classes, load_dataset, normalization_stats, side_view, synthetic_split
+    from ..data import align_classes, load_dataset, normalization_stats, side_view, synthetic_split
     if data.source != "synthetic":
         x, y, seqs, names, source = load_dataset(data.source, cfg, seed=data.seed, n_total=data.n_samples)
         return prepare_arrays(x, y, seqs, names, cfg, source=source, data=data)
     sp = synthetic_split(cfg, n_train=data.n_samples, n_test=data.n_test, seed=data.seed, difficulty=data.difficulty,
                          train_only=not with_test, n_val=data.n_val)
-    y, names = _align_classes(np.asarray(sp.y, np.int64), list(sp.class_names), cfg)
+    y, names = align_classes(np.asarray(sp.y, np.int64), list(sp.class_names), cfg)
     tr = sp.train_idx
     # a validation side of its own: the whole training side trains; else the carve
     fit, val = (tr, sp.val_idx) if len(sp.val_idx) else _carve(y, sp.sequences, tr)
